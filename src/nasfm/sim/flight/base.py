@@ -1,0 +1,102 @@
+"""The drone stage of the step: one interface for every flight model.
+
+A flight model turns the controller's command — an acceleration in the world
+frame, m/s², shape ``(B, 3)`` — into the drone's motion over one control step
+of ``dt`` seconds (1/30 s by default). It may run sub-steps of its own inside
+``dt`` (a rigid-body quadrotor integrates at >= 200 Hz) and carry state of its
+own (attitude, body rates, rotor speeds, inner-loop integrators) in its
+:class:`FlightState` subclass. The people stage comes before it and the
+contact stage after it; neither knows which flight model flies.
+
+Contract of :meth:`FlightModel.integrate`:
+
+* pure: never writes into ``state`` or ``command``; returns a new state;
+* batched: every array has the batch axis ``B`` first; environment ``b`` is
+  computed by the same code whatever batch it sits in (batch = single);
+* environments where ``active`` is False are returned unchanged;
+* ``state.acc`` of the result is the mean acceleration realised over the
+  step, ``(vel_new - vel_old) / dt``, m/s² (what the episode records);
+* deterministic: any randomness is counter-based on ``(key, step, ...)``.
+
+After the contact stage has moved the drone out of an obstacle it calls
+:meth:`FlightModel.after_contact` with the corrected position and velocity,
+so a model with more state (e.g. rotor speeds) can keep it consistent.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+
+__all__ = ["FlightModel", "FlightState"]
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightState:
+    """The drone's state that every flight model has (world frame, z up).
+
+    Subclasses add the arrays of their model; every field has the batch axis first.
+    """
+
+    pos: np.ndarray  # (B, 3) m
+    vel: np.ndarray  # (B, 3) m/s
+    acc: np.ndarray  # (B, 3) m/s², mean acceleration realised in the last step
+
+    @property
+    def batch_size(self) -> int:
+        return self.pos.shape[0]
+
+    def replace(self, **changes: np.ndarray) -> FlightState:
+        return dataclasses.replace(self, **changes)
+
+    def take(self, index) -> FlightState:
+        """Select environments (int, slice or index array), keeping the subclass."""
+        if isinstance(index, int | np.integer):
+            index = [int(index)]
+        fields = dataclasses.fields(self)
+        return type(self)(**{f.name: getattr(self, f.name)[index] for f in fields})
+
+
+class FlightModel(abc.ABC):
+    """How the drone follows an acceleration command (see the module docstring)."""
+
+    #: name used on the command line (``--flight NAME``) and in environment files
+    name: ClassVar[str]
+
+    @abc.abstractmethod
+    def initial(self, pos: np.ndarray, vel: np.ndarray) -> FlightState:
+        """The state at the start of an episode.
+
+        Args:
+            pos: (B, 3) m, world frame.
+            vel: (B, 3) m/s, world frame.
+        """
+
+    @abc.abstractmethod
+    def integrate(
+        self,
+        state: FlightState,
+        command: np.ndarray,
+        dt: float,
+        active: np.ndarray,
+        wind: np.ndarray | None = None,
+    ) -> FlightState:
+        """Fly one control step.
+
+        Args:
+            state: the drone at time t.
+            command: (B, 3) m/s², commanded acceleration, world frame (finite).
+            dt: control step, s.
+            active: (B,) bool, environments still running.
+            wind: (B, 3) m/s, air velocity at the drone, world frame (None: still air).
+
+        Returns:
+            The drone at time t + dt, before contacts are resolved.
+        """
+
+    def after_contact(self, state: FlightState, pos: np.ndarray, vel: np.ndarray) -> FlightState:
+        """The state with the contact stage's corrected position and velocity."""
+        return state.replace(pos=pos, vel=vel)
