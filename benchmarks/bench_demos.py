@@ -8,8 +8,8 @@ python benchmarks/bench_demos.py --json out.json # also write the figures as JSO
 import argparse
 import json
 
-from nasfm.bench_demos import bench_demos
-from nasfm.record import DEFAULT_CHUNK
+from nasfm.bench.demos import bench_demos
+from nasfm.episodes.record import DEFAULT_CHUNK
 from nasfm.world.generate import ENV_TYPE_NAMES
 
 

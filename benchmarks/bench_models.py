@@ -8,7 +8,7 @@ controller for one drone (µs; torch and numpy paths) and the batched policy thr
 import argparse
 import json
 
-from nasfm.bench_models import bench_models
+from nasfm.bench.models import bench_models
 
 
 def main() -> None:

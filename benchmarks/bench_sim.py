@@ -2,7 +2,7 @@
 
 import json
 
-from nasfm.bench import bench_sim
+from nasfm.bench.sim import bench_sim
 
 if __name__ == "__main__":
     print(json.dumps(bench_sim(progress=print), indent=2))

@@ -25,9 +25,9 @@ from nasfm.control.asfm import (
     save_params,
     speed_limit,
 )
+from nasfm.episodes.store import episode_summary
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import DT, from_specs
-from nasfm.store import episode_summary
 from nasfm.world.generate import generate
 from nasfm.world.spec import parse_env
 from nasfm.world.splits import split_indices
@@ -295,7 +295,7 @@ def test_registered_in_the_controller_table(tmp_path):
 
 
 def test_tuner_returns_params_at_least_as_good_as_the_defaults():
-    from nasfm.control.tune import score_params, tune_asfm, validation_envs
+    from nasfm.evaluation.tune import score_params, tune_asfm, validation_envs
 
     best, report = tune_asfm("A", trials=3, seed=0, count=2)
     assert report["val_indices"] == split_indices("A", "val", 2)

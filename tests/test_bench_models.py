@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from nasfm.bench_models import (
+from nasfm.bench.models import (
     _synthetic_dataset,
     batched_throughput,
     bench_models,
@@ -19,7 +19,7 @@ from nasfm.control.nasfm import NASFMController
 from nasfm.learn.datasets import Kind
 from nasfm.learn.fastmlp import FastMLP, FastModel
 from nasfm.learn.models import LayoutMismatchError, make_model
-from nasfm.learn.predictor import LearnedPathPredictor, PathModel
+from nasfm.perception.predictor import LearnedPathPredictor, PathModel
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate

@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 
 from nasfm.cli import app
 from nasfm.control.expert import ExpertController
-from nasfm.evaluate import behaviour
+from nasfm.episodes.store import episode_summary
+from nasfm.evaluation.evaluate import behaviour
 from nasfm.report.reproduce import thesis_closed_loop
 from nasfm.sim.rollout import rollout
-from nasfm.store import episode_summary
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
 from nasfm.world.splits import split_indices

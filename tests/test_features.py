@@ -9,7 +9,7 @@ import pytest
 
 from nasfm.config import FeatureParams
 from nasfm.control.simple import FollowController
-from nasfm.features import (
+from nasfm.perception.features import (
     GROUPS,
     LAYOUTS,
     STAGE_LAYOUT,

@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 from nasfm.cli import app
 from nasfm.control import make_controller
+from nasfm.episodes.store import save_episode
 from nasfm.learn.datasets import (
     build_collision_dataset,
     build_path_dataset,
@@ -20,7 +21,6 @@ from nasfm.learn.models import model_filename, save_model
 from nasfm.learn.train import train_all
 from nasfm.report.figures import learning_figures
 from nasfm.sim.rollout import rollout
-from nasfm.store import save_episode
 from nasfm.world.generate import env_name, generate
 from nasfm.world.splits import split_indices
 

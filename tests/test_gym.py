@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from nasfm.features import ConstantVelocityPredictor, feature_vector
 from nasfm.gym import CompanionEnv
-from nasfm.metric import proxemic_score
+from nasfm.perception.features import ConstantVelocityPredictor, feature_vector
 from nasfm.sim.state import Contact, Outcome, from_specs
+from nasfm.world.metric import proxemic_score
 from nasfm.world.spec import parse_env, save_env
 
 

@@ -13,8 +13,7 @@ from typer.testing import CliRunner
 
 from nasfm.cli import app
 from nasfm.control import make_controller
-from nasfm.features import LAYOUTS, episode_world
-from nasfm.learn.collision import load_collision_detector
+from nasfm.episodes.store import save_episode
 from nasfm.learn.datasets import (
     PARTS,
     Dataset,
@@ -34,12 +33,13 @@ from nasfm.learn.models import (
     make_model,
     save_model,
 )
-from nasfm.learn.predictor import LearnedPathPredictor, load_predictor
 from nasfm.learn.train import TrainConfig, fit, train_all
+from nasfm.perception.collision import load_collision_detector
+from nasfm.perception.features import LAYOUTS, episode_world
+from nasfm.perception.predictor import LearnedPathPredictor, load_predictor
 from nasfm.sim.episode import Episode
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Outcome, take
-from nasfm.store import save_episode
 from nasfm.world.generate import env_name, generate
 from nasfm.world.spec import parse_env
 from nasfm.world.splits import split_indices

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from nasfm.metric import (
+from nasfm.world.metric import (
     AsfmMetricParams,
     MetricParams,
     asfm_score,

@@ -8,7 +8,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from nasfm.cli import app
-from nasfm.evaluate import behaviour, summarise
+from nasfm.evaluation.evaluate import behaviour, summarise
 from nasfm.sim.episode import Episode
 from nasfm.sim.state import Outcome
 from nasfm.world.spec import parse_env

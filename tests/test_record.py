@@ -13,10 +13,10 @@ import pytest
 from typer.testing import CliRunner
 
 from nasfm.cli import app
-from nasfm.executor import LocalExecutor, RayExecutor, make_executor
-from nasfm.record import MANIFEST_NAME, episode_path, record
+from nasfm.episodes.executor import LocalExecutor, RayExecutor, make_executor
+from nasfm.episodes.record import MANIFEST_NAME, episode_path, record
+from nasfm.episodes.store import load_episode
 from nasfm.sim.state import Outcome
-from nasfm.store import load_episode
 
 runner = CliRunner()
 
@@ -192,7 +192,7 @@ def test_workers_compile_their_kernels_with_a_cold_cache(tmp_path):
     import sys
 
     code = (
-        "from nasfm.record import record\n"
+        "from nasfm.episodes.record import record\n"
         f"s = record('B', 2, 0, None, {str(tmp_path / 'out')!r}, workers=2, chunk=1,"
         " progress=False)\n"
         "assert s.recorded == 2, s\n"

@@ -10,8 +10,8 @@ import typer
 from typer.testing import CliRunner
 
 from nasfm.cli.replay import replay
+from nasfm.episodes.store import save_episode
 from nasfm.report import replay as rp
-from nasfm.store import save_episode
 from test_store import make_episode  # the hand-built episode of the store tests
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,4 @@
-"""Episodes on disk (nasfm.store): exact round trip, atomic writes, errors, summary."""
+"""Episodes on disk (nasfm.episodes.store): exact round trip, atomic writes, errors, summary."""
 
 from __future__ import annotations
 
@@ -10,9 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from nasfm import store
-from nasfm.sim.episode import Episode
-from nasfm.sim.state import DT, Contact, Outcome
-from nasfm.store import (
+from nasfm.episodes.store import (
     SCHEMA_VERSION,
     StoreError,
     episode_summary,
@@ -20,6 +18,8 @@ from nasfm.store import (
     read_episode_table,
     save_episode,
 )
+from nasfm.sim.episode import Episode
+from nasfm.sim.state import DT, Contact, Outcome
 from nasfm.world.spec import parse_env
 
 T = 60

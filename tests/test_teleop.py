@@ -1,4 +1,4 @@
-"""Teleoperation (nasfm.control.teleop, nasfm.cli.teleop), headless: events are posted by the test.
+"""Teleoperation (nasfm.teleop, nasfm.cli.teleop), headless: events are posted by the test.
 
 pygame's dummy video driver needs no display; key presses are posted to its event queue before
 the frame they should drive (``event_source``).
@@ -23,9 +23,9 @@ from typer.testing import CliRunner  # noqa: E402
 from nasfm.cli.teleop import teleop  # noqa: E402
 from nasfm.config import SimParams  # noqa: E402
 from nasfm.control import teleop as tp  # noqa: E402
+from nasfm.episodes.store import load_episode  # noqa: E402
 from nasfm.sim.rollout import Controller, rollout_world  # noqa: E402
 from nasfm.sim.state import DT, Outcome, from_specs  # noqa: E402
-from nasfm.store import load_episode  # noqa: E402
 from nasfm.world.spec import parse_env, save_env  # noqa: E402
 
 A_MAX = SimParams().a_max
@@ -391,7 +391,7 @@ def test_cli_without_pygame(tmp_path, app, monkeypatch):
     env_file = tmp_path / "env.yaml"
     save_env(SPEC, env_file)
     monkeypatch.setitem(sys.modules, "pygame", None)  # import pygame now fails
-    monkeypatch.delitem(sys.modules, "nasfm.control.teleop")
+    monkeypatch.delitem(sys.modules, "nasfm.teleop")
     result = CliRunner().invoke(app, [str(env_file), "--out", str(tmp_path / "ep.parquet")])
     assert result.exit_code == 1
     assert result.stderr.count("\n") == 1

@@ -2,8 +2,8 @@
 
 :class:`CompanionEnv` wraps the batched simulator (:func:`nasfm.sim.engine.step`) for the
 ecosystem (stable-baselines3, imitation, ...). The observation is the feature vector of SPEC §5
-(:func:`nasfm.features.feature_vector`), the action the drone's commanded acceleration, the reward
-the proxemic score of the new frame (SPEC §8).
+(:func:`nasfm.perception.features.feature_vector`), the action the drone's commanded
+acceleration, the reward the proxemic score of the new frame (SPEC §8).
 """
 
 from __future__ import annotations
@@ -16,17 +16,17 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import FeatureParams, SimParams
-from .features import (
+from .perception.features import (
     ConstantVelocityPredictor,
     Layout,
     PathPredictor,
     feature_vector,
     feature_width,
 )
-from .metric import proxemic_score
 from .sim.engine import step
 from .sim.episode import COMPANION_CENTRE_HEIGHT
 from .sim.state import Contact, Outcome, WorldBatch, from_specs
+from .world.metric import proxemic_score
 from .world.spec import EnvSpec, load_env
 
 __all__ = ["CompanionEnv"]
@@ -47,7 +47,7 @@ class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
     Spaces:
         observation: ``Box(-inf, inf, (15,) or (13,), float32)``, the feature vector of
-            ``layout`` (columns named by :data:`nasfm.features.LAYOUTS`).
+            ``layout`` (columns named by :data:`nasfm.perception.features.LAYOUTS`).
         action: ``Box(-a_max, a_max, (3,), float32)``, the commanded acceleration, m/s², world
             frame (z up); the simulator clips it to the drone's limits.
 

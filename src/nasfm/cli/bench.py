@@ -21,7 +21,7 @@ def sim(
     """Environment-steps per second: one C environment alone, and a batch of mixed types."""
     from rich.console import Console
 
-    from ..bench import bench_sim
+    from ..bench.sim import bench_sim
 
     console = Console(stderr=True)
     result = bench_sim(batch=batch, steps_batched=steps, progress=lambda m: console.log(m))
@@ -51,7 +51,7 @@ def models(
     """Learned controller: one step for one drone (µs) and batched policy samples/s."""
     from rich.console import Console
 
-    from ..bench_models import bench_models
+    from ..bench.models import bench_models
 
     console = Console(stderr=True)
     r = bench_models(models_dir, calls=calls, batch=batch, progress=lambda m: console.log(m))
@@ -80,7 +80,7 @@ def demos(
     """Demonstrations per minute per core, per type, and the wall time of the whole set."""
     from rich.console import Console
 
-    from ..bench_demos import bench_demos
+    from ..bench.demos import bench_demos
 
     console = Console(stderr=True)
     result = bench_demos(full=full, say=lambda m: console.log(m))

@@ -26,8 +26,8 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="print the summary rows as JSON"),
 ) -> None:
     """Fly every trained policy and the baselines in the test environments; tabulate."""
-    from ..evaluate import STAGE_EVAL_TYPES, factories, stage_controllers, summarise
-    from ..evaluate import evaluate as run
+    from ..evaluation.evaluate import STAGE_EVAL_TYPES, factories, stage_controllers, summarise
+    from ..evaluation.evaluate import evaluate as run
     from ..world.generate import generate
     from ..world.splits import split_indices
 

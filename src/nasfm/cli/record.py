@@ -8,8 +8,8 @@ from pathlib import Path
 
 import typer
 
-from ..executor import ExecutorKind
-from ..record import DEFAULT_CHUNK
+from ..episodes.executor import ExecutorKind
+from ..episodes.record import DEFAULT_CHUNK
 from ..world.generate import ENV_TYPE_NAMES
 from ._common import user_errors
 
@@ -72,8 +72,8 @@ def record(
     kept, missing or damaged ones are recorded again. Files are written whole or
     not at all; OUT/manifest.json lists the episodes and their figures.
     """
-    from ..executor import make_executor
-    from ..record import RecordJob, record_many, thesis_jobs
+    from ..episodes.executor import make_executor
+    from ..episodes.record import RecordJob, record_many, thesis_jobs
 
     if env_type.value == ALL_THESIS:
         if controller is not None:

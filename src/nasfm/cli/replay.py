@@ -23,8 +23,8 @@ def replay(
 ) -> None:
     """Write a replay of a recorded episode: an interactive 3-D page or a top-down figure."""
     # imported here so that `nasfm --help` does not pay for plotly and matplotlib
+    from ..episodes.store import load_episode
     from ..report.replay import replay_writer
-    from ..store import load_episode
 
     try:
         writer = replay_writer(out)

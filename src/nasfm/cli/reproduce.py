@@ -34,8 +34,8 @@ def reproduce(
     """Regenerate the thesis end to end: demonstrations, datasets, models, evaluation, report."""
     from rich.console import Console
 
-    from ..pipeline import ReproduceSettings
-    from ..pipeline import reproduce as run
+    from ..pipeline.reproduce import ReproduceSettings
+    from ..pipeline.reproduce import reproduce as run
 
     if executor not in ("local", "ray"):
         raise ValueError(f"--executor: {executor!r} is not local or ray")

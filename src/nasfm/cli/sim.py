@@ -24,8 +24,8 @@ def simulate(
 ) -> None:
     """Fly a controller in an environment; print a summary (frames, mean metric, contacts)."""
     from ..control import make_controller
+    from ..episodes.store import episode_summary, save_episode
     from ..sim.rollout import rollout
-    from ..store import episode_summary, save_episode
     from ..world.spec import load_env
 
     spec = load_env(env_file)

@@ -27,7 +27,7 @@ def teleop(
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Fly the drone with the keyboard or a game pad at 30 Hz; save the episode."""
-    from ..store import episode_summary
+    from ..episodes.store import episode_summary
     from ..world.spec import load_env
 
     spec = load_env(env_file)
@@ -35,7 +35,7 @@ def teleop(
     try:
         import pygame
 
-        from ..control.teleop import key_help, run_teleop
+        from ..teleop import key_help, run_teleop
     except ImportError as exc:
         if (exc.name or "").partition(".")[0] != "pygame":
             raise

@@ -40,7 +40,7 @@ def asfm(
 ) -> None:
     """Tune the ASFM baseline (SPEC §11) and write its parameters; prints the score before/after."""
     from ..control.asfm import load_params, save_params
-    from ..control.tune import tune_asfm
+    from ..evaluation.tune import tune_asfm
 
     def progress(number: int, row: dict) -> None:
         if not quiet:

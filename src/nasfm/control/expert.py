@@ -32,11 +32,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .._threads import threads_for
 from ..config import SimParams
-from ..metric import MetricParams, proxemic_score
 from ..noise import normal_field
 from ..sim.engine import step_people
 from ..sim.state import DT, WorldBatch
 from ..world.geometry import static_nearest, trunk_nearest
+from ..world.metric import MetricParams, proxemic_score
 
 __all__ = ["ExpertController", "ExpertParams"]
 

@@ -23,7 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from ..config import FeatureParams, SimParams
-from ..features import ConstantVelocityPredictor, PathPredictor, feature_vector, obstacle_force
+from ..perception.features import (
+    ConstantVelocityPredictor,
+    PathPredictor,
+    feature_vector,
+    obstacle_force,
+)
 from ..sim.state import WorldBatch
 
 __all__ = ["NASFMController", "avoidance", "from_argument"]
@@ -115,7 +120,7 @@ def from_argument(arg: str | None) -> NASFMController:
     """Build the controller from ``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]``."""
     from ..learn.fastmlp import FastModel
     from ..learn.models import load_model as load_torch_model
-    from ..learn.predictor import LearnedPathPredictor, PathModel
+    from ..perception.predictor import LearnedPathPredictor, PathModel
 
     def load_model(path: Path):  # numpy inference: 4x faster per frame than torch
         return FastModel(load_torch_model(path))

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..control.expert import ExpertController
 from ..control.nasfm import NASFMController
-from ..features import feature_vector
+from ..perception.features import feature_vector
 from ..sim.rollout import rollout
 from ..sim.state import WorldBatch
 from ..world.spec import EnvSpec

@@ -42,7 +42,9 @@ from typing import Any
 import numpy as np
 
 from ..config import FeatureParams
-from ..features import (
+from ..episodes.store import load_episode
+from ..io_utils import atomic_path
+from ..perception.features import (
     LAYOUTS,
     STAGE_LAYOUT,
     ConstantVelocityPredictor,
@@ -51,10 +53,8 @@ from ..features import (
     episode_world,
     obstacle_force,
 )
-from ..io_utils import atomic_path
 from ..sim.episode import Episode
 from ..sim.state import Outcome, take
-from ..store import load_episode
 from ..world.spec import dump_env
 from ..world.splits import split_indices
 
@@ -447,7 +447,8 @@ def build_policy_dataset(
         stage: ``"AB"``, ``"D"``, ``"KL"`` or ``"Lab"``.
         episodes: the expert's episodes (objects or ``.parquet`` files) of the stage's types.
         predictor: feeds ``f_g``: ``None`` (constant velocity, ``params.horizon`` ahead), a
-            :class:`~nasfm.features.PathPredictor`, or the path of a trained predictor model.
+            :class:`~nasfm.perception.features.PathPredictor`, or the path of a trained
+            predictor model.
         params: the force parameters.
 
     Returns:
@@ -455,14 +456,14 @@ def build_policy_dataset(
 
     Raises:
         ValueError: unknown stage, an episode of another type, without an index, outside
-            the splits, or the same environment twice; :class:`~nasfm.store.StoreError`
+            the splits, or the same environment twice; :class:`~nasfm.episodes.store.StoreError`
             for an unreadable episode file.
     """
     if stage not in STAGE_LAYOUT:
         raise ValueError(f"unknown policy stage {stage!r}: one of {', '.join(STAGE_LAYOUT)}")
     layout = str(STAGE_LAYOUT[stage])
     if isinstance(predictor, str | os.PathLike):
-        from .predictor import LearnedPathPredictor
+        from ..perception.predictor import LearnedPathPredictor
 
         predictor = LearnedPathPredictor(predictor)
     if predictor is None:

@@ -12,7 +12,7 @@ single-drone step is dominated by overhead. Here the weights are exported once f
   regression or the naive model) with the same inference API (``predict``, ``predict_proba``,
   ``decision``) and every other attribute passed through (``metadata``, ``layout``, ``stem``,
   ...), so it can stand in for the model in :class:`~nasfm.control.nasfm.NASFMController` or a
-  :class:`~nasfm.learn.predictor.PathModel`. The input standardisation is folded into the first
+  :class:`~nasfm.perception.predictor.PathModel`. The input standardisation is folded into the first
   layer and the output de-standardisation into the last one (``W' = W / s``,
   ``b' = b - (m / s) @ W``), so a call is only the layers.
 

@@ -37,8 +37,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..io_utils import atomic_path
-from ..metric import MetricParams
 from ..sim.episode import COMPANION_CENTRE_HEIGHT
+from ..world.metric import MetricParams
 
 __all__ = [
     "DISTANCE_TYPES",
@@ -313,7 +313,7 @@ def collision_figure(
 
 def _expert_distances(demos_dir: Path, types: Sequence[str]) -> tuple[np.ndarray, dict]:
     """Drone-companion centre distances (m) of every expert frame, and episodes per type."""
-    from ..store import StoreError, read_episode_table
+    from ..episodes.store import StoreError, read_episode_table
 
     out, counts = [], {}
     for env_type in types:

@@ -197,9 +197,9 @@ def write_report(
     models_dir: Path,
 ) -> None:
     """Write ``REPORT.md``, ``index.html``, ``results.json``, figures and replays under ``out``."""
-    from ..evaluate import STAGE_EVAL_TYPES, factories, stage_controllers
+    from ..episodes.store import save_episode
+    from ..evaluation.evaluate import STAGE_EVAL_TYPES, factories, stage_controllers
     from ..sim.rollout import rollout
-    from ..store import save_episode
     from .replay import replay_html, top_down_png
     from .tables import learning_tables
 

@@ -64,7 +64,7 @@ class Episode:
     @property
     def metric(self) -> np.ndarray:
         """(T,) the proxemic score of every frame (SPEC §8)."""
-        from ..metric import proxemic_score
+        from ..world.metric import proxemic_score
 
         return proxemic_score(self.companion_centre, self.drone_pos)
 

@@ -56,11 +56,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-from .io_utils import atomic_path
-from .metric import MetricParams
-from .sim.episode import Episode
-from .sim.state import DT, Contact, Outcome
-from .world.spec import EnvFileError, dump_env, parse_env
+from ..io_utils import atomic_path
+from ..sim.episode import Episode
+from ..sim.state import DT, Contact, Outcome
+from ..world.metric import MetricParams
+from ..world.spec import EnvFileError, dump_env, parse_env
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -361,7 +361,7 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
     Args:
         ep: the episode.
         personal_space_m: radius of the companion's personal space, m; default the
-            metric's ``d_c`` (0.81 m, :class:`~nasfm.metric.MetricParams`).
+            metric's ``d_c`` (0.81 m, :class:`~nasfm.world.metric.MetricParams`).
 
     Returns:
         ``frames`` (int); ``duration_s`` (``frames * DT``, s); ``mean_metric`` (mean

@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from ..config import FeatureParams
-from ..features import obstacle_force
+from ..learn.datasets import Kind
+from ..learn.models import Model, load_model
 from ..sim.state import WorldBatch
-from .datasets import Kind
-from .models import Model, load_model
+from .features import obstacle_force
 
 __all__ = ["CollisionDetector", "load_collision_detector"]
 

@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from ..control.asfm import ASFMController, ASFMParams
+from ..episodes.store import episode_summary
 from ..sim.rollout import rollout
-from ..store import episode_summary
 from ..world.generate import generate
 from ..world.spec import EnvSpec
 from ..world.splits import split_indices
-from .asfm import ASFMController, ASFMParams
 
 __all__ = ["CONTACT_PENALTY", "SEARCH_SPACE", "score_params", "tune_asfm", "validation_envs"]
 

@@ -4,9 +4,9 @@ Two figures, printed, never asserted:
 
 - per type, demonstrations per minute *per core*: a few environments flown in
   one worker process held to one thread (numba and BLAS), batched by ``chunk``
-  as :func:`nasfm.record.record` does (the expert for every type, and the
+  as :func:`nasfm.episodes.record.record` does (the expert for every type, and the
   type's default controller where that is another one);
-- the wall time of the whole thesis set (:func:`nasfm.record.thesis_jobs`,
+- the wall time of the whole thesis set (:func:`nasfm.episodes.record.thesis_jobs`,
   1270 episodes) recorded with ``workers`` processes into a temporary folder.
 
 The machine's load average is reported beside them: on a shared machine the
@@ -22,8 +22,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .executor import LocalExecutor, default_workers
-from .record import (
+from ..episodes.executor import LocalExecutor, default_workers
+from ..episodes.record import (
     DEFAULT_CHUNK,
     FALLBACK_CONTROLLER,
     ChunkTask,
@@ -32,7 +32,7 @@ from .record import (
     record_many,
     thesis_jobs,
 )
-from .world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES
+from ..world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES
 
 __all__ = ["bench_demos", "demos_per_minute"]
 
@@ -69,7 +69,7 @@ def demos_per_minute(
         and ``spec_count_cpu_min`` (minutes for the type's SPEC §3 count on one core, by
         wall and by CPU time).
     """
-    from .sim.state import DT
+    from ..sim.state import DT
 
     with tempfile.TemporaryDirectory(prefix="nasfm-bench-") as tmp:
         record_chunk(ChunkTask(env_type, (0,), 0, controller, tmp))  # warm up

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .io_utils import atomic_write_text
+from ..io_utils import atomic_write_text
 
 __all__ = ["ReproduceSettings", "cached_json", "reproduce"]
 
@@ -85,7 +85,7 @@ class ReproduceSettings:
 
 
 def _key(payload: Any) -> str:
-    from . import __version__
+    from .. import __version__
 
     text = json.dumps({"version": __version__, "payload": payload}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -121,8 +121,8 @@ def _cached_files(
 
 def _record_jobs(settings: ReproduceSettings, demos: Path) -> list[Any]:
     """Record jobs: every split of every type (quick: the first few of each split)."""
-    from .record import RecordJob
-    from .world.splits import SPLITS
+    from ..episodes.record import RecordJob
+    from ..world.splits import SPLITS
 
     types = ("A", "B", "D", "K", "L", "Lab", "Paths", "Collision")
     jobs = []
@@ -157,9 +157,9 @@ def _train(
     log: Callable[[str], None],
 ) -> dict[str, Any]:
     """Build a dataset and train every model of a kind on it (cached)."""
-    from .learn.datasets import save_dataset
-    from .learn.models import model_filename, save_model
-    from .learn.train import train_all
+    from ..learn.datasets import save_dataset
+    from ..learn.models import model_filename, save_model
+    from ..learn.train import train_all
 
     def compute() -> dict[str, Any]:
         t0 = time.perf_counter()
@@ -201,13 +201,13 @@ def _dagger(
     log: Callable[[str], None],
 ) -> dict[str, Any]:
     """DAgger for the 3-layer policy of a stage on its train environments (cached)."""
-    from .features import ConstantVelocityPredictor
-    from .learn.dagger import dagger
-    from .learn.datasets import load_dataset
-    from .learn.models import load_model, model_filename, save_model
-    from .learn.predictor import LearnedPathPredictor, PathModel
-    from .learn.train import train_all
-    from .world.generate import generate
+    from ..learn.dagger import dagger
+    from ..learn.datasets import load_dataset
+    from ..learn.models import load_model, model_filename, save_model
+    from ..learn.train import train_all
+    from ..perception.features import ConstantVelocityPredictor
+    from ..perception.predictor import LearnedPathPredictor, PathModel
+    from ..world.generate import generate
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
@@ -238,12 +238,18 @@ def _dagger(
 
 def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the pipeline and write the report. Returns what was done, with timings."""
-    from .evaluate import STAGE_EVAL_TYPES, evaluate, factories, stage_controllers, summarise
-    from .learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
-    from .record import record_many
-    from .report.reproduce import write_report
-    from .world.generate import generate
-    from .world.splits import split_indices
+    from ..episodes.record import record_many
+    from ..evaluation.evaluate import (
+        STAGE_EVAL_TYPES,
+        evaluate,
+        factories,
+        stage_controllers,
+        summarise,
+    )
+    from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
+    from ..report.reproduce import write_report
+    from ..world.generate import generate
+    from ..world.splits import split_indices
 
     out = settings.out
     cache, demos, models_dir = out / "cache", out / "demos", out / "models"

@@ -100,7 +100,7 @@ def _limit_threads(threads: int) -> None:
     for name in _THREAD_VARIABLES:
         if name != "NUMBA_NUM_THREADS":
             os.environ.setdefault(name, str(threads))
-    from ._threads import limit
+    from .._threads import limit
 
     limit(threads)
 

@@ -37,9 +37,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from .control.nasfm import NASFMController
-from .features import LAYOUTS, STAGE_LAYOUT, feature_vector, obstacle_force
-from .learn.datasets import (
+from ..control.nasfm import NASFMController
+from ..learn.datasets import (
     COLLISION_FEATURES,
     POLICY_TARGETS,
     Dataset,
@@ -47,12 +46,13 @@ from .learn.datasets import (
     Standardisation,
     path_feature_names,
 )
-from .learn.fastmlp import FastModel
-from .learn.models import MODELS, Model, load_model, make_model, model_filename
-from .learn.predictor import LearnedPathPredictor, PathModel
-from .sim.engine import step
-from .sim.state import WorldBatch, from_specs
-from .world.generate import generate
+from ..learn.fastmlp import FastModel
+from ..learn.models import MODELS, Model, load_model, make_model, model_filename
+from ..perception.features import LAYOUTS, STAGE_LAYOUT, feature_vector, obstacle_force
+from ..perception.predictor import LearnedPathPredictor, PathModel
+from ..sim.engine import step
+from ..sim.state import WorldBatch, from_specs
+from ..world.generate import generate
 
 __all__ = ["ControllerModels", "batched_throughput", "bench_models", "controller_models",
            "step_latency", "synthetic_models"]  # fmt: skip

@@ -1,6 +1,6 @@
 """Closed-loop evaluation: fly controllers in test environments and tabulate the results.
 
-Per episode: the figures of :func:`nasfm.store.episode_summary` plus the
+Per episode: the figures of :func:`nasfm.episodes.store.episode_summary` plus the
 behaviour figures of :func:`behaviour`. Per environment type and controller:
 mean metric with a 95 % confidence interval (Student t over episodes),
 episodes with any contact, contacts per minute, fraction of time in the
@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from .config import SimParams
-from .sim.episode import Episode
-from .sim.rollout import Controller, rollout
-from .sim.state import DT
-from .store import episode_summary
-from .world.spec import EnvSpec
+from ..config import SimParams
+from ..episodes.store import episode_summary
+from ..sim.episode import Episode
+from ..sim.rollout import Controller, rollout
+from ..sim.state import DT
+from ..world.spec import EnvSpec
 
 __all__ = ["behaviour", "evaluate", "summarise"]
 
@@ -158,7 +158,7 @@ def stage_controllers(
     """
     from pathlib import Path
 
-    from .control import CONTROLLERS
+    from ..control import CONTROLLERS
 
     out = {name: name for name in baselines if name.partition(":")[0] in CONTROLLERS}
     if models_dir is None:
@@ -186,6 +186,6 @@ def stage_controllers(
 
 def factories(specs: dict[str, str]) -> dict[str, Callable[[], Controller]]:
     """Row name -> a factory of a fresh controller, from :func:`stage_controllers`."""
-    from .control import make_controller
+    from ..control import make_controller
 
     return {name: (lambda spec=spec: make_controller(spec)) for name, spec in specs.items()}

@@ -47,11 +47,11 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numba import njit, prange
 
-from ._threads import threads_for
-from .config import FeatureParams
-from .sim.episode import Episode
-from .sim.state import WorldBatch, from_specs, take
-from .world.geometry import floor_nearest, solid_nearest, solid_present
+from .._threads import threads_for
+from ..config import FeatureParams
+from ..sim.episode import Episode
+from ..sim.state import WorldBatch, from_specs, take
+from ..world.geometry import floor_nearest, solid_nearest, solid_present
 
 __all__ = [
     "GROUPS",

@@ -4,14 +4,13 @@ A trained ``predictor`` model maps the last ``window`` (10) per-frame (30 Hz) po
 increments of the companion along ONE horizontal axis, m, to its displacement along that axis
 over the next ``horizon_frames`` (30) frames, m. The x and y axes share the model.
 
-:class:`LearnedPathPredictor` implements the :class:`~nasfm.features.PathPredictor` protocol
-for a batch of ``B`` environments: it keeps the last ``window + 1`` companion positions of each
-environment; once they exist it returns ``position + (model(x increments), model(y
+:class:`LearnedPathPredictor` implements the :class:`~nasfm.perception.features.PathPredictor`
+protocol for a batch of ``B`` environments: it keeps the last ``window + 1`` companion positions of
+each environment; once they exist it returns ``position + (model(x increments), model(y
 increments))``, and before that (the first ``window`` frames of an episode) the constant-velocity
 prediction ``position + velocity * horizon`` (SPEC §6, ours). :meth:`LearnedPathPredictor.
-predict_track` gives the same outputs for a whole recording at once (used to build policy
-datasets with the learned predictor).
-"""
+predict_track` gives the same outputs for a whole recording at once (used to build policy datasets
+with the learned predictor)."""
 
 from __future__ import annotations
 
@@ -20,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from ..learn.datasets import Kind, file_sha256, increment_windows
+from ..learn.models import Model, load_model
 from ..sim.state import DT, WorldBatch
-from .datasets import Kind, file_sha256, increment_windows
-from .models import Model, load_model
 
 __all__ = ["LearnedPathPredictor", "PathModel", "load_predictor"]
 
@@ -63,7 +62,7 @@ def load_predictor(path: str | os.PathLike[str]) -> PathModel:
 
 
 class LearnedPathPredictor:
-    """A :class:`~nasfm.features.PathPredictor` backed by a trained path model.
+    """A :class:`~nasfm.perception.features.PathPredictor` backed by a trained path model.
 
     Args:
         model: a :class:`PathModel`, a predictor :class:`~nasfm.learn.models.Model`, or the

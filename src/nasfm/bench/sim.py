@@ -12,9 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .sim.engine import step
-from .sim.state import WorldBatch, from_specs
-from .world.spec import EnvSpec
+from ..sim.engine import step
+from ..sim.state import WorldBatch, from_specs
+from ..world.spec import EnvSpec
 
 __all__ = ["bench_sim", "steps_per_second"]
 
@@ -83,7 +83,7 @@ def bench_sim(
         a dict with ``steps_per_s_alone``, ``env_steps_per_s_batched``, their real-time
         factors, ``batched_over_alone`` and ``scaling`` (bots/columns -> env-steps/s).
     """
-    from .world.generate import generate
+    from ..world.generate import generate
 
     say = progress or (lambda msg: None)
     say("one C environment alone")

@@ -2,7 +2,7 @@
 
 A *job* is a range of environments of one type, ``generate(env_type, i, seed)``
 for ``i`` in ``[start, start + count)``, flown by one controller into one
-folder: ``<out_dir>/<TYPE>-<iiii>.parquet`` per episode (:mod:`nasfm.store`)
+folder: ``<out_dir>/<TYPE>-<iiii>.parquet`` per episode (:mod:`nasfm.episodes.store`)
 and ``<out_dir>/manifest.json``. Every file is written to a temporary name and
 renamed when whole, so an interrupted job leaves only whole files, and running
 the same job again resumes it: every episode whose file exists and loads is
@@ -10,7 +10,7 @@ skipped; a missing, partial or corrupted one is recorded again.
 
 The environments still to record are cut into chunks of ``chunk``
 consecutive indices; each chunk is one batched :func:`~nasfm.sim.rollout.rollout`
-in a worker of an :class:`~nasfm.executor.Executor`. A worker gets plain data
+in a worker of an :class:`~nasfm.episodes.executor.Executor`. A worker gets plain data
 (type, indices, seed, controller name, folder), regenerates the environments
 itself and writes the episode files; the parent collects the summaries.
 
@@ -32,7 +32,7 @@ Manifest (``manifest.json``, UTF-8 JSON): ``manifest_version`` (1),
 ``episodes``: one object per episode, sorted by index, with ``index``, ``file``
 (relative to the folder), ``batch`` (the indices flown in the same batched
 rollout, which an expert episode depends on; null if unknown) and the figures
-of :func:`~nasfm.store.episode_summary` (``frames``, ``mean_metric``,
+of :func:`~nasfm.episodes.store.episode_summary` (``frames``, ``mean_metric``,
 ``contacts``, ``outcome``, ...).
 """
 
@@ -48,11 +48,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from . import __version__
+from .. import __version__
+from ..io_utils import atomic_write_text
+from ..world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES, env_name, generate
 from .executor import Executor, make_executor
-from .io_utils import atomic_write_text
 from .store import StoreError, episode_summary, load_episode, save_episode
-from .world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES, env_name, generate
 
 __all__ = [
     "DEFAULT_CONTROLLERS",
@@ -122,8 +122,8 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     ``{"env_type", "out_dir", "seconds", "episodes": [summary, ...]}`` where
     ``seconds`` is the wall time of this chunk in its worker.
     """
-    from .control import make_controller
-    from .sim.rollout import rollout
+    from ..control import make_controller
+    from ..sim.rollout import rollout
 
     t0 = time.perf_counter()
     env_type, indices, seed, controller, out_dir = task
@@ -378,7 +378,7 @@ def record_many(
     Args:
         jobs: the jobs; each has its own folder.
         workers: parallel workers (default: every core); ignored when ``executor`` is
-            an :class:`~nasfm.executor.Executor`.
+            an :class:`~nasfm.episodes.executor.Executor`.
         executor: ``"local"``, ``"ray"`` or an executor.
         chunk: environments per batched rollout, ≥ 1.
         progress: draw a progress bar (stderr) per job.
@@ -390,7 +390,7 @@ def record_many(
         ValueError: a bad argument, an unknown controller, two jobs with one folder, or
             a folder that holds another set (see :func:`record`).
     """
-    from .control import make_controller
+    from ..control import make_controller
 
     t0 = time.perf_counter()
     if chunk < 1:
@@ -474,7 +474,7 @@ def record(
             default (:func:`default_controller`).
         out_dir: folder of the episode files and ``manifest.json`` (made if missing).
         workers: parallel workers (default: every core).
-        executor: ``"local"``, ``"ray"`` or an :class:`~nasfm.executor.Executor`.
+        executor: ``"local"``, ``"ray"`` or an :class:`~nasfm.episodes.executor.Executor`.
         start: index of the first environment, ≥ 0.
         chunk: environments per batched rollout (one worker task), ≥ 1.
         progress: draw a progress bar over episodes (stderr).

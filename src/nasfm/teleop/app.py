@@ -1,0 +1,152 @@
+"""The teleoperation loop: events -> device -> controller -> step -> view; the episode is saved."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numba
+import numpy as np
+
+os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+import pygame  # noqa: E402  (after the prompt is hidden)
+
+from ..config import SimParams  # noqa: E402
+from ..episodes.store import save_episode  # noqa: E402
+from ..sim.engine import step  # noqa: E402
+from ..sim.episode import COMPANION_CENTRE_HEIGHT, Episode  # noqa: E402
+from ..sim.state import Outcome, WorldBatch, from_specs  # noqa: E402
+from ..world.metric import proxemic_score  # noqa: E402
+from ..world.spec import EnvSpec  # noqa: E402
+from .devices import FPS, DeviceKind, GamepadDevice, InputDevice, TeleopController, make_device
+from .view import TeleopView
+
+# ----------------------------------------------------------------------------- the loop
+
+
+def run_teleop(
+    spec: EnvSpec,
+    out_path: str | os.PathLike[str] | None,
+    device: str | DeviceKind | InputDevice = DeviceKind.KEYBOARD,
+    realtime: bool = True,
+    max_steps: int | None = None,
+    event_source: Callable[[int], Iterable[pygame.event.Event]] | None = None,
+    *,
+    params: SimParams | None = None,
+    size: tuple[int, int] = (1000, 720),
+) -> Episode:
+    """Let a person fly the drone in ``spec`` in a live view; record and save the episode.
+
+    Each frame: the events of the frame are fed to the device, the controller turns its command
+    into an acceleration, the world is stepped, the view is drawn and, when ``realtime``, the
+    loop waits to keep 30 Hz. The episode ends when the environment does (the companion reached
+    its last goal, the time limit, a contact that ends it), after ``max_steps`` steps, or when
+    the pilot ends it (Esc / Q / closing the window; Ctrl+C in the terminal too). It is
+    recorded frame by frame as :func:`~nasfm.sim.rollout.rollout_world` records it; an episode
+    the pilot or ``max_steps`` cut short keeps the outcome ``RUNNING``.
+
+    Args:
+        spec: the environment.
+        out_path: the episode file to write (Parquet, :func:`~nasfm.episodes.store.save_episode`);
+            None: do not save.
+        device: ``"keyboard"``, ``"gamepad"``, or an :class:`InputDevice`.
+        realtime: hold 30 Hz (``False`` runs as fast as it can, e.g. in tests).
+        max_steps: stop after this many steps (default: the environment's time limit).
+        event_source: ``f(frame) -> events`` posted to pygame's queue before frame ``frame``
+            is commanded (to drive the loop from a test or a script).
+        params: simulator settings.
+        size: window size, px.
+
+    Returns:
+        The recorded episode (controller ``"teleop"``).
+
+    Raises:
+        ValueError: unknown device name, or no game pad connected.
+        pygame.error: no display could be opened.
+    """
+    params = params or SimParams()
+    world = from_specs([spec])
+    limit = int(world.max_steps[0]) if max_steps is None else int(max_steps)
+    P = world.people_pos.shape[1]
+    dpos = np.zeros((limit + 1, 3))
+    dvel = np.zeros((limit + 1, 3))
+    dacc = np.zeros((limit + 1, 3))
+    ppos = np.zeros((limit + 1, P, 2))
+    pvel = np.zeros((limit + 1, P, 2))
+    contact = np.zeros(limit + 1, dtype=np.int8)
+    centre = np.array([0.0, 0.0, COMPANION_CENTRE_HEIGHT])
+    score_sum = 0.0
+
+    def record(t: int, w: WorldBatch) -> float:
+        """Store frame ``t`` of ``w``; return its proxemic score."""
+        dpos[t], dvel[t] = w.drone_pos[0], w.drone_vel[0]
+        ppos[t], pvel[t] = w.people_pos[0], w.people_vel[0]
+        contact[t] = w.contact[0]
+        centre[:2] = w.companion_pos[0]
+        return float(proxemic_score(centre, w.drone_pos[0]))
+
+    stopped = False
+    last = 0  # the last recorded frame
+    # One environment has nothing to share out between threads, and waking numba's thread
+    # pool costs milliseconds per step on a busy machine; restored afterwards.
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        view = TeleopView(spec, size=size, sim_params=params)
+        dev = device if isinstance(device, InputDevice) else make_device(device)
+        if isinstance(dev, GamepadDevice):
+            view.hint = "left stick move · right stick up, down · button 0 / space brake · Esc end"
+        controller = TeleopController(dev, params)
+        controller.reset(world)
+        clock = pygame.time.Clock()
+        pygame.event.clear()
+        score_sum = record(0, world)
+        view.draw(world, mean_metric=score_sum)
+        try:
+            while last < limit and not world.done[0]:
+                t = last
+                if event_source is not None:
+                    for event in event_source(t):
+                        pygame.event.post(event)
+                for event in pygame.event.get():
+                    dev.handle(event)
+                if dev.quit_requested:
+                    stopped = True
+                    break
+                accel = np.asarray(controller.act(world), dtype=np.float64)
+                nxt = step(world, accel, params)
+                dacc[t] = nxt.drone_acc[0]
+                score_sum += record(t + 1, nxt)
+                world, last = nxt, t + 1
+                view.draw(
+                    world, mean_metric=score_sum / (last + 1), command=controller.last_command
+                )
+                if realtime:
+                    clock.tick(FPS)
+        except KeyboardInterrupt:
+            stopped = True
+            dacc[last] = 0.0  # the last frame commands nothing
+    finally:
+        numba.set_num_threads(threads)
+        pygame.quit()
+
+    outcome = Outcome(int(world.outcome[0]))
+    if outcome == Outcome.RUNNING and not stopped and max_steps is None:
+        outcome = Outcome.TIMEOUT
+    n = last + 1
+    mask = world.people_mask[0]
+    episode = Episode(
+        env=spec,
+        controller=TeleopController.name,
+        outcome=outcome,
+        drone_pos=dpos[:n].copy(),
+        drone_vel=dvel[:n].copy(),
+        drone_acc=dacc[:n].copy(),
+        people_pos=ppos[:n][:, mask].copy(),
+        people_vel=pvel[:n][:, mask].copy(),
+        contact=contact[:n].copy(),
+    )
+    if out_path is not None:
+        save_episode(episode, Path(out_path))
+    return episode
