@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from nasfm import store
+from nasfm.episodes import store
 from nasfm.episodes.store import (
     SCHEMA_VERSION,
     StoreError,

@@ -391,7 +391,8 @@ def test_cli_without_pygame(tmp_path, app, monkeypatch):
     env_file = tmp_path / "env.yaml"
     save_env(SPEC, env_file)
     monkeypatch.setitem(sys.modules, "pygame", None)  # import pygame now fails
-    monkeypatch.delitem(sys.modules, "nasfm.teleop")
+    for name in [m for m in sys.modules if m == "nasfm.teleop" or m.startswith("nasfm.teleop.")]:
+        monkeypatch.delitem(sys.modules, name)
     result = CliRunner().invoke(app, [str(env_file), "--out", str(tmp_path / "ep.parquet")])
     assert result.exit_code == 1
     assert result.stderr.count("\n") == 1
