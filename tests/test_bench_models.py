@@ -19,6 +19,7 @@ from nasfm.control.nasfm import NASFMController
 from nasfm.learn.datasets import Kind
 from nasfm.learn.fastmlp import FastMLP, FastModel
 from nasfm.learn.models import LayoutMismatchError, make_model
+from nasfm.perception.collision import CollisionDetector
 from nasfm.perception.predictor import LearnedPathPredictor, PathModel
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
@@ -127,7 +128,7 @@ def test_fast_controller_flies_like_the_torch_one():
         return NASFMController(
             wrap(models.policy),
             LearnedPathPredictor(PathModel(wrap(models.predictor))),
-            wrap(models.collision),
+            CollisionDetector(wrap(models.collision)),
         )
 
     slow, fast = controller(lambda m: m), controller(FastModel)

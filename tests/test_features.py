@@ -12,7 +12,6 @@ from nasfm.control.simple import FollowController
 from nasfm.perception.features import (
     GROUPS,
     LAYOUTS,
-    STAGE_LAYOUT,
     ConstantVelocityPredictor,
     PathPredictor,
     companion_force,
@@ -25,6 +24,7 @@ from nasfm.perception.features import (
 )
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import from_specs
+from nasfm.stages import POLICY_STAGES, STAGES
 from nasfm.world.spec import parse_env
 
 FP = FeatureParams()
@@ -216,7 +216,8 @@ def test_constant_velocity_predictor():
 def test_layouts():
     assert feature_width("full") == len(LAYOUTS["full"]) == 15
     assert feature_width("vertical") == len(LAYOUTS["vertical"]) == 13
-    assert STAGE_LAYOUT == {"AB": "vertical", "D": "vertical", "KL": "full", "Lab": "full"}
+    layouts = {n: STAGES[n].layout for n in POLICY_STAGES}
+    assert layouts == {"AB": "vertical", "D": "vertical", "KL": "full", "Lab": "full"}
     assert GROUPS["full"]["fo"] == slice(9, 12)
     assert GROUPS["vertical"]["fo"] == slice(9, 10)
     for name, cols in LAYOUTS.items():

@@ -33,10 +33,10 @@ from nasfm.learn.models import (
     make_model,
     save_model,
 )
+from nasfm.learn.modelset import ModelSetError, load_collision_detector, load_path_predictor
 from nasfm.learn.train import TrainConfig, fit, train_all
-from nasfm.perception.collision import load_collision_detector
 from nasfm.perception.features import LAYOUTS, episode_world
-from nasfm.perception.predictor import LearnedPathPredictor, load_predictor
+from nasfm.perception.predictor import LearnedPathPredictor, PathModel
 from nasfm.sim.episode import Episode
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Outcome, take
@@ -350,7 +350,7 @@ def test_collision_detectors_learn(datasets):
 def test_learned_path_predictor_batched_matches_the_recording(datasets, data, tmp_path):
     model = fit("predictor", "mlp3", datasets["paths"], TrainConfig(epochs=2))
     save_model(model, tmp_path)
-    path_model = load_predictor(tmp_path / "predictor-paths-mlp3.npz")
+    path_model = load_path_predictor(tmp_path / "predictor-paths-mlp3.npz", numpy=False).model
     inc = datasets["paths"].X[:7]
     assert path_model.predict(inc).shape == (7,)
     np.testing.assert_array_equal(path_model.predict(inc), model.predict(inc)[:, 0])
@@ -378,7 +378,8 @@ def test_learned_path_predictor_batched_matches_the_recording(datasets, data, tm
         cv = ep.companion_pos[:10] + ep.companion_vel[:10] * 1.0
         np.testing.assert_allclose(stepped[b, :10], cv)  # constant velocity before 11 frames
     # the learned predictor feeds f_g of a policy dataset and is recorded there
-    ds = build_policy_dataset("AB", data["ab"], predictor=tmp_path / "predictor-paths-mlp3.npz")
+    learned = load_path_predictor(tmp_path / "predictor-paths-mlp3.npz", numpy=False)
+    ds = build_policy_dataset("AB", data["ab"], predictor=learned)
     assert ds.predictor["name"] == "learned" and len(ds.predictor["sha256"]) == 64
     cv = build_policy_dataset("AB", data["ab"])
     g = slice(3, 6)
@@ -393,8 +394,10 @@ def test_collision_detector_from_forces_and_velocity(datasets, tmp_path):
     p = det.predict_proba(ds.X[:, :3], ds.X[:, 3:])
     assert p.shape == (ds.samples,) and np.all((p >= 0) & (p <= 1))
     np.testing.assert_array_equal(det.predict(ds.X[:, :3], ds.X[:, 3:]), p > 0.5)
+    with pytest.raises(ModelSetError, match="a collision model, not a predictor model"):
+        load_path_predictor(tmp_path / "collision-collision-mlp2.npz")
     with pytest.raises(ValueError, match="not a path predictor"):
-        load_predictor(tmp_path / "collision-collision-mlp2.npz")
+        PathModel(det.model)
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -20,12 +20,13 @@ import pytest  # noqa: E402
 import typer  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
+from nasfm import teleop as tp  # noqa: E402
 from nasfm.cli.teleop import teleop  # noqa: E402
 from nasfm.config import SimParams  # noqa: E402
-from nasfm.control import teleop as tp  # noqa: E402
 from nasfm.episodes.store import load_episode  # noqa: E402
 from nasfm.sim.rollout import Controller, rollout_world  # noqa: E402
 from nasfm.sim.state import DT, Outcome, from_specs  # noqa: E402
+from nasfm.teleop import view as tv  # noqa: E402
 from nasfm.world.spec import parse_env, save_env  # noqa: E402
 
 A_MAX = SimParams().a_max
@@ -315,12 +316,12 @@ def test_view_draws_the_prediction_one_second_ahead():
         view.draw(world)
         # camera centred between companion and drone
         assert view.to_screen((-1.5, -1.5)) == (275, 240)
-        assert _colour(view, (0.8, 0.6)) == tp._PREDICTION
-        assert _colour(view, (0.0, 0.0)) == tp._COMPANION
-        assert _colour(view, (-2.0, 2.0)) == tp._TRUNK  # reaches the drone's height
+        assert _colour(view, (0.8, 0.6)) == tv._PREDICTION
+        assert _colour(view, (0.0, 0.0)) == tv._COMPANION
+        assert _colour(view, (-2.0, 2.0)) == tv._TRUNK  # reaches the drone's height
         corner = (2.0 + 0.9 * np.cos(0.5), 2.0 + 0.9 * np.sin(0.5))  # along the rotated wall
-        assert _colour(view, corner) == tp._BLOCK
-        assert _colour(view, (2.0, 2.0 + 1.0)) != tp._BLOCK
+        assert _colour(view, corner) == tv._BLOCK
+        assert _colour(view, (2.0, 2.0 + 1.0)) != tv._BLOCK
     finally:
         pygame.quit()
 
@@ -331,7 +332,7 @@ def test_view_hides_goals_when_asked(hidden):
     view = _view(spec)
     try:
         view.draw(from_specs([spec]))
-        assert (_colour(view, (3.0, 1.0)) == tp._GOAL) is not hidden
+        assert (_colour(view, (3.0, 1.0)) == tv._GOAL) is not hidden
     finally:
         pygame.quit()
 

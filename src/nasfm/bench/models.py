@@ -48,10 +48,12 @@ from ..learn.datasets import (
 )
 from ..learn.fastmlp import FastModel
 from ..learn.models import MODELS, Model, load_model, make_model, model_filename
-from ..perception.features import LAYOUTS, STAGE_LAYOUT, feature_vector, obstacle_force
+from ..perception.collision import CollisionDetector
+from ..perception.features import LAYOUTS, feature_vector, obstacle_force
 from ..perception.predictor import LearnedPathPredictor, PathModel
 from ..sim.engine import step
 from ..sim.state import WorldBatch, from_specs
+from ..stages import STAGES
 from ..world.generate import generate
 
 __all__ = ["ControllerModels", "batched_throughput", "bench_models", "controller_models",
@@ -59,8 +61,6 @@ __all__ = ["ControllerModels", "batched_throughput", "bench_models", "controller
 
 #: Policy stages in order of preference when a folder holds several (KL: 15 inputs, obstacles).
 STAGE_PREFERENCE = ("KL", "Lab", "AB", "D")
-#: The environment type flown for a policy of each stage.
-STAGE_ENV = {"AB": "A", "D": "D", "KL": "L", "Lab": "Lab"}
 #: Models of each kind in order of preference (the thesis's run-time choices first).
 MODEL_PREFERENCE = {
     Kind.POLICY: ("mlp5", "mlp3", "linear", "naive"),
@@ -102,7 +102,7 @@ class ControllerModels:
 def _synthetic_dataset(kind: Kind, stage: str, rng: np.random.Generator) -> Dataset:
     """A tiny random dataset (train split only) with the layout of ``kind`` / ``stage``."""
     if kind is Kind.POLICY:
-        layout = str(STAGE_LAYOUT[stage])
+        layout = STAGES[stage].layout
         features, targets = tuple(LAYOUTS[layout]), POLICY_TARGETS
     elif kind is Kind.PREDICTOR:
         layout, features, targets = "increments", path_feature_names(10), ("disp_30",)
@@ -223,7 +223,8 @@ def _controller(models: ControllerModels) -> NASFMController:
     predictor = None
     if models.predictor is not None:
         predictor = LearnedPathPredictor(PathModel(models.predictor))  # type: ignore[arg-type]
-    return NASFMController(models.policy, predictor, models.collision)
+    detector = None if models.collision is None else CollisionDetector(models.collision)
+    return NASFMController(models.policy, predictor, detector)
 
 
 def _frames(models: ControllerModels, env_type: str, n: int, seed: int) -> list[WorldBatch]:
@@ -385,7 +386,8 @@ def bench_models(
     say = progress or (lambda msg: None)
     load_before = _load()
     models = controller_models(models_dir)
-    env_type = STAGE_ENV.get(models.policy.stage, "L")
+    stage = STAGES.get(models.policy.stage)
+    env_type = stage.bench_type if stage is not None else "L"
     say(f"flying {calls} frames of {env_type}-0000 (B = 1)")
     frames = _frames(models, env_type, calls, seed)
     with _torch_threads(1):

@@ -26,25 +26,25 @@ def evaluate(
     as_json: bool = typer.Option(False, "--json", help="print the summary rows as JSON"),
 ) -> None:
     """Fly every trained policy and the baselines in the test environments; tabulate."""
-    from ..evaluation.evaluate import STAGE_EVAL_TYPES, factories, stage_controllers, summarise
+    from ..evaluation.controllers import stage_controllers
     from ..evaluation.evaluate import evaluate as run
+    from ..evaluation.evaluate import summarise
+    from ..stages import policy_stage
     from ..world.generate import generate
     from ..world.splits import split_indices
 
-    if stage not in STAGE_EVAL_TYPES:
-        raise ValueError(f"--stage: {stage!r} is not one of {', '.join(STAGE_EVAL_TYPES)}")
+    st = policy_stage(stage)
     if models is not None and not models.is_dir():
         raise ValueError(f"{models}: no such model folder")
-    types = envs.split(",") if envs else list(STAGE_EVAL_TYPES[stage])
+    types = envs.split(",") if envs else list(st.eval_types)
     specs = [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
-    ctrls = factories(
-        stage_controllers(
-            stage,
-            None if models is None else str(models),
-            [b for b in baselines.split(",") if b],
-            ablations=not no_ablations,
-        )
+    chosen = stage_controllers(
+        stage,
+        None if models is None else str(models),
+        tuple(b for b in baselines.split(",") if b),
+        ablations=not no_ablations,
     )
+    ctrls = {name: spec.build for name, spec in chosen.items()}
     rows, _ = run(specs, ctrls)
     summary = summarise(rows)
     if as_json:

@@ -23,13 +23,13 @@ def simulate(
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Fly a controller in an environment; print a summary (frames, mean metric, contacts)."""
-    from ..control import make_controller
     from ..episodes.store import episode_summary, save_episode
+    from ..evaluation.controllers import parse_controller
     from ..sim.rollout import rollout
     from ..world.spec import load_env
 
     spec = load_env(env_file)
-    ctrl = make_controller(controller)
+    ctrl = parse_controller(controller).build()
     (episode,) = rollout([spec], ctrl, max_steps=max_steps)
     if out is not None:
         save_episode(episode, out)

@@ -1,10 +1,16 @@
-"""Controllers: anything with ``act(world) -> accel (B, 3)``. Look one up by name."""
+"""Controllers: anything with ``act(world) -> accel (B, 3)``. Look a baseline up by name.
+
+The learned controller is built from trained models (:class:`nasfm.learn.modelset.ModelSet`);
+:func:`nasfm.evaluation.controllers.parse_controller` reads any controller named on the command
+line, learned ones included.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from ..sim.rollout import Controller
+from .asfm import ASFMController, load_params
 from .expert import ExpertController
 from .simple import FollowController, StraightController
 
@@ -15,22 +21,13 @@ CONTROLLERS: dict[str, Callable[[str | None], Controller]] = {
     "follow": lambda arg: FollowController(),
     "straight": lambda arg: StraightController(),
     "expert": lambda arg: ExpertController(),
-    "nasfm": lambda arg: _nasfm(arg),
     "asfm": lambda arg: _asfm(arg),
 }
 
 
 def _asfm(arg: str | None) -> Controller:
     """The ASFM baseline: default parameters, or those of the YAML file ``arg``."""
-    from .asfm import ASFMController, load_params
-
     return ASFMController(load_params(arg) if arg else None)
-
-
-def _nasfm(arg: str | None) -> Controller:
-    from .nasfm import from_argument  # imports torch: only when asked for
-
-    return from_argument(arg)
 
 
 def make_controller(spec: str) -> Controller:

@@ -11,18 +11,19 @@ At every frame (SPEC §5-§7):
    action: brake the velocity component toward the obstacles and push along
    ``F_o`` (ours; the thesis names the mechanism, not its law).
 
-``--controller nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]``
-``[,safety=on]`` builds it from a folder of saved models (names ``<kind>-<stage>-<model>``);
-``safety=on`` adds the braking filter of :mod:`nasfm.control.safety` under it.
+The controller is built from objects: a policy, a path predictor and a collision detector
+(:class:`nasfm.learn.modelset.ModelSet` loads them from a model folder and checks them against
+each other; ``--controller nasfm:MODEL_DIR,...`` on the command line names one).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..config import FeatureParams, SimParams
+from ..perception.collision import CollisionDetector
 from ..perception.features import (
     ConstantVelocityPredictor,
     PathPredictor,
@@ -31,7 +32,7 @@ from ..perception.features import (
 )
 from ..sim.state import WorldBatch
 
-__all__ = ["NASFMController", "avoidance", "from_argument"]
+__all__ = ["NASFMController", "avoidance"]
 
 
 def avoidance(f_o: np.ndarray, v: np.ndarray, tau: float = 0.3, push: float = 1.0) -> np.ndarray:
@@ -53,13 +54,24 @@ def avoidance(f_o: np.ndarray, v: np.ndarray, tau: float = 0.3, push: float = 1.
 
 
 class NASFMController:
-    """Learned policy + path predictor + collision detector (see the module docstring)."""
+    """Learned policy + path predictor + collision detector (see the module docstring).
+
+    Args:
+        policy: features -> acceleration: ``predict((B, n)) -> (B, 3)`` m/s², with ``layout``
+            (the feature layout it was trained on) and ``stem`` attributes.
+        predictor: the companion's position 1 s ahead (default: constant velocity).
+        detector: a :class:`~nasfm.perception.collision.CollisionDetector`, or None for no
+            collision override.
+        feature_params: the force parameters the policy was trained with.
+        sim: the simulator's limits (the command is clipped to ``a_max``).
+        name: the controller's name in episodes and tables.
+    """
 
     def __init__(
         self,
-        policy,
+        policy: Any,
         predictor: PathPredictor | None = None,
-        detector=None,
+        detector: CollisionDetector | None = None,
         feature_params: FeatureParams | None = None,
         sim: SimParams | None = None,
         name: str | None = None,
@@ -82,83 +94,9 @@ class NASFMController:
         accel = np.asarray(self.policy.predict(x), dtype=np.float64)
         if self.detector is not None:
             f_o = obstacle_force(world, self.features)
-            p = self.detector.predict_proba(np.concatenate([f_o, world.drone_vel], axis=1))
-            danger = np.asarray(p).reshape(-1) > 0.5
+            p = self.detector.predict_proba(f_o, world.drone_vel)
+            danger = np.asarray(p).reshape(-1) > self.detector.threshold
             if danger.any():
                 accel = np.where(danger[:, None], avoidance(f_o, world.drone_vel), accel)
                 self.overrides += int(danger.sum())
         return np.clip(accel, -self.sim.a_max, self.sim.a_max)
-
-
-#: The model of each kind used when a folder holds several and none is named: the thesis's
-#: choices (the 5-layer predictor had the lowest MSE, the 2-layer detector the best accuracy).
-PREFERRED = {"predictor": "mlp5", "collision": "mlp2", "policy": "mlp5"}
-
-
-def _find(folder: Path, kind: str, name: str | None) -> Path | None:
-    """The model file of ``kind`` in ``folder``: the one named, else the only or preferred one."""
-    if name is not None:
-        candidates = [p for p in folder.iterdir() if p.name == name or p.stem == name]
-        if not candidates:
-            raise ValueError(f"{folder}: no model named {name!r}")
-        return candidates[0]
-    found = sorted(p for p in folder.iterdir() if p.name.startswith(f"{kind}-"))
-    if not found:
-        return None
-    stems = sorted({p.name.split(".")[0] for p in found})
-    preferred = [p for p in found if p.name.split(".")[0].endswith(f"-{PREFERRED[kind]}")]
-    if len(stems) > 1 and len(preferred) == 1:
-        return preferred[0]
-    if len(stems) > 1:
-        raise ValueError(
-            f"{folder}: several {kind} models ({', '.join(stems)}): name one with {kind}=NAME"
-        )
-    return found[0]
-
-
-def from_argument(arg: str | None) -> NASFMController:
-    """Build the controller from ``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]``."""
-    from ..learn.fastmlp import FastModel
-    from ..learn.models import load_model as load_torch_model
-    from ..perception.predictor import LearnedPathPredictor, PathModel
-
-    def load_model(path: Path):  # numpy inference: 4x faster per frame than torch
-        return FastModel(load_torch_model(path))
-
-    if not arg:
-        raise ValueError("nasfm: give the model folder, e.g. --controller nasfm:runs/models")
-    folder_text, *options = arg.split(",")
-    folder = Path(folder_text)
-    if not folder.is_dir():
-        raise ValueError(f"{folder}: no such model folder")
-    opts: dict[str, str] = {}
-    for opt in options:
-        key, sep, value = opt.partition("=")
-        if not sep or key not in ("policy", "predictor", "collision", "safety"):
-            raise ValueError(
-                f"nasfm:{arg}: option {opt!r} is not policy=, predictor=, collision= or safety="
-            )
-        opts[key] = value
-    policy_path = _find(folder, "policy", opts.get("policy"))
-    if policy_path is None:
-        raise ValueError(f"{folder}: no policy model (policy-<stage>-<model>)")
-    policy = load_model(policy_path)
-    predictor = None
-    if opts.get("predictor") != "cv":
-        path = _find(folder, "predictor", opts.get("predictor"))
-        if path is not None:
-            predictor = LearnedPathPredictor(PathModel(load_model(path)))
-    detector = None
-    if opts.get("collision") != "off":
-        path = _find(folder, "collision", opts.get("collision"))
-        if path is not None:
-            detector = load_model(path)
-    suffix = "".join(f",{k}={v}" for k, v in opts.items() if k != "policy")
-    ctrl = NASFMController(policy, predictor, detector, name=f"nasfm:{policy.stem}{suffix}")
-    if opts.get("safety", "off") not in ("on", "off"):
-        raise ValueError(f"nasfm:{arg}: safety= takes on or off")
-    if opts.get("safety") == "on":
-        from .safety import SafetyFilter
-
-        return SafetyFilter(ctrl)
-    return ctrl

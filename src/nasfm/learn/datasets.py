@@ -30,7 +30,6 @@ cannot be read raises :class:`DatasetError` with the one-line message ``"<path>:
 from __future__ import annotations
 
 import dataclasses
-import enum
 import hashlib
 import json
 import os
@@ -43,18 +42,20 @@ import numpy as np
 
 from ..config import FeatureParams
 from ..episodes.store import load_episode
-from ..io_utils import atomic_path
+from ..io_utils import atomic_path, file_sha256
 from ..perception.features import (
     LAYOUTS,
-    STAGE_LAYOUT,
     ConstantVelocityPredictor,
     PathPredictor,
     episode_features,
     episode_world,
     obstacle_force,
 )
+from ..perception.predictor import increment_windows
 from ..sim.episode import Episode
 from ..sim.state import Outcome, take
+from ..stages import STAGES, get_stage, policy_stage
+from ..stages import ModelKind as Kind
 from ..world.spec import dump_env
 from ..world.splits import split_indices
 
@@ -63,8 +64,6 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "PARTS",
-    "STAGE_KIND",
-    "STAGE_TYPES",
     "Dataset",
     "DatasetError",
     "Kind",
@@ -75,8 +74,6 @@ __all__ = [
     "build_path_dataset",
     "build_policy_dataset",
     "episode_sha256",
-    "file_sha256",
-    "increment_windows",
     "load_dataset",
     "path_feature_names",
     "save_dataset",
@@ -90,37 +87,9 @@ FORMAT_VERSION = 1
 PARTS: tuple[str, str, str] = ("train", "val", "test")
 
 
-class Kind(enum.StrEnum):
-    """Which learned module a dataset (and a model) is for."""
-
-    POLICY = "policy"  # features -> acceleration (SPEC §9)
-    PREDICTOR = "predictor"  # increments -> displacement 1 s ahead (SPEC §6)
-    COLLISION = "collision"  # F_o, v_R -> collision within 1 s (SPEC §7)
-
-
-#: The environment types each stage is built from.
-STAGE_TYPES: dict[str, tuple[str, ...]] = {
-    "AB": ("A", "B"),
-    "D": ("D",),
-    "KL": ("K", "L"),
-    "Lab": ("Lab",),
-    "paths": ("Paths",),
-    "collision": ("Collision",),
-}
-
-#: The kind of dataset each stage makes.
-STAGE_KIND: dict[str, Kind] = {
-    "AB": Kind.POLICY,
-    "D": Kind.POLICY,
-    "KL": Kind.POLICY,
-    "Lab": Kind.POLICY,
-    "paths": Kind.PREDICTOR,
-    "collision": Kind.COLLISION,
-}
-
 #: Layout names of the predictor and collision datasets (policies use features.LAYOUTS).
-PATH_LAYOUT = "increments"
-COLLISION_LAYOUT = "collision"
+PATH_LAYOUT = STAGES["paths"].layout
+COLLISION_LAYOUT = STAGES["collision"].layout
 
 #: Columns of the collision detector's input (the same names as features.LAYOUTS).
 COLLISION_FEATURES: tuple[str, ...] = ("fo_x", "fo_y", "fo_z", "v_x", "v_y", "v_z")
@@ -307,15 +276,6 @@ class Dataset:
 # ----------------------------------------------------------------------------- hashing
 
 
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    """SHA-256 of a file's bytes (what ``sha256sum`` prints)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def episode_sha256(ep: Episode) -> str:
     """SHA-256 of an episode's content: its environment (YAML), controller and arrays."""
     h = hashlib.sha256()
@@ -373,7 +333,7 @@ def _assemble(
     info: dict[str, Any],
 ) -> Dataset:
     """Stack per-episode samples, assign splits by trajectory, standardise from train."""
-    types = STAGE_TYPES[stage]
+    types = get_stage(stage).train_types
     seen: dict[tuple[str, int], str] = {}
     sources, xs, ys, splits, src = [], [], [], [], []
     for k, ((ep, name, sha), (x, y)) in enumerate(zip(loaded, per_episode, strict=True)):
@@ -438,7 +398,7 @@ def _predicted_track(predictor: PathPredictor, ep: Episode) -> np.ndarray:
 def build_policy_dataset(
     stage: str,
     episodes: Iterable[EpisodeLike],
-    predictor: PathPredictor | str | os.PathLike[str] | None = None,
+    predictor: PathPredictor | None = None,
     params: FeatureParams = FeatureParams(),
 ) -> Dataset:
     """The policy dataset of a stage (SPEC §5, §9): features -> commanded acceleration.
@@ -446,9 +406,9 @@ def build_policy_dataset(
     Args:
         stage: ``"AB"``, ``"D"``, ``"KL"`` or ``"Lab"``.
         episodes: the expert's episodes (objects or ``.parquet`` files) of the stage's types.
-        predictor: feeds ``f_g``: ``None`` (constant velocity, ``params.horizon`` ahead), a
-            :class:`~nasfm.perception.features.PathPredictor`, or the path of a trained
-            predictor model.
+        predictor: feeds ``f_g``: ``None`` (constant velocity, ``params.horizon`` ahead) or a
+            :class:`~nasfm.perception.features.PathPredictor` (a trained one:
+            :func:`nasfm.learn.modelset.load_path_predictor`).
         params: the force parameters.
 
     Returns:
@@ -459,13 +419,7 @@ def build_policy_dataset(
             the splits, or the same environment twice; :class:`~nasfm.episodes.store.StoreError`
             for an unreadable episode file.
     """
-    if stage not in STAGE_LAYOUT:
-        raise ValueError(f"unknown policy stage {stage!r}: one of {', '.join(STAGE_LAYOUT)}")
-    layout = str(STAGE_LAYOUT[stage])
-    if isinstance(predictor, str | os.PathLike):
-        from ..perception.predictor import LearnedPathPredictor
-
-        predictor = LearnedPathPredictor(predictor)
+    layout = policy_stage(stage).layout
     if predictor is None:
         predictor = ConstantVelocityPredictor(params.horizon)
     loaded = _load(episodes)
@@ -489,23 +443,6 @@ def build_policy_dataset(
 
 
 # ----------------------------------------------------------------------------- path predictor
-
-
-def increment_windows(pos: np.ndarray, window: int) -> np.ndarray:
-    """Sliding windows of per-frame increments of a 1-D track.
-
-    Args:
-        pos: (T,) m, positions along one axis, one per frame.
-        window: increments per window.
-
-    Returns:
-        (max(T - window, 0), window): row ``j`` holds ``pos[j+1] - pos[j], ...,
-        pos[j+window] - pos[j+window-1]``, the increments that end at frame ``t = j + window``.
-    """
-    d = np.diff(np.asarray(pos, dtype=np.float64))
-    if d.shape[0] < window:
-        return np.zeros((0, window))
-    return np.lib.stride_tricks.sliding_window_view(d, window).copy()
 
 
 def build_path_dataset(
@@ -598,12 +535,10 @@ def build_collision_dataset(
 def build_dataset(
     stage: str,
     episodes: Iterable[EpisodeLike],
-    predictor: PathPredictor | str | os.PathLike[str] | None = None,
+    predictor: PathPredictor | None = None,
 ) -> Dataset:
     """Any stage's dataset: a policy stage, ``"paths"`` or ``"collision"``."""
-    kind = STAGE_KIND.get(stage)
-    if kind is None:
-        raise ValueError(f"unknown stage {stage!r}: one of {', '.join(STAGE_KIND)}")
+    kind = get_stage(stage).kind
     if kind is not Kind.POLICY and predictor is not None:
         raise ValueError(f"stage {stage!r} takes no path predictor")
     if kind is Kind.PREDICTOR:

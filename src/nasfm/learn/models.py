@@ -65,6 +65,7 @@ __all__ = [
     "load_model",
     "make_model",
     "model_filename",
+    "model_stem",
     "save_model",
 ]
 
@@ -293,9 +294,14 @@ class Model:
         return float(self.metadata.get("threshold", 0.5))
 
 
+def model_stem(kind: str, stage: str, name: str) -> str:
+    """``"<kind>-<stage>-<model>"``: how a model file is named (without its suffix)."""
+    return f"{kind}-{stage}-{name}"
+
+
 def model_filename(kind: str, stage: str, name: str) -> str:
     """``"<kind>-<stage>-<model>.npz"``."""
-    return f"{kind}-{stage}-{name}.npz"
+    return model_stem(kind, stage, name) + ".npz"
 
 
 def make_model(kind: str, name: str, dataset: Dataset, seed: int = 0) -> Model:

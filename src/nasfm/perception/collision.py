@@ -8,29 +8,29 @@ model's threshold (0.5).
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
 
 from ..config import FeatureParams
-from ..learn.datasets import Kind
-from ..learn.models import Model, load_model
 from ..sim.state import WorldBatch
+from ..stages import ModelKind
 from .features import obstacle_force
 
-__all__ = ["CollisionDetector", "load_collision_detector"]
+__all__ = ["CollisionDetector"]
 
 
 class CollisionDetector:
     """A trained collision model, with the inputs spelled out.
 
     Args:
-        model: a ``collision`` :class:`~nasfm.learn.models.Model`.
+        model: a trained ``collision`` model: anything with the attributes ``kind``, ``stem``,
+            ``path``, ``metadata``, ``threshold`` and a ``predict_proba((N, 6)) -> (N,)`` method
+            (load one with :func:`nasfm.learn.modelset.load_collision_detector`).
     """
 
-    def __init__(self, model: Model) -> None:
-        if model.kind != Kind.COLLISION:
+    def __init__(self, model: Any) -> None:
+        if model.kind != ModelKind.COLLISION:
             where = model.path or model.stem
             raise ValueError(f"{where}: a {model.kind} model, not a collision detector")
         self.model = model
@@ -62,8 +62,3 @@ class CollisionDetector:
         """
         fo = obstacle_force(world, params or FeatureParams())
         return self.predict_proba(fo, world.drone_vel)
-
-
-def load_collision_detector(path: str | os.PathLike[str]) -> CollisionDetector:
-    """Read a trained collision detector (``collision-collision-<model>.npz``)."""
-    return CollisionDetector(load_model(path))

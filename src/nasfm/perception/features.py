@@ -56,7 +56,6 @@ from ..world.geometry import floor_nearest, solid_nearest, solid_present
 __all__ = [
     "GROUPS",
     "LAYOUTS",
-    "STAGE_LAYOUT",
     "ConstantVelocityPredictor",
     "Layout",
     "PathPredictor",
@@ -105,14 +104,6 @@ def _group_slices(columns: tuple[str, ...]) -> dict[str, slice]:
 
 #: Column slice of each feature group per layout: ``GROUPS["full"]["fo"] == slice(9, 12)``.
 GROUPS: dict[str, dict[str, slice]] = {name: _group_slices(cols) for name, cols in LAYOUTS.items()}
-
-#: The layout each training stage uses (SPEC §5, §9).
-STAGE_LAYOUT: dict[str, str] = {
-    "AB": Layout.VERTICAL,
-    "D": Layout.VERTICAL,
-    "KL": Layout.FULL,
-    "Lab": Layout.FULL,
-}
 
 
 def feature_width(layout: str) -> int:

@@ -14,27 +14,47 @@ with the learned predictor)."""
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
 
-from ..learn.datasets import Kind, file_sha256, increment_windows
-from ..learn.models import Model, load_model
+from ..io_utils import file_sha256
 from ..sim.state import DT, WorldBatch
+from ..stages import ModelKind
 
-__all__ = ["LearnedPathPredictor", "PathModel", "load_predictor"]
+__all__ = ["LearnedPathPredictor", "PathModel", "increment_windows"]
+
+
+def increment_windows(pos: np.ndarray, window: int) -> np.ndarray:
+    """Sliding windows of per-frame increments of a 1-D track.
+
+    Args:
+        pos: (T,) m, positions along one axis, one per frame.
+        window: increments per window.
+
+    Returns:
+        (max(T - window, 0), window): row ``j`` holds ``pos[j+1] - pos[j], ...,
+        pos[j+window] - pos[j+window-1]``, the increments that end at frame ``t = j + window``.
+    """
+    d = np.diff(np.asarray(pos, dtype=np.float64))
+    if d.shape[0] < window:
+        return np.zeros((0, window))
+    return np.lib.stride_tricks.sliding_window_view(d, window).copy()
 
 
 class PathModel:
     """A trained path-prediction model: increments of one axis -> displacement 1 s ahead.
 
     Args:
-        model: a ``predictor`` :class:`~nasfm.learn.models.Model`.
+        model: a trained ``predictor`` model: anything with the attributes ``kind``, ``stem``,
+            ``path`` and ``metadata`` and a ``predict((N, window)) -> (N, 1)`` method (a
+            :class:`~nasfm.learn.models.Model` or its numpy twin
+            :class:`~nasfm.learn.fastmlp.FastModel`; load one with
+            :func:`nasfm.learn.modelset.load_path_predictor`).
     """
 
-    def __init__(self, model: Model) -> None:
-        if model.kind != Kind.PREDICTOR:
+    def __init__(self, model: Any) -> None:
+        if model.kind != ModelKind.PREDICTOR:
             where = model.path or model.stem
             raise ValueError(f"{where}: a {model.kind} model, not a path predictor")
         self.model = model
@@ -56,24 +76,14 @@ class PathModel:
         return self.model.predict(increments)[:, 0]
 
 
-def load_predictor(path: str | os.PathLike[str]) -> PathModel:
-    """Read a trained path predictor (``predictor-paths-<model>.npz``)."""
-    return PathModel(load_model(path))
-
-
 class LearnedPathPredictor:
     """A :class:`~nasfm.perception.features.PathPredictor` backed by a trained path model.
 
     Args:
-        model: a :class:`PathModel`, a predictor :class:`~nasfm.learn.models.Model`, or the
-            path of a model file.
+        model: a :class:`PathModel`.
     """
 
-    def __init__(self, model: PathModel | Model | str | os.PathLike[str]) -> None:
-        if isinstance(model, str | os.PathLike):
-            model = load_predictor(model)
-        elif isinstance(model, Model):
-            model = PathModel(model)
+    def __init__(self, model: PathModel) -> None:
         self.model = model
         self._hist: np.ndarray | None = None  # (B, window + 1, 2) m, oldest first
         self._count: np.ndarray | None = None  # (B,) positions held

@@ -28,16 +28,12 @@ from pathlib import Path
 from typing import Any
 
 from ..io_utils import atomic_write_text
+from ..stages import POLICY_STAGES, STAGES
 
 __all__ = ["ReproduceSettings", "cached_json", "reproduce"]
 
 #: Policy stages and the environment types their demonstrations come from.
-STAGE_TYPES: dict[str, tuple[str, ...]] = {
-    "AB": ("A", "B"),
-    "D": ("D",),
-    "KL": ("K", "L"),
-    "Lab": ("Lab",),
-}
+STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
 PARTS = ("train", "val", "test")
 
 
@@ -203,20 +199,21 @@ def _dagger(
     """DAgger for the 3-layer policy of a stage on its train environments (cached)."""
     from ..learn.dagger import dagger
     from ..learn.datasets import load_dataset
-    from ..learn.models import load_model, model_filename, save_model
+    from ..learn.models import model_filename, save_model
+    from ..learn.modelset import load_path_predictor
     from ..learn.train import train_all
     from ..perception.features import ConstantVelocityPredictor
-    from ..perception.predictor import LearnedPathPredictor, PathModel
     from ..world.generate import generate
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
         specs = [generate(t, i, settings.seed) for t, i in train_envs]
-        model = load_model(pred_path) if pred_path else None
 
         def predictor() -> Any:
-            return LearnedPathPredictor(PathModel(model)) if model else ConstantVelocityPredictor()
+            if pred_path is None:
+                return ConstantVelocityPredictor()
+            return load_path_predictor(pred_path, numpy=False)
 
         def train(data: Any) -> Any:
             result = train_all("policy", data, epochs=settings.train_epochs, seed=settings.seed,
@@ -239,14 +236,10 @@ def _dagger(
 def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the pipeline and write the report. Returns what was done, with timings."""
     from ..episodes.record import record_many
-    from ..evaluation.evaluate import (
-        STAGE_EVAL_TYPES,
-        evaluate,
-        factories,
-        stage_controllers,
-        summarise,
-    )
+    from ..evaluation.controllers import stage_controllers
+    from ..evaluation.evaluate import evaluate, summarise
     from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
+    from ..learn.modelset import load_path_predictor
     from ..report.reproduce import write_report
     from ..world.generate import generate
     from ..world.splits import split_indices
@@ -296,7 +289,8 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         learned[("policy", stage)] = _train(
             "policy", stage,
             lambda types=types, stage=stage: build_policy_dataset(
-                stage, _episode_files(demos, types), predictor=pred_path
+                stage, _episode_files(demos, types),
+                predictor=load_path_predictor(pred_path, numpy=False) if pred_path else None,
             ),
             models_dir, cache, {**learn_key, "files": files_key(types), "stage": stage},
             settings, log,
@@ -319,7 +313,8 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     eval_specs: dict[str, list[Any]] = {}
-    for stage, env_types in STAGE_EVAL_TYPES.items():
+    for stage in POLICY_STAGES:
+        env_types = STAGES[stage].eval_types
         specs = [
             generate(t, i, settings.seed)
             for t in env_types
@@ -330,8 +325,9 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         model_key["policy"] = learned[("policy", stage)]["files"]
         model_key["dagger"] = learned[("policy", stage)].get("dagger", {}).get("file")
         specs_by_name = stage_controllers(stage, str(models_dir))
-        for name, factory in factories(specs_by_name).items():
-            key = {**learn_key, "stage": stage, "controller": name, "spec": specs_by_name[name],
+        for name, spec in specs_by_name.items():
+            factory = spec.build
+            key = {**learn_key, "stage": stage, "controller": name, "spec": spec.key,
                    "envs": [s.meta.name for s in specs], "models": str(model_key)}  # fmt: skip
 
             def run(

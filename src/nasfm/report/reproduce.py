@@ -198,8 +198,9 @@ def write_report(
 ) -> None:
     """Write ``REPORT.md``, ``index.html``, ``results.json``, figures and replays under ``out``."""
     from ..episodes.store import save_episode
-    from ..evaluation.evaluate import STAGE_EVAL_TYPES, factories, stage_controllers
+    from ..evaluation.controllers import stage_controllers
     from ..sim.rollout import rollout
+    from ..stages import POLICY_STAGES, STAGES
     from .replay import replay_html, top_down_png
     from .tables import learning_tables
 
@@ -230,7 +231,8 @@ def write_report(
            "predictor and, in the stages with obstacles (KL, Lab), the collision override; "
            "the ablations drop the predictor or toggle the override, and the last row adds "
            "the braking safety filter (ours).", ""]  # fmt: skip
-    for stage, types in STAGE_EVAL_TYPES.items():
+    for stage in POLICY_STAGES:
+        types = STAGES[stage].eval_types
         sub = [s for s in summary if s.get("stage") == stage]
         if not sub:
             continue
@@ -277,7 +279,10 @@ def write_report(
     for stage, specs in eval_specs.items():
         if not specs:
             continue
-        ctrls = factories(stage_controllers(stage, str(models_dir), ablations=False))
+        ctrls = {
+            n: c.build
+            for n, c in stage_controllers(stage, str(models_dir), ablations=False).items()
+        }
         shown = [n for n in ("expert", "mlp3-dagger", "mlp5") if n in ctrls]
         for name in shown:
             (ep,) = rollout([specs[0]], ctrls[name]())

@@ -1,0 +1,116 @@
+"""Controllers by name: the baselines and the learned controllers of a model folder.
+
+The command line names a controller as text (``expert``, ``asfm:PARAMS.yaml``, ``follow``,
+``straight``, ``nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]
+[,safety=on]``); :func:`parse_controller` turns it into a typed, picklable
+:data:`ControllerSpec` once, at the edge, and everything after works with the object.
+:func:`stage_controllers` lists the controllers compared on a stage's test environments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..control import CONTROLLERS, make_controller
+from ..learn.models import model_stem
+from ..learn.modelset import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
+from ..sim.rollout import Controller
+from ..stages import ModelKind, policy_stage
+
+__all__ = [
+    "POLICY_MODELS",
+    "BaselineSpec",
+    "ControllerSpec",
+    "controller_choices",
+    "parse_controller",
+    "stage_controllers",
+]
+
+#: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours).
+POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger")
+
+
+@dataclass(frozen=True)
+class BaselineSpec:
+    """A controller that needs no trained model: ``NAME`` or ``NAME:ARGUMENT``."""
+
+    text: str
+
+    @property
+    def key(self) -> str:
+        return self.text
+
+    def build(self) -> Controller:
+        return make_controller(self.text)
+
+
+ControllerSpec = BaselineSpec | LearnedSpec
+
+
+def controller_choices() -> str:
+    """The controllers the command line knows, for help texts and errors."""
+    return ", ".join([*sorted(CONTROLLERS), "asfm:PARAMS.yaml", "nasfm:MODEL_DIR[,...]"])
+
+
+def parse_controller(text: str) -> ControllerSpec:
+    """A controller named on the command line.
+
+    Raises:
+        ValueError: an unknown name (listing the known ones) or bad ``nasfm:`` options.
+    """
+    name, _, arg = text.partition(":")
+    if name == "nasfm":
+        return parse_learned(arg)
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}: choose one of {controller_choices()}")
+    return BaselineSpec(text)
+
+
+def _present(folder: Path, stage: str) -> list[str]:
+    """The policy models of ``stage`` in ``folder``, in table order."""
+    return [
+        m for m in POLICY_MODELS if any(folder.glob(model_stem(ModelKind.POLICY, stage, m) + ".*"))
+    ]
+
+
+def stage_controllers(
+    stage: str,
+    models_dir: str | None,
+    baselines: tuple[str, ...] = ("expert", "asfm", "follow"),
+    ablations: bool = True,
+) -> dict[str, ControllerSpec]:
+    """The controllers compared on a stage's test environments: row name -> controller.
+
+    Every trained policy of the stage with the learned predictor and (in stages with
+    obstacles) the collision override, the baselines, and for the best policy (the DAgger
+    one, else the 5-layer one) the ablations without the predictor and with the collision
+    override toggled, and the same policy over the braking safety filter.
+    """
+    st = policy_stage(stage)
+    out: dict[str, ControllerSpec] = {b: parse_controller(b) for b in baselines}
+    if models_dir is None:
+        return out
+    folder = Path(models_dir)
+    present = _present(folder, stage)
+    own = None if st.obstacles else OFF  # the collision override only among obstacles
+
+    def learned(model: str, name: str, **kw) -> LearnedSpec:
+        policy = model_stem(ModelKind.POLICY, stage, model)
+        return LearnedSpec(str(folder), policy=policy, name=name, **{"collision": own, **kw})
+
+    for m in present:
+        out[m] = learned(m, m)
+    if ablations and present:
+        best = next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
+        out[f"{best} w/o predictor"] = learned(
+            best, f"{best} w/o predictor", predictor=CONSTANT_VELOCITY
+        )
+        if st.obstacles:
+            name = f"{best} w/o collision override"
+            out[name] = learned(best, name, collision=OFF)
+        else:
+            name = f"{best} with collision override"
+            out[name] = learned(best, name, collision=None)
+        out[f"{best} + safety filter"] = learned(best, f"{best} + safety filter", safety=True)
+    return out

@@ -1,0 +1,270 @@
+"""Model sets: a folder of trained models, checked against each other, and the learned controller.
+
+A model folder holds files named ``<kind>-<stage>-<model>`` (:func:`~nasfm.learn.models.
+model_filename`): policies (``policy-KL-mlp3``), the path predictor (``predictor-paths-mlp5``)
+and the collision detector (``collision-collision-mlp2``). A :class:`ModelSet` loads one policy
+with its predictor and detector, checks each file's kind, stage and input layout against the
+place it is used in, and builds the learned controller (:class:`~nasfm.control.nasfm.
+NASFMController`) from the objects. Inference runs in numpy (:class:`~nasfm.learn.fastmlp.
+FastModel`, 4x faster per frame than torch).
+
+A :class:`LearnedSpec` names a controller of a model folder as plain, picklable data (for
+evaluation workers and caches); :func:`parse_learned` reads the command line's
+``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on]`` into one.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..control.nasfm import NASFMController
+from ..control.safety import SafetyFilter
+from ..perception.collision import CollisionDetector
+from ..perception.predictor import LearnedPathPredictor, PathModel
+from ..sim.rollout import Controller
+from ..stages import STAGES, ModelKind, policy_stage
+from .fastmlp import FastModel
+from .models import load_model
+
+__all__ = [
+    "PREFERRED",
+    "LearnedSpec",
+    "ModelSet",
+    "ModelSetError",
+    "find_model",
+    "load_collision_detector",
+    "load_path_predictor",
+    "parse_learned",
+]
+
+#: The model of each kind used when a folder holds several and none is named: the thesis's
+#: choices (the 5-layer predictor had the lowest MSE, the 2-layer detector the best accuracy).
+PREFERRED = {ModelKind.PREDICTOR: "mlp5", ModelKind.COLLISION: "mlp2", ModelKind.POLICY: "mlp5"}
+
+#: Option values that switch a module off: constant velocity, no collision override.
+CONSTANT_VELOCITY = "cv"
+OFF = "off"
+
+
+class ModelSetError(ValueError):
+    """A model folder that cannot make the asked-for controller (one line: folder and reason)."""
+
+
+def _stem(path: Path) -> str:
+    return path.name.split(".")[0]
+
+
+def find_model(folder: Path, kind: str, name: str | None = None) -> Path | None:
+    """The model file of ``kind`` in ``folder``: the one named, else the only or preferred one.
+
+    Args:
+        folder: the model folder.
+        kind: ``policy``, ``predictor`` or ``collision``.
+        name: a file name or stem (``policy-KL-mlp3``); None: pick one.
+
+    Raises:
+        ModelSetError: the named file is missing (listing those of the kind), or several
+            models of the kind and none preferred.
+    """
+    kind = ModelKind(kind)
+    found = sorted(p for p in folder.iterdir() if p.name.startswith(f"{kind}-"))
+    stems = sorted({_stem(p) for p in found})
+    if name is not None:
+        named = [p for p in folder.iterdir() if p.name == name or _stem(p) == name]
+        if not named:
+            have = ", ".join(stems) or "none"
+            raise ModelSetError(f"{folder}: no model named {name!r} (the {kind} models: {have})")
+        return named[0]
+    if not found:
+        return None
+    preferred = [p for p in found if _stem(p).endswith(f"-{PREFERRED[kind]}")]
+    if len(stems) > 1 and len(preferred) == 1:
+        return preferred[0]
+    if len(stems) > 1:
+        raise ModelSetError(
+            f"{folder}: several {kind} models ({', '.join(stems)}): name one with {kind}=NAME"
+        )
+    return found[0]
+
+
+def _load(path: Path, kind: ModelKind, layout: str, use: str, numpy: bool = True) -> Any:
+    """A model file (as a numpy model if ``numpy``), refused unless its kind and layout fit."""
+    model = load_model(path)
+    model = FastModel(model) if numpy else model
+    if model.kind != kind:
+        raise ModelSetError(f"{path}: a {model.kind} model, not a {kind} model ({use})")
+    if model.layout != layout:
+        raise ModelSetError(
+            f"{path}: a model of layout {model.layout!r}; {use} needs layout {layout!r}"
+        )
+    return model
+
+
+def load_path_predictor(path: str | os.PathLike[str], numpy: bool = True) -> LearnedPathPredictor:
+    """A trained path predictor (``predictor-paths-<model>``) ready for the controller.
+
+    Args:
+        path: the model file.
+        numpy: run it in numpy (:class:`~nasfm.learn.fastmlp.FastModel`, fast per frame);
+            False: in torch (the datasets are built with it; equal to 1e-12, not bit for bit).
+    """
+    layout = STAGES["paths"].layout
+    model = _load(Path(path), ModelKind.PREDICTOR, layout, "the path predictor", numpy)
+    return LearnedPathPredictor(PathModel(model))
+
+
+def load_collision_detector(path: str | os.PathLike[str]) -> CollisionDetector:
+    """A trained collision detector (``collision-collision-<model>``)."""
+    layout = STAGES["collision"].layout
+    return CollisionDetector(_load(Path(path), ModelKind.COLLISION, layout, "the detector"))
+
+
+@dataclass(frozen=True)
+class ModelSet:
+    """One policy with the predictor and collision detector it flies with.
+
+    Attributes:
+        folder: where the models come from.
+        policy: the policy (numpy inference); ``policy.stage`` is its training stage.
+        predictor: the learned path predictor, or None for constant velocity.
+        detector: the collision detector, or None for no collision override.
+    """
+
+    folder: Path
+    policy: FastModel
+    predictor: LearnedPathPredictor | None
+    detector: CollisionDetector | None
+
+    @classmethod
+    def load(
+        cls,
+        folder: str | os.PathLike[str],
+        policy: str | None = None,
+        predictor: str | None = None,
+        collision: str | None = None,
+        stage: str | None = None,
+    ) -> ModelSet:
+        """Load a model set from a folder.
+
+        Args:
+            folder: the model folder.
+            policy: the policy's file name or stem (default: the only or preferred one).
+            predictor: the predictor's name, ``"cv"`` for constant velocity (default: the
+                folder's predictor if it has one, else constant velocity).
+            collision: the detector's name, ``"off"`` for none (default: the folder's).
+            stage: if given, the policy must have been trained on this stage.
+
+        Raises:
+            ModelSetError: a missing folder or file, or a file of the wrong kind, stage or
+                layout for its place.
+        """
+        root = Path(folder)
+        if not root.is_dir():
+            raise ModelSetError(f"{root}: no such model folder")
+        path = find_model(root, ModelKind.POLICY, policy)
+        if path is None:
+            raise ModelSetError(f"{root}: no policy model (policy-<stage>-<model>)")
+        head = load_model(path)
+        if head.kind != ModelKind.POLICY:
+            raise ModelSetError(f"{path}: a {head.kind} model, not a policy")
+        trained = policy_stage(head.stage)
+        if stage is not None and trained.name != stage:
+            raise ModelSetError(f"{path}: a policy of stage {trained.name}, not of stage {stage}")
+        pol = _load(path, ModelKind.POLICY, trained.layout, f"a {trained.name} policy")
+        pred = None
+        if predictor != CONSTANT_VELOCITY:
+            p = find_model(root, ModelKind.PREDICTOR, predictor)
+            pred = load_path_predictor(p) if p is not None else None
+        det = None
+        if collision != OFF:
+            p = find_model(root, ModelKind.COLLISION, collision)
+            det = load_collision_detector(p) if p is not None else None
+        return cls(root, pol, pred, det)
+
+    def controller(self, safety: bool = False, name: str | None = None) -> Controller:
+        """The learned controller of this set (over the braking safety filter if ``safety``)."""
+        ctrl = NASFMController(
+            self.policy, self.predictor, self.detector, name=name or self.policy.stem
+        )
+        return SafetyFilter(ctrl) if safety else ctrl
+
+
+@dataclass(frozen=True)
+class LearnedSpec:
+    """A learned controller of a model folder, as plain data (picklable, hashable).
+
+    Attributes:
+        folder: the model folder.
+        policy: the policy's file stem (``policy-KL-mlp3-dagger``), or None for the preferred.
+        predictor: ``None`` (the folder's), a name, or ``"cv"``.
+        collision: ``None`` (the folder's), a name, or ``"off"``.
+        safety: over the braking safety filter.
+        name: the controller's name in episodes, tables and figures.
+    """
+
+    folder: str
+    policy: str | None = None
+    predictor: str | None = None
+    collision: str | None = None
+    safety: bool = False
+    name: str | None = None
+
+    @property
+    def key(self) -> str:
+        """Everything that decides the controller's behaviour, as text (for caches)."""
+        parts = [f"nasfm:{self.folder}"]
+        for k in ("policy", "predictor", "collision"):
+            v = getattr(self, k)
+            if v is not None:
+                parts.append(f"{k}={v}")
+        if self.safety:
+            parts.append("safety=on")
+        return ",".join(parts)
+
+    def build(self) -> Controller:
+        """Load the models and make the controller."""
+        models = ModelSet.load(self.folder, self.policy, self.predictor, self.collision)
+        return models.controller(self.safety, self.name or _default_name(self, models))
+
+
+def _default_name(spec: LearnedSpec, models: ModelSet) -> str:
+    """``<variant>[ w/o predictor][ w/o collision override][ + safety filter]``."""
+    stem = _stem(Path(models.policy.path)) if models.policy.path else models.policy.stem
+    variant = stem.split("-", 2)[2] if stem.count("-") >= 2 else stem
+    name = variant
+    if spec.predictor == CONSTANT_VELOCITY:
+        name += " w/o predictor"
+    if spec.collision == OFF:
+        name += " w/o collision override"
+    if spec.safety:
+        name += " + safety filter"
+    return name
+
+
+_OPTIONS = ("policy", "predictor", "collision", "safety")
+
+
+def parse_learned(arg: str | None) -> LearnedSpec:
+    """``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on|off]``.
+
+    Raises:
+        ModelSetError: no folder, an unknown option or a bad ``safety`` value.
+    """
+    if not arg:
+        raise ModelSetError("nasfm: give the model folder, e.g. --controller nasfm:runs/models")
+    folder, *options = arg.split(",")
+    opts: dict[str, Any] = {}
+    for opt in options:
+        key, sep, value = opt.partition("=")
+        if not sep or key not in _OPTIONS:
+            raise ModelSetError(
+                f"nasfm:{arg}: option {opt!r} is not policy=, predictor=, collision= or safety="
+            )
+        opts[key] = value
+    safety = opts.pop("safety", OFF)
+    if safety not in ("on", OFF):
+        raise ModelSetError(f"nasfm:{arg}: safety= takes on or off")
+    return LearnedSpec(folder, safety=safety == "on", **opts)

@@ -1,0 +1,148 @@
+"""The house rules of ARCHITECTURE.md, checked on the source: one-way imports, no cycles."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "nasfm"
+
+#: The chain of folders: a module may import from its own folder, from folders before it and
+#: from the foundations. Top-level adapters (bench, teleop, gym, cli) may import anything.
+CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "evaluation", "report",
+         "pipeline")  # fmt: skip
+FOUNDATIONS = {"config", "stages", "io_utils", "noise", "_threads", "data", "__init__"}
+ADAPTERS = {"bench", "teleop", "gym", "cli", "deploy", "people"}
+
+
+def _module(path: Path) -> str:
+    rel = path.relative_to(SRC.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _imports(path: Path) -> list[tuple[str, int, bool]]:
+    """(imported nasfm module, line, at module level) for every import of a file."""
+    tree = ast.parse(path.read_text(), str(path))
+    pkg = _module(path).split(".")
+    if path.name != "__init__.py":
+        pkg = pkg[:-1]
+    top = {id(n) for n in tree.body}
+    for node in tree.body:  # `if TYPE_CHECKING:` / try blocks at the top level count as top
+        if isinstance(node, ast.If | ast.Try):
+            top |= {id(n) for n in ast.walk(node)}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg[: len(pkg) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            names = [mod] + [f"{mod}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        for name in names:
+            if name == "nasfm" or name.startswith("nasfm."):
+                out.append((name, node.lineno, id(node) in top))
+    return out
+
+
+def _files() -> list[Path]:
+    return sorted(SRC.rglob("*.py"))
+
+
+def _known_modules() -> set[str]:
+    return {_module(p) for p in _files()}
+
+
+def _resolve(name: str, known: set[str]) -> str | None:
+    """The module an import names (``pkg.mod.attr`` -> ``pkg.mod``), or None if not ours."""
+    while name and name not in known:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def _folder(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def test_imports_flow_one_way():
+    order = {f: i for i, f in enumerate(CHAIN)}
+    known = _known_modules()
+    bad = []
+    for path in _files():
+        here = _folder(_module(path))
+        if here in ADAPTERS or here in FOUNDATIONS and here != "__init__":
+            if here in FOUNDATIONS:  # foundations import only foundations
+                for name, line, _ in _imports(path):
+                    mod = _resolve(name, known)
+                    if mod and _folder(mod) not in FOUNDATIONS:
+                        bad.append(f"{path.relative_to(SRC)}:{line}: foundation imports {mod}")
+            continue
+        if here not in order:
+            continue
+        for name, line, _ in _imports(path):
+            mod = _resolve(name, known)
+            if mod is None:
+                continue
+            there = _folder(mod)
+            if there in FOUNDATIONS or there == here:
+                continue
+            if there in ADAPTERS or order.get(there, -1) > order[here]:
+                bad.append(f"{path.relative_to(SRC)}:{line}: {here}/ imports {mod}")
+    bad = sorted(set(bad))
+    assert not bad, "imports against the chain of ARCHITECTURE.md:\n" + "\n".join(bad)
+
+
+def test_no_import_cycles():
+    known = _known_modules()
+    graph: dict[str, set[str]] = {m: set() for m in known}
+    for path in _files():
+        me = _module(path)
+        for name, _, at_top in _imports(path):
+            mod = _resolve(name, known)
+            if at_top and mod and mod != me and not me.startswith(mod + "."):
+                graph[me].add(mod)
+    # a package's __init__ re-exporting its own submodules is no cycle
+    for m in graph:
+        graph[m] = {d for d in graph[m] if not d.startswith(m + ".")}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                cycle = stack[stack.index(d) :] + [d]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if d not in state:
+                visit(d)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+
+
+def test_the_checker_sees_a_cycle(tmp_path, monkeypatch):
+    """The cycle check is no test that cannot fail: a made-up package with a cycle fails it."""
+    pkg = tmp_path / "nasfm"
+    (pkg / "world").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "world" / "__init__.py").write_text("")
+    (pkg / "world" / "a.py").write_text("from . import b\n")
+    (pkg / "world" / "b.py").write_text("from .a import x\n")
+    monkeypatch.setattr(sys.modules[__name__], "SRC", pkg)
+    with pytest.raises(pytest.fail.Exception, match="import cycle"):
+        test_no_import_cycles()
