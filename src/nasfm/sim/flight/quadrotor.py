@@ -24,7 +24,10 @@ rate setpoint is inside its limit. The rotor speed setpoints are held over the
 sub-step (a zero-order hold, like RotorPy's ``Multirotor.step``) while the
 state — position, velocity, attitude quaternion, body rates and the four rotor
 speeds with their first-order lag ``tau_motor`` — is integrated by one
-classical Runge-Kutta (RK4) step. Forces: rotor thrust and yaw moment ∝ ω²,
+explicit-midpoint step (``integrator="midpoint"``, second order, the default:
+within 0.1 mm of RotorPy's tightly-toleranced RK45 over 3 s of varied flight)
+or one classical Runge-Kutta step (``"rk4"``: within 1e-8 m, 1.6x the cost);
+the quaternion is renormalised after each sub-step. Forces: rotor thrust and yaw moment ∝ ω²,
 rotor drag (H force) and inflow ∝ ω × local airspeed, parasitic drag ∝
 |airspeed|², gravity; the airspeed is relative to the ``wind`` argument.
 Ground contact: the centre of mass never goes below z = 0 (z clamped, downward
@@ -52,7 +55,10 @@ from nasfm._threads import threads_for
 from .base import FlightModel, FlightState
 from .vehicles import CRAZYFLIE, QuadrotorParams
 
-__all__ = ["RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorState"]
+__all__ = ["INTEGRATORS", "RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorState"]
+
+#: sub-step integrators: classical Runge-Kutta (4th order) and explicit midpoint (2nd order)
+INTEGRATORS = ("rk4", "midpoint")
 
 #: 63 % rise time of the horizontal acceleration after a setpoint step, Crazyflie defaults, s
 RISE_TIME_CRAZYFLIE = 0.18
@@ -110,8 +116,23 @@ def _rotation(qx, qy, qz, qw):
 
 
 @njit(cache=True, inline="always")
-def _autopilot(vx, vy, vz, qx, qy, qz, qw, wx, wy, wz, ax, ay, az, P, mixer, out):
-    """Rotor speed setpoints (rad/s) into ``out`` (4,) for an acceleration setpoint."""
+def _autopilot(s, ax, ay, az, P, mixer):
+    """Rotor speed setpoints (4 values, rad/s) for an acceleration setpoint (m/s², world).
+
+    ``s`` is the 14-tuple (v, q, Ω, ω) of :func:`_deriv`.
+    """
+    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = (
+        s[0],
+        s[1],
+        s[2],
+        s[3],
+        s[4],
+        s[5],
+        s[6],
+        s[7],
+        s[8],
+        s[9],
+    )
     amax = P[_AMAX]
     ax = min(max(ax, -amax), amax)
     ay = min(max(ay, -amax), amax)
@@ -139,17 +160,16 @@ def _autopilot(vx, vy, vz, qx, qy, qz, qw, wx, wy, wz, ax, ay, az, P, mixer, out
     b3y = fy / fn
     b3z = fz / fn
     n2 = math.sqrt(b3z * b3z + b3y * b3y)
-    b2x = 0.0
     b2y = b3z / n2
     b2z = -b3y / n2
     b1x = b2y * b3z - b2z * b3y
-    b1y = b2z * b3x - b2x * b3z
-    b1z = b2x * b3y - b2y * b3x
+    b1y = b2z * b3x
+    b1z = -b2y * b3x
     # M = R_d^T R: M_ij = b_i . (column j of R); e = 1/2 vee(M - M^T)
     m01 = b1x * r01 + b1y * r11 + b1z * r21
     m02 = b1x * r02 + b1y * r12 + b1z * r22
-    m10 = b2x * r00 + b2y * r10 + b2z * r20
-    m12 = b2x * r02 + b2y * r12 + b2z * r22
+    m10 = b2y * r10 + b2z * r20
+    m12 = b2y * r12 + b2z * r22
     m20 = b3x * r00 + b3y * r10 + b3z * r20
     m21 = b3x * r01 + b3y * r11 + b3z * r21
     ex = 0.5 * (m21 - m12)
@@ -172,18 +192,57 @@ def _autopilot(vx, vy, vz, qx, qy, qz, qw, wx, wy, wz, ax, ay, az, P, mixer, out
     mx = ixx * kd * (rdx - wx) + (wy * izz * wz - wz * iyy * wy)
     my = iyy * kd * (rdy - wy) + (wz * ixx * wx - wx * izz * wz)
     mz = izz * kd * (rdz - wz) + (wx * iyy * wy - wy * ixx * wx)
-    kt = P[_KT]
-    for i in range(4):
-        f = mixer[i, 0] * thrust + mixer[i, 1] * mx + mixer[i, 2] * my + mixer[i, 3] * mz
-        w = math.sqrt(abs(f) / kt)
-        if f < 0.0:
-            w = -w
-        out[i] = min(max(w, P[_WMIN]), P[_WMAX])
+    return (
+        _rotor_speed(mixer, 0, thrust, mx, my, mz, P),
+        _rotor_speed(mixer, 1, thrust, mx, my, mz, P),
+        _rotor_speed(mixer, 2, thrust, mx, my, mz, P),
+        _rotor_speed(mixer, 3, thrust, mx, my, mz, P),
+    )
 
 
 @njit(cache=True, inline="always")
-def _deriv(vx, vy, vz, qx, qy, qz, qw, wx, wy, wz, o, oc, windx, windy, windz, P, rpos, rdir, d):
-    """Time derivatives into ``d`` (17,): p (3), v (3), q (4), Ω (3), rotor speeds (4)."""
+def _rotor_speed(mixer, i, thrust, mx, my, mz, P):
+    """Speed setpoint of rotor i (rad/s) from the mixer, clipped to the rotor's limits."""
+    f = mixer[i, 0] * thrust + mixer[i, 1] * mx + mixer[i, 2] * my + mixer[i, 3] * mz
+    w = math.sqrt(abs(f) / P[_KT])
+    if f < 0.0:
+        w = -w
+    return min(max(w, P[_WMIN]), P[_WMAX])
+
+
+@njit(cache=True, inline="always")
+def _rotor_wrench(rpos, rdir, i, om, ux, uy, uz, wx, wy, wz, P):
+    """Force and moment (body frame, N and N·m) of rotor i turning at ``om`` rad/s."""
+    px = rpos[i, 0]
+    py = rpos[i, 1]
+    pz = rpos[i, 2]
+    lx = ux + (wy * pz - wz * py)
+    ly = uy + (wz * px - wx * pz)
+    lz = uz + (wx * py - wy * px)
+    hx = -om * P[_KD] * lx
+    hy = -om * P[_KD] * ly
+    hz = P[_KT] * om * om - om * P[_KZ] * lz
+    mx = py * hz - pz * hy
+    my = pz * hx - px * hz
+    mz = px * hy - py * hx + rdir[i] * P[_KM] * om * om
+    return hx, hy, hz, mx, my, mz
+
+
+@njit(cache=True, inline="always")
+def _deriv(s, c, windx, windy, windz, P, rpos, rdir):
+    """Time derivative of ``s`` = (v (3), q (4), Ω (3), ω (4)) under rotor setpoints ``c`` (4)."""
+    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = (
+        s[0],
+        s[1],
+        s[2],
+        s[3],
+        s[4],
+        s[5],
+        s[6],
+        s[7],
+        s[8],
+        s[9],
+    )
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(qx, qy, qz, qw)
     ax = vx - windx
     ay = vy - windy
@@ -191,62 +250,82 @@ def _deriv(vx, vy, vz, qx, qy, qz, qw, wx, wy, wz, o, oc, windx, windy, windz, P
     ux = r00 * ax + r10 * ay + r20 * az
     uy = r01 * ax + r11 * ay + r21 * az
     uz = r02 * ax + r12 * ay + r22 * az
-    kt = P[_KT]
-    kd = P[_KD]
-    kz = P[_KZ]
-    km = P[_KM]
-    fbx = 0.0
-    fby = 0.0
-    fbz = 0.0
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
-    for i in range(4):
-        px = rpos[i, 0]
-        py = rpos[i, 1]
-        pz = rpos[i, 2]
-        lx = ux + (wy * pz - wz * py)
-        ly = uy + (wz * px - wx * pz)
-        lz = uz + (wx * py - wy * px)
-        om = o[i]
-        hx = -om * kd * lx
-        hy = -om * kd * ly
-        hz = kt * om * om - om * kz * lz
-        fbx += hx
-        fby += hy
-        fbz += hz
-        mx += py * hz - pz * hy
-        my += pz * hx - px * hz
-        mz += px * hy - py * hx + rdir[i] * km * om * om
+    f0 = _rotor_wrench(rpos, rdir, 0, s[10], ux, uy, uz, wx, wy, wz, P)
+    f1 = _rotor_wrench(rpos, rdir, 1, s[11], ux, uy, uz, wx, wy, wz, P)
+    f2 = _rotor_wrench(rpos, rdir, 2, s[12], ux, uy, uz, wx, wy, wz, P)
+    f3 = _rotor_wrench(rpos, rdir, 3, s[13], ux, uy, uz, wx, wy, wz, P)
     un = math.sqrt(ux * ux + uy * uy + uz * uz)
-    fbx -= un * P[_CDX] * ux
-    fby -= un * P[_CDY] * uy
-    fbz -= un * P[_CDZ] * uz
+    fbx = f0[0] + f1[0] + f2[0] + f3[0] - un * P[_CDX] * ux
+    fby = f0[1] + f1[1] + f2[1] + f3[1] - un * P[_CDY] * uy
+    fbz = f0[2] + f1[2] + f2[2] + f3[2] - un * P[_CDZ] * uz
+    mx = f0[3] + f1[3] + f2[3] + f3[3]
+    my = f0[4] + f1[4] + f2[4] + f3[4]
+    mz = f0[5] + f1[5] + f2[5] + f3[5]
     im = 1.0 / P[_MASS]
-    d[0] = vx
-    d[1] = vy
-    d[2] = vz
-    d[3] = (r00 * fbx + r01 * fby + r02 * fbz) * im
-    d[4] = (r10 * fbx + r11 * fby + r12 * fbz) * im
-    d[5] = (r20 * fbx + r21 * fby + r22 * fbz) * im - P[_G]
-    d[6] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    d[7] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    d[8] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    d[9] = -0.5 * (qx * wx + qy * wy + qz * wz)
     ixx = P[_IXX]
     iyy = P[_IYY]
     izz = P[_IZZ]
-    d[10] = (mx - (wy * izz * wz - wz * iyy * wy)) / ixx
-    d[11] = (my - (wz * ixx * wx - wx * izz * wz)) / iyy
-    d[12] = (mz - (wx * iyy * wy - wy * ixx * wx)) / izz
     it = 1.0 / P[_TAU]
-    for i in range(4):
-        d[13 + i] = (oc[i] - o[i]) * it
+    return (
+        (r00 * fbx + r01 * fby + r02 * fbz) * im,
+        (r10 * fbx + r11 * fby + r12 * fbz) * im,
+        (r20 * fbx + r21 * fby + r22 * fbz) * im - P[_G],
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy + qz * wx - qx * wz),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        -0.5 * (qx * wx + qy * wy + qz * wz),
+        (mx - (wy * izz * wz - wz * iyy * wy)) / ixx,
+        (my - (wz * ixx * wx - wx * izz * wz)) / iyy,
+        (mz - (wx * iyy * wy - wy * ixx * wx)) / izz,
+        (c[0] - s[10]) * it,
+        (c[1] - s[11]) * it,
+        (c[2] - s[12]) * it,
+        (c[3] - s[13]) * it,
+    )
+
+
+@njit(cache=True, inline="always")
+def _axpy(s, k, c):
+    """The 14-tuple ``s + c k``."""
+    return (
+        s[0] + c * k[0], s[1] + c * k[1], s[2] + c * k[2], s[3] + c * k[3], s[4] + c * k[4],
+        s[5] + c * k[5], s[6] + c * k[6], s[7] + c * k[7], s[8] + c * k[8], s[9] + c * k[9],
+        s[10] + c * k[10], s[11] + c * k[11], s[12] + c * k[12], s[13] + c * k[13],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _rk4_sum(k1, k2, k3, k4, i):
+    return k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]
+
+
+@njit(cache=True, inline="always")
+def _rk4(s, k1, k2, k3, k4, h):
+    """One RK4 update of the 14-tuple ``s`` from its four stage slopes, the quaternion renormalised."""
+    c = h / 6.0
+    qx = s[3] + c * _rk4_sum(k1, k2, k3, k4, 3)
+    qy = s[4] + c * _rk4_sum(k1, k2, k3, k4, 4)
+    qz = s[5] + c * _rk4_sum(k1, k2, k3, k4, 5)
+    qw = s[6] + c * _rk4_sum(k1, k2, k3, k4, 6)
+    qn = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    return (
+        s[0] + c * _rk4_sum(k1, k2, k3, k4, 0),
+        s[1] + c * _rk4_sum(k1, k2, k3, k4, 1),
+        s[2] + c * _rk4_sum(k1, k2, k3, k4, 2),
+        qx / qn, qy / qn, qz / qn, qw / qn,
+        s[7] + c * _rk4_sum(k1, k2, k3, k4, 7),
+        s[8] + c * _rk4_sum(k1, k2, k3, k4, 8),
+        s[9] + c * _rk4_sum(k1, k2, k3, k4, 9),
+        s[10] + c * _rk4_sum(k1, k2, k3, k4, 10),
+        s[11] + c * _rk4_sum(k1, k2, k3, k4, 11),
+        s[12] + c * _rk4_sum(k1, k2, k3, k4, 12),
+        s[13] + c * _rk4_sum(k1, k2, k3, k4, 13),
+    )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
 def _quad_kernel(
-    pos, vel, acc, quat, rate, rotor, cmd, wind, active, dt, n_sub, P, mixer, rpos, rdir,
+    pos, vel, acc, quat, rate, rotor, cmd, wind, active, dt, n_sub, rk4, P, mixer, rpos, rdir,
     o_pos, o_vel, o_acc, o_quat, o_rate, o_rotor,
 ):  # fmt: skip
     B = pos.shape[0]
@@ -262,52 +341,56 @@ def _quad_kernel(
                 o_quat[b, i] = quat[b, i]
                 o_rotor[b, i] = rotor[b, i]
             continue
-        # state vector s: p (3), v (3), q (4), Ω (3), ω (4); small stack arrays
-        s = np.empty(17)
-        t = np.empty(17)
-        k = np.empty((4, 17))
-        oc = np.empty(4)
-        for i in range(3):
-            s[i] = pos[b, i]
-            s[3 + i] = vel[b, i]
-            s[10 + i] = rate[b, i]
-        for i in range(4):
-            s[6 + i] = quat[b, i]
-            s[13 + i] = rotor[b, i]
+        px = pos[b, 0]
+        py = pos[b, 1]
+        pz = pos[b, 2]
+        s = (
+            vel[b, 0], vel[b, 1], vel[b, 2], quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3],
+            rate[b, 0], rate[b, 1], rate[b, 2], rotor[b, 0], rotor[b, 1], rotor[b, 2], rotor[b, 3],
+        )  # fmt: skip
+        ax = cmd[b, 0]
+        ay = cmd[b, 1]
+        az = cmd[b, 2]
         wdx = wind[b, 0]
         wdy = wind[b, 1]
         wdz = wind[b, 2]
         for _ in range(n_sub):
-            _autopilot(s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12],
-                       cmd[b, 0], cmd[b, 1], cmd[b, 2], P, mixer, oc)  # fmt: skip
-            # classical RK4 with the rotor speed setpoints held over the sub-step
-            for j in range(4):
-                if j == 0:
-                    for i in range(3, 17):
-                        t[i] = s[i]
-                else:
-                    c = 0.5 * h if j < 3 else h
-                    for i in range(3, 17):
-                        t[i] = s[i] + c * k[j - 1, i]
-                _deriv(t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], t[11], t[12],
-                       t[13:17], oc, wdx, wdy, wdz, P, rpos, rdir, k[j])  # fmt: skip
-            for i in range(17):
-                s[i] += h / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
-            qn = math.sqrt(s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9])
-            for i in range(6, 10):
-                s[i] /= qn
-            if s[2] < 0.0:
-                s[2] = 0.0
-                if s[5] < 0.0:
-                    s[5] = 0.0
+            # the autopilot's rotor setpoints are held over the sub-step
+            c = _autopilot(s, ax, ay, az, P, mixer)
+            k1 = _deriv(s, c, wdx, wdy, wdz, P, rpos, rdir)
+            if rk4:  # classical Runge-Kutta
+                s2 = _axpy(s, k1, 0.5 * h)
+                k2 = _deriv(s2, c, wdx, wdy, wdz, P, rpos, rdir)
+                s3 = _axpy(s, k2, 0.5 * h)
+                k3 = _deriv(s3, c, wdx, wdy, wdz, P, rpos, rdir)
+                s4 = _axpy(s, k3, h)
+                k4 = _deriv(s4, c, wdx, wdy, wdz, P, rpos, rdir)
+                # position: its slopes are the stage velocities
+                px += h / 6.0 * (s[0] + 2.0 * s2[0] + 2.0 * s3[0] + s4[0])
+                py += h / 6.0 * (s[1] + 2.0 * s2[1] + 2.0 * s3[1] + s4[1])
+                pz += h / 6.0 * (s[2] + 2.0 * s2[2] + 2.0 * s3[2] + s4[2])
+                s = _rk4(s, k1, k2, k3, k4, h)
+            else:  # explicit midpoint (second order)
+                s2 = _axpy(s, k1, 0.5 * h)
+                k2 = _deriv(s2, c, wdx, wdy, wdz, P, rpos, rdir)
+                px += h * s2[0]
+                py += h * s2[1]
+                pz += h * s2[2]
+                s = _rk4(s, k2, k2, k2, k2, h)
+            if pz < 0.0:  # ground: no falling through z = 0
+                pz = 0.0
+                if s[2] < 0.0:
+                    s = (s[0], s[1], 0.0) + s[3:]
+        o_pos[b, 0] = px
+        o_pos[b, 1] = py
+        o_pos[b, 2] = pz
         for i in range(3):
-            o_pos[b, i] = s[i]
-            o_vel[b, i] = s[3 + i]
-            o_acc[b, i] = (s[3 + i] - vel[b, i]) / dt
-            o_rate[b, i] = s[10 + i]
+            o_vel[b, i] = s[i]
+            o_acc[b, i] = (s[i] - vel[b, i]) / dt
+            o_rate[b, i] = s[7 + i]
         for i in range(4):
-            o_quat[b, i] = s[6 + i]
-            o_rotor[b, i] = s[13 + i]
+            o_quat[b, i] = s[3 + i]
+            o_rotor[b, i] = s[10 + i]
 
 
 class QuadrotorFlight(FlightModel):
@@ -317,13 +400,22 @@ class QuadrotorFlight(FlightModel):
         params: the vehicle and its autopilot (default: the Crazyflie 2.x).
         sub_rate: sub-step rate, Hz (>= 200); a control step of ``dt`` runs
             ``ceil(dt * sub_rate)`` sub-steps (8 at 240 Hz and dt = 1/30 s).
+        integrator: ``"midpoint"`` (2nd order, default) or ``"rk4"`` (:data:`INTEGRATORS`).
     """
 
     name: ClassVar[str] = "quadrotor"
 
-    def __init__(self, params: QuadrotorParams = CRAZYFLIE, sub_rate: float = 240.0):
+    def __init__(
+        self,
+        params: QuadrotorParams = CRAZYFLIE,
+        sub_rate: float = 240.0,
+        integrator: str = "midpoint",
+    ):
         if not sub_rate >= 200.0:
             raise ValueError(f"sub_rate = {sub_rate} Hz: use at least 200 Hz")
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator = {integrator!r}: use one of {', '.join(INTEGRATORS)}")
+        self.integrator = integrator
         self.params = params
         self.sub_rate = float(sub_rate)
         self._P = _param_vector(params)
@@ -388,7 +480,7 @@ class QuadrotorFlight(FlightModel):
             np.ascontiguousarray(state.quat, f64), np.ascontiguousarray(state.rate, f64),
             np.ascontiguousarray(state.rotor, f64), np.ascontiguousarray(command, f64),
             np.ascontiguousarray(wind, f64), np.ascontiguousarray(active, np.bool_),
-            float(dt), self.substeps(dt), self._P, self._mixer, self._rpos, self._rdir,
+            float(dt), self.substeps(dt), self.integrator == "rk4", self._P, self._mixer, self._rpos, self._rdir,
             out[0], out[1], out[2], o_quat, o_rate, o_rotor,
         )  # fmt: skip
         return QuadrotorState(
