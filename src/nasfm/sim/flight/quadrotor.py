@@ -301,7 +301,7 @@ def _rk4_sum(k1, k2, k3, k4, i):
 
 @njit(cache=True, inline="always")
 def _rk4(s, k1, k2, k3, k4, h):
-    """One RK4 update of the 14-tuple ``s`` from its four stage slopes, the quaternion renormalised."""
+    """One RK4 update of the 14-tuple ``s`` from its stage slopes; quaternion renormalised."""
     c = h / 6.0
     qx = s[3] + c * _rk4_sum(k1, k2, k3, k4, 3)
     qy = s[4] + c * _rk4_sum(k1, k2, k3, k4, 4)
@@ -480,7 +480,8 @@ class QuadrotorFlight(FlightModel):
             np.ascontiguousarray(state.quat, f64), np.ascontiguousarray(state.rate, f64),
             np.ascontiguousarray(state.rotor, f64), np.ascontiguousarray(command, f64),
             np.ascontiguousarray(wind, f64), np.ascontiguousarray(active, np.bool_),
-            float(dt), self.substeps(dt), self.integrator == "rk4", self._P, self._mixer, self._rpos, self._rdir,
+            float(dt), self.substeps(dt), self.integrator == "rk4",
+            self._P, self._mixer, self._rpos, self._rdir,
             out[0], out[1], out[2], o_quat, o_rate, o_rotor,
         )  # fmt: skip
         return QuadrotorState(
