@@ -1,5 +1,28 @@
 """Flight models: the drone stage of the step (see :mod:`nasfm.sim.flight.base`)."""
 
+from .ardrone import ARDroneFlight, ARDroneState
 from .base import FlightModel, FlightState
+from .quadrotor import QuadrotorFlight, QuadrotorState
+from .vehicles import ARDRONE, CRAZYFLIE, ARDroneParams, QuadrotorParams, VehicleFileError
 
-__all__ = ["FlightModel", "FlightState"]
+__all__ = [
+    "ARDRONE",
+    "CRAZYFLIE",
+    "FLIGHT_MODELS",
+    "ARDroneFlight",
+    "ARDroneParams",
+    "ARDroneState",
+    "FlightModel",
+    "FlightState",
+    "QuadrotorFlight",
+    "QuadrotorParams",
+    "QuadrotorState",
+    "VehicleFileError",
+]
+
+#: flight models by name (``--flight NAME``)
+FLIGHT_MODELS: dict[str, type[FlightModel]] = {
+    # "ideal" (the engine's point mass) is registered here by the engine's author
+    QuadrotorFlight.name: QuadrotorFlight,
+    ARDroneFlight.name: ARDroneFlight,
+}

@@ -33,9 +33,14 @@ rotor drag (H force) and inflow ∝ ω × local airspeed, parasitic drag ∝
 Ground contact: the centre of mass never goes below z = 0 (z clamped, downward
 speed removed); the simulator's contact stage keeps the collision sphere out.
 
-With the Crazyflie defaults the horizontal acceleration follows a step of the
-setpoint with a 63 % rise time of about 0.18 s and a small overshoot (measured
-by ``tests/test_flight_quadrotor.py``; :data:`RISE_TIME_CRAZYFLIE`).
+With the Crazyflie defaults and no drag, the horizontal acceleration follows a
+step of the setpoint with a 63 % rise time of 0.14 s
+(:data:`RISE_TIME_CRAZYFLIE`, the slow pole of the attitude loop) and under
+1 % overshoot, the vertical one in 0.08 s (the motor lag); measured by
+``tests/test_flight_quadrotor.py``. The autopilot has no velocity feedback (as
+RotorPy's cmd_acc), so rotor drag — about 0.25 (m/s²)/(m/s) at hover for the
+Crazyflie — makes the realised acceleration fall short of the setpoint in
+fast flight.
 
 Frames: world z up (ROS REP 103); body FLU; quaternion ``[x, y, z, w]``
 (scalar last, as scipy and RotorPy) rotating body vectors into the world.
@@ -60,8 +65,8 @@ __all__ = ["INTEGRATORS", "RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorSt
 #: sub-step integrators: classical Runge-Kutta (4th order) and explicit midpoint (2nd order)
 INTEGRATORS = ("rk4", "midpoint")
 
-#: 63 % rise time of the horizontal acceleration after a setpoint step, Crazyflie defaults, s
-RISE_TIME_CRAZYFLIE = 0.18
+#: 63 % rise time of the horizontal acceleration after a setpoint step, Crazyflie, no drag, s
+RISE_TIME_CRAZYFLIE = 0.14
 
 
 @dataclasses.dataclass(frozen=True)

@@ -226,7 +226,7 @@ class ARDroneParams(_Vehicle):
     horizontal speed: Parrot's 5 m/s top speed, limited to 3 m/s here as the
     ideal model's v_max. The response time constants are not published: they
     are chosen so that the velocity follows a step of the command in about
-    0.4 s (63 %), the sluggish response the thesis describes.
+    0.34 s (63 %, with no drag), the sluggish response the thesis describes.
 
     The on-board loop: desired tilt (per horizontal axis, like pitch and roll)
     ``atan((v_cmd - v) / (tau_velocity * g))`` clipped to ``tilt_max``; the

@@ -1,0 +1,204 @@
+"""The thesis's AR.Drone 2.0 behind its velocity-command interface (flight model ``ardrone``).
+
+The thesis's ROS node did not hand the controller's acceleration to the drone:
+it integrated it into a velocity command, ``v_cmd += a dt`` each control step
+(``a`` clipped per axis to ``a_max``), clipped to the vehicle's limits (the
+horizontal norm to ``v_max``, the vertical part to ``vz_max``), and sent
+that. The drone's on-board velocity loop then follows ``v_cmd`` sluggishly.
+This model reproduces that chain at sub-steps of ``1 / sub_rate`` s (default
+240 Hz):
+
+* horizontally, per axis (the two axes play the parts of pitch and roll with
+  the heading fixed along x): desired tilt
+  ``atan((v_cmd - v) / (tau_velocity g))`` clipped to ``±tilt_max``; the tilt
+  follows it first-order with time constant ``tau_tilt`` (exact discrete
+  lag); acceleration ``g tan(tilt) - drag (v - wind)``;
+* vertically: acceleration ``(v_cmd_z - v_z) / tau_vz`` clipped to
+  ``±az_max`` (the climb rate follows the command first-order);
+* semi-implicit Euler for velocity and position; the centre of mass never
+  goes below z = 0.
+
+For small errors the horizontal closed loop is ``tau_tilt tau_velocity s² +
+tau_velocity s + 1``; with the defaults (0.1 s, 0.3 s) its step response
+reaches 63 % in :data:`RISE_TIME_ARDRONE` ≈ 0.34 s, overshoot < 1 % (measured in
+``tests/test_flight_ardrone.py``, drag 0), the vertical one in ``tau_vz`` = 0.4 s.
+Parameters and their sources: :class:`~nasfm.sim.flight.vehicles.ARDroneParams`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import ClassVar
+
+import numpy as np
+from numba import njit, prange
+
+from nasfm._threads import threads_for
+
+from .base import FlightModel, FlightState
+from .vehicles import ARDRONE, ARDroneParams
+
+__all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
+
+#: 63 % rise time of the horizontal velocity after a step of v_cmd, default parameters, s
+RISE_TIME_ARDRONE = 0.34
+
+
+@dataclasses.dataclass(frozen=True)
+class ARDroneState(FlightState):
+    """The AR.Drone's state; every array has the batch axis first.
+
+    Attributes:
+        pos: (B, 3) m, world frame.
+        vel: (B, 3) m/s, world frame.
+        acc: (B, 3) m/s², mean acceleration over the last control step.
+        v_cmd: (B, 3) m/s, the velocity command the ROS node last sent, world frame.
+        tilt: (B, 2) rad, tilt of the thrust toward +x and +y (pitch- and roll-like).
+    """
+
+    v_cmd: np.ndarray
+    tilt: np.ndarray
+
+
+@njit(cache=True, parallel=True)
+def _ardrone_kernel(
+    pos, vel, acc, v_cmd, tilt, cmd, wind, active, dt, n_sub, P,
+    o_pos, o_vel, o_acc, o_vcmd, o_tilt,
+):  # fmt: skip
+    a_max, v_max, vz_max, tilt_max, tau_v, tau_t, tau_vz, az_max, drag, g = (
+        P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9]
+    )  # fmt: skip
+    B = pos.shape[0]
+    h = dt / n_sub
+    lag = 1.0 - math.exp(-h / tau_t)
+    for b in prange(B):
+        if not active[b]:
+            for i in range(3):
+                o_pos[b, i] = pos[b, i]
+                o_vel[b, i] = vel[b, i]
+                o_acc[b, i] = acc[b, i]
+                o_vcmd[b, i] = v_cmd[b, i]
+            o_tilt[b, 0] = tilt[b, 0]
+            o_tilt[b, 1] = tilt[b, 1]
+            continue
+        # the ROS node: integrate the acceleration into the velocity command, clip
+        cx = v_cmd[b, 0] + min(max(cmd[b, 0], -a_max), a_max) * dt
+        cy = v_cmd[b, 1] + min(max(cmd[b, 1], -a_max), a_max) * dt
+        cz = v_cmd[b, 2] + min(max(cmd[b, 2], -a_max), a_max) * dt
+        ch = math.sqrt(cx * cx + cy * cy)
+        if ch > v_max:
+            cx *= v_max / ch
+            cy *= v_max / ch
+        cz = min(max(cz, -vz_max), vz_max)
+        # the on-board loop, at sub-steps
+        x, y, z = pos[b, 0], pos[b, 1], pos[b, 2]
+        vx, vy, vz = vel[b, 0], vel[b, 1], vel[b, 2]
+        tx, ty = tilt[b, 0], tilt[b, 1]
+        for _ in range(n_sub):
+            dx = min(max(math.atan((cx - vx) / (tau_v * g)), -tilt_max), tilt_max)
+            dy = min(max(math.atan((cy - vy) / (tau_v * g)), -tilt_max), tilt_max)
+            tx += lag * (dx - tx)
+            ty += lag * (dy - ty)
+            ax = g * math.tan(tx) - drag * (vx - wind[b, 0])
+            ay = g * math.tan(ty) - drag * (vy - wind[b, 1])
+            az = min(max((cz - vz) / tau_vz, -az_max), az_max)
+            vx += ax * h
+            vy += ay * h
+            vz += az * h
+            x += vx * h
+            y += vy * h
+            z += vz * h
+            if z < 0.0:
+                z = 0.0
+                vz = max(vz, 0.0)
+        o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
+        o_vel[b, 0], o_vel[b, 1], o_vel[b, 2] = vx, vy, vz
+        o_acc[b, 0] = (vx - vel[b, 0]) / dt
+        o_acc[b, 1] = (vy - vel[b, 1]) / dt
+        o_acc[b, 2] = (vz - vel[b, 2]) / dt
+        o_vcmd[b, 0], o_vcmd[b, 1], o_vcmd[b, 2] = cx, cy, cz
+        o_tilt[b, 0], o_tilt[b, 1] = tx, ty
+
+
+class ARDroneFlight(FlightModel):
+    """AR.Drone 2.0 behind the thesis's velocity-command node (see the module docstring).
+
+    Args:
+        params: the vehicle (default :data:`~nasfm.sim.flight.vehicles.ARDRONE`).
+        sub_rate: sub-step rate of the on-board loop, Hz (>= 200).
+    """
+
+    name: ClassVar[str] = "ardrone"
+
+    def __init__(self, params: ARDroneParams = ARDRONE, sub_rate: float = 240.0):
+        if not sub_rate >= 200.0:
+            raise ValueError(f"sub_rate = {sub_rate} Hz: use at least 200 Hz")
+        self.params = params
+        self.sub_rate = float(sub_rate)
+        p = params
+        self._P = np.array(
+            [p.a_max, p.v_max, p.vz_max, p.tilt_max, p.tau_velocity, p.tau_tilt, p.tau_vz,
+             p.az_max, p.drag, p.gravity]
+        )  # fmt: skip
+
+    def substeps(self, dt: float) -> int:
+        """Number of sub-steps in a control step of ``dt`` seconds."""
+        return max(1, math.ceil(dt * self.sub_rate - 1e-9))
+
+    def initial(self, pos: np.ndarray, vel: np.ndarray) -> ARDroneState:
+        """Trimmed flight: the velocity command equal to the velocity (clipped to the limits).
+
+        Args:
+            pos: (B, 3) m, world frame.
+            vel: (B, 3) m/s, world frame.
+        """
+        pos = np.array(pos, dtype=np.float64, copy=True).reshape(-1, 3)
+        vel = np.array(vel, dtype=np.float64, copy=True).reshape(-1, 3)
+        B = pos.shape[0]
+        v_cmd = vel.copy()
+        ch = np.hypot(v_cmd[:, 0], v_cmd[:, 1])
+        scale = np.minimum(1.0, self.params.v_max / np.maximum(ch, 1e-300))
+        v_cmd[:, :2] *= scale[:, None]
+        v_cmd[:, 2] = np.clip(v_cmd[:, 2], -self.params.vz_max, self.params.vz_max)
+        # the trim tilt that holds the velocity against the drag (0 at rest)
+        tilt = np.clip(
+            np.arctan(self.params.drag * vel[:, :2] / self.params.gravity),
+            -self.params.tilt_max,
+            self.params.tilt_max,
+        )
+        return ARDroneState(pos=pos, vel=vel, acc=np.zeros((B, 3)), v_cmd=v_cmd, tilt=tilt)
+
+    def integrate(
+        self,
+        state: ARDroneState,
+        command: np.ndarray,
+        dt: float,
+        active: np.ndarray,
+        wind: np.ndarray | None = None,
+    ) -> ARDroneState:
+        """Fly one control step (see :meth:`FlightModel.integrate`).
+
+        Args:
+            state: the drone at time t.
+            command: (B, 3) m/s², the controller's acceleration, world frame.
+            dt: control step, s.
+            active: (B,) bool.
+            wind: (B, 3) m/s, air velocity at the drone, world frame (None: still air).
+        """
+        B = state.batch_size
+        f64 = np.float64
+        if wind is None:
+            wind = np.zeros((B, 3))
+        o = [np.empty((B, 3)) for _ in range(4)]
+        o_tilt = np.empty((B, 2))
+        threads_for(B)
+        _ardrone_kernel(
+            np.ascontiguousarray(state.pos, f64), np.ascontiguousarray(state.vel, f64),
+            np.ascontiguousarray(state.acc, f64), np.ascontiguousarray(state.v_cmd, f64),
+            np.ascontiguousarray(state.tilt, f64), np.ascontiguousarray(command, f64),
+            np.ascontiguousarray(wind, f64), np.ascontiguousarray(active, np.bool_),
+            float(dt), self.substeps(dt), self._P,
+            o[0], o[1], o[2], o[3], o_tilt,
+        )  # fmt: skip
+        return ARDroneState(pos=o[0], vel=o[1], acc=o[2], v_cmd=o[3], tilt=o_tilt)
