@@ -48,8 +48,44 @@ def test_registered_and_substeps():
         QuadrotorFlight(sub_rate=100)
 
 
+T_ROTORPY = 60  # control steps: 2 s
+
+
+@pytest.fixture(scope="module")
+def rotorpy_reference():
+    """RotorPy's trajectory (positions, velocities: (T+1, 3)) for :func:`_commands`."""
+    pytest.importorskip("rotorpy")
+    from rotorpy.vehicles.crazyflie_params import quad_params  # optional dependency (dev)
+    from rotorpy.vehicles.multirotor import Multirotor  # optional dependency (dev)
+
+    cmds = _commands(T_ROTORPY)
+    s = {
+        "x": np.zeros(3),
+        "v": np.zeros(3),
+        "q": np.array([0.0, 0.0, 0.0, 1.0]),
+        "w": np.zeros(3),
+        "wind": np.zeros(3),
+        "rotor_speeds": np.full(4, CRAZYFLIE.hover_rotor_speed),
+    }
+    vehicle = Multirotor(
+        quad_params,
+        initial_state={k: v.copy() for k, v in s.items()},
+        control_abstraction="cmd_acc",
+        aero=True,
+        integrator_kwargs={"method": "RK45", "rtol": 1e-9, "atol": 1e-11},
+    )
+    n_sub = QuadrotorFlight().substeps(DT)
+    pos, vel = [s["x"].copy()], [s["v"].copy()]
+    for c in cmds[:, 0]:
+        for _ in range(n_sub):
+            s = vehicle.step(s, {"cmd_acc": c + np.array([0.0, 0.0, 9.81])}, DT / n_sub)
+        pos.append(s["x"].copy())
+        vel.append(s["v"].copy())
+    return np.array(pos), np.array(vel)
+
+
 @pytest.mark.parametrize(("integrator", "tol"), [("midpoint", 1e-3), ("rk4", 1e-6)])
-def test_matches_rotorpy(integrator, tol):
+def test_matches_rotorpy(rotorpy_reference, integrator, tol):
     """Same vehicle, same commands: our trajectory equals RotorPy's Multirotor (cmd_acc).
 
     RotorPy 3.0.0 with ``crazyflie_params``, ``aero=True``, ``control_abstraction='cmd_acc'``
@@ -63,43 +99,17 @@ def test_matches_rotorpy(integrator, tol):
     velocity for the midpoint rule (25x the measured error, far below the 0.25 m
     collision radius), 1e-6 m and 2e-6 m/s for RK4.
     """
-    pytest.importorskip("rotorpy")
-    from rotorpy.vehicles.crazyflie_params import quad_params  # optional dependency (dev)
-    from rotorpy.vehicles.multirotor import Multirotor  # optional dependency (dev)
-
-    T = 60  # 2 s
-    cmds = _commands(T)
+    ref_pos, ref_vel = rotorpy_reference
     model = QuadrotorFlight(QuadrotorParams(v_max=math.inf), integrator=integrator)
-    ours = _fly(model, model.initial(np.zeros((1, 3)), np.zeros((1, 3))), cmds)
-
-    hover = CRAZYFLIE.hover_rotor_speed
-    s = {
-        "x": np.zeros(3),
-        "v": np.zeros(3),
-        "q": np.array([0.0, 0.0, 0.0, 1.0]),
-        "w": np.zeros(3),
-        "wind": np.zeros(3),
-        "rotor_speeds": np.full(4, hover),
-    }
-    vehicle = Multirotor(
-        quad_params,
-        initial_state={k: v.copy() for k, v in s.items()},
-        control_abstraction="cmd_acc",
-        aero=True,
-        integrator_kwargs={"method": "RK45", "rtol": 1e-9, "atol": 1e-11},
-    )
-    n_sub = model.substeps(DT)
-    ref_pos, ref_vel = [s["x"].copy()], [s["v"].copy()]
-    for c in cmds[:, 0]:
-        for _ in range(n_sub):
-            s = vehicle.step(s, {"cmd_acc": c + np.array([0.0, 0.0, 9.81])}, DT / n_sub)
-        ref_pos.append(s["x"].copy())
-        ref_vel.append(s["v"].copy())
+    ours = _fly(model, model.initial(np.zeros((1, 3)), np.zeros((1, 3))), _commands(T_ROTORPY))
     pos = np.array([st.pos[0] for st in ours])
     vel = np.array([st.vel[0] for st in ours])
-    assert np.abs(np.array(ref_pos)).max() > 0.5  # it did fly
-    assert np.abs(pos - np.array(ref_pos)).max() < tol
-    assert np.abs(vel - np.array(ref_vel)).max() < 2 * tol
+    assert np.abs(ref_pos).max() > 0.5  # it did fly
+    err_pos = np.abs(pos - ref_pos).max()
+    err_vel = np.abs(vel - ref_vel).max()
+    print(f"{integrator}: max error vs RotorPy {err_pos:.2e} m, {err_vel:.2e} m/s")
+    assert err_pos < tol
+    assert err_vel < 2 * tol
 
 
 def test_hover_is_stable():
