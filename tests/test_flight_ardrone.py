@@ -7,6 +7,7 @@ import pytest
 
 from nasfm.sim.flight import FLIGHT_MODELS, ARDroneFlight, ARDroneParams, ARDroneState
 from nasfm.sim.flight.ardrone import RISE_TIME_ARDRONE
+from nasfm.sim.flight.bench import bench_model
 from nasfm.sim.flight.vehicles import ARDRONE
 
 DT = 1.0 / 30.0
@@ -104,3 +105,9 @@ def test_initial_is_trimmed():
     for _ in range(30):
         st = m.integrate(st, np.zeros((1, 3)), DT, np.ones(1, bool))
     np.testing.assert_allclose(st.vel[0], [1.0, 0.5, 0.0], atol=0.05)
+
+
+def test_benchmark_runs():
+    """The benchmark function returns figures (timings are printed, never asserted)."""
+    wall, cpu = bench_model(ARDroneFlight(), 4, seconds=0.01)
+    assert wall > 0 and cpu > 0

@@ -90,6 +90,7 @@ class QuadrotorState(FlightState):
 # indices into the parameter vector handed to the kernel
 _MASS, _IXX, _IYY, _IZZ, _KT, _KM, _KD, _KZ, _CDX, _CDY, _CDZ, _TAU = range(12)
 _WMIN, _WMAX, _G, _KP, _KDATT, _TILT, _RATE, _AMAX, _VMAX, _KV, _FZMIN = range(12, 23)
+_IIXX, _IIYY, _IIZZ, _IKT = range(23, 27)  # reciprocals
 
 
 def _param_vector(p: QuadrotorParams) -> np.ndarray:
@@ -100,6 +101,7 @@ def _param_vector(p: QuadrotorParams) -> np.ndarray:
             p.rotor_speed_min, p.rotor_speed_max, p.gravity, p.kp_att, p.kd_att,
             math.tan(p.tilt_max), p.rate_max, p.a_max, p.v_max, p.k_v_limit,
             p.min_thrust_fraction * p.mass * p.gravity,
+            1.0 / p.ixx, 1.0 / p.iyy, 1.0 / p.izz, 1.0 / p.k_thrust,
         ]
     )  # fmt: skip
 
@@ -209,7 +211,7 @@ def _autopilot(s, ax, ay, az, P, mixer):
 def _rotor_speed(mixer, i, thrust, mx, my, mz, P):
     """Speed setpoint of rotor i (rad/s) from the mixer, clipped to the rotor's limits."""
     f = mixer[i, 0] * thrust + mixer[i, 1] * mx + mixer[i, 2] * my + mixer[i, 3] * mz
-    w = math.sqrt(abs(f) / P[_KT])
+    w = math.sqrt(abs(f) * P[_IKT])
     if f < 0.0:
         w = -w
     return min(max(w, P[_WMIN]), P[_WMAX])
@@ -279,9 +281,9 @@ def _deriv(s, c, windx, windy, windz, P, rpos, rdir):
         0.5 * (qw * wy + qz * wx - qx * wz),
         0.5 * (qw * wz + qx * wy - qy * wx),
         -0.5 * (qx * wx + qy * wy + qz * wz),
-        (mx - (wy * izz * wz - wz * iyy * wy)) / ixx,
-        (my - (wz * ixx * wx - wx * izz * wz)) / iyy,
-        (mz - (wx * iyy * wy - wy * ixx * wx)) / izz,
+        (mx - (wy * izz * wz - wz * iyy * wy)) * P[_IIXX],
+        (my - (wz * ixx * wx - wx * izz * wz)) * P[_IIYY],
+        (mz - (wx * iyy * wy - wy * ixx * wx)) * P[_IIZZ],
         (c[0] - s[10]) * it,
         (c[1] - s[11]) * it,
         (c[2] - s[12]) * it,
@@ -312,12 +314,12 @@ def _rk4(s, k1, k2, k3, k4, h):
     qy = s[4] + c * _rk4_sum(k1, k2, k3, k4, 4)
     qz = s[5] + c * _rk4_sum(k1, k2, k3, k4, 5)
     qw = s[6] + c * _rk4_sum(k1, k2, k3, k4, 6)
-    qn = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    qn = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     return (
         s[0] + c * _rk4_sum(k1, k2, k3, k4, 0),
         s[1] + c * _rk4_sum(k1, k2, k3, k4, 1),
         s[2] + c * _rk4_sum(k1, k2, k3, k4, 2),
-        qx / qn, qy / qn, qz / qn, qw / qn,
+        qx * qn, qy * qn, qz * qn, qw * qn,
         s[7] + c * _rk4_sum(k1, k2, k3, k4, 7),
         s[8] + c * _rk4_sum(k1, k2, k3, k4, 8),
         s[9] + c * _rk4_sum(k1, k2, k3, k4, 9),
