@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from . import bench as _bench
+from . import deploy as _deploy
 from . import env as _env
 from . import learn as _learn
 from . import tables as _tables
@@ -28,6 +29,9 @@ app.add_typer(_bench.app, name="bench")
 app.add_typer(_learn.dataset_app, name="dataset")
 app.add_typer(_tables.app, name="tables")
 app.add_typer(_tune.app, name="tune")
+app.add_typer(_deploy.export_app, name="export")
+app.add_typer(_deploy.import_app, name="import")
+app.add_typer(_deploy.ros_app, name="ros")
 app.command("train")(_learn.train)
 app.command("simulate")(simulate)
 app.command("record")(record)

@@ -1,0 +1,89 @@
+"""``nasfm export onnx|bag``, ``nasfm import bag``, ``nasfm ros controller|sim``: deployment."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._common import user_errors
+
+export_app = typer.Typer(help="Export models (ONNX) and episodes (ROS bags).", no_args_is_help=True)
+import_app = typer.Typer(help="Import recorded ROS bags as episodes.", no_args_is_help=True)
+ros_app = typer.Typer(
+    help="ROS 1 nodes: the controller and the simulator (needs ROS 1's rospy).",
+    no_args_is_help=True,
+)
+
+
+@export_app.command("onnx")
+@user_errors
+def export_onnx(
+    model_dir: Path = typer.Argument(..., help="folder of model files (.npz)", show_default=False),
+    out: Path = typer.Option(..., "--out", "-o", help="folder for the .onnx files"),
+) -> None:
+    """Write one ONNX file per model (standardisation folded in, layout in the metadata)."""
+    from ..deploy.onnx import export_folder  # the exporter needs onnx and the training stack
+
+    for path in export_folder(model_dir, out):
+        print(path)
+
+
+@export_app.command("bag")
+@user_errors
+def export_bag(
+    episode: Path = typer.Argument(..., help="episode file (Parquet)", show_default=False),
+    out: Path = typer.Option(..., "--out", "-o", help="the ROS 1 bag to write"),
+) -> None:
+    """Write a ROS 1 bag: odometry of every agent, the commands and the obstacle markers."""
+    from ..deploy.bag import write_bag  # rosbags: optional (deploy / dev extras)
+    from ..episodes.store import load_episode
+
+    write_bag(load_episode(episode), out)
+    print(out)
+
+
+@import_app.command("bag")
+@user_errors
+def import_bag(
+    bag: Path = typer.Argument(..., help="a ROS 1 bag", show_default=False),
+    env: Path | None = typer.Option(
+        None, "--env", help="environment file (default: the one stored in the bag)"
+    ),
+    out: Path = typer.Option(..., "--out", "-o", help="the episode file to write (Parquet)"),
+) -> None:
+    """Read a recorded bag (odometry of the drone and the people) back into an episode."""
+    from ..deploy.bag import read_bag  # rosbags: optional (deploy / dev extras)
+    from ..episodes.store import save_episode
+    from ..world.spec import load_env
+
+    save_episode(read_bag(bag, load_env(env) if env is not None else None), out)
+    print(out)
+
+
+@ros_app.command("controller", context_settings={"allow_extra_args": True,
+                                                 "ignore_unknown_options": True})  # fmt: skip
+@user_errors
+def ros_controller(
+    ctx: typer.Context,
+    models: Path = typer.Option(..., "--models", help="folder of .onnx (or .npz) model files"),
+    env: Path = typer.Option(..., "--env", help="environment file: obstacles, bounds, bots"),
+) -> None:
+    """Run the controller node (topic names and settings are ROS parameters, ``_name:=value``)."""
+    from ..deploy.ros_controller import main  # rospy: ROS 1 from Debian, optional
+
+    main(models, env, ctx.args)
+
+
+@ros_app.command("sim", context_settings={"allow_extra_args": True,
+                                          "ignore_unknown_options": True})  # fmt: skip
+@user_errors
+def ros_sim(
+    ctx: typer.Context,
+    env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
+    out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
+) -> None:
+    """Run this project's simulator as a ROS node; print the episode's summary at the end."""
+    from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
+
+    main(env_file, out, ctx.args)

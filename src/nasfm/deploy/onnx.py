@@ -1,0 +1,147 @@
+"""Export the learned models to ONNX: ``nasfm export onnx MODEL_DIR --out DIR``.
+
+Each model file ``<kind>-<stage>-<model>.npz`` becomes ``<kind>-<stage>-<model>.onnx``: the dense
+layers of :class:`~nasfm.learn.fastmlp.FastMLP` with the input standardisation folded into the
+first layer and the output de-standardisation into the last one, in float64, so a call is only
+``MatMul -> Add -> activation`` per layer and its outputs equal the numpy path
+(:class:`~nasfm.learn.fastmlp.FastModel`) to rounding.
+
+Graph interface (opset 17):
+
+- input ``x``: (N, F) float64, raw features in the order of ``nasfm.feature_names``;
+- regressors (policy, predictor): output ``y`` (N, O) float64 in the targets' units
+  (policy: m/s², world frame; predictor: m);
+- classifiers (collision): outputs ``logit`` (N, 1) and ``probability`` (N, 1) float64.
+
+Metadata (``metadata_props``, UTF-8 strings): ``nasfm.format`` (``"nasfm.onnx"``),
+``nasfm.format_version`` (``"1"``), ``nasfm.kind``, ``nasfm.stage``, ``nasfm.model``,
+``nasfm.layout``, ``nasfm.feature_names`` and ``nasfm.target_names`` (JSON lists),
+``nasfm.threshold``, and ``nasfm.metadata`` (the model file's whole JSON metadata: dataset window
+and horizon of a predictor, training, metrics). :class:`~nasfm.deploy.runtime.OnnxModel` reads
+them back.
+
+This module imports the training stack (torch) to read the model files; running the exported
+files needs only onnxruntime (:mod:`nasfm.deploy.runtime`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from ..io_utils import atomic_path
+from ..learn.fastmlp import FastMLP, FastModel
+from ..learn.models import Model, ModelName, load_model
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "OPSET", "export_folder", "export_model", "model_graph"]
+
+FORMAT = "nasfm.onnx"
+FORMAT_VERSION = 1
+OPSET = 17
+
+#: ONNX operator of each :data:`~nasfm.learn.fastmlp.ACTIVATIONS` key (None: no node).
+_OPS = {"linear": None, "tanh": "Tanh", "relu": "Relu", "sigmoid": "Sigmoid"}
+
+
+def _network(model: Model) -> FastMLP:
+    """The folded float64 layers of ``model``; a naive model is one zero (or -inf) layer."""
+    net = FastModel(model).net
+    if net is not None:
+        return net
+    F, O = len(model.feature_names), len(model.target_names)
+    bias = np.full(O, -np.inf) if model.is_classifier else np.zeros(O)
+    return FastMLP((np.zeros((F, O)),), (bias,), ("linear",))
+
+
+def model_graph(model: Model) -> onnx.ModelProto:
+    """The ONNX model of a loaded model (see the module docstring for its interface)."""
+    net = _network(model)
+    nodes, inits = [], []
+    h = "x"
+    for k, (w, b, act) in enumerate(zip(net.weights, net.biases, net.activations, strict=True)):
+        inits += [numpy_helper.from_array(w, f"W{k}"), numpy_helper.from_array(b, f"b{k}")]
+        nodes += [
+            helper.make_node("MatMul", [h, f"W{k}"], [f"m{k}"]),
+            helper.make_node("Add", [f"m{k}", f"b{k}"], [f"z{k}"]),
+        ]
+        h = f"z{k}"
+        if _OPS[act] is not None:
+            nodes.append(helper.make_node(_OPS[act], [h], [f"h{k}"]))
+            h = f"h{k}"
+    F, O = len(model.feature_names), len(model.target_names)
+    f64 = TensorProto.DOUBLE
+    if model.is_classifier:
+        nodes += [
+            helper.make_node("Identity", [h], ["logit"]),
+            helper.make_node("Sigmoid", [h], ["probability"]),
+        ]
+        outputs = [
+            helper.make_tensor_value_info("logit", f64, ["N", 1]),
+            helper.make_tensor_value_info("probability", f64, ["N", 1]),
+        ]
+    else:
+        nodes.append(helper.make_node("Identity", [h], ["y"]))
+        outputs = [helper.make_tensor_value_info("y", f64, ["N", O])]
+    graph = helper.make_graph(
+        nodes, model.stem, [helper.make_tensor_value_info("x", f64, ["N", F])], outputs, inits
+    )
+    proto = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="nasfm"
+    )
+    proto.ir_version = min(proto.ir_version, 9)  # readable by older onnxruntime builds
+    props = {
+        "nasfm.format": FORMAT,
+        "nasfm.format_version": str(FORMAT_VERSION),
+        "nasfm.kind": model.kind,
+        "nasfm.stage": model.stage,
+        "nasfm.model": model.name,
+        "nasfm.layout": model.layout,
+        "nasfm.feature_names": json.dumps(list(model.feature_names)),
+        "nasfm.target_names": json.dumps(list(model.target_names)),
+        "nasfm.threshold": repr(model.threshold),
+        "nasfm.metadata": json.dumps(model.metadata, default=str),
+    }
+    helper.set_model_props(proto, props)
+    onnx.checker.check_model(proto)
+    return proto
+
+
+def export_model(model: Model, out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``<out_dir>/<stem>.onnx`` atomically; returns its path."""
+    path = Path(out_dir) / f"{model.stem}.onnx"
+    proto = model_graph(model)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(proto.SerializeToString())
+    return path
+
+
+def export_folder(
+    model_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], skip_naive: bool = False
+) -> list[Path]:
+    """Export every ``<kind>-<stage>-<model>.npz`` of ``model_dir``; returns the files written.
+
+    Raises:
+        ValueError: ``model_dir`` is not a folder or holds no model file (one line).
+        ModelFileError: a model file cannot be read (``"<path>: <what>"``).
+    """
+    folder = Path(model_dir)
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: no such model folder")
+    files = sorted(p for p in folder.glob("*.npz") if p.name.split("-")[0] in _KINDS)
+    if not files:
+        raise ValueError(f"{folder}: no model files (<kind>-<stage>-<model>.npz)")
+    written = []
+    for path in files:
+        model = load_model(path)
+        if skip_naive and model.name == ModelName.NAIVE:
+            continue
+        written.append(export_model(model, out_dir))
+    return written
+
+
+_KINDS = ("policy", "predictor", "collision")

@@ -1,0 +1,208 @@
+"""Deployment without a transport: ONNX export, the ONNX runtime, the controller core."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import deploy_models
+from nasfm.cli import app
+from nasfm.control.nasfm import from_argument
+from nasfm.deploy.core import ControllerCore, CoreParams
+from nasfm.deploy.onnx import export_folder
+from nasfm.deploy.runtime import OnnxModel, load_models
+from nasfm.learn.fastmlp import FastModel
+from nasfm.learn.models import load_model
+from nasfm.sim.engine import step
+from nasfm.sim.state import DT, from_specs
+from nasfm.world.generate import generate
+
+ALL = {
+    "policy": ("naive", "linear", "mlp3"),
+    "predictor": ("mlp3",),
+    "collision": ("naive", "logistic", "mlp2"),
+}
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    """``all``: several models of each kind (npz + onnx); ``set``: one of each (npz + onnx)."""
+    root = tmp_path_factory.mktemp("models")
+    every = deploy_models.train(root / "all", ALL)
+    export_folder(every, every)
+    one = root / "set"
+    one.mkdir()
+    for stem in ("policy-KL-mlp3", "predictor-paths-mlp3", "collision-collision-mlp2"):
+        for suffix in (".npz", ".onnx"):
+            shutil.copy(every / f"{stem}{suffix}", one)
+    return {"all": every, "set": one}
+
+
+# ----------------------------------------------------------------------------- ONNX
+
+
+def test_onnx_outputs_equal_the_numpy_path(models):
+    rng = np.random.default_rng(3)
+    files = sorted(models["all"].glob("*.npz"))
+    assert len(files) == 7
+    for path in files:
+        fast = FastModel(load_model(path))
+        onnx_model = OnnxModel(path.with_suffix(".onnx"))
+        X = rng.normal(0, 2, (257, len(fast.feature_names)))
+        assert onnx_model.stem == fast.stem and onnx_model.layout == fast.layout
+        assert onnx_model.feature_names == fast.feature_names
+        if fast.is_classifier:
+            np.testing.assert_allclose(onnx_model.predict_proba(X), fast.predict_proba(X),
+                                       rtol=0, atol=1e-6)  # fmt: skip
+            np.testing.assert_array_equal(onnx_model.predict(X), fast.predict(X))
+            assert onnx_model.threshold == 0.5
+        else:
+            np.testing.assert_allclose(onnx_model.predict(X), fast.predict(X), rtol=0, atol=1e-6)
+
+
+def test_onnx_metadata_names_kind_stage_and_layout(models):
+    m = OnnxModel(models["all"] / "predictor-paths-mlp3.onnx")
+    assert (m.kind, m.stage, m.name, m.layout) == ("predictor", "paths", "mlp3", "increments")
+    assert m.metadata["dataset"]["window"] == 10
+    assert m.metadata["dataset"]["horizon_frames"] == 30
+    p = OnnxModel(models["all"] / "policy-KL-linear.onnx")
+    assert p.layout == "full" and len(p.feature_names) == 15
+    assert p.target_names == ("a_x", "a_y", "a_z")
+
+
+def test_cli_exports_onnx_and_refuses_bad_folders(models, tmp_path):
+    out = tmp_path / "onnx"
+    result = CliRunner().invoke(app, ["export", "onnx", str(models["set"]), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == [
+        "collision-collision-mlp2.onnx",
+        "policy-KL-mlp3.onnx",
+        "predictor-paths-mlp3.onnx",
+    ]
+    missing = CliRunner().invoke(app, ["export", "onnx", str(tmp_path / "nope"), "--out", str(out)])
+    assert missing.exit_code == 1
+    assert missing.output.strip().splitlines() == [
+        f"error: {tmp_path / 'nope'}: no such model folder"
+    ]
+
+
+def test_a_bad_onnx_file_is_one_line(tmp_path):
+    bad = tmp_path / "policy-KL-mlp3.onnx"
+    bad.write_bytes(b"not onnx")
+    with pytest.raises(ValueError, match=r"policy-KL-mlp3\.onnx: cannot be read") as err:
+        OnnxModel(bad)
+    assert "\n" not in str(err.value)
+
+
+# ----------------------------------------------------------------------------- the core
+
+
+def _feed(core: ControllerCore, world, t: float) -> None:
+    core.observe_drone(t, world.drone_pos[0], world.drone_vel[0])
+    for i in range(core.people):
+        core.observe_person(i, t, world.people_pos[0, i], world.people_vel[0, i])
+
+
+def _fly_core_beside_sim(core: ControllerCore, controller, env, frames: int):
+    """Step the simulator with the sim controller's command; return both commands per frame."""
+    world = from_specs([env])
+    controller.reset(world)
+    sim_cmd, core_cmd = [], []
+    for t in range(frames):
+        accel = controller.act(world)
+        _feed(core, world, t * DT)
+        cmd = core.command(t * DT)
+        sim_cmd.append(accel[0])
+        core_cmd.append(cmd.accel)
+        world = step(world, accel)
+    return np.array(sim_cmd), np.array(core_cmd)
+
+
+@pytest.mark.parametrize("env", [generate("K", 0, 0), generate("Lab", 0, 0)], ids=["K", "Lab"])
+def test_the_core_gives_the_simulators_commands(models, env):
+    controller = from_argument(str(models["set"]))
+    core = ControllerCore(env, load_models(models["set"], "npz"), CoreParams(area=False))
+    sim_cmd, core_cmd = _fly_core_beside_sim(core, controller, env, 90)
+    assert np.abs(sim_cmd).max() > 0.1  # the models do something
+    np.testing.assert_allclose(core_cmd, sim_cmd, rtol=0, atol=1e-9)
+
+
+def test_the_core_runs_the_same_from_onnx_files(models):
+    env = generate("K", 1, 0)
+    npz = ControllerCore(env, load_models(models["set"], "npz"))
+    onnx_core = ControllerCore(env, load_models(models["set"], "onnx"))
+    a, b = _fly_core_beside_sim(npz, from_argument(str(models["set"])), env, 60)
+    c, d = _fly_core_beside_sim(onnx_core, from_argument(str(models["set"])), env, 60)
+    np.testing.assert_allclose(d, b, rtol=0, atol=1e-9)
+
+
+def test_the_core_waits_for_every_input_then_hovers_on_stale_input(models):
+    env = generate("D", 0, 0)  # bots: every one of them must be seen
+    core = ControllerCore(env, load_models(models["set"]), CoreParams(max_age=0.25))
+    world = from_specs([env])
+    assert core.people == world.people_pos.shape[1] > 2
+    core.observe_drone(0.0, world.drone_pos[0], world.drone_vel[0])
+    for i in range(core.people - 1):
+        core.observe_person(i, 0.0, world.people_pos[0, i], world.people_vel[0, i])
+        assert core.command(0.0) is None
+    core.observe_person(core.people - 1, 0.0, world.people_pos[0, -1], world.people_vel[0, -1])
+    assert not core.command(0.1).hover
+    late = core.command(0.26)
+    assert late.hover and late.reason.startswith("stale: ")
+    np.testing.assert_array_equal(late.accel, np.zeros(3))
+    np.testing.assert_array_equal(late.velocity, np.zeros(3))
+    # fresh people but an old drone: still hover, and it says the drone
+    for i in range(core.people):
+        core.observe_person(i, 1.0, world.people_pos[0, i], world.people_vel[0, i])
+    assert core.command(1.0).reason == "stale: drone (1.000 s)"
+
+
+def test_the_area_constraint_holds_against_a_policy_that_pulls_out(models):
+    env = generate("K", 2, 0)
+    hi = np.array([4.0, 4.0, 3.0])
+    params = CoreParams(bounds=((-4.0, -4.0, 0.5), tuple(hi)))
+    core = ControllerCore(env, load_models(models["set"]), params)
+    pos, vel = np.array([1.5, 0.0, 2.0]), np.array([2.0, 0.0, 0.0])
+    companion = np.array([12.0, 1.0])  # far outside: the follow law pulls the drone out
+    braked = 0
+    for t in range(300):
+        core.observe_drone(t * DT, pos, vel)
+        for i in range(core.people):
+            core.observe_person(i, t * DT, companion, np.zeros(2))
+        cmd = core.command(t * DT)
+        assert np.all(np.abs(cmd.accel) <= 3.0) and np.linalg.norm(cmd.velocity) <= 3.0 + 1e-12
+        braked += cmd.braked
+        vel = vel + cmd.accel * DT
+        pos = pos + vel * DT
+        assert np.all(pos < hi), (t, pos)
+    assert braked > 0 and pos[0] > hi[0] - 1.0  # it went to the edge and was held there
+
+
+def test_the_core_runs_without_torch(models):
+    script = f"""
+import sys, json
+sys.modules["torch"] = None
+sys.modules["sklearn"] = None
+import numpy as np
+from nasfm.deploy.core import ControllerCore
+from nasfm.deploy.runtime import load_models
+from nasfm.world.generate import generate
+core = ControllerCore(generate("K", 0, 0), load_models({str(models["set"])!r}))
+core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
+core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
+print(json.dumps(core.command(0.0).accel.tolist()))
+"""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    core = ControllerCore(generate("K", 0, 0), load_models(models["set"], "npz"))
+    core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
+    core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
+    np.testing.assert_allclose(json.loads(out.stdout), core.command(0.0).accel, atol=1e-9)
