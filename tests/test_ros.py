@@ -108,10 +108,11 @@ def _node(args, env, log: Path, **kw):
 def test_the_nodes_fly_an_environment_as_simulate_does(roscore, files, tmp_path, kind, mode):
     env_file = files["envs"][kind]
     ep_file = tmp_path / "ep.parquet"
+    sim_args = ["ros", "sim", str(env_file), "--out", str(ep_file), "_lockstep:=true"]
     ctrl_args = ["ros", "controller", "--models", str(files["models"]), "--env", str(env_file),
                  f"_mode:={mode}", "_sync:=true", "_max_age:=5.0"]  # fmt: skip
     with _node(ctrl_args, roscore, tmp_path / "controller.log"):
-        sim = subprocess.run([*CLI, "ros", "sim", str(env_file), "--out", str(ep_file)],
+        sim = subprocess.run([*CLI, *sim_args],
                              env=roscore, capture_output=True, text=True, timeout=240,
                              start_new_session=True)  # fmt: skip
     assert sim.returncode == 0, sim.stdout + sim.stderr + (tmp_path / "controller.log").read_text()
@@ -168,8 +169,8 @@ def test_pause_stops_the_commands_and_lost_odometry_gives_hover(roscore, files, 
     env_file = files["root"] / "K-long.yaml"
     save_env(generate("K", 0, 0).model_copy(update={"time_limit": 120.0}), env_file)
     ctrl_args = ["ros", "controller", "--models", str(files["models"]), "--env", str(env_file),
-                 "_max_age:=0.25"]  # fmt: skip
-    sim_args = ["ros", "sim", str(env_file), "_lockstep:=false"]
+                 "_mode:=velocity", "_sync:=false", "_max_age:=0.25"]  # fmt: skip
+    sim_args = ["ros", "sim", str(env_file), "_lockstep:=false"]  # (parameters persist: say all)
     probe_cmd = [sys.executable, str(HERE / "ros_probe.py")]
     with (
         _node(ctrl_args, roscore, tmp_path / "controller.log"),
