@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import typer
@@ -87,3 +88,23 @@ def ros_sim(
     from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
 
     main(env_file, out, ctx.args)
+
+
+@ros_app.command("bench")
+@user_errors
+def ros_bench(
+    models: Path = typer.Option(..., "--models", help="folder of .onnx and .npz model files"),
+    env: Path = typer.Option(..., "--env", help="environment file"),
+    rate: float = typer.Option(100.0, "--rate", help="odometry rate published, Hz"),
+    seconds: float = typer.Option(10.0, "--seconds", help="measured time, s"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Time the controller: the core in process, and the ROS node end to end (roscore here)."""
+    from ..bench.ros import bench_core, bench_ros  # rospy: ROS 1 from Debian, optional
+
+    figures = {**bench_core(models, env), **bench_ros(models, env, rate, seconds)}
+    if as_json:
+        print(json.dumps(figures))
+    else:
+        for key, value in figures.items():
+            print(f"{key:>22}: {value:.3f}" if isinstance(value, float) else f"{key:>22}: {value}")
