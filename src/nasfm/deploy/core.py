@@ -261,6 +261,11 @@ class ControllerCore:
             self.predictor.add(stamp, self._people[0, 0])
 
     @property
+    def drone_position(self) -> np.ndarray:
+        """(3,) m, the drone's last observed position."""
+        return self._drone[0].copy()
+
+    @property
     def ready(self) -> bool:
         """Every input has arrived at least once."""
         return bool(np.isfinite(self._drone_stamp) and np.isfinite(self._stamps).all())

@@ -136,8 +136,9 @@ class ControllerNode:
         now = time.monotonic()
         if not cmd.hover and now - self.last_markers >= self.marker_period:
             self.last_markers = now
-            drone = self.core._drone[0]
-            self.markers.publish(ros.live_markers(self.frame, drone, cmd.predicted, cmd.accel))
+            drone = self.core.drone_position
+            markers = ros.live_markers(self.frame, drone, cmd.predicted, cmd.accel)
+            self.markers.publish(markers)
 
     def _watchdog(self, event) -> None:
         """Hover when an input has not arrived for ``max_age`` s of wall-clock time."""
