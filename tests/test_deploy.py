@@ -23,6 +23,7 @@ from nasfm.learn.models import load_model
 from nasfm.sim.engine import step
 from nasfm.sim.state import DT, from_specs
 from nasfm.world.generate import generate
+from nasfm.world.spec import save_env
 
 ALL = {
     "policy": ("naive", "linear", "mlp3"),
@@ -125,10 +126,15 @@ def _fly_core_beside_sim(core: ControllerCore, controller, env, frames: int):
     return np.array(sim_cmd), np.array(core_cmd)
 
 
-@pytest.mark.parametrize("env", [generate("K", 0, 0), generate("Lab", 0, 0)], ids=["K", "Lab"])
-def test_the_core_gives_the_simulators_commands(models, env):
-    controller = from_argument(str(models["set"]))
-    core = ControllerCore(env, load_models(models["set"], "npz"), CoreParams(area=False))
+@pytest.mark.parametrize(
+    ("env", "safety"),
+    [(generate("K", 0, 0), False), (generate("Lab", 0, 0), False), (generate("L", 0, 0), True)],
+    ids=["K", "Lab", "L+safety"],
+)
+def test_the_core_gives_the_simulators_commands(models, env, safety):
+    controller = from_argument(f"{models['set']},safety={'on' if safety else 'off'}")
+    params = CoreParams(area=False, safety=safety)
+    core = ControllerCore(env, load_models(models["set"], "npz"), params)
     sim_cmd, core_cmd = _fly_core_beside_sim(core, controller, env, 90)
     assert np.abs(sim_cmd).max() > 0.1  # the models do something
     np.testing.assert_allclose(core_cmd, sim_cmd, rtol=0, atol=1e-9)
@@ -194,6 +200,7 @@ import numpy as np
 from nasfm.deploy.core import ControllerCore
 from nasfm.deploy.runtime import load_models
 from nasfm.world.generate import generate
+from nasfm.world.spec import save_env
 core = ControllerCore(generate("K", 0, 0), load_models({str(models["set"])!r}))
 core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
 core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
@@ -206,3 +213,16 @@ print(json.dumps(core.command(0.0).accel.tolist()))
     core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
     core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
     np.testing.assert_allclose(json.loads(out.stdout), core.command(0.0).accel, atol=1e-9)
+
+
+def test_the_ros_commands_say_in_one_line_when_rospy_is_missing(tmp_path):
+    env_file = tmp_path / "K.yaml"
+    save_env(generate("K", 0, 0), env_file)
+    path = [p for p in sys.path if "dist-packages" not in p]  # no system ROS by another route
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path),
+           "NASFM_ROS_PYTHONPATH": str(tmp_path / "no-ros")}  # fmt: skip
+    cmd = [sys.executable, "-c", "from nasfm.cli import app; app()", "ros", "sim", str(env_file)]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 1
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ROS 1 (rospy) is not importable")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from ._common import user_errors
+from ._common import fail, user_errors
 
 export_app = typer.Typer(help="Export models (ONNX) and episodes (ROS bags).", no_args_is_help=True)
 import_app = typer.Typer(help="Import recorded ROS bags as episodes.", no_args_is_help=True)
@@ -71,8 +71,10 @@ def ros_controller(
     env: Path = typer.Option(..., "--env", help="environment file: obstacles, bounds, bots"),
 ) -> None:
     """Run the controller node (topic names and settings are ROS parameters, ``_name:=value``)."""
-    from ..deploy.ros_controller import main  # rospy: ROS 1 from Debian, optional
-
+    try:
+        from ..deploy.ros_controller import main  # rospy: ROS 1 from Debian, optional
+    except ImportError as exc:
+        fail(str(exc))
     main(models, env, ctx.args)
 
 
@@ -85,8 +87,10 @@ def ros_sim(
     out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
 ) -> None:
     """Run this project's simulator as a ROS node; print the episode's summary at the end."""
-    from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
-
+    try:
+        from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
+    except ImportError as exc:
+        fail(str(exc))
     main(env_file, out, ctx.args)
 
 
