@@ -6,7 +6,7 @@ the same machine: its batched torch vehicle ``BatchedMultirotor`` (cmd_acc,
 fixed-step RK4 at the same 240 Hz) when installed with its ``batched`` extra,
 and its single ``Multirotor`` (scipy RK45), both optional.
 
-Run: ``python -m nasfm.sim.flight.bench [--seconds S]``. Prints figures; it
+Run: ``python -m nasfm.sim.flight.bench [--seconds S] [--threads N]``. Prints figures; it
 asserts nothing about timings.
 """
 
@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from nasfm._threads import threads_for
+from nasfm._threads import limit, threads_for
 
 from .ardrone import ARDroneFlight
 from .base import FlightModel
@@ -142,7 +142,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per figure, s")
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 1024])
     ap.add_argument("--no-rotorpy", action="store_true", help="skip RotorPy")
+    ap.add_argument("--threads", type=int, default=None, help="cap on numba threads")
     args = ap.parse_args(argv)
+    if args.threads is not None:
+        limit(args.threads)
     threads_for(max(args.batches))
     models = {
         "quadrotor (midpoint, 240 Hz)": QuadrotorFlight(),
