@@ -148,8 +148,8 @@ class QuadrotorParams(_Vehicle):
         math.radians(30.0),
         gt=0,
         lt=math.pi / 2,
-        description="largest tilt of the thrust setpoint from vertical, rad "
-        "(Crazyflie commander's roll/pitch limit is of this order)",
+        description="largest tilt of the thrust setpoint from vertical, rad (30°: "
+        "ArduCopter's default lean-angle limit; RotorPy's cmd_acc has none)",
     )
     rate_max: float = Field(10.0, gt=0, description="body-rate setpoint limit (norm), rad/s")
     a_max: float = Field(3.0, gt=0, description="command clip per axis, m/s² (as the ideal model)")
