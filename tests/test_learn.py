@@ -393,7 +393,7 @@ def test_collision_detector_from_forces_and_velocity(datasets, tmp_path):
     p = det.predict_proba(ds.X[:, :3], ds.X[:, 3:])
     assert p.shape == (ds.samples,) and np.all((p >= 0) & (p <= 1))
     np.testing.assert_array_equal(det.predict(ds.X[:, :3], ds.X[:, 3:]), p > 0.5)
-    with pytest.raises(ValueError, match="not a path predictor"):
+    with pytest.raises(ValueError, match="kind .predictor. model is needed"):
         load_predictor(tmp_path / "collision-collision-mlp2.npz")
 
 

@@ -139,10 +139,11 @@ def test_round_trip_companion_only_with_bounds(tmp_path):
     assert back.env.bounds is not None
 
 
-def test_empty_episode_round_trips(tmp_path):
+def test_empty_episode_is_refused_and_nothing_written(tmp_path):
     ep = make_episode(frames=0)
-    save_episode(ep, tmp_path / "empty.parquet")
-    assert_same_episode(ep, load_episode(tmp_path / "empty.parquet"))
+    with pytest.raises(ValueError, match="no frames"):
+        save_episode(ep, tmp_path / "empty.parquet")
+    assert list(tmp_path.iterdir()) == []
 
 
 # ----------------------------------------------------------------------------- schema
@@ -295,7 +296,7 @@ def test_missing_column(saved, column):
         ({"seed": "1.5"}, "nasfm.seed: '1.5' is not an integer or null"),
         ({"people": "zero"}, "nasfm.people: 'zero' is not a positive integer"),
         ({"controller": None}, "missing metadata key 'nasfm.controller'"),
-        ({"env": "companion: [unclosed"}, "nasfm.env: not valid YAML"),
+        ({"env": "companion: [unclosed"}, "nasfm.env: line 2: not valid YAML"),
         ({"env": "drone: {position: [0, 0, 1]}\n"}, "nasfm.env: companion: missing field"),
     ],
 )

@@ -8,7 +8,39 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_text"]
+__all__ = ["OutputPathError", "atomic_path", "atomic_write_text", "check_output"]
+
+
+class OutputPathError(ValueError):
+    """An output path that cannot be written (a folder in its place, a file above it)."""
+
+
+def check_output(path: str | os.PathLike[str], folder: bool = False) -> Path:
+    """Refuse, before any work, an output that could not be written.
+
+    Args:
+        path: the file (or, with ``folder``, the folder) to write; it may not exist yet.
+        folder: ``path`` is a folder to write into (else a file to replace).
+
+    Raises:
+        OutputPathError: ``"<path>: is a folder ..."`` for a file output that is an existing
+            folder, ``"<path>: is a file ..."`` for a folder output that is a file, or
+            ``"<path>: <parent> is a file, not a folder"`` when something above it is a file.
+    """
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise OutputPathError(f"{path}: is a file, not a folder: give a folder for the output")
+    if not folder and path.is_dir():
+        raise OutputPathError(f"{path}: is a folder: give a file name for the output")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputPathError(f"{path}: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK):
+                raise OutputPathError(f"{path}: cannot write into {parent} (permission denied)")
+            break
+    return path
+
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)

@@ -12,13 +12,29 @@ import typer
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: Exceptions that mean "the user's input is wrong": shown as one line, exit code 1.
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, FileNotFoundError, KeyError)
+#: ``ValueError`` covers every loader's error (:class:`nasfm.loaders.InputError`);
+#: ``OSError`` a file that cannot be read or written (its name and the reason).
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, KeyError)
 
 
 def fail(message: str, code: int = 1) -> None:
     """Print ``error: message`` on stderr and exit with ``code``."""
     print(f"error: {message}", file=sys.stderr)
     raise typer.Exit(code)
+
+
+def warn(message: str) -> None:
+    """Print ``warning: message`` on stderr."""
+    print(f"warning: {message}", file=sys.stderr)
+
+
+def error_line(exc: BaseException) -> str:
+    """One line for a user error: the first line of its message, with the file of an OSError."""
+    if isinstance(exc, OSError) and exc.strerror:
+        where = exc.filename if exc.filename is not None else ""
+        return f"{where}: {exc.strerror}" if where else exc.strerror
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    return text.strip().splitlines()[0] if text.strip() else type(exc).__name__
 
 
 def user_errors(func: F) -> F:
@@ -29,7 +45,32 @@ def user_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except USER_ERRORS as exc:
-            text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-            fail(text.splitlines()[0] if text else type(exc).__name__)
+            fail(error_line(exc))
+        except MemoryError:
+            fail("out of memory: the input asks for more than this machine has")
 
     return wrapper  # type: ignore[return-value]
+
+
+def choice(values: tuple[str, ...] | list[str]) -> Callable[[str | None], str | None]:
+    """A ``callback`` for a text option that takes one of ``values``, in any letter case.
+
+    Returns the value as spelled in ``values`` (``lab`` -> ``Lab``); anything else is a usage
+    error that lists the choices as the rest of the tool spells them (A, B, ..., Lab).
+    Pair it with ``metavar=metavar(values)``.
+    """
+
+    def callback(value: str | None) -> str | None:
+        if value is None:
+            return None
+        for v in values:
+            if v.lower() == value.lower():
+                return v
+        raise typer.BadParameter(f"{value!r} is not one of {', '.join(values)}")
+
+    return callback
+
+
+def metavar(values: tuple[str, ...] | list[str]) -> str:
+    """``A|B|D|...``: how a choice option's values read in ``--help``."""
+    return "|".join(values)

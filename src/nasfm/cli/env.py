@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 
 import typer
@@ -10,29 +9,32 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from ..world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES, env_name, generate
-from ..world.spec import EnvFileError, load_env, save_env
+from ..world.spec import load_env, save_env
+from ._common import choice, error_line, metavar, user_errors
 
 __all__ = ["app"]
 
 app = typer.Typer(
-    help="Generate environment files (SPEC §3) and validate hand-written ones.",
+    help="Generate environment files of the thesis's types and validate hand-written ones.",
     no_args_is_help=True,
 )
 
 #: ``--type`` choices: every generated type, or all of them.
-EnvTypeChoice = Enum("EnvTypeChoice", {name: name for name in (*ENV_TYPE_NAMES, "all")}, type=str)
+TYPE_CHOICES = (*ENV_TYPE_NAMES, "all")
 
 #: Below this many files no progress bar is drawn.
 _PROGRESS_FROM = 20
 
 
 @app.command("generate")
+@user_errors
 def generate_cmd(
-    env_type: EnvTypeChoice = typer.Option(
+    env_type: str = typer.Option(
         ...,
         "--type",
         "-t",
-        case_sensitive=False,
+        callback=choice(TYPE_CHOICES),
+        metavar=metavar(TYPE_CHOICES),
         help="Environment type to generate, or 'all' for every type.",
     ),
     out: Path = typer.Option(
@@ -43,7 +45,7 @@ def generate_cmd(
         "--count",
         "-n",
         min=1,
-        help="Environments per type (default: the count of the type in SPEC §3).",
+        help="Environments per type (default: the thesis's count of the type).",
     ),
     seed: int = typer.Option(0, "--seed", "-s", min=0, help="Seed of the set."),
     start: int = typer.Option(0, "--start", min=0, help="Index of the first environment."),
@@ -55,7 +57,10 @@ def generate_cmd(
     seed rewrites byte-identical files. Each file is written atomically, so an
     interrupted run leaves only whole files.
     """
-    types = list(ENV_TYPE_NAMES) if env_type.value == "all" else [env_type.value]
+    from ..io_utils import check_output
+
+    check_output(out, folder=True)
+    types = list(ENV_TYPE_NAMES) if env_type == "all" else [env_type]
     jobs = [
         (t, i)
         for t in types
@@ -87,15 +92,16 @@ def validate_cmd(
 ) -> None:
     """Check environment files: print "ok FILE" for each good one, the reason for each bad one.
 
-    Every file is checked; the exit status is 1 if any was bad. A reason names
-    the file, the field and what is wrong (on stderr).
+    Every file is checked, also after a bad one; the exit status is 1 if any was bad. A
+    reason is one line on stderr that names the file, the field (or line) and what is wrong.
     """
     bad = 0
     for path in files:
         try:
             load_env(path)
-        except EnvFileError as exc:
-            typer.echo(str(exc), err=True)
+        except (ValueError, OSError) as exc:  # EnvFileError, and anything the reader missed
+            line = error_line(exc)
+            typer.echo(line if line.startswith(str(path)) else f"{path}: {line}", err=True)
             bad += 1
         else:
             typer.echo(f"ok {path}")

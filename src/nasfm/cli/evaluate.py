@@ -3,16 +3,64 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from ._common import user_errors
+from ._common import choice, metavar, user_errors, warn
+
+#: ``--stage`` choices (nasfm.evaluation.evaluate.STAGE_EVAL_TYPES; literal for a fast --help).
+STAGES = ("AB", "D", "KL", "Lab")
+
+
+def _interval(value: float) -> str:
+    """A ±95 % half-width, or "–" where one episode gives none."""
+    return "–" if not math.isfinite(value) else f"{value:.3f}"
+
+
+class _EpisodeProgress:
+    """A progress bar over episodes: counts episodes that ended in each controller's rollout."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self.bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("episodes"),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+            disable=not enabled,
+        )
+        self.task = self.bar.add_task("evaluating", total=total)
+        self._world: Any = None
+        self._seen = 0
+
+    def step(self, name: str, world: Any) -> None:
+        if world is not self._world:
+            self._world, self._seen = world, 0
+        n = int(world.done.sum())
+        if n > self._seen:
+            self.bar.update(self.task, advance=n - self._seen, description=name)
+            self._seen = n
 
 
 @user_errors
 def evaluate(
-    stage: str = typer.Option(..., "--stage", help="policy stage: AB, D, KL or Lab"),
+    stage: str = typer.Option(
+        ..., "--stage", callback=choice(STAGES), metavar=metavar(STAGES), help="policy stage"
+    ),
     envs: str | None = typer.Option(
         None, "--envs", help="comma-separated test environment types (default: the stage's)"
     ),
@@ -24,42 +72,53 @@ def evaluate(
     baselines: str = typer.Option("expert,asfm,follow", help="comma-separated baselines"),
     no_ablations: bool = typer.Option(False, "--no-ablations", help="skip the ablations"),
     as_json: bool = typer.Option(False, "--json", help="print the summary rows as JSON"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Fly every trained policy and the baselines in the test environments; tabulate."""
-    from ..evaluation.evaluate import STAGE_EVAL_TYPES, factories, stage_controllers, summarise
     from ..evaluation.evaluate import evaluate as run
-    from ..world.generate import generate
+    from ..evaluation.evaluate import factories, stage_controllers, summarise
+    from ..world.generate import ENV_TYPE_NAMES, generate
     from ..world.splits import split_indices
 
-    if stage not in STAGE_EVAL_TYPES:
-        raise ValueError(f"--stage: {stage!r} is not one of {', '.join(STAGE_EVAL_TYPES)}")
     if models is not None and not models.is_dir():
         raise ValueError(f"{models}: no such model folder")
-    types = envs.split(",") if envs else list(STAGE_EVAL_TYPES[stage])
+    types = [t.strip() for t in envs.split(",") if t.strip()] if envs else None
+    for t in types or []:
+        if t not in ENV_TYPE_NAMES:
+            raise ValueError(f"--envs: {t!r} is not one of {', '.join(ENV_TYPE_NAMES)}")
+    from ..evaluation.evaluate import STAGE_EVAL_TYPES
+
+    types = types or list(STAGE_EVAL_TYPES[stage])
     specs = [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
-    ctrls = factories(
-        stage_controllers(
-            stage,
-            None if models is None else str(models),
-            [b for b in baselines.split(",") if b],
-            ablations=not no_ablations,
-        )
+    wanted = [b for b in baselines.split(",") if b]
+    rows_spec = stage_controllers(
+        stage, None if models is None else str(models), wanted, ablations=not no_ablations
     )
-    rows, _ = run(specs, ctrls)
+    if models is not None and len(rows_spec) == len([b for b in wanted if b in rows_spec]):
+        warn(f"{models}: no policy-{stage}-*.npz model files: only the baselines are flown")
+    ctrls = factories(rows_spec)
+    progress = _EpisodeProgress(len(specs) * len(ctrls), enabled=not (quiet or as_json))
+    with progress.bar:
+        rows, _ = run(specs, ctrls, on_step=progress.step)
     summary = summarise(rows)
     if as_json:
         print(json.dumps(summary))
         return
+    _print_table(stage, summary)
+
+
+def _print_table(stage: str, summary: list[dict[str, Any]]) -> None:
+    """The summary as a table that wraps long names instead of cutting them."""
     from rich.console import Console
     from rich.table import Table
 
     table = Table(title=f"closed loop: stage {stage}")
     for col in ("type", "controller", "episodes", "metric", "±95%", "w/ contact", "contacts/min",
                 "in C", "behind"):  # fmt: skip
-        table.add_column(col)
+        table.add_column(col, overflow="fold", min_width=12 if col == "controller" else None)
     for s in summary:
         table.add_row(s["env_type"], s["controller"], str(s["episodes"]),
-                      f"{s['mean_metric']:.3f}", f"{s['ci95']:.3f}",
+                      f"{s['mean_metric']:.3f}", _interval(s["ci95"]),
                       str(s["episodes_with_contact"]), f"{s['contacts_per_min']:.2f}",
                       f"{s['frac_in_personal_space']:.3f}", f"{s['frac_behind']:.2f}")  # fmt: skip
     Console().print(table)

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from ._common import user_errors
+from ._common import choice, metavar, user_errors
 
 __all__ = ["dataset_app", "train"]
 
@@ -19,10 +18,10 @@ dataset_app = typer.Typer(
 )
 
 #: ``--stage`` choices (nasfm.learn.datasets.STAGE_TYPES; kept literal so --help needs no torch).
-StageChoice = Enum(
-    "StageChoice", {s: s for s in ("AB", "D", "KL", "Lab", "paths", "collision")}, type=str
-)
-KindChoice = Enum("KindChoice", {k: k for k in ("policy", "predictor", "collision")}, type=str)
+STAGES = ("AB", "D", "KL", "Lab", "paths", "collision")
+KINDS = ("policy", "predictor", "collision")
+#: TrainConfig().epochs (kept literal so --help needs no torch; a test checks they agree).
+DEFAULT_EPOCHS = 400
 
 
 def _episode_files(stage: str, items: list[Path]) -> list[Path]:
@@ -48,7 +47,14 @@ def _episode_files(stage: str, items: list[Path]) -> list[Path]:
 @dataset_app.command("build")
 @user_errors
 def build(
-    stage: StageChoice = typer.Option(..., "--stage", "-s", help="what the dataset is for"),
+    stage: str = typer.Option(
+        ...,
+        "--stage",
+        "-s",
+        callback=choice(STAGES),
+        metavar=metavar(STAGES),
+        help="what the dataset is for",
+    ),
     episodes: list[Path] = typer.Option(
         ...,
         "--episodes",
@@ -56,7 +62,9 @@ def build(
         help="--episodes DIR [DIR ...]: folders of <TYPE>-<iiii>.parquet episode files "
         "(or single files); only the stage's types are read",
     ),
-    more: list[Path] | None = typer.Argument(None, hidden=True),
+    more: list[Path] | None = typer.Argument(
+        None, metavar="DIR", help="more folders or files, after those of --episodes"
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="the dataset file to write (.npz)"),
     predictor: Path | None = typer.Option(
         None, "--predictor", help="policy stages: a trained path predictor model for f_g"
@@ -64,9 +72,11 @@ def build(
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Build a dataset: policy (AB, D, KL, Lab), path predictor (paths) or collision."""
+    from ..io_utils import check_output
     from ..learn.datasets import build_dataset, save_dataset
 
-    stage_name = stage.value
+    stage_name = stage
+    check_output(out)
     files = _episode_files(stage_name, [*episodes, *(more or [])])
     ds = build_dataset(stage_name, files, predictor)
     save_dataset(ds, out)
@@ -90,7 +100,9 @@ def build(
 
 @user_errors
 def train(
-    kind: KindChoice = typer.Argument(..., help="policy, predictor or collision"),
+    kind: str = typer.Argument(
+        ..., callback=choice(KINDS), metavar=metavar(KINDS), help="what to train"
+    ),
     dataset: Path = typer.Option(..., "--dataset", "-d", help="a dataset file (nasfm dataset)"),
     out: Path = typer.Option(
         ..., "--out", "-o", help="folder for <kind>-<stage>-<model>.npz model files"
@@ -99,7 +111,7 @@ def train(
         None, "--models", "-m", help="comma-separated model names (default: all of the kind)"
     ),
     epochs: int | None = typer.Option(
-        None, "--epochs", min=1, help="passes over the train split (default: TrainConfig.epochs)"
+        None, "--epochs", min=1, help=f"passes over the train split (default: {DEFAULT_EPOCHS})"
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="seed of weights, dropout, shuffling"),
     early_stopping: bool = typer.Option(
@@ -110,16 +122,17 @@ def train(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Train every model of a kind on a dataset; save them and print the metrics table."""
-    from ..io_utils import atomic_write_text
+    from ..io_utils import atomic_write_text, check_output
     from ..learn.datasets import load_dataset
     from ..learn.models import save_model
     from ..learn.train import TrainConfig, train_all
 
+    check_output(out, folder=True)
     ds = load_dataset(dataset)
     names = [m.strip() for m in models.split(",") if m.strip()] if models else None
     config = TrainConfig(early_stopping=early_stopping, threads=threads)
     result = train_all(
-        kind.value,
+        kind,
         ds,
         epochs=epochs,
         seed=seed,
@@ -134,7 +147,7 @@ def train(
         files[name] = str(save_model(model, out))
     report = {
         "dataset": str(dataset),
-        "kind": kind.value,
+        "kind": kind,
         "stage": ds.stage,
         "models": {
             name: {
@@ -146,7 +159,7 @@ def train(
             for name, m in result.models.items()
         },
     }
-    atomic_write_text(out / f"{kind.value}-{ds.stage}-metrics.json", json.dumps(report, indent=2))
+    atomic_write_text(out / f"{kind}-{ds.stage}-metrics.json", json.dumps(report, indent=2))
     if as_json:
         print(json.dumps(report))
     else:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
 from pathlib import Path
 
 import typer
@@ -11,26 +10,25 @@ import typer
 from ..episodes.executor import ExecutorKind
 from ..episodes.record import DEFAULT_CHUNK
 from ..world.generate import ENV_TYPE_NAMES
-from ._common import user_errors
+from ._common import choice, metavar, user_errors
 
 __all__ = ["record"]
 
 ALL_THESIS = "all-thesis"
 
 #: ``--type`` choices: one generated type, or the whole thesis set.
-RecordTypeChoice = Enum(
-    "RecordTypeChoice", {name: name for name in (*ENV_TYPE_NAMES, ALL_THESIS)}, type=str
-)
+TYPE_CHOICES = (*ENV_TYPE_NAMES, ALL_THESIS)
 
 
 @user_errors
 def record(
-    env_type: RecordTypeChoice = typer.Option(
+    env_type: str = typer.Option(
         ...,
         "--type",
         "-t",
-        case_sensitive=False,
-        help=f"environment type, or '{ALL_THESIS}' for every type of SPEC §3 into OUT/<TYPE>",
+        callback=choice(TYPE_CHOICES),
+        metavar=metavar(TYPE_CHOICES),
+        help=f"environment type, or '{ALL_THESIS}' for every type of the thesis into OUT/<TYPE>",
     ),
     out: Path = typer.Option(
         ..., "--out", "-o", file_okay=False, help="folder of the episode files and manifest.json"
@@ -40,7 +38,7 @@ def record(
         "--count",
         "-n",
         min=1,
-        help="environments (per type with all-thesis; default: the SPEC §3 count of the type)",
+        help="environments (per type with all-thesis; default: the thesis's count of the type)",
     ),
     seed: int = typer.Option(0, "--seed", "-s", min=0, help="seed of the environment set"),
     controller: str | None = typer.Option(
@@ -75,7 +73,7 @@ def record(
     from ..episodes.executor import make_executor
     from ..episodes.record import RecordJob, record_many, thesis_jobs
 
-    if env_type.value == ALL_THESIS:
+    if env_type == ALL_THESIS:
         if controller is not None:
             raise ValueError(
                 f"--controller does not apply to {ALL_THESIS} (each type has its default "
@@ -87,8 +85,8 @@ def record(
     else:
         from ..world.generate import DEFAULT_COUNTS
 
-        n = count if count is not None else DEFAULT_COUNTS[env_type.value]
-        jobs = [RecordJob(env_type.value, n, seed, out, controller, start)]
+        n = count if count is not None else DEFAULT_COUNTS[env_type]
+        jobs = [RecordJob(env_type, n, seed, out, controller, start)]
     pool = make_executor(executor, workers, ray_address)
     summaries = record_many(jobs, executor=pool, chunk=chunk, progress=not quiet)
     if as_json:

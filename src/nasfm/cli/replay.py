@@ -10,11 +10,12 @@ from pathlib import Path
 
 import typer
 
-from ._common import fail
+from ._common import fail, user_errors
 
 __all__ = ["replay"]
 
 
+@user_errors
 def replay(
     episode: Path = typer.Argument(..., help="Episode file (.parquet) written by nasfm."),
     out: Path = typer.Option(
@@ -24,13 +25,12 @@ def replay(
     """Write a replay of a recorded episode: an interactive 3-D page or a top-down figure."""
     # imported here so that `nasfm --help` does not pay for plotly and matplotlib
     from ..episodes.store import load_episode
+    from ..io_utils import check_output
     from ..report.replay import replay_writer
 
-    try:
-        writer = replay_writer(out)
-        ep = load_episode(episode)
-    except ValueError as exc:  # a StoreError, or an --out extension with no writer
-        fail(str(exc))
+    writer = replay_writer(out)  # a ValueError for an extension with no writer
+    check_output(out)
+    ep = load_episode(episode)  # a StoreError (ValueError) for a bad file
     try:
         writer(ep, out)
     except OSError as exc:

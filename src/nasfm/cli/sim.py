@@ -4,18 +4,42 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from ._common import user_errors
 
+#: The controllers ``--controller`` takes (nasfm.control.CONTROLLERS; literal so --help is fast).
+CONTROLLER_HELP = (
+    "controller: follow (fixed offset, no avoidance), straight (the Collision flights), "
+    "expert (privileged MPPI planner), asfm or asfm:PARAMS.yaml (Aerial Social Force Model), "
+    "nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on] "
+    "(the learned controller)"
+)
+CONTROLLER_NAMES = ("follow", "straight", "expert", "asfm", "nasfm")
+
+
+def print_summary(summary: dict[str, Any]) -> None:
+    """One ``key: value`` line per figure (floats to 4 decimals)."""
+    for key, value in summary.items():
+        print(f"{key:>26}: {value:.4f}" if isinstance(value, float) else f"{key:>26}: {value}")
+
+
+def with_seeds(summary: dict[str, Any], env_seed: int | None) -> dict[str, Any]:
+    """The summary with ``seed`` = the environment's seed and ``controller_seed`` if any."""
+    out = dict(summary)
+    controller_seed = out.pop("seed", None)
+    out["seed"] = env_seed
+    if controller_seed is not None:
+        out["controller_seed"] = controller_seed
+    return out
+
 
 @user_errors
 def simulate(
     env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
-    controller: str = typer.Option(
-        "follow", "--controller", "-c", help="controller: NAME or NAME:ARGUMENT"
-    ),
+    controller: str = typer.Option("follow", "--controller", "-c", help=CONTROLLER_HELP),
     out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here (Parquet)"),
     max_steps: int | None = typer.Option(
         None, "--max-steps", min=1, help="stop after this many steps (default: the time limit)"
@@ -25,19 +49,21 @@ def simulate(
     """Fly a controller in an environment; print a summary (frames, mean metric, contacts)."""
     from ..control import make_controller
     from ..episodes.store import episode_summary, save_episode
+    from ..io_utils import check_output
     from ..sim.rollout import rollout
     from ..world.spec import load_env
 
     spec = load_env(env_file)
+    if out is not None:
+        check_output(out)
     ctrl = make_controller(controller)
     (episode,) = rollout([spec], ctrl, max_steps=max_steps)
     if out is not None:
         save_episode(episode, out)
-    summary = episode_summary(episode)
+    summary = with_seeds(episode_summary(episode), spec.meta.seed)
     if out is not None:
         summary["episode_file"] = str(out)
     if as_json:
         print(json.dumps(summary))
     else:
-        for key, value in summary.items():
-            print(f"{key:>26}: {value:.4f}" if isinstance(value, float) else f"{key:>26}: {value}")
+        print_summary(summary)

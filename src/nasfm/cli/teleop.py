@@ -28,9 +28,12 @@ def teleop(
 ) -> None:
     """Fly the drone with the keyboard or a game pad at 30 Hz; save the episode."""
     from ..episodes.store import episode_summary
+    from ..io_utils import check_output
     from ..world.spec import load_env
+    from .sim import print_summary, with_seeds
 
     spec = load_env(env_file)
+    check_output(out)
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # keep stdout to our own lines
     try:
         import pygame
@@ -48,10 +51,9 @@ def teleop(
         episode = run_teleop(spec, out, device=device, max_steps=max_steps)
     except pygame.error as exc:
         fail(f"cannot open the teleoperation window: {exc}")
-    summary = episode_summary(episode)
+    summary = with_seeds(episode_summary(episode), spec.meta.seed)
     summary["episode_file"] = str(out)
     if as_json:
         print(json.dumps(summary))
     else:
-        for key, value in summary.items():
-            print(f"{key:>26}: {value:.4f}" if isinstance(value, float) else f"{key:>26}: {value}")
+        print_summary(summary)

@@ -38,7 +38,7 @@ def asfm(
     ),
     quiet: bool = typer.Option(False, "--quiet", help="no line per trial on stderr"),
 ) -> None:
-    """Tune the ASFM baseline (SPEC §11) and write its parameters; prints the score before/after."""
+    """Tune the ASFM baseline and write its parameters; prints the score before/after."""
     from ..control.asfm import load_params, save_params
     from ..evaluation.tune import tune_asfm
 

@@ -100,7 +100,9 @@ def _find(folder: Path, kind: str, name: str | None) -> Path | None:
     if name is not None:
         candidates = [p for p in folder.iterdir() if p.name == name or p.stem == name]
         if not candidates:
-            raise ValueError(f"{folder}: no model named {name!r}")
+            have = sorted(p.stem for p in folder.glob(f"{kind}-*.npz"))
+            listed = ", ".join(have) if have else "none"
+            raise ValueError(f"{folder}: no model named {name!r} (its {kind} models: {listed})")
         return candidates[0]
     found = sorted(p for p in folder.iterdir() if p.name.startswith(f"{kind}-"))
     if not found:
@@ -118,12 +120,20 @@ def _find(folder: Path, kind: str, name: str | None) -> Path | None:
 
 def from_argument(arg: str | None) -> NASFMController:
     """Build the controller from ``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]``."""
+    from ..learn.datasets import COLLISION_LAYOUT, PATH_LAYOUT
     from ..learn.fastmlp import FastModel
+    from ..learn.models import ModelMismatchError
     from ..learn.models import load_model as load_torch_model
+    from ..perception.features import LAYOUTS
     from ..perception.predictor import LearnedPathPredictor, PathModel
 
-    def load_model(path: Path):  # numpy inference: 4x faster per frame than torch
-        return FastModel(load_torch_model(path))
+    layouts = {"predictor": PATH_LAYOUT, "collision": COLLISION_LAYOUT}
+
+    def load_model(path: Path, kind: str):  # numpy inference: 4x faster per frame than torch
+        model = load_torch_model(path, kind=kind, layout=layouts.get(kind))
+        if kind == "policy" and model.layout not in LAYOUTS:
+            raise ModelMismatchError(f"{path}: unknown feature layout {model.layout!r}")
+        return FastModel(model)
 
     if not arg:
         raise ValueError("nasfm: give the model folder, e.g. --controller nasfm:runs/models")
@@ -142,17 +152,17 @@ def from_argument(arg: str | None) -> NASFMController:
     policy_path = _find(folder, "policy", opts.get("policy"))
     if policy_path is None:
         raise ValueError(f"{folder}: no policy model (policy-<stage>-<model>)")
-    policy = load_model(policy_path)
+    policy = load_model(policy_path, "policy")
     predictor = None
     if opts.get("predictor") != "cv":
         path = _find(folder, "predictor", opts.get("predictor"))
         if path is not None:
-            predictor = LearnedPathPredictor(PathModel(load_model(path)))
+            predictor = LearnedPathPredictor(PathModel(load_model(path, "predictor")))
     detector = None
     if opts.get("collision") != "off":
         path = _find(folder, "collision", opts.get("collision"))
         if path is not None:
-            detector = load_model(path)
+            detector = load_model(path, "collision")
     suffix = "".join(f",{k}={v}" for k, v in opts.items() if k != "policy")
     ctrl = NASFMController(policy, predictor, detector, name=f"nasfm:{policy.stem}{suffix}")
     if opts.get("safety", "off") not in ("on", "off"):

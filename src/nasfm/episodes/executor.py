@@ -17,6 +17,17 @@ a prepared object).
   (``pip install 'nasfm[ray]'``). Results travel back through Ray; files a task
   writes land on the worker's disk, so on a cluster write to a shared folder.
 
+Workers of :class:`LocalExecutor` die with their parent: on Linux each asks the
+kernel for ``SIGKILL`` when its parent ends (``prctl(PR_SET_PDEATHSIG)``), and a
+watchdog thread in each worker ends it when its parent's pid changes (other
+systems, and a parent killed before the ``prctl``). So a ``record`` killed with
+``SIGKILL`` or ``SIGTERM`` leaves no worker behind.
+
+A task may report progress from inside a worker with :func:`report_progress`
+(e.g. episodes finished within a batched rollout); ``map(..., on_progress=f)``
+calls ``f(index, amount)`` in the parent as the reports arrive (local processes
+and in-process runs; Ray tasks report only when they end).
+
 Each worker limits the threads of numba (and of the BLAS libraries, where they
 read the usual variables) to its share of the machine's cores, so that
 ``workers`` processes do not each start a thread per core.
@@ -28,6 +39,11 @@ import contextlib
 import enum
 import multiprocessing
 import os
+import queue
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, Generic, NamedTuple, Protocol, TypeVar
@@ -41,6 +57,7 @@ __all__ = [
     "RayExecutor",
     "default_workers",
     "make_executor",
+    "report_progress",
 ]
 
 T = TypeVar("T")
@@ -71,11 +88,17 @@ class Executor(Protocol):
         """How many tasks run at the same time (at most)."""
         ...
 
-    def map(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterator[Completed[T, R]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        tasks: Sequence[T],
+        on_progress: Callable[[int, float], None] | None = None,
+    ) -> Iterator[Completed[T, R]]:
         """Run ``fn(task)`` for every task; yield a :class:`Completed` as each one ends.
 
         The first task that raises stops the map: tasks not yet started are
-        cancelled and the exception is raised from the iterator.
+        cancelled and the exception is raised from the iterator. ``on_progress(index,
+        amount)`` hears the :func:`report_progress` calls of the tasks, where supported.
         """
         ...
 
@@ -105,9 +128,56 @@ def _limit_threads(threads: int) -> None:
     limit(threads)
 
 
-def _run_limited(fn: Callable[[T], R], task: T, threads: int) -> R:
-    """Run one task in a worker, with the worker's share of the threads."""
+#: In a worker: the queue progress reports go to, and the index of the task being run.
+_PROGRESS: Any = None
+_CURRENT_TASK = -1
+#: In-process runs: the parent's callback, called directly.
+_IN_PROCESS_CALLBACK: Callable[[int, float], None] | None = None
+
+
+def report_progress(amount: float) -> None:
+    """Tell the parent that the running task advanced by ``amount`` (no-op when unheard)."""
+    if _IN_PROCESS_CALLBACK is not None:
+        _IN_PROCESS_CALLBACK(_CURRENT_TASK, amount)
+    elif _PROGRESS is not None:
+        with contextlib.suppress(Exception):  # progress must never fail a task
+            _PROGRESS.put_nowait((_CURRENT_TASK, amount))
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this worker when its parent ends (module docstring)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes  # standard library; only Linux has prctl
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:  # the parent ended before the prctl
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="nasfm-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(threads: int, parent: int, progress: Any) -> None:
+    """Pool initializer: die with the parent, hold the threads, keep the progress queue."""
+    global _PROGRESS
+    _die_with_parent(parent)
+    _PROGRESS = progress
     _limit_threads(threads)
+
+
+def _run_limited(fn: Callable[[T], R], task: T, threads: int, index: int = -1) -> R:
+    """Run one task in a worker, with the worker's share of the threads."""
+    global _CURRENT_TASK
+    _limit_threads(threads)
+    _CURRENT_TASK = index
     return fn(task)
 
 
@@ -148,29 +218,55 @@ class LocalExecutor:
     def __repr__(self) -> str:
         return f"LocalExecutor(workers={self._workers})"
 
-    def map(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterator[Completed[T, R]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        tasks: Sequence[T],
+        on_progress: Callable[[int, float], None] | None = None,
+    ) -> Iterator[Completed[T, R]]:
+        global _CURRENT_TASK, _IN_PROCESS_CALLBACK
         tasks = list(tasks)
         if self.in_process or (self._auto and len(tasks) <= 1):  # a lone task needs no pool
             for i, task in enumerate(tasks):
-                yield Completed(i, task, fn(task))
+                _CURRENT_TASK, _IN_PROCESS_CALLBACK = i, on_progress
+                try:
+                    result = fn(task)
+                finally:
+                    _CURRENT_TASK, _IN_PROCESS_CALLBACK = -1, None
+                yield Completed(i, task, result)
             return
-        yield from self._map_pool(fn, tasks)
+        yield from self._map_pool(fn, tasks, on_progress)
 
-    def _map_pool(self, fn: Callable[[T], R], tasks: list[T]) -> Iterator[Completed[T, R]]:
+    def _map_pool(
+        self,
+        fn: Callable[[T], R],
+        tasks: list[T],
+        on_progress: Callable[[int, float], None] | None,
+    ) -> Iterator[Completed[T, R]]:
         threads = self.threads_per_worker
+        ctx = multiprocessing.get_context("spawn")
+        reports = ctx.SimpleQueue() if on_progress is not None else None
         pool = ProcessPoolExecutor(
             max_workers=min(self._workers, len(tasks)),
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_limit_threads,
-            initargs=(threads,),
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(threads, os.getpid(), reports),
         )
+
+        def drain() -> None:
+            while reports is not None and on_progress is not None and not reports.empty():
+                with contextlib.suppress(queue.Empty, EOFError, OSError):
+                    on_progress(*reports.get())
+
         try:
             futures: dict[Future, int] = {
-                pool.submit(_run_limited, fn, task, threads): i for i, task in enumerate(tasks)
+                pool.submit(_run_limited, fn, task, threads, i): i for i, task in enumerate(tasks)
             }
             pending = set(futures)
             while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                timeout = 0.2 if reports is not None else None
+                done, pending = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+                drain()
                 for fut in sorted(done, key=futures.__getitem__):
                     i = futures[fut]
                     yield Completed(i, tasks[i], fut.result())
@@ -233,7 +329,12 @@ class RayExecutor:
     def __repr__(self) -> str:
         return f"RayExecutor(address={self.address!r}, workers={self._workers})"
 
-    def map(self, fn: Callable[[T], R], tasks: Sequence[T]) -> Iterator[Completed[T, R]]:
+    def map(
+        self,
+        fn: Callable[[T], R],
+        tasks: Sequence[T],
+        on_progress: Callable[[int, float], None] | None = None,
+    ) -> Iterator[Completed[T, R]]:
         ray = _import_ray()
         tasks = list(tasks)
         started = False

@@ -34,6 +34,12 @@ Manifest (``manifest.json``, UTF-8 JSON): ``manifest_version`` (1),
 rollout, which an expert episode depends on; null if unknown) and the figures
 of :func:`~nasfm.episodes.store.episode_summary` (``frames``, ``mean_metric``,
 ``contacts``, ``outcome``, ...).
+
+Several runs and one folder (:mod:`nasfm.episodes.lock`): a run claims its indices
+under the folder's lock and writes the manifest's type, seed and controller at once,
+so a second run of another seed, type or controller into the folder stops with one
+line, and so does a run whose range overlaps a live run's; runs of disjoint ranges
+may record at once, each manifest update being a read-modify-write under the lock.
 """
 
 from __future__ import annotations
@@ -51,7 +57,8 @@ from typing import Any, NamedTuple
 from .. import __version__
 from ..io_utils import atomic_write_text
 from ..world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES, env_name, generate
-from .executor import Executor, make_executor
+from .executor import Executor, make_executor, report_progress
+from .lock import Claim, folder_lock
 from .store import StoreError, episode_summary, load_episode, save_episode
 
 __all__ = [
@@ -128,7 +135,17 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     t0 = time.perf_counter()
     env_type, indices, seed, controller, out_dir = task
     specs = [generate(env_type, i, seed) for i in indices]
-    episodes = rollout(specs, make_controller(controller), batch_size=max(1, len(specs)))
+    finished = [0]
+
+    def on_step(_steps: int, world) -> None:  # episodes that ended, for the progress bar
+        n = int(world.done.sum())
+        if n > finished[0]:
+            report_progress(n - finished[0])
+            finished[0] = n
+
+    episodes = rollout(
+        specs, make_controller(controller), batch_size=max(1, len(specs)), on_step=on_step
+    )
     rows = []
     for index, ep in zip(indices, episodes, strict=True):
         path = episode_path(out_dir, env_type, index)
@@ -295,6 +312,17 @@ def _read_manifest(job: RecordJob) -> dict[int, dict]:
     return {i: e for i, e in entries.items() if (job.out_dir / str(e.get("file", ""))).exists()}
 
 
+def _update_manifest(job: RecordJob, mine: dict[int, dict]) -> dict[int, dict]:
+    """Merge ``mine`` into the manifest on disk under the folder lock; return the merged entries.
+
+    Entries other runs wrote meanwhile (other ranges) are kept; ``mine`` wins for its indices.
+    """
+    with folder_lock(job.out_dir):
+        merged = _read_manifest(job) | mine
+        _write_manifest(job, merged)
+    return merged
+
+
 def _write_manifest(job: RecordJob, episodes: dict[int, dict]) -> None:
     indices = sorted(episodes)
     data = {
@@ -387,20 +415,51 @@ def record_many(
         One :class:`RecordSummary` per job, in the order of ``jobs``.
 
     Raises:
-        ValueError: a bad argument, an unknown controller, two jobs with one folder, or
-            a folder that holds another set (see :func:`record`).
+        ValueError: a bad argument, an unknown controller, two jobs with one folder, a
+            folder that holds another set (see :func:`record`), or a folder another live
+            run records the same episodes into (:class:`~nasfm.episodes.lock.FolderBusyError`).
     """
     from ..control import make_controller
 
     t0 = time.perf_counter()
     if chunk < 1:
         raise ValueError(f"chunk must be ≥ 1, got {chunk}")
+    for j in jobs:
+        if j.out_dir.exists() and not j.out_dir.is_dir():
+            raise ValueError(f"{j.out_dir}: is a file, not a folder: give a folder for --out")
     folders = [j.out_dir.resolve() for j in jobs]
     if len(set(folders)) != len(folders):
         raise ValueError("two jobs write into the same folder: give each job its own --out")
     names = [make_controller(j.controller_name).name for j in jobs]  # checks the names
 
+    claims: list[Claim] = []
+    out: list[RecordSummary] = []
+    try:
+        for job in jobs:
+            with folder_lock(job.out_dir):
+                listed = _read_manifest(job)  # refuses a folder of another set
+                claims.append(Claim(job.out_dir, job.env_type, job.indices))
+                _write_manifest(job, listed)  # type, seed and controller at once
+        _record_claimed(jobs, names, executor, workers, chunk, progress, t0, out)
+    finally:
+        for claim in claims:
+            claim.release()
+    return out
+
+
+def _record_claimed(
+    jobs: Sequence[RecordJob],
+    names: list[str],
+    executor: str | Executor,
+    workers: int | None,
+    chunk: int,
+    progress: bool,
+    t0: float,
+    out: list[RecordSummary],
+) -> None:
+    """The body of :func:`record_many` once every job holds its claim; fills ``out``."""
     rows: list[dict[int, dict]] = []
+    mine: list[dict[int, dict]] = []
     corrupt: list[int] = []
     tasks: list[ChunkTask] = []
     owner: list[int] = []
@@ -409,6 +468,7 @@ def record_many(
         done, bad = _scan(job, name, listed)
         # episodes of other ranges listed before are kept; this range is what is on disk
         rows.append({i: e for i, e in listed.items() if i not in job.indices} | done)
+        mine.append(dict(done))
         corrupt.append(bad)
         todo = [i for i in job.indices if i not in done]
         for part in _chunks(todo, chunk):
@@ -424,6 +484,7 @@ def record_many(
     pending = [0] * len(jobs)
     for task, k in zip(tasks, owner, strict=True):
         pending[k] += len(task.indices)
+    reported = [0.0] * len(tasks)
     with _progress(progress) as bar:
         bars = [
             bar.add_task(
@@ -433,20 +494,27 @@ def record_many(
             )
             for k, j in enumerate(jobs)
         ]
-        for done_task in executor.map(record_chunk, tasks):
+
+        def on_progress(index: int, amount: float) -> None:
+            if 0 <= index < len(tasks):
+                reported[index] += amount
+                bar.advance(bars[owner[index]], amount)
+
+        for done_task in executor.map(record_chunk, tasks, on_progress=on_progress):
             k = owner[done_task.index]
             result = done_task.result
             for row in result["episodes"]:
-                rows[k][row["index"]] = row
+                mine[k][row["index"]] = row
                 recorded[k].add(row["index"])
             busy[k] += result["seconds"]
-            _write_manifest(jobs[k], rows[k])
-            bar.advance(bars[k], len(result["episodes"]))
+            rows[k] = _update_manifest(jobs[k], mine[k])
+            left = len(result["episodes"]) - reported[done_task.index]
+            bar.advance(bars[k], max(left, 0.0))
     for k, job in enumerate(jobs):
         if not recorded[k]:
-            _write_manifest(job, rows[k])  # nothing flown: still list what is there
+            rows[k] = _update_manifest(job, mine[k])  # nothing flown: still list what is there
     wall = time.perf_counter() - t0
-    return [
+    out += [
         _summarise(job, rows[k], recorded[k], corrupt[k], wall, busy[k])
         for k, job in enumerate(jobs)
     ]

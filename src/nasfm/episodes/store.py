@@ -41,7 +41,12 @@ File-level metadata (Parquet schema metadata, UTF-8 strings):
 (every array bit for bit, the same environment); the stored ``metric`` column is
 for quick queries and is not read back (the episode recomputes it from the
 positions). A file that cannot be read raises :class:`StoreError` whose one-line
-message is ``"<path>: <what is wrong>"``.
+message is ``"<path>: <what is wrong>"``: also a file above :data:`MAX_EPISODE_BYTES`,
+one with no rows, a ``nasfm.people`` that is not ``1 +`` the environment's bots (or above
+:data:`~nasfm.world.spec.MAX_BOTS` ``+ 1``, checked before anything is allocated), and
+positions, velocities or accelerations that are not finite or beyond
+:data:`~nasfm.world.spec.MAX_COORD` m (resp. :data:`MAX_EPISODE_SPEED` m/s,
+:data:`MAX_EPISODE_ACCEL` m/s²).
 """
 
 from __future__ import annotations
@@ -54,13 +59,13 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-import yaml
 
 from ..io_utils import atomic_path
+from ..loaders import check_file, load_yaml
 from ..sim.episode import Episode
 from ..sim.state import DT, Contact, Outcome
 from ..world.metric import MetricParams
-from ..world.spec import EnvFileError, dump_env, parse_env
+from ..world.spec import MAX_BOTS, MAX_COORD, EnvFileError, dump_env, parse_env
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -73,6 +78,11 @@ __all__ = [
 
 #: Version of the episode file layout written by :func:`save_episode`.
 SCHEMA_VERSION = 1
+#: Largest episode file read, bytes (an hour with 200 bots is about 0.4 GB uncompressed).
+MAX_EPISODE_BYTES = 1_000_000_000
+#: Largest speed (m/s) and acceleration (m/s²) accepted in an episode file.
+MAX_EPISODE_SPEED = 1000.0
+MAX_EPISODE_ACCEL = 1.0e6
 
 _KEY_VERSION = "nasfm.schema_version"
 _KEY_ENV = "nasfm.env"
@@ -129,6 +139,8 @@ class StoreError(ValueError):
 
 def _check_episode(ep: Episode) -> None:
     T = ep.drone_pos.shape[0]
+    if T == 0:
+        raise ValueError("episode holds no frames: a file of 0 rows could not be read back")
     expected = {
         "drone_pos": (ep.drone_pos, (T, 3)),
         "drone_vel": (ep.drone_vel, (T, 3)),
@@ -228,10 +240,7 @@ def read_episode_table(path: str | os.PathLike[str]) -> pa.Table:
             episode, unsupported schema version, missing column.
     """
     path = Path(path)
-    if not path.exists():
-        raise StoreError(f"{path}: no such file")
-    if not path.is_file():
-        raise StoreError(f"{path}: not a file")
+    check_file(path, MAX_EPISODE_BYTES, StoreError)
     try:
         table = pq.read_table(path)
     except OSError as exc:
@@ -254,6 +263,8 @@ def read_episode_table(path: str | os.PathLike[str]) -> pa.Table:
         if key not in meta:
             raise StoreError(f"{path}: missing metadata key {key!r}")
     P = _people_count(path, meta)
+    if table.num_rows == 0:
+        raise StoreError(f"{path}: holds no frames (0 rows)")
     names = set(table.column_names)
     required = [c[0] for c in _BASE_COLUMNS]
     for i in range(1, P):
@@ -273,13 +284,45 @@ def _metadata(table: pa.Table) -> dict[str, str]:
 
 
 def _people_count(path: Path, meta: dict[str, str]) -> int:
-    try:
-        P = int(meta[_KEY_PEOPLE])
-    except ValueError:
-        P = 0
+    text = meta[_KEY_PEOPLE]
+    P = int(text) if text.isdigit() and len(text) <= 6 else 0
     if P < 1:
-        raise StoreError(f"{path}: {_KEY_PEOPLE}: {meta[_KEY_PEOPLE]!r} is not a positive integer")
+        raise StoreError(f"{path}: {_KEY_PEOPLE}: {text!r} is not a positive integer")
+    if P > MAX_BOTS + 1:
+        raise StoreError(
+            f"{path}: {_KEY_PEOPLE}: {P} people is more than the maximum {MAX_BOTS + 1} "
+            "(the companion and the bots)"
+        )
     return P
+
+
+def _limits(P: int) -> list[tuple[tuple[str, ...], float, str]]:
+    """(columns, largest magnitude, unit) that :func:`_check_values` checks."""
+    pos = ["drone_x", "drone_y", "drone_z", "companion_x", "companion_y"]
+    vel = ["drone_vx", "drone_vy", "drone_vz", "companion_vx", "companion_vy"]
+    for i in range(1, P):
+        x, y, vx, vy = (c[0] for c in _person_columns(i))
+        pos += [x, y]
+        vel += [vx, vy]
+    return [
+        (tuple(pos), MAX_COORD, "m"),
+        (tuple(vel), MAX_EPISODE_SPEED, "m/s"),
+        (_DRONE_ACC, MAX_EPISODE_ACCEL, "m/s^2"),
+    ]
+
+
+def _check_values(path: Path, table: pa.Table, P: int) -> None:
+    """Refuse NaN, infinities and absurd magnitudes (which overflow the metric and the plots)."""
+    for names, limit, unit in _limits(P):
+        for name in names:
+            col = np.asarray(table.column(name).to_numpy(), dtype=np.float64)
+            bad = ~(np.abs(col) <= limit)  # NaN compares False: bad too
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise StoreError(
+                    f"{path}: column {name!r} row {row}: {col[row]!r} is not a finite value "
+                    f"within ±{limit:g} {unit}"
+                )
 
 
 def _column(table: pa.Table, name: str, dtype: type) -> np.ndarray:
@@ -297,14 +340,18 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
     table = read_episode_table(path)
     meta = _metadata(table)
 
-    try:
-        env_data = yaml.safe_load(meta[_KEY_ENV])
-    except yaml.YAMLError:
-        raise StoreError(f"{path}: {_KEY_ENV}: not valid YAML") from None
+    env_data = load_yaml(meta[_KEY_ENV], f"{path}: {_KEY_ENV}", StoreError)
     try:
         env = parse_env(env_data, source=f"{path}: {_KEY_ENV}")
     except EnvFileError as exc:
         raise StoreError(str(exc)) from None
+    P = _people_count(path, meta)
+    if 1 + len(env.bots) != P:
+        raise StoreError(
+            f"{path}: {_KEY_PEOPLE}: {P} people, but its environment has the companion and "
+            f"{len(env.bots)} bot(s)"
+        )
+    _check_values(path, table, P)
     try:
         outcome = Outcome[meta[_KEY_OUTCOME]]
     except KeyError:
@@ -325,7 +372,6 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
     def stack(names: tuple[str, ...]) -> np.ndarray:
         return np.stack([_column(table, n, np.float64) for n in names], axis=1)
 
-    P = _people_count(path, meta)
     T = table.num_rows
     people_pos = np.empty((T, P, 2), dtype=np.float64)
     people_vel = np.empty((T, P, 2), dtype=np.float64)

@@ -65,8 +65,12 @@ def evaluate(
     params: SimParams = SimParams(),
     keep_episodes: bool = False,
     on_done: Callable[[str], None] | None = None,
+    on_step: Callable[[str, Any], None] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, list[Episode]]]:
     """Fly every controller in every environment (batched per controller).
+
+    ``on_done(name)`` is called when a controller's episodes are flown, ``on_step(name,
+    world)`` after every step of its batched rollout (e.g. to count finished episodes).
 
     Returns:
         (one row per episode: summary + behaviour + ``controller``, episodes per controller
@@ -75,7 +79,8 @@ def evaluate(
     rows: list[dict[str, Any]] = []
     kept: dict[str, list[Episode]] = {}
     for name, factory in controllers.items():
-        episodes = rollout(specs, factory, params=params)
+        step = None if on_step is None else (lambda _t, world, name=name: on_step(name, world))
+        episodes = rollout(specs, factory, params=params, on_step=step)
         for ep in episodes:
             row = episode_summary(ep) | behaviour(ep)
             row["controller"] = name

@@ -34,7 +34,6 @@ import enum
 import hashlib
 import json
 import os
-import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -44,6 +43,7 @@ import numpy as np
 from ..config import FeatureParams
 from ..episodes.store import load_episode
 from ..io_utils import atomic_path
+from ..loaders import InputError, read_npz
 from ..perception.features import (
     LAYOUTS,
     STAGE_LAYOUT,
@@ -130,7 +130,11 @@ POLICY_TARGETS: tuple[str, ...] = ("a_x", "a_y", "a_z")
 _MIN_STD = 1e-12
 
 
-class DatasetError(ValueError):
+#: Largest dataset file read, and largest size of its arrays once unpacked, bytes.
+MAX_DATASET_BYTES = 8_000_000_000
+
+
+class DatasetError(InputError):
     """A dataset file that cannot be read; the message is ``"<path>: <what is wrong>"``."""
 
 
@@ -636,19 +640,9 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
             foreign file, an unsupported version or inconsistent arrays.
     """
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: no such file")
-    if not path.is_file():
-        raise DatasetError(f"{path}: not a file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
-    except (zipfile.BadZipFile, EOFError) as exc:
-        raise DatasetError(f"{path}: not a NASFM dataset file ({_first_line(exc)})") from None
-    except ValueError as exc:
-        raise DatasetError(f"{path}: not a NASFM dataset file ({_first_line(exc)})") from None
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read: {exc.strerror or _first_line(exc)}") from None
+    arrays = read_npz(
+        path, MAX_DATASET_BYTES, MAX_DATASET_BYTES, "NASFM dataset file", DatasetError
+    )
     if "metadata" not in arrays:
         raise DatasetError(f"{path}: not a NASFM dataset file (no metadata)")
     try:
@@ -705,6 +699,11 @@ def _check_shapes(path: Path, ds: Dataset) -> None:
     for name, (got, want) in checks.items():
         if got != want:
             raise DatasetError(f"{path}: array {name!r} has shape {got}, expected {want}")
+    for name, arr in (("X", ds.X), ("Y", ds.Y)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row = int(np.argwhere(bad)[0][0])
+            raise DatasetError(f"{path}: array {name!r} row {row} holds NaN or inf")
     if N and (ds.split.min() < 0 or ds.split.max() > 2):
         raise DatasetError(f"{path}: split codes must be 0, 1 or 2")
     if N and (ds.source.min() < 0 or ds.source.max() >= len(ds.sources)):

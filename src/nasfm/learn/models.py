@@ -31,6 +31,13 @@ scikit-learn coefficients), the standardisation arrays, and a JSON document ``me
 stage, model name, layout and feature names, architecture, parameter count, training config and
 history, wall time, dataset hash, metrics, library versions). No pickle: it loads with
 ``allow_pickle=False``. :func:`load_model` raises :class:`ModelFileError` (``"<path>: <what>"``).
+
+**A file is checked against where it is used.** Its name must agree with the kind and stage in
+its metadata (``policy-AB-mlp3.npz`` holds an AB policy: a KL policy copied over it is refused),
+and a caller states what it needs (``load_model(path, kind="collision")``, ``stage=``,
+``layout=``): a file of another kind, stage or feature layout raises :class:`ModelMismatchError`
+(a :class:`ModelFileError`) naming the file, what it holds and what was expected. Weights that are
+not finite are refused too.
 """
 
 from __future__ import annotations
@@ -39,7 +46,6 @@ import dataclasses
 import enum
 import json
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +54,7 @@ import torch
 from torch import nn
 
 from ..io_utils import atomic_path
+from ..loaders import InputError, read_npz
 from .datasets import Dataset, Kind, Standardisation
 
 __all__ = [
@@ -60,6 +67,7 @@ __all__ = [
     "MLP",
     "Model",
     "ModelFileError",
+    "ModelMismatchError",
     "ModelName",
     "check_layout",
     "load_model",
@@ -70,6 +78,8 @@ __all__ = [
 
 FORMAT = "nasfm.model"
 FORMAT_VERSION = 1
+#: Largest model file read (and its arrays unpacked), bytes: the thesis's models are < 100 kB.
+MAX_MODEL_BYTES = 200_000_000
 
 
 class ModelName(enum.StrEnum):
@@ -155,8 +165,12 @@ class MLP(nn.Module):
         return self.net(x)
 
 
-class ModelFileError(ValueError):
+class ModelFileError(InputError):
     """A model file that cannot be read; the message is ``"<path>: <what is wrong>"``."""
+
+
+class ModelMismatchError(ModelFileError):
+    """A model file of another kind, stage or layout than its use (or than its own name)."""
 
 
 class LayoutMismatchError(ValueError):
@@ -414,24 +428,26 @@ def _resolve(path: Path) -> Path:
     return path
 
 
-def load_model(path: str | os.PathLike[str]) -> Model:
+def load_model(
+    path: str | os.PathLike[str],
+    kind: str | None = None,
+    stage: str | None = None,
+    layout: str | None = None,
+) -> Model:
     """Read a model written by :func:`save_model` (the ``.npz`` suffix may be left out).
 
+    Args:
+        path: the file.
+        kind: the kind the caller needs (``policy``, ``predictor``, ``collision``), or None.
+        stage: the stage the caller needs (``AB``, ``KL``, ...), or None.
+        layout: the feature layout the caller needs, or None.
+
     Raises:
-        ModelFileError: ``"<path>: <what is wrong>"``.
+        ModelFileError: ``"<path>: <what is wrong>"``; :class:`ModelMismatchError` for a file
+            of another kind, stage or layout than asked, or than its file name says.
     """
     path = _resolve(Path(path))
-    if not path.exists():
-        raise ModelFileError(f"{path}: no such file")
-    if not path.is_file():
-        raise ModelFileError(f"{path}: not a file")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
-    except (zipfile.BadZipFile, EOFError, ValueError) as exc:
-        raise ModelFileError(f"{path}: not a NASFM model file ({_first_line(exc)})") from None
-    except OSError as exc:
-        raise ModelFileError(f"{path}: cannot read: {exc.strerror or _first_line(exc)}") from None
+    arrays = read_npz(path, MAX_MODEL_BYTES, MAX_MODEL_BYTES, "NASFM model file", ModelFileError)
     try:
         meta = json.loads(str(arrays["metadata"]))
     except KeyError:
@@ -446,32 +462,72 @@ def load_model(path: str | os.PathLike[str]) -> Model:
             f"(this nasfm reads version {FORMAT_VERSION})"
         )
     try:
+        for k in ("kind", "stage", "model", "layout"):
+            if not isinstance(meta[k], str):
+                raise TypeError(f"metadata {k!r} is not a string")
+        _check_use(path, meta, kind, stage, layout)
         std = Standardisation.from_arrays(arrays)
         params = {k[len("param.") :]: v for k, v in arrays.items() if k.startswith("param.")}
-        arch = meta["architecture"]
-        F, O = len(meta["feature_names"]), len(meta["target_names"])
-        module = None
-        weights: dict[str, np.ndarray] = {}
-        if arch["type"] == "mlp":
-            module = MLP(F, O, Architecture.from_json(arch))
-            state = {k: torch.from_numpy(np.asarray(v)) for k, v in params.items()}
-            module.load_state_dict(state, strict=True)
-            module.eval()
-        elif arch["type"] in (ModelName.LINEAR, ModelName.LOGISTIC):
-            weights = {k: np.asarray(params[k], dtype=np.float64) for k in ("coef", "intercept")}
-            if weights["coef"].shape != (O, F) or weights["intercept"].shape != (O,):
-                raise ValueError("coefficient arrays do not match the feature and target names")
-        elif arch["type"] != ModelName.NAIVE:
-            raise ValueError(f"unknown architecture type {arch['type']!r}")
-        for k in ("kind", "stage", "model", "layout"):
-            meta[k]  # noqa: B018 - presence check
+        for name, arr in params.items():
+            if not np.issubdtype(arr.dtype, np.number) or not np.isfinite(arr).all():
+                raise ValueError(f"weights {name!r} are not finite numbers")
+        module, weights = _build(meta, params)
     except KeyError as exc:
         raise ModelFileError(f"{path}: missing {exc.args[0]!r}") from None
     except (TypeError, ValueError, RuntimeError) as exc:
+        if isinstance(exc, ModelFileError):
+            raise
         raise ModelFileError(f"{path}: bad model ({_first_line(exc)})") from None
     model = Model(meta, std, weights, module)
     model.path = path
     return model
+
+
+def _build(
+    meta: dict[str, Any], params: dict[str, np.ndarray]
+) -> tuple[MLP | None, dict[str, np.ndarray]]:
+    """The torch module (MLPs) or the coefficient arrays (linear models) of a model file."""
+    arch = meta["architecture"]
+    F, O = len(meta["feature_names"]), len(meta["target_names"])
+    module = None
+    weights: dict[str, np.ndarray] = {}
+    if arch["type"] == "mlp":
+        module = MLP(F, O, Architecture.from_json(arch))
+        state = {k: torch.from_numpy(np.asarray(v)) for k, v in params.items()}
+        module.load_state_dict(state, strict=True)
+        module.eval()
+    elif arch["type"] in (ModelName.LINEAR, ModelName.LOGISTIC):
+        weights = {k: np.asarray(params[k], dtype=np.float64) for k in ("coef", "intercept")}
+        if weights["coef"].shape != (O, F) or weights["intercept"].shape != (O,):
+            raise ValueError("coefficient arrays do not match the feature and target names")
+    elif arch["type"] != ModelName.NAIVE:
+        raise ValueError(f"unknown architecture type {arch['type']!r}")
+    return module, weights
+
+
+def _check_use(
+    path: Path, meta: dict[str, Any], kind: str | None, stage: str | None, layout: str | None
+) -> None:
+    """Refuse a file whose kind / stage / layout differs from its name's or from its use's."""
+    held = f"a {meta['kind']} model of stage {meta['stage']} (layout {meta['layout']!r})"
+    stem = path.name.removesuffix(".npz")
+    head, _, rest = stem.partition("-")
+    if head in tuple(Kind):
+        named_stage, _, named_model = rest.partition("-")
+        model = meta["model"]
+        if (head, named_stage) != (meta["kind"], meta["stage"]) or not (
+            named_model == model or named_model.startswith(f"{model}-")
+        ):
+            raise ModelMismatchError(
+                f"{path}: holds {held}, {model}, not the {head} {named_stage} {named_model} "
+                "its name says: copy the right file, or train it again"
+            )
+    wanted = {"kind": kind, "stage": stage, "layout": layout}
+    for key, value in wanted.items():
+        if value is not None and meta[key] != str(value):
+            raise ModelMismatchError(
+                f"{path}: holds {held}, but a {key} {str(value)!r} model is needed here"
+            )
 
 
 def _first_line(exc: BaseException) -> str:

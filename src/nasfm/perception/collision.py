@@ -66,4 +66,4 @@ class CollisionDetector:
 
 def load_collision_detector(path: str | os.PathLike[str]) -> CollisionDetector:
     """Read a trained collision detector (``collision-collision-<model>.npz``)."""
-    return CollisionDetector(load_model(path))
+    return CollisionDetector(load_model(path, kind="collision"))

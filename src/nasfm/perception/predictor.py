@@ -58,7 +58,7 @@ class PathModel:
 
 def load_predictor(path: str | os.PathLike[str]) -> PathModel:
     """Read a trained path predictor (``predictor-paths-<model>.npz``)."""
-    return PathModel(load_model(path))
+    return PathModel(load_model(path, kind="predictor"))
 
 
 class LearnedPathPredictor:

@@ -27,6 +27,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..io_utils import atomic_write_text
+from ..loaders import InputError, load_yaml, read_text
 
 __all__ = [
     "PERSON_RADIUS",
@@ -38,6 +39,15 @@ __all__ = [
     "Drone",
     "EnvFileError",
     "EnvSpec",
+    "MAX_BOTS",
+    "MAX_COORD",
+    "MAX_DRONE_SPEED",
+    "MAX_FILE_BYTES",
+    "MAX_GOALS",
+    "MAX_OBSTACLES",
+    "MAX_SIZE",
+    "MAX_TIME_LIMIT",
+    "MAX_WALK_SPEED",
     "Meta",
     "Trunk",
     "Wall",
@@ -51,11 +61,23 @@ __all__ = [
 PERSON_RADIUS = 0.3
 PERSON_HEIGHT = 1.8
 
-# libyaml's C loader and dumper when present (10x faster on fields of 200 columns)
-_Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+# libyaml's C dumper when present (10x faster on fields of 200 columns); the reader is
+# nasfm.loaders.load_yaml (libyaml's C parser too)
 _Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 ENV_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab", "Paths", "Collision", "custom")
+
+
+#: Maxima of an environment file (module docstring): larger values are refused on load.
+MAX_FILE_BYTES = 1_000_000  # bytes; generated files are below 20 kB
+MAX_TIME_LIMIT = 3600.0  # s (108,000 frames); the thesis's episodes last 180 s at most
+MAX_GOALS = 1000
+MAX_BOTS = 200
+MAX_OBSTACLES = 5000  # walls + trunks + canopies
+MAX_COORD = 10_000.0  # m, |x|, |y|, |z| of every point
+MAX_SIZE = 1000.0  # m, radii, heights and box sizes
+MAX_WALK_SPEED = 5.0  # m/s, desired speeds of the companion and the bots
+MAX_DRONE_SPEED = 20.0  # m/s, each component of the drone's start velocity
 
 
 def _finite(v: float) -> float:
@@ -64,9 +86,21 @@ def _finite(v: float) -> float:
     return v
 
 
-Finite = Annotated[float, AfterValidator(_finite)]
-Positive = Annotated[float, AfterValidator(_finite), Field(gt=0)]
-NonNeg = Annotated[float, AfterValidator(_finite), Field(ge=0)]
+def _coordinate(v: float) -> float:
+    if abs(v) > MAX_COORD:
+        raise ValueError(f"{v:g} m lies beyond the maximum coordinate ±{MAX_COORD:g} m")
+    return v
+
+
+_Number = Annotated[float, Field(strict=True), AfterValidator(_finite)]
+Finite = Annotated[_Number, AfterValidator(_coordinate)]
+Positive = Annotated[_Number, Field(gt=0, le=MAX_SIZE)]
+NonNeg = Annotated[_Number, Field(ge=0, le=MAX_TIME_LIMIT)]
+WalkSpeed = Annotated[_Number, Field(gt=0, le=MAX_WALK_SPEED)]
+DroneSpeed = Annotated[_Number, Field(ge=-MAX_DRONE_SPEED, le=MAX_DRONE_SPEED)]
+Angle = Annotated[_Number, Field(ge=-1000.0, le=1000.0)]
+Flag = Annotated[bool, Field(strict=True)]
+Count = Annotated[int, Field(strict=True)]
 Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 
@@ -79,8 +113,8 @@ class Meta(_Frozen):
     """Where an environment came from."""
 
     type: str = Field("custom", description="environment type: " + ", ".join(ENV_TYPES))
-    seed: int | None = Field(None, description="seed of the generator that made it")
-    index: int | None = Field(None, description="index within the generated set")
+    seed: Count | None = Field(None, description="seed of the generator that made it")
+    index: Count | None = Field(None, description="index within the generated set")
     name: str | None = None
 
     @model_validator(mode="after")
@@ -94,19 +128,23 @@ class Drone(_Frozen):
     """Drone start state."""
 
     position: Vec3 = Field(description="start position, m")
-    velocity: Vec3 = Field((0.0, 0.0, 0.0), description="start velocity, m/s")
+    velocity: tuple[DroneSpeed, DroneSpeed, DroneSpeed] = Field(
+        (0.0, 0.0, 0.0), description="start velocity, m/s"
+    )
 
 
 class Companion(_Frozen):
     """The accompanied person: walks through ``goals`` in order."""
 
     position: Vec2 = Field(description="start position on the ground, m")
-    goals: list[Vec2] = Field(description="goals on the ground, visited in order, m")
-    wait: list[NonNeg] | None = Field(
-        None, description="seconds to stand still at each goal (one per goal)"
+    goals: list[Vec2] = Field(
+        description="goals on the ground, visited in order, m", max_length=MAX_GOALS
     )
-    speed: Positive = Field(0.7, description="desired walking speed, m/s")
-    goals_hidden: bool = Field(False, description="goals are not shown to the expert (Lab)")
+    wait: list[NonNeg] | None = Field(
+        None, description="seconds to stand still at each goal (one per goal)", max_length=MAX_GOALS
+    )
+    speed: WalkSpeed = Field(0.7, description="desired walking speed, m/s")
+    goals_hidden: Flag = Field(False, description="goals are not shown to the expert (Lab)")
 
     @model_validator(mode="after")
     def _check(self) -> Companion:
@@ -124,7 +162,7 @@ class Bot(_Frozen):
 
     start: Vec2
     goal: Vec2
-    speed: Positive = Field(0.8, description="desired walking speed, m/s")
+    speed: WalkSpeed = Field(0.8, description="desired walking speed, m/s")
 
 
 class Wall(_Frozen):
@@ -132,7 +170,7 @@ class Wall(_Frozen):
 
     center: Vec3 = Field(description="centre of the box, m")
     size: tuple[Positive, Positive, Positive] = Field(description="full extent along its axes, m")
-    yaw: Finite = Field(0.0, description="rotation about z, rad")
+    yaw: Angle = Field(0.0, description="rotation about z, rad")
 
 
 class Trunk(_Frozen):
@@ -170,17 +208,26 @@ class EnvSpec(_Frozen):
     meta: Meta = Meta()
     drone: Drone
     companion: Companion
-    bots: list[Bot] = []
-    walls: list[Wall] = []
-    trunks: list[Trunk] = []
-    canopies: list[Canopy] = []
+    bots: list[Bot] = Field([], max_length=MAX_BOTS)
+    walls: list[Wall] = Field([], max_length=MAX_OBSTACLES)
+    trunks: list[Trunk] = Field([], max_length=MAX_OBSTACLES)
+    canopies: list[Canopy] = Field([], max_length=MAX_OBSTACLES)
     bounds: Bounds | None = None
-    time_limit: Positive = Field(180.0, description="episode time limit, s")
-    end_on_contact: bool = Field(False, description="end the episode at the drone's first contact")
+    time_limit: _Number = Field(180.0, gt=0, le=MAX_TIME_LIMIT, description="episode time limit, s")
+    end_on_contact: Flag = Field(False, description="end the episode at the drone's first contact")
 
     @model_validator(mode="after")
     def _placement(self) -> EnvSpec:
         from .geometry import point_clearance  # local: geometry imports nothing from here
+
+        n_obstacles = len(self.walls) + len(self.trunks) + len(self.canopies)
+        if n_obstacles > MAX_OBSTACLES:
+            raise ValueError(
+                f"walls: {n_obstacles} obstacles (walls + trunks + canopies) is more than "
+                f"the maximum {MAX_OBSTACLES}"
+            )
+        self._check_bounds()
+        self._check_drone_clear()
 
         comp = self.companion
         people = [("companion.position", comp.position)]
@@ -207,12 +254,44 @@ class EnvSpec(_Frozen):
                     raise ValueError(f"{where}: ({x}, {y}) lies outside bounds")
         return self
 
+    def _check_drone_clear(self) -> None:
+        """Refuse a drone that starts inside a person's body (the companion or a bot)."""
+        x, y, z = self.drone.position
+        people = [("companion", self.companion.position)]
+        people += [(f"bots[{i}]", b.start) for i, b in enumerate(self.bots)]
+        for who, (px, py) in people:
+            if z <= PERSON_HEIGHT and math.hypot(x - px, y - py) < PERSON_RADIUS:
+                raise ValueError(
+                    f"drone.position: ({x}, {y}, {z}) lies inside the body of {who} "
+                    f"(a cylinder of radius {PERSON_RADIUS} m and height {PERSON_HEIGHT} m "
+                    f"at ({px}, {py}))"
+                )
+
+    def _check_bounds(self) -> None:
+        """Refuse an obstacle that lies entirely outside the bounds (its box misses them)."""
+        if self.bounds is None:
+            return
+        lo, hi = self.bounds.min, self.bounds.max
+        boxes = []
+        for i, w in enumerate(self.walls):
+            r = max(w.size) / 2 * math.sqrt(3)  # a box of any yaw lies within this of its centre
+            boxes.append((f"walls[{i}]", [c - r for c in w.center], [c + r for c in w.center]))
+        for i, t in enumerate(self.trunks):
+            (cx, cy), r = t.center, t.radius
+            boxes.append((f"trunks[{i}]", [cx - r, cy - r, 0.0], [cx + r, cy + r, t.height]))
+        for i, c in enumerate(self.canopies):
+            r = c.radius
+            boxes.append((f"canopies[{i}]", [v - r for v in c.center], [v + r for v in c.center]))
+        for where, bmin, bmax in boxes:
+            if any(bmax[k] < lo[k] or bmin[k] > hi[k] for k in range(3)):
+                raise ValueError(f"{where}: lies entirely outside bounds {list(lo)}–{list(hi)}")
+
     @property
     def env_type(self) -> str:
         return self.meta.type
 
 
-class EnvFileError(ValueError):
+class EnvFileError(InputError):
     """A malformed environment file: the message names the file, the field and the reason."""
 
 
@@ -226,6 +305,22 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
+#: pydantic error types whose message gains the value given (``radius: ... number, got True``).
+_SHOW_INPUT = {
+    "float_type", "int_type", "bool_type", "string_type", "tuple_type", "list_type",
+    "dict_type", "model_type", "greater_than", "greater_than_equal", "less_than",
+    "less_than_equal", "too_short", "too_long",
+}  # fmt: skip
+
+
+def _short(value: Any) -> str:
+    """A short repr of a value for a one-line message (lists by their length)."""
+    if isinstance(value, list | tuple) and len(value) > 4:
+        return f"{len(value)} items"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _first_error(exc: ValidationError) -> str:
     err = exc.errors()[0]
     loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
@@ -234,6 +329,8 @@ def _first_error(exc: ValidationError) -> str:
         msg = "unknown key"
     elif err["type"] == "missing":
         msg = "missing field"
+    elif err["type"] in _SHOW_INPUT:
+        msg += f", got {_short(err.get('input'))}"
     path = _field_path(loc)
     if not loc:
         return msg
@@ -259,18 +356,14 @@ def parse_env(data: Any, source: str = "<memory>") -> EnvSpec:
 
 
 def load_env(path: str | os.PathLike[str]) -> EnvSpec:
-    """Read and validate one environment file (YAML)."""
+    """Read and validate one environment file (YAML, UTF-8, at most :data:`MAX_FILE_BYTES`).
+
+    Raises:
+        EnvFileError: ``"<path>: <field or line N>: <reason>"``.
+    """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise EnvFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        data = yaml.load(text, Loader=_Loader)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "(parse)"
-        raise EnvFileError(f"{path}: {where}: not valid YAML") from None
+    text = read_text(path, MAX_FILE_BYTES, EnvFileError)
+    data = load_yaml(text, str(path), EnvFileError)
     return parse_env(data, str(path))
 
 
