@@ -285,7 +285,7 @@ def _metadata(table: pa.Table) -> dict[str, str]:
 
 def _people_count(path: Path, meta: dict[str, str]) -> int:
     text = meta[_KEY_PEOPLE]
-    P = int(text) if text.isdigit() and len(text) <= 6 else 0
+    P = int(text) if text.isdigit() and len(text) <= 18 else 0
     if P < 1:
         raise StoreError(f"{path}: {_KEY_PEOPLE}: {text!r} is not a positive integer")
     if P > MAX_BOTS + 1:
@@ -320,7 +320,7 @@ def _check_values(path: Path, table: pa.Table, P: int) -> None:
             if bad.any():
                 row = int(np.argmax(bad))
                 raise StoreError(
-                    f"{path}: column {name!r} row {row}: {col[row]!r} is not a finite value "
+                    f"{path}: column {name!r} row {row}: {float(col[row])!r} is not a finite value "
                     f"within ±{limit:g} {unit}"
                 )
 

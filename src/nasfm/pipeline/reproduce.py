@@ -105,14 +105,38 @@ def cached_json(cache: Path, stage: str, key: Any, compute: Callable[[], Any]) -
     return value, False
 
 
+def file_digest(path: str | Path) -> str:
+    """sha256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def _cached_files(
     cache: Path, stage: str, key: Any, compute: Callable[[], Any], files: Callable[[Any], Any]
 ) -> tuple[Any, bool]:
-    """:func:`cached_json` for a stage that also writes files: recompute if one is missing."""
+    """:func:`cached_json` for a stage that also writes files, validated by content.
+
+    When the stage is computed, the sha256 of each of its files is recorded beside its
+    JSON (``<stage>-<key>.sha256.json``); on reuse every file must still have that digest.
+    A missing, truncated or altered file (or a missing record) rebuilds the stage.
+    """
+    base = cache / f"{stage}-{_key(key)}"
+    record = base.with_name(base.name + ".sha256.json")
     out, hit = cached_json(cache, stage, key, compute)
-    if hit and not all(Path(f).exists() for f in files(out)):
-        (cache / f"{stage}-{_key(key)}.json").unlink()
+    if hit:
+        try:
+            digests = json.loads(record.read_text())
+            intact = all(digests.get(str(f)) == file_digest(f) for f in files(out))
+        except (OSError, ValueError, AttributeError):
+            intact = False
+        if intact:
+            return out, True
+        base.with_name(base.name + ".json").unlink(missing_ok=True)
         out, hit = cached_json(cache, stage, key, compute)
+    atomic_write_text(record, json.dumps({str(f): file_digest(f) for f in files(out)}))
     return out, hit
 
 
