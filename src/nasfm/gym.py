@@ -4,6 +4,16 @@
 ecosystem (stable-baselines3, imitation, ...). The observation is the feature vector of SPEC §5
 (:func:`nasfm.perception.features.feature_vector`), the action the drone's commanded
 acceleration, the reward the proxemic score of the new frame (SPEC §8).
+
+``CompanionEnv()`` with no argument plays generated A environments (a fresh one per
+``reset``). Importing this module registers Gymnasium ids: ``nasfm/Companion-v0`` (the
+same) and ``nasfm/Companion-<TYPE>-v0`` for every generated type (``A``, ``B``, ``D``, ``K``,
+``L``, ``M``, ``C``, ``Lab``)::
+
+    import gymnasium
+    import nasfm.gym  # noqa: F401  (registers the ids)
+    env = gymnasium.make("nasfm/Companion-D-v0")
+    # or, without the import: gymnasium.make("nasfm.gym:nasfm/Companion-D-v0")
 """
 
 from __future__ import annotations
@@ -29,7 +39,17 @@ from .sim.state import Contact, Outcome, WorldBatch, from_specs
 from .world.metric import proxemic_score
 from .world.spec import EnvSpec, load_env
 
-__all__ = ["CompanionEnv"]
+__all__ = ["DEFAULT_ENV_TYPE", "GYM_IDS", "CompanionEnv", "register_envs"]
+
+#: What ``CompanionEnv()`` plays when given neither ``env`` nor ``env_type``.
+DEFAULT_ENV_TYPE = "A"
+#: The environment types with a Gymnasium id of their own.
+_GYM_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab")
+#: Gymnasium id -> keyword arguments of :class:`CompanionEnv`.
+GYM_IDS: dict[str, dict[str, Any]] = {
+    "nasfm/Companion-v0": {"env_type": DEFAULT_ENV_TYPE},
+    **{f"nasfm/Companion-{t}-v0": {"env_type": t} for t in _GYM_TYPES},
+}
 
 
 class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
@@ -83,8 +103,10 @@ class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         feature_params: FeatureParams | None = None,
         sim_params: SimParams | None = None,
     ) -> None:
-        if (env is None) == (env_type is None):
+        if env is not None and env_type is not None:
             raise ValueError("CompanionEnv: give either env (a spec or a path) or env_type")
+        if env is None and env_type is None:
+            env_type = DEFAULT_ENV_TYPE
         if isinstance(env, str | os.PathLike):
             env = load_env(env)
         self.layout = Layout(layout)
@@ -155,3 +177,13 @@ class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         terminated = outcome in (Outcome.REACHED, Outcome.COLLISION)
         truncated = outcome is Outcome.TIMEOUT
         return self._observe(), reward, terminated, truncated, self._info()
+
+
+def register_envs() -> None:
+    """Register :data:`GYM_IDS` with Gymnasium (done on import; safe to call again)."""
+    for env_id, kwargs in GYM_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(env_id, entry_point="nasfm.gym:CompanionEnv", kwargs=kwargs)
+
+
+register_envs()
