@@ -164,8 +164,8 @@ def _help(*args: str) -> str:
 
 
 def test_simulate_help_lists_every_controller():
-    from nasfm.control import CONTROLLERS
     from nasfm.cli.sim import CONTROLLER_NAMES
+    from nasfm.control import CONTROLLERS
 
     assert sorted(CONTROLLER_NAMES) == sorted(CONTROLLERS)
     text = " ".join(_help("simulate").split())
@@ -177,7 +177,7 @@ def test_train_help_shows_the_real_default_epochs():
     from nasfm.cli.learn import DEFAULT_EPOCHS
     from nasfm.learn.train import TrainConfig
 
-    assert DEFAULT_EPOCHS == TrainConfig().epochs
+    assert TrainConfig().epochs == DEFAULT_EPOCHS
     text = " ".join(_help("train").split())
     assert f"(default: {DEFAULT_EPOCHS})" in text and "TrainConfig" not in text
 
