@@ -22,7 +22,8 @@ from typer.testing import CliRunner  # noqa: E402
 
 from nasfm.cli.teleop import teleop  # noqa: E402
 from nasfm.config import SimParams  # noqa: E402
-from nasfm.control import teleop as tp  # noqa: E402
+from nasfm import teleop as tp  # noqa: E402
+from nasfm.teleop import view as tv  # noqa: E402
 from nasfm.episodes.store import load_episode  # noqa: E402
 from nasfm.sim.rollout import Controller, rollout_world  # noqa: E402
 from nasfm.sim.state import DT, Outcome, from_specs  # noqa: E402
@@ -315,12 +316,12 @@ def test_view_draws_the_prediction_one_second_ahead():
         view.draw(world)
         # camera centred between companion and drone
         assert view.to_screen((-1.5, -1.5)) == (275, 240)
-        assert _colour(view, (0.8, 0.6)) == tp._PREDICTION
-        assert _colour(view, (0.0, 0.0)) == tp._COMPANION
-        assert _colour(view, (-2.0, 2.0)) == tp._TRUNK  # reaches the drone's height
+        assert _colour(view, (0.8, 0.6)) == tv._PREDICTION
+        assert _colour(view, (0.0, 0.0)) == tv._COMPANION
+        assert _colour(view, (-2.0, 2.0)) == tv._TRUNK  # reaches the drone's height
         corner = (2.0 + 0.9 * np.cos(0.5), 2.0 + 0.9 * np.sin(0.5))  # along the rotated wall
-        assert _colour(view, corner) == tp._BLOCK
-        assert _colour(view, (2.0, 2.0 + 1.0)) != tp._BLOCK
+        assert _colour(view, corner) == tv._BLOCK
+        assert _colour(view, (2.0, 2.0 + 1.0)) != tv._BLOCK
     finally:
         pygame.quit()
 
@@ -331,7 +332,7 @@ def test_view_hides_goals_when_asked(hidden):
     view = _view(spec)
     try:
         view.draw(from_specs([spec]))
-        assert (_colour(view, (3.0, 1.0)) == tp._GOAL) is not hidden
+        assert (_colour(view, (3.0, 1.0)) == tv._GOAL) is not hidden
     finally:
         pygame.quit()
 
@@ -397,3 +398,20 @@ def test_cli_without_pygame(tmp_path, app, monkeypatch):
     assert result.exit_code == 1
     assert result.stderr.count("\n") == 1
     assert "pip install 'nasfm[teleop]'" in result.stderr
+
+
+def test_view_explains_its_marks_and_shows_a_scale():
+    spec = env(companion={"position": [0.0, 0.0], "goals": [[30.0, 1.0]]})
+    view = _view(spec)
+    try:
+        view.draw(from_specs([spec]))
+        texts = " ".join(text for _, text in view.LEGEND)
+        assert "green ring: zone B" in texts and "red ring: zone C" in texts
+        assert "red dot: companion in 1 s" in texts
+        assert tuple(view.surface.get_at((12, view.map_size[1] - 34)))[:3] == tv._INK  # scale
+        # the goal lies off screen: the dashed line toward it reaches the map's edge
+        edge = [tuple(view.surface.get_at((x, y)))[:3] for x in range(view.map_size[0] - 3,
+                view.map_size[0]) for y in range(view.map_size[1])]  # fmt: skip
+        assert tv._GOAL in edge
+    finally:
+        pygame.quit()

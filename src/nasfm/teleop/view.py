@@ -48,9 +48,22 @@ class TeleopView:
     ``companion.goals_hidden``); the proxemic zones B (green) and C (red) cut at the drone's
     height; the bots; the companion; its predicted position ``PREDICTION_HORIZON`` s ahead
     (position + velocity · 1 s) as a red circle on the floor; the drone with its velocity; a
-    height bar; the time and the metric. The camera is centred between the companion and the
-    drone, and zooms out when they are too far apart to fit.
+    height bar; the time and the metric; a dashed line from the companion to its current
+    goal (also when the goal lies off screen); a scale bar; a legend (:data:`LEGEND`). The
+    camera is centred between the companion and the drone, and zooms out when they are too
+    far apart to fit.
     """
+
+    #: What the marks mean, as the legend shows them: (colour, text).
+    LEGEND: tuple[tuple[tuple[int, ...], str], ...] = (
+        (_COMPANION, "companion"),
+        (_BOT, "pedestrian"),
+        (_PREDICTION, "red dot: companion in 1 s (predicted)"),
+        (_ZONE_B[:3], "green ring: zone B, scored 1 (d_B)"),
+        (_ZONE_C[:3], "red ring: zone C, too close (d_C)"),
+        (_GOAL, "goal (filled: the current one)"),
+        (_DRONE, "drone, arrow: velocity"),
+    )
 
     def __init__(
         self,
@@ -147,6 +160,8 @@ class TeleopView:
         self._draw_people(world)
         self._draw_drone(world, command)
         self._draw_hud(world, mean_metric)
+        self._draw_scale()
+        self._draw_legend()
         self._draw_height_bar(world)
         if flip and s is pygame.display.get_surface():
             pygame.display.flip()
@@ -169,10 +184,51 @@ class TeleopView:
         corners = [(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])]
         pygame.draw.polygon(self.surface, _INK, [self.to_screen(c) for c in corners], 2)
 
+    def _draw_goal_direction(self, world: WorldBatch, current: int) -> None:
+        """A dashed line from the companion toward its current goal (clipped to the map)."""
+        if not (0 <= current < world.goals.shape[1] and world.goals_mask[0, current]):
+            return
+        start = np.asarray(world.companion_pos[0], dtype=float)
+        vec = np.asarray(world.goals[0, current], dtype=float) - start
+        length = float(np.linalg.norm(vec))
+        if length < 1e-6:
+            return
+        step = 0.4  # m per dash and gap
+        for k in range(int(min(length, 200.0) / step / 2)):
+            a = start + vec / length * (2 * k * step)
+            b = start + vec / length * ((2 * k + 1) * step)
+            pygame.draw.line(self.surface, _GOAL, self.to_screen(a), self.to_screen(b), 2)
+
+    def _draw_scale(self) -> None:
+        """A scale bar of 1, 2, 5 or 10 m (whichever is 60-150 px) at the bottom left."""
+        metres = next((m for m in (1, 2, 5, 10, 20, 50) if self._px(m) >= 60), 100)
+        x0, y = 10, self.map_size[1] - 34
+        x1 = x0 + self._px(metres)
+        pygame.draw.line(self.surface, _INK, (x0, y), (x1, y), 3)
+        for x in (x0, x1):
+            pygame.draw.line(self.surface, _INK, (x, y - 5), (x, y + 5), 2)
+        self.surface.blit(self.small.render(f"{metres} m", True, _INK), (x1 + 6, y - 7))
+
+    def _draw_legend(self) -> None:
+        """The legend (:data:`LEGEND`) in the bottom right corner of the map."""
+        rows = [self.small.render(text, True, _INK) for _, text in self.LEGEND]
+        w = max(r.get_width() for r in rows) + 30
+        h = 18 * len(rows) + 8
+        x0, y0 = self.map_size[0] - w - 6, self.map_size[1] - h - 28
+        box = pygame.Surface((w, h))
+        box.set_alpha(210)
+        box.fill(_PANEL)
+        self.surface.blit(box, (x0, y0))
+        for i, ((colour, _), text) in enumerate(zip(self.LEGEND, rows, strict=True)):
+            cy = y0 + 12 + 18 * i
+            pygame.draw.circle(self.surface, colour, (x0 + 12, cy), 6)
+            self.surface.blit(text, (x0 + 24, cy - 6))
+
     def _draw_goals(self, world: WorldBatch) -> None:
         if self.spec.companion.goals_hidden:
             return
         current = int(world.goal_index[0])
+        self._draw_goal_direction(world, current)
         r = self.sim_params.people.goal_radius
         for g in np.flatnonzero(world.goals_mask[0]):
             at = self.to_screen(world.goals[0, g])

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ...config import FeatureParams
 from ...io_utils import atomic_write_text
+from ...loaders import InputError, load_yaml, read_text
 from ...perception.online import PredictorParams
 
 # ----------------------------------------------------------------------------- parameters
@@ -151,7 +152,11 @@ class ASFMParams(_Frozen):
         )
 
 
-class ASFMParamsError(ValueError):
+#: Largest parameter file read, bytes.
+MAX_PARAMS_BYTES = 100_000
+
+
+class ASFMParamsError(InputError):
     """A malformed ASFM parameter file: ``"<file>: <field>: <reason>"`` on one line."""
 
 
@@ -198,16 +203,8 @@ def load_params(path: str | os.PathLike[str]) -> ASFMParams:
         ASFMParamsError: one line naming the file, the field and the reason.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ASFMParamsError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "(parse)"
-        raise ASFMParamsError(f"{path}: {where}: not valid YAML") from None
+    text = read_text(path, MAX_PARAMS_BYTES, ASFMParamsError)  # binary, encoding, size
+    data = load_yaml(text, str(path), ASFMParamsError)  # aliases, duplicate keys
     return parse_params(data, str(path))
 
 
