@@ -20,13 +20,13 @@ import pytest  # noqa: E402
 import typer  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 
+from nasfm import teleop as tp  # noqa: E402
 from nasfm.cli.teleop import teleop  # noqa: E402
 from nasfm.config import SimParams  # noqa: E402
-from nasfm import teleop as tp  # noqa: E402
-from nasfm.teleop import view as tv  # noqa: E402
 from nasfm.episodes.store import load_episode  # noqa: E402
 from nasfm.sim.rollout import Controller, rollout_world  # noqa: E402
 from nasfm.sim.state import DT, Outcome, from_specs  # noqa: E402
+from nasfm.teleop import view as tv  # noqa: E402
 from nasfm.world.spec import parse_env, save_env  # noqa: E402
 
 A_MAX = SimParams().a_max
