@@ -246,3 +246,28 @@ def test_gymnasium_ids_are_registered_and_the_default_env_plays():
     assert 0.0 <= reward <= 1.0
     env.close()
     assert ngym.CompanionEnv()._env_type == "A"
+
+
+# ----------------------------------------------------------------------------- progress
+
+
+def _reporting_task(n: int) -> int:
+    from nasfm.episodes.executor import report_progress
+
+    for _ in range(n):
+        report_progress(0.5)
+    return n
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_tasks_report_progress_from_inside_workers(workers):
+    from nasfm.episodes.executor import LocalExecutor
+
+    heard: list[tuple[int, float]] = []
+    done = list(
+        LocalExecutor(workers, in_process=workers == 1).map(
+            _reporting_task, [2, 4], on_progress=lambda i, a: heard.append((i, a))
+        )
+    )
+    assert sorted(c.result for c in done) == [2, 4]
+    assert sorted(heard) == [(0, 0.5)] * 2 + [(1, 0.5)] * 4

@@ -141,7 +141,7 @@ def report_progress(amount: float) -> None:
         _IN_PROCESS_CALLBACK(_CURRENT_TASK, amount)
     elif _PROGRESS is not None:
         with contextlib.suppress(Exception):  # progress must never fail a task
-            _PROGRESS.put_nowait((_CURRENT_TASK, amount))
+            _PROGRESS.put((_CURRENT_TASK, amount))
 
 
 def _die_with_parent(parent: int) -> None:

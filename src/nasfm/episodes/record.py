@@ -495,8 +495,10 @@ def _record_claimed(
             for k, j in enumerate(jobs)
         ]
 
+        closed: set[int] = set()  # tasks whose results arrived: late reports are dropped
+
         def on_progress(index: int, amount: float) -> None:
-            if 0 <= index < len(tasks):
+            if 0 <= index < len(tasks) and index not in closed:
                 reported[index] += amount
                 bar.advance(bars[owner[index]], amount)
 
@@ -508,6 +510,7 @@ def _record_claimed(
                 recorded[k].add(row["index"])
             busy[k] += result["seconds"]
             rows[k] = _update_manifest(jobs[k], mine[k])
+            closed.add(done_task.index)
             left = len(result["episodes"]) - reported[done_task.index]
             bar.advance(bars[k], max(left, 0.0))
     for k, job in enumerate(jobs):
