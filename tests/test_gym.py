@@ -85,8 +85,7 @@ def test_env_from_a_file(tmp_path):
     e = CompanionEnv(str(path), layout="vertical")
     obs, _ = e.reset()
     assert obs.shape == (13,)
-    with pytest.raises(ValueError, match="either"):
-        CompanionEnv()
+    assert CompanionEnv()._env_type == "A"  # the default: generated A environments
     with pytest.raises(ValueError, match="either"):
         CompanionEnv(env(), env_type="A")
 
