@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 
 import deploy_models
 from nasfm.cli import app
-from nasfm.control.nasfm import from_argument
 from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.onnx import export_folder
 from nasfm.deploy.runtime import OnnxModel, load_models
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model
+from nasfm.learn.modelset import parse_learned
 from nasfm.sim.engine import step
 from nasfm.sim.state import DT, from_specs
 from nasfm.world.generate import generate
@@ -30,6 +30,11 @@ ALL = {
     "predictor": ("mlp3",),
     "collision": ("naive", "logistic", "mlp2"),
 }
+
+
+def _learned(arg):
+    """The learned controller of ``nasfm:ARG`` (as ``--controller`` builds it)."""
+    return parse_learned(arg).build()
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +137,7 @@ def _fly_core_beside_sim(core: ControllerCore, controller, env, frames: int):
     ids=["K", "Lab", "L+safety"],
 )
 def test_the_core_gives_the_simulators_commands(models, env, safety):
-    controller = from_argument(f"{models['set']},safety={'on' if safety else 'off'}")
+    controller = _learned(f"{models['set']},safety={'on' if safety else 'off'}")
     params = CoreParams(area=False, safety=safety)
     core = ControllerCore(env, load_models(models["set"], "npz"), params)
     sim_cmd, core_cmd = _fly_core_beside_sim(core, controller, env, 90)
@@ -144,8 +149,8 @@ def test_the_core_runs_the_same_from_onnx_files(models):
     env = generate("K", 1, 0)
     npz = ControllerCore(env, load_models(models["set"], "npz"))
     onnx_core = ControllerCore(env, load_models(models["set"], "onnx"))
-    a, b = _fly_core_beside_sim(npz, from_argument(str(models["set"])), env, 60)
-    c, d = _fly_core_beside_sim(onnx_core, from_argument(str(models["set"])), env, 60)
+    a, b = _fly_core_beside_sim(npz, _learned(str(models["set"])), env, 60)
+    c, d = _fly_core_beside_sim(onnx_core, _learned(str(models["set"])), env, 60)
     np.testing.assert_allclose(d, b, rtol=0, atol=1e-9)
 
 

@@ -33,7 +33,7 @@ from nasfm.learn.models import (
     make_model,
     save_model,
 )
-from nasfm.learn.modelset import ModelSetError, load_collision_detector, load_path_predictor
+from nasfm.learn.modelset import load_collision_detector, load_path_predictor
 from nasfm.learn.train import TrainConfig, fit, train_all
 from nasfm.perception.features import LAYOUTS, episode_world
 from nasfm.perception.predictor import LearnedPathPredictor, PathModel
@@ -394,7 +394,7 @@ def test_collision_detector_from_forces_and_velocity(datasets, tmp_path):
     p = det.predict_proba(ds.X[:, :3], ds.X[:, 3:])
     assert p.shape == (ds.samples,) and np.all((p >= 0) & (p <= 1))
     np.testing.assert_array_equal(det.predict(ds.X[:, :3], ds.X[:, 3:]), p > 0.5)
-    with pytest.raises(ModelSetError, match="a collision model, not a predictor model"):
+    with pytest.raises(ValueError, match="kind .predictor. model is needed"):
         load_path_predictor(tmp_path / "collision-collision-mlp2.npz")
     with pytest.raises(ValueError, match="not a path predictor"):
         PathModel(det.model)

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 import deploy_models
-from nasfm.control.nasfm import from_argument
 from nasfm.deploy.onnx import export_folder
 from nasfm.episodes.store import episode_summary, load_episode
+from nasfm.learn.modelset import parse_learned
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Contact
 from nasfm.world.generate import generate
@@ -28,6 +28,11 @@ from nasfm.world.spec import load_env, save_env
 
 HERE = Path(__file__).parent
 CLI = [sys.executable, "-c", "from nasfm.cli import app; app()"]
+
+
+def _learned(arg):
+    """The learned controller of ``nasfm:ARG`` (as ``--controller`` builds it)."""
+    return parse_learned(arg).build()
 
 
 def _free_port() -> int:
@@ -117,7 +122,7 @@ def test_the_nodes_fly_an_environment_as_simulate_does(roscore, files, tmp_path,
                              start_new_session=True)  # fmt: skip
     assert sim.returncode == 0, sim.stdout + sim.stderr + (tmp_path / "controller.log").read_text()
     summary = json.loads(sim.stdout.strip().splitlines()[-1])
-    (reference,) = rollout([load_env(env_file)], from_argument(str(files["models"])))
+    (reference,) = rollout([load_env(env_file)], _learned(str(files["models"])))
     expected = episode_summary(reference)
     assert summary["missed_commands"] == 0
     assert summary["frames"] == expected["frames"] == 121  # 4 s to the end at 30 Hz

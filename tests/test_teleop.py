@@ -398,3 +398,20 @@ def test_cli_without_pygame(tmp_path, app, monkeypatch):
     assert result.exit_code == 1
     assert result.stderr.count("\n") == 1
     assert "pip install 'nasfm[teleop]'" in result.stderr
+
+
+def test_view_explains_its_marks_and_shows_a_scale():
+    spec = env(companion={"position": [0.0, 0.0], "goals": [[30.0, 1.0]]})
+    view = _view(spec)
+    try:
+        view.draw(from_specs([spec]))
+        texts = " ".join(text for _, text in view.LEGEND)
+        assert "green ring: zone B" in texts and "red ring: zone C" in texts
+        assert "red dot: companion in 1 s" in texts
+        assert tuple(view.surface.get_at((12, view.map_size[1] - 34)))[:3] == tv._INK  # scale
+        # the goal lies off screen: the dashed line toward it reaches the map's edge
+        edge = [tuple(view.surface.get_at((x, y)))[:3] for x in range(view.map_size[0] - 3,
+                view.map_size[0]) for y in range(view.map_size[1])]  # fmt: skip
+        assert tv._GOAL in edge
+    finally:
+        pygame.quit()

@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..config import FeatureParams, SimParams
 from ..control.nasfm import NASFMController
 from ..control.safety import SafetyFilter, SafetyParams
+from ..perception.collision import CollisionDetector
 from ..perception.features import ConstantVelocityPredictor
 from ..sim.state import DT, WorldBatch, from_specs
 from ..world.spec import EnvSpec
@@ -225,7 +226,8 @@ class ControllerCore:
         if models.predictor is not None:
             self.predictor = ResampledPathPredictor(models.predictor)
         self._memo = _Memo(self.predictor or ConstantVelocityPredictor())
-        self.controller = NASFMController(models.policy, self._memo, models.detector, features, sim)
+        detector = None if models.detector is None else CollisionDetector(models.detector)
+        self.controller = NASFMController(models.policy, self._memo, detector, features, sim)
         self.safety = None
         if self.params.safety:
             self.safety = SafetyFilter(self.controller, SafetyParams(), sim)

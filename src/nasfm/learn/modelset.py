@@ -90,17 +90,10 @@ def find_model(folder: Path, kind: str, name: str | None = None) -> Path | None:
     return found[0]
 
 
-def _load(path: Path, kind: ModelKind, layout: str, use: str, numpy: bool = True) -> Any:
+def _load(path: Path, kind: ModelKind, layout: str, numpy: bool = True) -> Any:
     """A model file (as a numpy model if ``numpy``), refused unless its kind and layout fit."""
-    model = load_model(path)
-    model = FastModel(model) if numpy else model
-    if model.kind != kind:
-        raise ModelSetError(f"{path}: a {model.kind} model, not a {kind} model ({use})")
-    if model.layout != layout:
-        raise ModelSetError(
-            f"{path}: a model of layout {model.layout!r}; {use} needs layout {layout!r}"
-        )
-    return model
+    model = load_model(path, kind=kind, layout=layout)  # ModelMismatchError names the misfit
+    return FastModel(model) if numpy else model
 
 
 def load_path_predictor(path: str | os.PathLike[str], numpy: bool = True) -> LearnedPathPredictor:
@@ -112,14 +105,14 @@ def load_path_predictor(path: str | os.PathLike[str], numpy: bool = True) -> Lea
             False: in torch (the datasets are built with it; equal to 1e-12, not bit for bit).
     """
     layout = STAGES["paths"].layout
-    model = _load(Path(path), ModelKind.PREDICTOR, layout, "the path predictor", numpy)
+    model = _load(Path(path), ModelKind.PREDICTOR, layout, numpy)
     return LearnedPathPredictor(PathModel(model))
 
 
 def load_collision_detector(path: str | os.PathLike[str]) -> CollisionDetector:
     """A trained collision detector (``collision-collision-<model>``)."""
     layout = STAGES["collision"].layout
-    return CollisionDetector(_load(Path(path), ModelKind.COLLISION, layout, "the detector"))
+    return CollisionDetector(_load(Path(path), ModelKind.COLLISION, layout))
 
 
 @dataclass(frozen=True)
@@ -167,13 +160,9 @@ class ModelSet:
         path = find_model(root, ModelKind.POLICY, policy)
         if path is None:
             raise ModelSetError(f"{root}: no policy model (policy-<stage>-<model>)")
-        head = load_model(path)
-        if head.kind != ModelKind.POLICY:
-            raise ModelSetError(f"{path}: a {head.kind} model, not a policy")
+        head = load_model(path, kind=ModelKind.POLICY, stage=stage)
         trained = policy_stage(head.stage)
-        if stage is not None and trained.name != stage:
-            raise ModelSetError(f"{path}: a policy of stage {trained.name}, not of stage {stage}")
-        pol = _load(path, ModelKind.POLICY, trained.layout, f"a {trained.name} policy")
+        pol = _load(path, ModelKind.POLICY, trained.layout)
         pred = None
         if predictor != CONSTANT_VELOCITY:
             p = find_model(root, ModelKind.PREDICTOR, predictor)
