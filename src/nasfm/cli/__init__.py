@@ -7,6 +7,7 @@ import typer
 from . import bench as _bench
 from . import env as _env
 from . import learn as _learn
+from . import people as _people
 from . import tables as _tables
 from . import tune as _tune
 from .evaluate import evaluate
@@ -28,6 +29,7 @@ app.add_typer(_bench.app, name="bench")
 app.add_typer(_learn.dataset_app, name="dataset")
 app.add_typer(_tables.app, name="tables")
 app.add_typer(_tune.app, name="tune")
+app.add_typer(_people.app, name="people")
 app.command("train")(_learn.train)
 app.command("simulate")(simulate)
 app.command("record")(record)

@@ -1,0 +1,99 @@
+"""``nasfm people``: import real walkers, and the path predictor on them."""
+
+from __future__ import annotations
+
+import json
+import time
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from ._common import user_errors
+
+__all__ = ["app"]
+
+app = typer.Typer(
+    help="Real people: import recorded walkers (SDD, CSV); path predictors on real scenes.",
+    no_args_is_help=True,
+)
+
+FormatChoice = Enum("FormatChoice", {k: k for k in ("sdd", "csv")}, type=str)
+
+
+@app.command("import")
+@user_errors
+def import_(
+    paths: list[Path] = typer.Argument(..., help="SDD folders or annotations.txt files; CSVs"),
+    fmt: FormatChoice = typer.Option(..., "--format", "-f", help="sdd or csv"),
+    out: Path = typer.Option(..., "--out", "-o", help="folder of the Parquet files to write"),
+    label: list[str] | None = typer.Option(
+        None, "--label", help="SDD: labels to keep (repeatable; default Pedestrian)"
+    ),
+    scene: str | None = typer.Option(None, "--scene", help="CSV: the scene (default: file stem)"),
+    max_gap: float | None = typer.Option(
+        None, "--max-gap", help="CSV: s between samples that counts as a gap (default 1.5 x median)"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
+) -> None:
+    """Import recorded walkers: 30 Hz pieces (gaps kept), one Parquet file per input file."""
+    from ..people.importers import find_sdd_files, read_csv, read_sdd
+    from ..people.tracks import save_recording
+
+    t0 = time.perf_counter()
+    if fmt.value == "sdd":
+        labels = tuple(label or ("Pedestrian",))
+        recs = [read_sdd(f, labels) for f in find_sdd_files(paths)]
+    else:
+        missing = [p for p in paths if not p.is_file()]
+        if missing:
+            raise FileNotFoundError(f"{missing[0]}: no such file")
+        recs = [read_csv(p, scene, max_gap) for p in paths]
+    names = [r.name for r in recs]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise ValueError(f"two inputs would both write {dup}.parquet: give --scene or rename")
+    for r in recs:
+        save_recording(r, out / f"{r.name}.parquet")
+    summary = {
+        "out": str(out),
+        "files": len(recs),
+        "scenes": sorted({r.scene for r in recs}),
+        "pieces": sum(r.pieces for r in recs),
+        "ticks": sum(int(r.piece.size) for r in recs),
+        "seconds": round(time.perf_counter() - t0, 3),
+    }
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['files']} files, {len(summary['scenes'])} scenes, "
+              f"{summary['pieces']} pieces, {summary['ticks']} ticks at 30 Hz -> {out} "
+              f"({summary['seconds']:.1f} s)")  # fmt: skip
+
+
+@app.command("predictors")
+@user_errors
+def predictors(
+    people: Path = typer.Option(..., "--people", help="folder written by nasfm people import"),
+    out: Path = typer.Option(..., "--out", "-o", help="folder of the table, choice and models"),
+    sim: Path | None = typer.Option(
+        None, "--sim", help="folder of recorded Paths episodes (default: fly a small set here)"
+    ),
+    val: list[str] | None = typer.Option(None, "--val", help="validation scene (repeatable)"),
+    test: list[str] | None = typer.Option(None, "--test", help="test scene (repeatable)"),
+    epochs: int = typer.Option(30, min=1, help="most epochs (early stopping on val)"),
+    stride: int = typer.Option(3, min=1, help="ticks between two samples of a piece"),
+    seed: int = typer.Option(0, min=0, help="seed of the scene draw and the training"),
+) -> None:
+    """Train the path predictors on real / simulated / both, score per held-out scene, choose."""
+    from rich.console import Console
+
+    from ..people.study import run_study
+
+    console = Console(stderr=True)
+    doc = run_study(
+        people, out, sim, val, test, epochs, stride, seed=seed, log=lambda m: console.log(m)
+    )
+    c = doc["chosen"]
+    print(f"chosen: {c['name']} ({c['reason']}); test scenes: {c['test_ratio']:.3f} x cv MSE")
+    print(f"wrote {out / 'predictors.md'}, {out / 'predictors.json'}, {out / 'chosen.json'}")

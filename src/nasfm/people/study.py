@@ -1,0 +1,174 @@
+"""``nasfm people predictors``: every path predictor on held-out real scenes, and the choice.
+
+Top to bottom: load the imported real pieces and split their scenes (train / val / test);
+simulated companion paths (recorded ``Paths`` episodes, or a small set flown here); samples of
+both; the thesis's predictors (linear, 3- and 5-layer) trained on real, on simulated and on
+both, and the heading predictor on real; scores per held-out scene; the controller's choice by
+validation on the real val scenes (:func:`~nasfm.people.predictors.choose_predictor`). Writes
+``predictors.md``, ``predictors.json``, ``chosen.json`` and the trained thesis-format models
+(``predictor-<real|sim|both>-<model>.npz``, loadable by ``--controller nasfm:DIR,predictor=``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..episodes.store import load_episode
+from ..io_utils import atomic_write_text
+from ..learn.models import save_model
+from ..learn.train import TrainConfig
+from ..world.splits import split_indices
+from .paths import (
+    Samples,
+    build_samples,
+    heading_dataset,
+    recording_tracks,
+    split_scenes,
+    thesis_dataset,
+)
+from .predictors import CV, choose_predictor, constant_velocity, score_by_scene, train_predictors
+from .tracks import load_people
+
+__all__ = ["run_study", "simulated_tracks"]
+
+
+def simulated_tracks(
+    sim_dir: str | os.PathLike[str] | None, train: int = 20, val: int = 5, seed: int = 0
+) -> list[tuple[str, np.ndarray]]:
+    """``("sim-train" | "sim-val", xy)`` companion paths of ``Paths`` environments.
+
+    From the ``Paths-*.parquet`` episodes of ``sim_dir`` (split by environment index, SPEC §3),
+    or, without it, the first ``train`` train and ``val`` val environments flown here by the
+    ``follow`` controller (the companion's path does not depend on the drone).
+    """
+    part_of = {i: p for p in ("train", "val", "test") for i in split_indices("Paths", p)}
+    if sim_dir is not None:
+        files = sorted(Path(sim_dir).glob("Paths-*.parquet"))
+        if not files:
+            raise FileNotFoundError(f"{sim_dir}: no Paths-*.parquet episodes")
+        episodes = [load_episode(f) for f in files]
+    else:
+        from ..control import make_controller  # only when flying: keeps the loading path light
+        from ..sim.rollout import rollout
+        from ..world.generate import generate
+
+        idx = [*split_indices("Paths", "train")[:train], *split_indices("Paths", "val")[:val]]
+        episodes = rollout([generate("Paths", i, seed) for i in idx], make_controller("follow"))
+    out = []
+    for ep in episodes:
+        part = part_of.get(int(ep.env.meta.index))
+        if part in ("train", "val"):
+            out.append((f"sim-{part}", np.asarray(ep.companion_pos, dtype=np.float64)))
+    return out
+
+
+def _table(scores: dict[str, dict[str, dict[str, float]]], title: str) -> list[str]:
+    lines = [f"### {title}", "", "| scene | predictor | trained on | MSE m² | ADE m | FDE m | "
+             "× cv MSE | samples |", "|---|---|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for scene, rows in scores.items():
+        for name, r in rows.items():
+            trained = r.get("trained_on", "-")
+            lines.append(
+                f"| {scene} | {name} | {trained} | {r['mse']:.4f} | {r['ade']:.3f} | "
+                f"{r['fde']:.3f} | {r['ratio']:.3f} | {r['samples']} |"
+            )
+    return [*lines, ""]
+
+
+def run_study(
+    people: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    sim_dir: str | os.PathLike[str] | None = None,
+    val_scenes: Sequence[str] | None = None,
+    test_scenes: Sequence[str] | None = None,
+    epochs: int = 30,
+    stride: int = 3,
+    sim_count: tuple[int, int] = (20, 5),
+    seed: int = 0,
+    margin: float = 1.0,
+    log: Any = None,
+) -> dict[str, Any]:
+    """Train, score and choose (see the module notes); returns the JSON document written."""
+    say = log or (lambda _m: None)
+    t0 = time.perf_counter()
+    out = Path(out)
+    recordings = load_people(people)
+    split = split_scenes([r.scene for r in recordings], val_scenes, test_scenes, seed)
+    real = build_samples(recording_tracks(recordings), stride=stride)
+    sim = build_samples(simulated_tracks(sim_dir, *sim_count, seed=seed), stride=stride)
+    say(f"{real.count} real samples ({split}), {sim.count} simulated")
+    sim_split = {"sim-train": "train", "sim-val": "val"}
+    both = Samples.concat([real, sim.take(sim.scene == "sim-train")])
+    datasets = {
+        "real": thesis_dataset(real, split, "real"),
+        "sim": thesis_dataset(sim, sim_split, "sim"),
+        "both": thesis_dataset(both, {**split, "sim-train": "train"}, "both"),
+    }
+    config = TrainConfig(epochs=epochs, early_stopping=True, patience=5, seed=seed, threads=2)
+    predictors = train_predictors(datasets, config=config, heading=heading_dataset(real, split))
+    say(f"trained {len(predictors)} predictors in {time.perf_counter() - t0:.0f} s")
+    cv = constant_velocity()
+    everyone = [cv, constant_velocity(1, name="cv-last"), *predictors]
+    parts = {p: real.take(np.isin(real.scene, [s for s, q in split.items() if q == p]))
+             for p in ("val", "test")}  # fmt: skip
+    scores = {p: score_by_scene(everyone, parts[p], cv) for p in parts}
+    scores["sim-val"] = score_by_scene(everyone, sim.take(sim.scene == "sim-val"), cv)
+    for table in scores.values():
+        for rows in table.values():
+            for p in everyone:
+                rows[p.name]["trained_on"] = p.trained_on
+    val_all = scores["val"]["all"]
+    learned = [p for p in predictors]
+    choice = choose_predictor(
+        {p.name: val_all[p.name]["mse"] for p in learned},
+        val_all[CV]["mse"],
+        {p.name: p.controller_ready for p in learned},
+        margin,
+        [s for s, q in split.items() if q == "val"],
+    )
+    chosen_file = None
+    for p in predictors:
+        if p.controller_ready and p.model is not None:
+            path = save_model(p.model, out / f"predictor-{p.trained_on}-{p.model.name}.npz")
+            if p.name == choice.name:
+                chosen_file = path.name
+    test_all = scores["test"]["all"]
+    doc = {
+        "people": str(people),
+        "scenes": split,
+        "samples": {"real": real.count, "sim": sim.count, "stride": stride},
+        "epochs": epochs,
+        "seed": seed,
+        "chosen": {
+            **choice.to_json(),
+            "file": chosen_file,
+            "controller": "predictor=cv" if choice.name == CV else f"predictor={chosen_file}",
+            "test_ratio": test_all[choice.name if choice.name != CV else CV]["ratio"],
+        },
+        "scores": scores,
+        "wall_s": time.perf_counter() - t0,
+    }
+    atomic_write_text(out / "predictors.json", json.dumps(doc, indent=1))
+    atomic_write_text(out / "chosen.json", json.dumps(doc["chosen"], indent=1))
+    md = [
+        "## Path predictor on real walkers (beyond the thesis)",
+        "",
+        f"Data: `{people}`; scenes {json.dumps(split)}. MSE per axis of the 1-s displacement; "
+        "ADE/FDE in metres; × cv = MSE over constant velocity's (velocity of the last 10 ticks).",
+        "",
+        f"**Chosen for the learned controller: {choice.name}** — {choice.reason}. "
+        f"On the held-out test scenes it has {doc['chosen']['test_ratio']:.3f} × cv's MSE.",
+        "",
+        *_table(scores["test"], "Held-out test scenes"),
+        *_table(scores["val"], "Validation scenes (selection)"),
+        *_table({"sim-val": scores["sim-val"]["all"]}, "Simulated validation paths"),
+    ]
+    atomic_write_text(out / "predictors.md", "\n".join(md))
+    return doc
