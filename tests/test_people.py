@@ -204,3 +204,16 @@ def test_learned_predictor_refused_when_it_does_not_beat_cv():
     ok = choose_predictor({"good": 0.5, "rich": 0.1}, 1.0, {"rich": False})
     assert ok.name == "good" and ok.ratio == 0.5 and "rich did better" in ok.reason
     assert choose_predictor({"good": 0.99}, 1.0, margin=0.95).name == CV
+
+
+def test_heading_frame_points_along_the_walk_and_inverts():
+    from nasfm.people.paths import heading_frame, heading_x, heading_y
+
+    rng = np.random.default_rng(2)
+    s = build_samples([("a", np.cumsum(rng.normal(0, 0.05, (120, 2)), axis=0))])
+    R = heading_frame(s)
+    recent = np.einsum("nij,nj->ni", R, -s.past[:, -11])  # the last 10 ticks' motion
+    np.testing.assert_allclose(recent[:, 1], 0.0, atol=1e-12)
+    assert (recent[:, 0] > 0).all()
+    np.testing.assert_allclose(np.einsum("nji,nj->ni", R, heading_y(s)), s.future[:, -1])
+    assert heading_x(s).shape == (s.count, 20)

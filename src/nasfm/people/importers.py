@@ -24,12 +24,14 @@ Errors are :class:`~nasfm.people.tracks.PeopleFileError` with one line ``"<file>
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import yaml
 
@@ -133,15 +135,22 @@ def sdd_scales(annotations: Path) -> tuple[Path, dict[str, dict[str, float]]]:
             break
     else:
         raise PeopleFileError(f"{annotations}: no {SCALES_FILE} in the folders above it")
+    return candidate, _parse_scales(candidate, candidate.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _parse_scales(candidate: Path, _mtime_ns: int) -> dict[str, dict[str, float]]:
+    """The scales file, parsed once per file version (a whole folder shares one)."""
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml when built with it
     try:
-        doc = yaml.safe_load(candidate.read_text())
+        doc = yaml.load(candidate.read_text(), Loader=loader)  # noqa: S506 - a safe loader
         scales = {
             str(s): {str(v): float(entry["scale"]) for v, entry in videos.items()}
             for s, videos in doc.items()
         }
     except (yaml.YAMLError, AttributeError, KeyError, TypeError, ValueError) as exc:
         raise PeopleFileError(f"{candidate}: not a scales file ({exc})") from None
-    return candidate, scales
+    return scales
 
 
 def read_sdd(
@@ -181,7 +190,7 @@ def read_sdd(
         )
     except pa.ArrowInvalid:
         raise PeopleFileError(_first_bad_line(path, data, 10, range(9), 0)) from None
-    col = {c: table.column(c).to_numpy(zero_copy_only=False) for c in SDD_COLUMNS}
+    col = {c: table.column(c).to_numpy() for c in SDD_COLUMNS[:9]}
     lines = _data_lines(data, 0)
     lost = col["lost"]
     bad = np.flatnonzero((lost != 0) & (lost != 1))
@@ -189,11 +198,13 @@ def read_sdd(
         raise PeopleFileError(
             f"{path}: line {lines[bad[0]]}: lost must be 0 or 1, got {lost[bad[0]]}"
         )
-    label = np.asarray(col["label"]).astype(str)
-    odd = np.flatnonzero(~np.isin(label, SDD_LABELS))
-    if odd.size:
-        raise PeopleFileError(f"{path}: line {lines[odd[0]]}: unknown label {str(label[odd[0]])!r}")
-    keep = (lost == 0) & np.isin(label, list(labels))
+    label = table.column("label")
+    known = pc.is_in(label, value_set=pa.array(SDD_LABELS)).to_numpy(zero_copy_only=False)
+    if not known.all():
+        i = int(np.flatnonzero(~known)[0])
+        raise PeopleFileError(f"{path}: line {lines[i]}: unknown label {label[i].as_py()!r}")
+    chosen = pc.is_in(label, value_set=pa.array(list(labels))).to_numpy(zero_copy_only=False)
+    keep = (lost == 0) & chosen
     cx = 0.5 * (col["xmin"][keep] + col["xmax"][keep]) * scale
     cy = -0.5 * (col["ymin"][keep] + col["ymax"][keep]) * scale
     t = col["frame"][keep] / SDD_FPS
@@ -212,7 +223,9 @@ def read_sdd(
         "rows_kept": int(np.count_nonzero(keep)),
         "max_gap_s": 1.5 / SDD_FPS,
     }
-    return Recording(str(path), scene, video, "sdd", person.astype(str), piece, frame, xy, info)
+    ids, inverse = np.unique(person, return_inverse=True)  # str() of each id once, not per row
+    names = ids.astype(str)[inverse]
+    return Recording(str(path), scene, video, "sdd", names, piece, frame, xy, info)
 
 
 # ----------------------------------------------------------------------------- CSV

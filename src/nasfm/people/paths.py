@@ -199,7 +199,7 @@ def heading_y(samples: Samples, window: int = 10) -> np.ndarray:
 
 
 def heading_names(samples: Samples, every: int = 3) -> tuple[str, ...]:
-    k = heading_x(samples.take(np.zeros(samples.count, bool)), every).shape[1] // 2
+    k = -(-(samples.past.shape[1] - 1) // every)  # the points heading_x keeps
     return tuple(f"{a}_{i}" for i in range(k, 0, -1) for a in ("u", "v"))
 
 

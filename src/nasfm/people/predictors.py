@@ -12,7 +12,8 @@ the data:
 - ``ratio``: ``mse / mse`` of constant velocity on the same samples.
 
 *Constant velocity* (``cv``) is the bar: the velocity over the last ``window`` (10) ticks
-(what the thesis's input sees), kept for 1 s; ``cv-last`` keeps the last tick's velocity.
+(what the thesis's input sees), kept for 1 s; for reference, ``cv-last`` keeps the last
+tick's velocity and ``cv-1s`` the velocity over the last 30 ticks.
 
 :func:`choose_predictor` is the rule of the learned controller: the controller-ready
 predictor with the lowest MSE on the *validation scenes* if that MSE is below ``margin`` ×

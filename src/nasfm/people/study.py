@@ -115,7 +115,8 @@ def run_study(
     predictors = train_predictors(datasets, config=config, heading=heading_dataset(real, split))
     say(f"trained {len(predictors)} predictors in {time.perf_counter() - t0:.0f} s")
     cv = constant_velocity()
-    everyone = [cv, constant_velocity(1, name="cv-last"), *predictors]
+    references = [constant_velocity(1, name="cv-last"), constant_velocity(30, name="cv-1s")]
+    everyone = [cv, *references, *predictors]
     parts = {p: real.take(np.isin(real.scene, [s for s, q in split.items() if q == p]))
              for p in ("val", "test")}  # fmt: skip
     scores = {p: score_by_scene(everyone, parts[p], cv) for p in parts}
@@ -125,11 +126,10 @@ def run_study(
             for p in everyone:
                 rows[p.name]["trained_on"] = p.trained_on
     val_all = scores["val"]["all"]
-    learned = [p for p in predictors]
     choice = choose_predictor(
-        {p.name: val_all[p.name]["mse"] for p in learned},
+        {p.name: val_all[p.name]["mse"] for p in predictors},
         val_all[CV]["mse"],
-        {p.name: p.controller_ready for p in learned},
+        {p.name: p.controller_ready for p in predictors},
         margin,
         [s for s, q in split.items() if q == "val"],
     )
