@@ -217,3 +217,36 @@ def test_heading_frame_points_along_the_walk_and_inverts():
     assert (recent[:, 0] > 0).all()
     np.testing.assert_allclose(np.einsum("nji,nj->ni", R, heading_y(s)), s.future[:, -1])
     assert heading_x(s).shape == (s.count, 20)
+
+
+def test_predictors_command_end_to_end(tmp_path, monkeypatch):
+    import json
+
+    from nasfm.people import study
+    from nasfm.people.tracks import Recording, save_recording
+
+    people = tmp_path / "people"
+    for k, (_, xy) in enumerate(_walks(4, n=12, T=100, noise=0.01)):
+        n = xy.shape[0]
+        rec = Recording(f"walk{k}", f"sc{k % 4}", f"v{k}", "csv", np.full(n, "p"),
+                        np.zeros(n, np.int64), np.arange(n), xy)  # fmt: skip
+        save_recording(rec, people / f"{rec.name}.parquet")
+    sim = [("sim-train", xy) for _, xy in _walks(5, n=6)] + [("sim-val", _walks(6, n=2)[0][1])]
+    monkeypatch.setattr(study, "simulated_tracks", lambda *a, **k: sim)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["people", "predictors", "--people", str(people), "--out",
+                                   str(out), "--epochs", "2", "--val", "sc1", "--test", "sc2",
+                                   "--test", "sc3", "--cross"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    doc = json.loads((out / "predictors.json").read_text())
+    assert doc["scenes"] == {"sc0": "train", "sc1": "val", "sc2": "test", "sc3": "test"}
+    assert set(doc["scores"]["test"]) == {"sc2", "sc3", "all"}
+    names = set(doc["scores"]["test"]["all"])
+    assert {"cv", "linear (real)", "mlp5 (sim)", "mlp3 (both)", "mlp5 heading (real)"} <= names
+    assert doc["scores"]["test"]["all"]["cv"]["ratio"] == 1.0
+    chosen = json.loads((out / "chosen.json").read_text())
+    assert chosen["name"] in names and chosen["reason"]
+    assert chosen["name"] == "cv" or (out / chosen["file"]).is_file()
+    assert sorted(doc["cross"]) == ["sc0", "sc1", "sc2", "sc3"]
+    assert doc["cross"]["sc3"]["val_scene"] == "sc0"
+    assert "Leave one scene out" in (out / "predictors.md").read_text()

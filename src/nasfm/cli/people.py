@@ -84,6 +84,7 @@ def predictors(
     epochs: int = typer.Option(30, min=1, help="most epochs (early stopping on val)"),
     stride: int = typer.Option(3, min=1, help="ticks between two samples of a piece"),
     seed: int = typer.Option(0, min=0, help="seed of the scene draw and the training"),
+    cross: bool = typer.Option(False, "--cross", help="also leave each scene out in turn"),
 ) -> None:
     """Train the path predictors on real / simulated / both, score per held-out scene, choose."""
     from rich.console import Console
@@ -92,7 +93,7 @@ def predictors(
 
     console = Console(stderr=True)
     doc = run_study(
-        people, out, sim, val, test, epochs, stride, seed=seed, log=lambda m: console.log(m)
+        people, out, sim, val, test, epochs, stride, seed=seed, cross=cross, log=console.log
     )
     c = doc["chosen"]
     print(f"chosen: {c['name']} ({c['reason']}); test scenes: {c['test_ratio']:.3f} x cv MSE")

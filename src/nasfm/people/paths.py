@@ -272,7 +272,7 @@ def thesis_dataset(
 def heading_dataset(
     samples: Samples,
     scene_split: Mapping[str, str],
-    stage: str = "real",
+    stage: str = "real-heading",
     every: int = 3,
     horizon: int = 30,
 ) -> Dataset:

@@ -33,7 +33,15 @@ from .paths import (
     split_scenes,
     thesis_dataset,
 )
-from .predictors import CV, choose_predictor, constant_velocity, score_by_scene, train_predictors
+from .predictors import (
+    CV,
+    Choice,
+    Predictor,
+    choose_predictor,
+    constant_velocity,
+    score_by_scene,
+    train_predictors,
+)
 from .tracks import load_people
 
 __all__ = ["run_study", "simulated_tracks"]
@@ -82,45 +90,60 @@ def _table(scores: dict[str, dict[str, dict[str, float]]], title: str) -> list[s
     return [*lines, ""]
 
 
-def run_study(
-    people: str | os.PathLike[str],
-    out: str | os.PathLike[str],
-    sim_dir: str | os.PathLike[str] | None = None,
-    val_scenes: Sequence[str] | None = None,
-    test_scenes: Sequence[str] | None = None,
-    epochs: int = 30,
-    stride: int = 3,
-    sim_count: tuple[int, int] = (20, 5),
-    seed: int = 0,
-    margin: float = 1.0,
-    log: Any = None,
-) -> dict[str, Any]:
-    """Train, score and choose (see the module notes); returns the JSON document written."""
-    say = log or (lambda _m: None)
-    t0 = time.perf_counter()
-    out = Path(out)
-    recordings = load_people(people)
-    split = split_scenes([r.scene for r in recordings], val_scenes, test_scenes, seed)
-    real = build_samples(recording_tracks(recordings), stride=stride)
-    sim = build_samples(simulated_tracks(sim_dir, *sim_count, seed=seed), stride=stride)
-    say(f"{real.count} real samples ({split}), {sim.count} simulated")
-    sim_split = {"sim-train": "train", "sim-val": "val"}
-    both = Samples.concat([real, sim.take(sim.scene == "sim-train")])
+def _cross_table(cross: dict[str, Any]) -> list[str]:
+    scenes = list(cross)
+    names = list(next(iter(cross.values()))["scores"]) if cross else []
+    lines = [
+        "### Leave one scene out: × cv MSE on each held-out scene",
+        "",
+        "| predictor | " + " | ".join(scenes) + " |",
+        "|---|" + "---:|" * len(scenes),
+    ]
+    for n in names:
+        cells = [f"{cross[s]['scores'][n]['ratio']:.3f}" for s in scenes]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    chosen = [
+        f"{cross[s]['chosen']['name']} ({cross[s]['chosen']['test_ratio']:.3f})" for s in scenes
+    ]
+    lines.append("| **chosen by val** | " + " | ".join(chosen) + " |")
+    vals = [cross[s]["val_scene"] for s in scenes]
+    lines.append("| val scene | " + " | ".join(vals) + " |")
+    return [*lines, ""]
+
+
+class _Data:
+    """The samples of one study: real (all scenes) and simulated (sim-train, sim-val)."""
+
+    def __init__(self, real: Samples, sim: Samples) -> None:
+        self.real, self.sim = real, sim
+
+    def of(self, split: dict[str, str], part: str) -> Samples:
+        return self.real.take(np.isin(self.real.scene, [s for s, q in split.items() if q == part]))
+
+
+def _fold(
+    data: _Data, split: dict[str, str], config: TrainConfig, sim_models: list[Predictor]
+) -> list[Predictor]:
+    """The predictors trained on one split of the real scenes (sim-only ones are shared)."""
+    both = Samples.concat([data.real, data.sim.take(data.sim.scene == "sim-train")])
     datasets = {
-        "real": thesis_dataset(real, split, "real"),
-        "sim": thesis_dataset(sim, sim_split, "sim"),
+        "real": thesis_dataset(data.real, split, "real"),
         "both": thesis_dataset(both, {**split, "sim-train": "train"}, "both"),
     }
-    config = TrainConfig(epochs=epochs, early_stopping=True, patience=5, seed=seed, threads=2)
-    predictors = train_predictors(datasets, config=config, heading=heading_dataset(real, split))
-    say(f"trained {len(predictors)} predictors in {time.perf_counter() - t0:.0f} s")
+    heading = heading_dataset(data.real, split)
+    trained = train_predictors(datasets, config=config, heading=heading)
+    return [*trained[:3], *sim_models, *trained[3:]]
+
+
+def _judge(
+    data: _Data, split: dict[str, str], predictors: list[Predictor], margin: float
+) -> tuple[list[Predictor], dict[str, Any], Choice]:
+    """Scores on the val and test scenes (and sim-val), and the choice by val."""
     cv = constant_velocity()
     references = [constant_velocity(1, name="cv-last"), constant_velocity(30, name="cv-1s")]
     everyone = [cv, *references, *predictors]
-    parts = {p: real.take(np.isin(real.scene, [s for s, q in split.items() if q == p]))
-             for p in ("val", "test")}  # fmt: skip
-    scores = {p: score_by_scene(everyone, parts[p], cv) for p in parts}
-    scores["sim-val"] = score_by_scene(everyone, sim.take(sim.scene == "sim-val"), cv)
+    scores = {p: score_by_scene(everyone, data.of(split, p), cv) for p in ("val", "test")}
+    scores["sim-val"] = score_by_scene(everyone, data.sim.take(data.sim.scene == "sim-val"), cv)
     for table in scores.values():
         for rows in table.values():
             for p in everyone:
@@ -133,28 +156,69 @@ def run_study(
         margin,
         [s for s, q in split.items() if q == "val"],
     )
+    return everyone, scores, choice
+
+
+def run_study(
+    people: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    sim_dir: str | os.PathLike[str] | None = None,
+    val_scenes: Sequence[str] | None = None,
+    test_scenes: Sequence[str] | None = None,
+    epochs: int = 30,
+    stride: int = 3,
+    sim_count: tuple[int, int] = (20, 5),
+    seed: int = 0,
+    margin: float = 1.0,
+    cross: bool = False,
+    log: Any = None,
+) -> dict[str, Any]:
+    """Train, score and choose (see the module notes); returns the JSON document written.
+
+    With ``cross``, also every leave-one-scene-out fold: each scene held out in turn, the
+    next one (in sorted order) for validation, the rest for training.
+    """
+    say = log or (lambda _m: None)
+    t0 = time.perf_counter()
+    out = Path(out)
+    recordings = load_people(people)
+    split = split_scenes([r.scene for r in recordings], val_scenes, test_scenes, seed)
+    data = _Data(
+        build_samples(recording_tracks(recordings), stride=stride),
+        build_samples(simulated_tracks(sim_dir, *sim_count, seed=seed), stride=stride),
+    )
+    say(f"{data.real.count} real samples ({split}), {data.sim.count} simulated")
+    config = TrainConfig(epochs=epochs, early_stopping=True, patience=5, seed=seed, threads=2)
+    sim_ds = thesis_dataset(data.sim, {"sim-train": "train", "sim-val": "val"}, "sim")
+    sim_models = train_predictors({"sim": sim_ds}, config=config)
+    predictors = _fold(data, split, config, sim_models)
+    say(f"trained {len(predictors)} predictors in {time.perf_counter() - t0:.0f} s")
+    everyone, scores, choice = _judge(data, split, predictors, margin)
     chosen_file = None
     for p in predictors:
         if p.controller_ready and p.model is not None:
             path = save_model(p.model, out / f"predictor-{p.trained_on}-{p.model.name}.npz")
             if p.name == choice.name:
                 chosen_file = path.name
-    test_all = scores["test"]["all"]
-    doc = {
+    doc: dict[str, Any] = {
         "people": str(people),
         "scenes": split,
-        "samples": {"real": real.count, "sim": sim.count, "stride": stride},
+        "samples": {"real": data.real.count, "sim": data.sim.count, "stride": stride},
         "epochs": epochs,
         "seed": seed,
         "chosen": {
             **choice.to_json(),
             "file": chosen_file,
             "controller": "predictor=cv" if choice.name == CV else f"predictor={chosen_file}",
-            "test_ratio": test_all[choice.name if choice.name != CV else CV]["ratio"],
+            "test_ratio": scores["test"]["all"][choice.name]["ratio"],
         },
         "scores": scores,
-        "wall_s": time.perf_counter() - t0,
     }
+    md_cross: list[str] = []
+    if cross:
+        doc["cross"] = _cross(data, split, config, sim_models, margin, say)
+        md_cross = _cross_table(doc["cross"])
+    doc["wall_s"] = time.perf_counter() - t0
     atomic_write_text(out / "predictors.json", json.dumps(doc, indent=1))
     atomic_write_text(out / "chosen.json", json.dumps(doc["chosen"], indent=1))
     md = [
@@ -169,6 +233,34 @@ def run_study(
         *_table(scores["test"], "Held-out test scenes"),
         *_table(scores["val"], "Validation scenes (selection)"),
         *_table({"sim-val": scores["sim-val"]["all"]}, "Simulated validation paths"),
+        *md_cross,
     ]
     atomic_write_text(out / "predictors.md", "\n".join(md))
     return doc
+
+
+def _cross(
+    data: _Data,
+    split: dict[str, str],
+    config: TrainConfig,
+    sim_models: list[Predictor],
+    margin: float,
+    say: Any,
+) -> dict[str, Any]:
+    """Leave one scene out: per held-out scene, every predictor's scores and the choice."""
+    scenes = sorted(split)
+    out: dict[str, Any] = {}
+    for k, scene in enumerate(scenes):  # one fold per scene (a handful), batched inside
+        val = scenes[(k + 1) % len(scenes)]
+        fold = split_scenes(scenes, val=[val], test=[scene])
+        _, scores, choice = _judge(data, fold, _fold(data, fold, config, sim_models), margin)
+        out[scene] = {
+            "val_scene": val,
+            "chosen": {
+                **choice.to_json(),
+                "test_ratio": scores["test"]["all"][choice.name]["ratio"],
+            },
+            "scores": scores["test"]["all"],
+        }
+        say(f"fold {scene}: chose {choice.name}, {out[scene]['chosen']['test_ratio']:.3f} x cv")
+    return out
