@@ -242,7 +242,8 @@ def test_predictors_command_end_to_end(tmp_path, monkeypatch):
     assert doc["scenes"] == {"sc0": "train", "sc1": "val", "sc2": "test", "sc3": "test"}
     assert set(doc["scores"]["test"]) == {"sc2", "sc3", "all"}
     names = set(doc["scores"]["test"]["all"])
-    assert {"cv", "linear (real)", "mlp5 (sim)", "mlp3 (both)", "mlp5 heading (real)"} <= names
+    assert {"cv", "linear (real)", "mlp5 (sim)", "mlp3 (both)", "mlp3 (real-1s)"} <= names
+    assert "mlp5 heading (real)" in names
     assert doc["scores"]["test"]["all"]["cv"]["ratio"] == 1.0
     chosen = json.loads((out / "chosen.json").read_text())
     assert chosen["name"] in names and chosen["reason"]
@@ -250,3 +251,18 @@ def test_predictors_command_end_to_end(tmp_path, monkeypatch):
     assert sorted(doc["cross"]) == ["sc0", "sc1", "sc2", "sc3"]
     assert doc["cross"]["sc3"]["val_scene"] == "sc0"
     assert "Leave one scene out" in (out / "predictors.md").read_text()
+
+
+def test_thesis_rows_over_a_longer_window_are_the_increments():
+    from nasfm.people.paths import thesis_xy
+
+    rng = np.random.default_rng(3)
+    xy = np.cumsum(rng.normal(0, 0.05, (100, 2)), axis=0)
+    s = build_samples([("a", xy)])
+    X10, Y = thesis_xy(s)
+    X30, Y30 = thesis_xy(s, 30)
+    np.testing.assert_array_equal(Y, Y30)
+    np.testing.assert_allclose(X30[:, -10:], X10, atol=1e-12)
+    t = 30  # the first sample's tick: x row 0 holds xy[1..30, 0] - xy[0..29, 0]
+    np.testing.assert_allclose(X30[0], np.diff(xy[: t + 1, 0]), atol=1e-12)
+    np.testing.assert_allclose(Y[0, 0], xy[t + 30, 0] - xy[t, 0])

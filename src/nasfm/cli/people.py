@@ -85,6 +85,9 @@ def predictors(
     stride: int = typer.Option(3, min=1, help="ticks between two samples of a piece"),
     seed: int = typer.Option(0, min=0, help="seed of the scene draw and the training"),
     cross: bool = typer.Option(False, "--cross", help="also leave each scene out in turn"),
+    model: list[str] | None = typer.Option(
+        None, "--model", help="linear, mlp3, mlp5 (repeatable; default all three)"
+    ),
 ) -> None:
     """Train the path predictors on real / simulated / both, score per held-out scene, choose."""
     from rich.console import Console
@@ -93,7 +96,17 @@ def predictors(
 
     console = Console(stderr=True)
     doc = run_study(
-        people, out, sim, val, test, epochs, stride, seed=seed, cross=cross, log=console.log
+        people,
+        out,
+        sim,
+        val,
+        test,
+        epochs,
+        stride,
+        seed=seed,
+        cross=cross,
+        models=tuple(model or ("linear", "mlp3", "mlp5")),
+        log=console.log,
     )
     c = doc["chosen"]
     print(f"chosen: {c['name']} ({c['reason']}); test scenes: {c['test_ratio']:.3f} x cv MSE")

@@ -169,9 +169,15 @@ def recording_tracks(recordings: Iterable[Recording]) -> list[tuple[str, np.ndar
 # ----------------------------------------------------------------------------- formats
 
 
-def thesis_xy(samples: Samples) -> tuple[np.ndarray, np.ndarray]:
-    """The thesis's rows: X (2n, window) m increments, Y (2n, 1) m; x rows then y rows."""
-    X = np.concatenate([samples.thesis_x[:, :, 0], samples.thesis_x[:, :, 1]])
+def thesis_xy(samples: Samples, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The thesis's rows: X (2n, window) m increments, Y (2n, 1) m; x rows then y rows.
+
+    ``window``: increments per row (default: the samples' ``thesis_x``, 10; up to ``past``).
+    """
+    inc = samples.thesis_x
+    if window is not None and window != inc.shape[1]:
+        inc = np.diff(samples.past[:, -window - 1 :], axis=1)
+    X = np.concatenate([inc[:, :, 0], inc[:, :, 1]])
     Y = np.concatenate([samples.future[:, -1, 0], samples.future[:, -1, 1]])[:, None]
     return X, Y
 
@@ -256,10 +262,18 @@ def _dataset(
 
 
 def thesis_dataset(
-    samples: Samples, scene_split: Mapping[str, str], stage: str = "real", horizon: int = 30
+    samples: Samples,
+    scene_split: Mapping[str, str],
+    stage: str = "real",
+    horizon: int = 30,
+    window: int | None = None,
 ) -> Dataset:
-    """The thesis-format dataset (``predictor`` kind, usable by the learned controller)."""
-    X, Y = thesis_xy(samples)
+    """The thesis-format dataset (``predictor`` kind, usable by the learned controller).
+
+    ``window`` > 10 gives the same format over a longer history (e.g. 30 increments, 1 s),
+    which the controller's predictor loads too (it reads the window from the model).
+    """
+    X, Y = thesis_xy(samples, window)
     window = X.shape[1]
     scene = np.concatenate([samples.scene, samples.scene])
     info = {"window": window, "horizon_frames": horizon}

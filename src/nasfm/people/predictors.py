@@ -78,8 +78,10 @@ def constant_velocity(window: int = 10, horizon: int = 30, name: str = CV) -> Pr
 def thesis_predictor(model: Model, trained_on: str) -> Predictor:
     """A thesis-format model (one axis' increments -> that axis' displacement), both axes."""
 
+    window = int(model.metadata.get("dataset", {}).get("window", len(model.feature_names)))
+
     def predict(s: Samples) -> np.ndarray:
-        X, _ = thesis_xy(s)
+        X, _ = thesis_xy(s, window)
         return model.predict(X)[:, 0].reshape(2, s.count).T
 
     return Predictor(f"{model.name} ({trained_on})", predict, trained_on, True, model)

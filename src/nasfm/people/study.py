@@ -3,10 +3,12 @@
 Top to bottom: load the imported real pieces and split their scenes (train / val / test);
 simulated companion paths (recorded ``Paths`` episodes, or a small set flown here); samples of
 both; the thesis's predictors (linear, 3- and 5-layer) trained on real, on simulated and on
-both, and the heading predictor on real; scores per held-out scene; the controller's choice by
-validation on the real val scenes (:func:`~nasfm.people.predictors.choose_predictor`). Writes
-``predictors.md``, ``predictors.json``, ``chosen.json`` and the trained thesis-format models
-(``predictor-<real|sim|both>-<model>.npz``, loadable by ``--controller nasfm:DIR,predictor=``).
+both, the same format over 1 s (30 increments, ``real-1s``) and the heading predictor on
+real; scores per held-out scene; the controller's choice by validation on the real val scenes
+(:func:`~nasfm.people.predictors.choose_predictor`). Writes ``predictors.md``,
+``predictors.json``, ``chosen.json`` and the trained thesis-format models
+(``predictor-<real|sim|both|real-1s>-<model>.npz``, loadable by the learned controller:
+``--controller nasfm:DIR,predictor=NAME``).
 """
 
 from __future__ import annotations
@@ -122,17 +124,23 @@ class _Data:
 
 
 def _fold(
-    data: _Data, split: dict[str, str], config: TrainConfig, sim_models: list[Predictor]
+    data: _Data,
+    split: dict[str, str],
+    config: TrainConfig,
+    sim_models: list[Predictor],
+    models: Sequence[str],
 ) -> list[Predictor]:
     """The predictors trained on one split of the real scenes (sim-only ones are shared)."""
     both = Samples.concat([data.real, data.sim.take(data.sim.scene == "sim-train")])
     datasets = {
         "real": thesis_dataset(data.real, split, "real"),
         "both": thesis_dataset(both, {**split, "sim-train": "train"}, "both"),
+        "real-1s": thesis_dataset(data.real, split, "real-1s", window=30),
     }
     heading = heading_dataset(data.real, split)
-    trained = train_predictors(datasets, config=config, heading=heading)
-    return [*trained[:3], *sim_models, *trained[3:]]
+    trained = train_predictors(datasets, models, config, heading)
+    n = len(models)
+    return [*trained[:n], *sim_models, *trained[n:]]
 
 
 def _judge(
@@ -171,6 +179,7 @@ def run_study(
     seed: int = 0,
     margin: float = 1.0,
     cross: bool = False,
+    models: Sequence[str] = ("linear", "mlp3", "mlp5"),
     log: Any = None,
 ) -> dict[str, Any]:
     """Train, score and choose (see the module notes); returns the JSON document written.
@@ -188,10 +197,10 @@ def run_study(
         build_samples(simulated_tracks(sim_dir, *sim_count, seed=seed), stride=stride),
     )
     say(f"{data.real.count} real samples ({split}), {data.sim.count} simulated")
-    config = TrainConfig(epochs=epochs, early_stopping=True, patience=5, seed=seed, threads=2)
+    config = TrainConfig(epochs=epochs, early_stopping=True, patience=5, seed=seed, threads=1)
     sim_ds = thesis_dataset(data.sim, {"sim-train": "train", "sim-val": "val"}, "sim")
-    sim_models = train_predictors({"sim": sim_ds}, config=config)
-    predictors = _fold(data, split, config, sim_models)
+    sim_models = train_predictors({"sim": sim_ds}, models, config)
+    predictors = _fold(data, split, config, sim_models, models)
     say(f"trained {len(predictors)} predictors in {time.perf_counter() - t0:.0f} s")
     everyone, scores, choice = _judge(data, split, predictors, margin)
     chosen_file = None
@@ -205,6 +214,7 @@ def run_study(
         "scenes": split,
         "samples": {"real": data.real.count, "sim": data.sim.count, "stride": stride},
         "epochs": epochs,
+        "models": list(models),
         "seed": seed,
         "chosen": {
             **choice.to_json(),
@@ -216,7 +226,7 @@ def run_study(
     }
     md_cross: list[str] = []
     if cross:
-        doc["cross"] = _cross(data, split, config, sim_models, margin, say)
+        doc["cross"] = _cross(data, split, config, sim_models, models, margin, say)
         md_cross = _cross_table(doc["cross"])
     doc["wall_s"] = time.perf_counter() - t0
     atomic_write_text(out / "predictors.json", json.dumps(doc, indent=1))
@@ -244,6 +254,7 @@ def _cross(
     split: dict[str, str],
     config: TrainConfig,
     sim_models: list[Predictor],
+    models: Sequence[str],
     margin: float,
     say: Any,
 ) -> dict[str, Any]:
@@ -253,7 +264,9 @@ def _cross(
     for k, scene in enumerate(scenes):  # one fold per scene (a handful), batched inside
         val = scenes[(k + 1) % len(scenes)]
         fold = split_scenes(scenes, val=[val], test=[scene])
-        _, scores, choice = _judge(data, fold, _fold(data, fold, config, sim_models), margin)
+        _, scores, choice = _judge(
+            data, fold, _fold(data, fold, config, sim_models, models), margin
+        )
         out[scene] = {
             "val_scene": val,
             "chosen": {
