@@ -267,15 +267,20 @@ def thesis_dataset(
     stage: str = "real",
     horizon: int = 30,
     window: int | None = None,
+    mirror: bool = True,
 ) -> Dataset:
     """The thesis-format dataset (``predictor`` kind, usable by the learned controller).
 
     ``window`` > 10 gives the same format over a longer history (e.g. 30 increments, 1 s),
     which the controller's predictor loads too (it reads the window from the model).
+    ``mirror`` adds every row negated (the walk mirrored), so that the model learns no
+    preferred direction of the training scenes (their paths' layout) but how people walk.
     """
     X, Y = thesis_xy(samples, window)
     window = X.shape[1]
     scene = np.concatenate([samples.scene, samples.scene])
+    if mirror:  # a walk mirrored along an axis is a walk: no direction of a scene is learned
+        X, Y, scene = np.concatenate([X, -X]), np.concatenate([Y, -Y]), np.tile(scene, 2)
     info = {"window": window, "horizon_frames": horizon}
     names = path_feature_names(window)
     return _dataset(
@@ -289,10 +294,16 @@ def heading_dataset(
     stage: str = "real-heading",
     every: int = 3,
     horizon: int = 30,
+    mirror: bool = True,
 ) -> Dataset:
     """The heading-format dataset: past points in the walking frame -> 2-D displacement."""
     X, Y = heading_x(samples, every), heading_y(samples)
+    scene = samples.scene
+    if mirror:  # mirrored about the walking direction: v -> -v
+        flip = np.tile([1.0, -1.0], X.shape[1] // 2)
+        X, Y = np.concatenate([X, X * flip]), np.concatenate([Y, Y * [1.0, -1.0]])
+        scene = np.tile(scene, 2)
     info = {"every": every, "past": samples.past.shape[1] - 1, "horizon_frames": horizon}
     targets = (f"du_{horizon}", f"dv_{horizon}")
     names = heading_names(samples, every)
-    return _dataset(stage, HEADING_FEATURES, names, targets, X, Y, samples.scene, scene_split, info)
+    return _dataset(stage, HEADING_FEATURES, names, targets, X, Y, scene, scene_split, info)
