@@ -14,7 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "nasfm"
 #: from the foundations. Top-level adapters (bench, teleop, gym, cli) may import anything.
 CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "evaluation", "report",
          "pipeline")  # fmt: skip
-FOUNDATIONS = {"config", "stages", "io_utils", "noise", "_threads", "data", "__init__"}
+FOUNDATIONS = {"config", "stages", "io_utils", "loaders", "noise", "_threads", "data", "__init__"}
 ADAPTERS = {"bench", "teleop", "gym", "cli", "deploy", "people"}
 
 

@@ -8,6 +8,7 @@ from . import bench as _bench
 from . import deploy as _deploy
 from . import env as _env
 from . import learn as _learn
+from . import people as _people
 from . import tables as _tables
 from . import tune as _tune
 from .evaluate import evaluate
@@ -32,6 +33,7 @@ app.add_typer(_tune.app, name="tune")
 app.add_typer(_deploy.export_app, name="export")
 app.add_typer(_deploy.import_app, name="import")
 app.add_typer(_deploy.ros_app, name="ros")
+app.add_typer(_people.app, name="people")
 app.command("train")(_learn.train)
 app.command("simulate")(simulate)
 app.command("record")(record)

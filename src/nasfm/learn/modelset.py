@@ -76,7 +76,7 @@ def find_model(folder: Path, kind: str, name: str | None = None) -> Path | None:
         named = [p for p in folder.iterdir() if p.name == name or _stem(p) == name]
         if not named:
             have = ", ".join(stems) or "none"
-            raise ModelSetError(f"{folder}: no model named {name!r} (the {kind} models: {have})")
+            raise ModelSetError(f"{folder}: no model named {name!r} (its {kind} models: {have})")
         return named[0]
     if not found:
         return None
