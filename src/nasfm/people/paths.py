@@ -32,9 +32,9 @@ from ..learn.datasets import (
     Kind,
     Source,
     Standardisation,
-    increment_windows,
     path_feature_names,
 )
+from ..perception.predictor import increment_windows
 from .tracks import Recording
 
 __all__ = [
