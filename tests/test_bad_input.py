@@ -424,7 +424,7 @@ DATASET_CASES = {
 
 @pytest.mark.parametrize("case", sorted(DATASET_CASES))
 def test_a_bad_dataset_is_one_line_and_trains_nothing(case, dataset_file, tmp_path, monkeypatch):
-    import nasfm.learn.datasets as datasets
+    import nasfm.learn.datasets.files as datasets
 
     monkeypatch.setattr(datasets, "MAX_DATASET_BYTES", 10_000_000)
     bad = tmp_path / f"{case}.npz"
