@@ -36,7 +36,7 @@ from numba import njit, prange
 
 from nasfm._threads import threads_for
 
-from .base import FlightModel, FlightState
+from .base import FlightModel, FlightState, batch_pos_vel, substeps
 from .vehicles import ARDRONE, ARDroneParams
 
 __all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
@@ -144,7 +144,7 @@ class ARDroneFlight(FlightModel):
 
     def substeps(self, dt: float) -> int:
         """Number of sub-steps in a control step of ``dt`` seconds."""
-        return max(1, math.ceil(dt * self.sub_rate - 1e-9))
+        return substeps(dt, self.sub_rate)
 
     def initial(self, pos: np.ndarray, vel: np.ndarray) -> ARDroneState:
         """Trimmed flight: the velocity command equal to the velocity (clipped to the limits).
@@ -153,8 +153,7 @@ class ARDroneFlight(FlightModel):
             pos: (B, 3) m, world frame.
             vel: (B, 3) m/s, world frame.
         """
-        pos = np.array(pos, dtype=np.float64, copy=True).reshape(-1, 3)
-        vel = np.array(vel, dtype=np.float64, copy=True).reshape(-1, 3)
+        pos, vel = batch_pos_vel(pos, vel)
         B = pos.shape[0]
         v_cmd = vel.copy()
         ch = np.hypot(v_cmd[:, 0], v_cmd[:, 1])

@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 from typing import ClassVar
 
 import numpy as np
 
-__all__ = ["FlightModel", "FlightState"]
+__all__ = ["FlightModel", "FlightState", "batch_pos_vel", "substeps"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,3 +101,15 @@ class FlightModel(abc.ABC):
     def after_contact(self, state: FlightState, pos: np.ndarray, vel: np.ndarray) -> FlightState:
         """The state with the contact stage's corrected position and velocity."""
         return state.replace(pos=pos, vel=vel)
+
+
+def batch_pos_vel(pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fresh float64 ``(B, 3)`` copies of a start position (m) and velocity (m/s)."""
+    pos = np.array(pos, dtype=np.float64, copy=True).reshape(-1, 3)
+    vel = np.array(vel, dtype=np.float64, copy=True).reshape(-1, 3)
+    return pos, vel
+
+
+def substeps(dt: float, rate: float) -> int:
+    """Physics sub-steps in a control step of ``dt`` s at (at least) ``rate`` Hz."""
+    return max(1, math.ceil(dt * rate - 1e-9))

@@ -57,7 +57,7 @@ from numba import njit, prange
 
 from nasfm._threads import threads_for
 
-from .base import FlightModel, FlightState
+from .base import FlightModel, FlightState, batch_pos_vel, substeps
 from .vehicles import CRAZYFLIE, QuadrotorParams
 
 __all__ = ["INTEGRATORS", "RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorState"]
@@ -432,7 +432,7 @@ class QuadrotorFlight(FlightModel):
 
     def substeps(self, dt: float) -> int:
         """Number of sub-steps in a control step of ``dt`` seconds."""
-        return max(1, math.ceil(dt * self.sub_rate - 1e-9))
+        return substeps(dt, self.sub_rate)
 
     def initial(self, pos: np.ndarray, vel: np.ndarray) -> QuadrotorState:
         """Level, not rotating, rotors at hover speed.
@@ -441,8 +441,7 @@ class QuadrotorFlight(FlightModel):
             pos: (B, 3) m, world frame.
             vel: (B, 3) m/s, world frame.
         """
-        pos = np.array(pos, dtype=np.float64, copy=True).reshape(-1, 3)
-        vel = np.array(vel, dtype=np.float64, copy=True).reshape(-1, 3)
+        pos, vel = batch_pos_vel(pos, vel)
         B = pos.shape[0]
         quat = np.zeros((B, 4))
         quat[:, 3] = 1.0
