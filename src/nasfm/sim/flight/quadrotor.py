@@ -128,18 +128,7 @@ def _autopilot(s, ax, ay, az, P, mixer):
 
     ``s`` is the 14-tuple (v, q, Ω, ω) of :func:`_deriv`.
     """
-    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = (
-        s[0],
-        s[1],
-        s[2],
-        s[3],
-        s[4],
-        s[5],
-        s[6],
-        s[7],
-        s[8],
-        s[9],
-    )
+    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9]  # noqa: E501  # fmt: skip
     amax = P[_AMAX]
     ax = min(max(ax, -amax), amax)
     ay = min(max(ay, -amax), amax)
@@ -238,18 +227,7 @@ def _rotor_wrench(rpos, rdir, i, om, ux, uy, uz, wx, wy, wz, P):
 @njit(cache=True, inline="always")
 def _deriv(s, c, windx, windy, windz, P, rpos, rdir):
     """Time derivative of ``s`` = (v (3), q (4), Ω (3), ω (4)) under rotor setpoints ``c`` (4)."""
-    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = (
-        s[0],
-        s[1],
-        s[2],
-        s[3],
-        s[4],
-        s[5],
-        s[6],
-        s[7],
-        s[8],
-        s[9],
-    )
+    vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9]  # noqa: E501  # fmt: skip
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotation(qx, qy, qz, qw)
     ax = vx - windx
     ay = vy - windy
