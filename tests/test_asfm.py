@@ -9,6 +9,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
+from nasfm.config import SimParams
 from nasfm.control import make_controller
 from nasfm.control.asfm import (
     ASFMController,
@@ -27,10 +28,12 @@ from nasfm.control.asfm import (
 )
 from nasfm.episodes.store import episode_summary
 from nasfm.sim.rollout import rollout
-from nasfm.sim.state import DT, from_specs
+from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
 from nasfm.world.spec import parse_env
 from nasfm.world.splits import split_indices
+
+DT = SimParams().dt  # s, the default time step
 
 P = ASFMParams()
 

@@ -17,6 +17,7 @@ import yaml
 from typer.testing import CliRunner
 
 from nasfm.cli import app
+from nasfm.config import PeopleParams
 from nasfm.world.generate import (
     DEFAULT_COUNTS,
     ENV_TYPE_NAMES,
@@ -27,8 +28,6 @@ from nasfm.world.generate import (
 )
 from nasfm.world.spec import (
     ENV_TYPES,
-    PERSON_HEIGHT,
-    PERSON_RADIUS,
     EnvSpec,
     dump_env,
     load_env,
@@ -37,6 +36,8 @@ from nasfm.world.spec import (
 
 N = int(os.environ.get("NASFM_TEST_ENVS", "20"))  # indices checked per type (raise for a sweep)
 COLLISION_RADIUS = 0.25  # m, the drone's contact sphere (SPEC §2)
+
+PEOPLE = PeopleParams()  # the bodies of SPEC §2
 
 
 @functools.cache
@@ -236,7 +237,7 @@ def test_k_column_blocks_the_straight_line():
         a, g = env.companion.position, env.companion.goals[0]
         assert 10.0 - 1e-3 <= horizontal(a, g) <= 16.0 + 1e-3
         assert 0.3 <= t.radius <= 0.8 and t.height > env.drone.position[2] + 1.0
-        assert seg_point_dist(a, g, t.center) < t.radius + PERSON_RADIUS
+        assert seg_point_dist(a, g, t.center) < t.radius + PEOPLE.radius
         assert seg_point_dist(a, g, t.center) > 0.0  # shifted, not dead centre
         cross = (g[0] - a[0]) * (t.center[1] - a[1]) - (g[1] - a[1]) * (t.center[0] - a[0])
         sides.add(cross > 0)
@@ -255,9 +256,9 @@ def test_l_bridge_over_the_path_before_the_column():
     for env in envs("L"):
         column, bridge, beam = split_l(env)
         a, g = env.companion.position, env.companion.goals[0]
-        assert seg_point_dist(a, g, column.center) < column.radius + PERSON_RADIUS
+        assert seg_point_dist(a, g, column.center) < column.radius + PEOPLE.radius
         bottom = beam.center[2] - beam.size[2] / 2
-        assert PERSON_HEIGHT < 2.0 <= bottom <= 2.6 and 0.3 <= beam.size[2] <= 0.6
+        assert PEOPLE.height < 2.0 <= bottom <= 2.6 and 0.3 <= beam.size[2] <= 0.6
         # the drone passes below (bottom ≥ 2 m) or above (the columns end at the beam's top)
         assert all(t.height == pytest.approx(bottom + beam.size[2], abs=2e-3) for t in bridge)
         assert segment_hits_rect(beam, a, g)  # the beam crosses the companion's straight path
@@ -265,7 +266,7 @@ def test_l_bridge_over_the_path_before_the_column():
         assert horizontal(p.center, q.center) - p.radius - q.radius >= 3.5 - 1e-3
         assert segments_cross(a, g, p.center, q.center)  # one column on each side
         for t in bridge:  # the bridge columns leave the straight path free
-            assert seg_point_dist(a, g, t.center) >= t.radius + PERSON_RADIUS
+            assert seg_point_dist(a, g, t.center) >= t.radius + PEOPLE.radius
         # in front of the column: nearer the companion's start
         mid = np.mean([p.center, q.center], axis=0)
         assert horizontal(a, mid) < horizontal(a, column.center)

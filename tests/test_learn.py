@@ -39,7 +39,7 @@ from nasfm.perception.features import LAYOUTS, episode_world
 from nasfm.perception.predictor import LearnedPathPredictor, load_predictor
 from nasfm.sim.episode import Episode
 from nasfm.sim.rollout import rollout
-from nasfm.sim.state import Outcome, take
+from nasfm.sim.state import Outcome, concat, take
 from nasfm.world.generate import env_name, generate
 from nasfm.world.spec import parse_env
 from nasfm.world.splits import split_indices
@@ -361,12 +361,8 @@ def test_learned_path_predictor_batched_matches_the_recording(datasets, data, tm
     worlds = [episode_world(ep) for ep in eps]
 
     def frame(t):  # a B = 3 batch at frame t
-        w = take(worlds[0], [t])
-        rows = [take(wd, [t]) for wd in worlds]
-        cat = {f.name: np.concatenate([getattr(r, f.name) for r in rows])
-               for f in dataclasses.fields(w)}  # fmt: skip
-        cat["step"] = np.full(3, t)
-        return dataclasses.replace(w, **cat)
+        w = concat([take(wd, [t]) for wd in worlds])
+        return w.replace(step=np.full(3, t))
 
     pred.reset(frame(0))
     stepped = np.stack([pred.predict(frame(t)) for t in range(T)], axis=1)  # (3, T, 2)

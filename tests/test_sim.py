@@ -11,9 +11,11 @@ from nasfm.config import SimParams
 from nasfm.control.simple import FollowController, StraightController
 from nasfm.sim.engine import step
 from nasfm.sim.rollout import rollout
-from nasfm.sim.state import DT, Contact, Outcome, from_specs
+from nasfm.sim.state import Contact, Outcome, from_specs
 from nasfm.world.geometry import nearest_box, nearest_sphere, nearest_trunk
 from nasfm.world.spec import parse_env
+
+DT = SimParams().dt  # s, the default time step
 
 RC = SimParams().collision_radius
 PR = SimParams().people.radius

@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from nasfm.config import SimParams
 from nasfm.episodes import store
 from nasfm.episodes.store import (
     SCHEMA_VERSION,
@@ -19,8 +20,10 @@ from nasfm.episodes.store import (
     save_episode,
 )
 from nasfm.sim.episode import Episode
-from nasfm.sim.state import DT, Contact, Outcome
+from nasfm.sim.state import Contact, Outcome
 from nasfm.world.spec import parse_env
+
+DT = SimParams().dt  # s, the default time step
 
 T = 60
 # the drone flies beside the companion at chest height, at these lateral distances (m):

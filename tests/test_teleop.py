@@ -25,8 +25,10 @@ from nasfm.config import SimParams  # noqa: E402
 from nasfm.control import teleop as tp  # noqa: E402
 from nasfm.episodes.store import load_episode  # noqa: E402
 from nasfm.sim.rollout import Controller, rollout_world  # noqa: E402
-from nasfm.sim.state import DT, Outcome, from_specs  # noqa: E402
+from nasfm.sim.state import Outcome, from_specs  # noqa: E402
 from nasfm.world.spec import parse_env, save_env  # noqa: E402
+
+DT = SimParams().dt  # s, the default time step
 
 A_MAX = SimParams().a_max
 SIZE = (320, 240)  # a small window draws fast

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-__all__ = ["FeatureParams", "PeopleParams", "SimParams"]
+__all__ = ["FeatureParams", "Frozen", "PeopleParams", "SimParams"]
 
 
-class _Frozen(BaseModel):
+class Frozen(BaseModel):
+    """The base of every settings model of the package: frozen, unknown fields rejected."""
+
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-class PeopleParams(_Frozen):
+class PeopleParams(Frozen):
     """Social force model of the companion and the bots (SPEC §4; Helbing & Molnár 1995)."""
 
     tau: float = Field(0.5, gt=0, description="relaxation time toward the desired velocity, s")
@@ -36,7 +38,7 @@ class PeopleParams(_Frozen):
     goal_radius: float = Field(0.5, gt=0, description="a goal is reached within this distance, m")
 
 
-class SimParams(_Frozen):
+class SimParams(Frozen):
     """The simulator: time step, the drone's limits and contacts (SPEC §1, §2)."""
 
     dt: float = Field(1.0 / 30.0, gt=0, description="time step, s")
@@ -52,7 +54,7 @@ class SimParams(_Frozen):
         return self
 
 
-class FeatureParams(_Frozen):
+class FeatureParams(Frozen):
     """The force features of SPEC §5 (thesis 4.2)."""
 
     a_obstacle: float = Field(1.0, description="object repulsion strength A_o")

@@ -24,7 +24,6 @@ from .perception.features import (
     feature_width,
 )
 from .sim.engine import step
-from .sim.episode import COMPANION_CENTRE_HEIGHT
 from .sim.state import Contact, Outcome, WorldBatch, from_specs
 from .world.metric import proxemic_score
 from .world.spec import EnvSpec, load_env
@@ -140,7 +139,7 @@ class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         """Start an episode; ``seed`` seeds ``np_random`` (the draw of generated environments)."""
         super().reset(seed=seed)
         self.environment = self._next_env()
-        self._world = from_specs([self.environment])
+        self._world = from_specs([self.environment], params=self.sim_params)
         self.predictor.reset(self._world)
         return self._observe(), self._info()
 
@@ -149,7 +148,8 @@ class CompanionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         accel = np.asarray(action, dtype=np.float64).reshape(1, 3)
         self._world = step(self.world, accel, self.sim_params)
         w = self._world
-        centre = np.array([[w.companion_pos[0, 0], w.companion_pos[0, 1], COMPANION_CENTRE_HEIGHT]])
+        h = self.feature_params.centre_height
+        centre = np.array([[w.companion_pos[0, 0], w.companion_pos[0, 1], h]])
         reward = float(proxemic_score(centre, w.drone_pos)[0])
         outcome = Outcome(int(w.outcome[0]))
         terminated = outcome in (Outcome.REACHED, Outcome.COLLISION)

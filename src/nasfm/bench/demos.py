@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..config import SimParams
 from ..episodes.executor import LocalExecutor, default_workers
 from ..episodes.record import (
     DEFAULT_CHUNK,
@@ -69,8 +70,6 @@ def demos_per_minute(
         and ``spec_count_cpu_min`` (minutes for the type's SPEC §3 count on one core, by
         wall and by CPU time).
     """
-    from ..sim.state import DT
-
     with tempfile.TemporaryDirectory(prefix="nasfm-bench-") as tmp:
         record_chunk(ChunkTask(env_type, (0,), 0, controller, tmp))  # warm up
         seconds, cpu, frames = 0.0, 0.0, 0
@@ -92,7 +91,7 @@ def demos_per_minute(
         "demos_per_min_per_core": rate,
         "demos_per_cpu_min": count / cpu * 60.0,
         "frames_per_s": frames / seconds,
-        "mean_episode_s": frames / count * DT,
+        "mean_episode_s": frames / count * SimParams().dt,
         "spec_count_min_per_core": DEFAULT_COUNTS[env_type] / rate,
         "spec_count_cpu_min": DEFAULT_COUNTS[env_type] * cpu / count / 60.0,
     }

@@ -5,10 +5,10 @@ the people of every environment forward to the end of the episode and knows
 the companion's (and every bot's) exact future. Every ``replan_every`` frames
 it samples ``samples`` acceleration sequences over a horizon of ``knots``
 piecewise-constant knots, flies each through the drone's exact dynamics
-(the simulator's clipping and integration), scores them and takes the
-softmin-weighted mean (model predictive path integral control; Williams et al.
-2017). Everything is batched over environments and samples; the cost of every
-sampled point is one fused numba kernel.
+(the simulator's own flight model, :meth:`~nasfm.sim.flight.FlightModel.integrate`),
+scores them and takes the softmin-weighted mean (model predictive path integral
+control; Williams et al. 2017). Everything is batched over environments and
+samples; the cost of every sampled point is one fused numba kernel.
 
 Cost per sampled point (drone position p at knot time t_k):
 
@@ -28,23 +28,22 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from .._threads import threads_for
-from ..config import SimParams
+from ..config import FeatureParams, Frozen, SimParams
 from ..noise import normal_field
 from ..sim.engine import step_people
-from ..sim.state import DT, WorldBatch
+from ..sim.flight import FlightModel, IdealFlight
+from ..sim.state import WorldBatch
 from ..world.geometry import static_nearest, trunk_nearest
 from ..world.metric import MetricParams, proxemic_score
 
 __all__ = ["ExpertController", "ExpertParams"]
 
 
-class ExpertParams(BaseModel):
+class ExpertParams(Frozen):
     """Settings of the privileged MPPI expert."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     samples: int = Field(96, ge=4, description="sampled acceleration sequences per environment")
     knots: int = Field(20, ge=2, description="piecewise-constant controls in the horizon")
@@ -75,9 +74,7 @@ class ExpertParams(BaseModel):
 
 @njit(cache=True, parallel=True)
 def _point_costs(
-    pts, times, people_future, people_mask, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
-    trunk_c, trunk_r, trunk_h, trunk_mask, canopy_c, canopy_r, canopy_mask,
-    bounds_lo, bounds_hi, has_bounds, rc, margin, pr, ph, w_obstacle, w_contact, out,
+    pts, times, people_future, people_mask, solids, rc, margin, pr, ph, w_obstacle, w_contact, out,
 ):  # fmt: skip
     """Barrier cost of every sampled point: obstacles, floor, bounds and people.
 
@@ -93,9 +90,7 @@ def _point_costs(
                 y = pts[b, n, k, 1]
                 z = pts[b, n, k, 2]
                 c = 0.0
-                best = static_nearest(b, x, y, z, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
-                                      trunk_c, trunk_r, trunk_h, trunk_mask, canopy_c, canopy_r,
-                                      canopy_mask, bounds_lo, bounds_hi, has_bounds)[3]  # fmt: skip
+                best = static_nearest(solids, b, x, y, z)[3]
                 t = times[b, k]
                 for p in range(P):
                     if people_mask[b, p]:
@@ -115,10 +110,19 @@ class ExpertController:
 
     name = "expert"
 
-    def __init__(self, params: ExpertParams | None = None, sim: SimParams | None = None) -> None:
+    def __init__(
+        self,
+        params: ExpertParams | None = None,
+        sim: SimParams | None = None,
+        flight: FlightModel | None = None,
+    ) -> None:
         self.params = params or ExpertParams()
         self.sim = sim or SimParams()
+        #: the flight model the expert plans with: fly the episodes with the same one
+        self.flight = flight or IdealFlight.of(self.sim)
         self.metric = MetricParams()
+        #: m, height of the companion's centre point (the metric's point)
+        self.centre_height = FeatureParams().centre_height
 
     # ------------------------------------------------------------------ episode start
     def reset(self, world: WorldBatch) -> None:
@@ -132,7 +136,7 @@ class ExpertController:
             if w.done.all():
                 future[t + 1 :] = w.people_pos
                 break
-            w = step_people(w, self.sim)
+            w = step_people(w, self.sim, self.flight)
             future[t + 1] = w.people_pos
         self._future = future
         self._start = world.step.copy()
@@ -156,7 +160,7 @@ class ExpertController:
         B = world.batch_size
         b = np.arange(B)[:, None]
         nxt = np.minimum(frames + 3, self._future.shape[0] - 1)
-        d = (self._future[nxt, b, 0] - self._future[frames, b, 0]) / (3 * DT)
+        d = (self._future[nxt, b, 0] - self._future[frames, b, 0]) / (3 * self.sim.dt)
         speed = np.linalg.norm(d, axis=-1)
         return d / np.maximum(speed, 1e-9)[..., None], speed
 
@@ -210,29 +214,27 @@ class ExpertController:
         seqs[:, 0] = nominal
         guide = self._guide(world)
         seqs[:, 1] = guide[:, None, :]
-        seqs[:, 2] = -world.drone_vel[:, None, :] / (R * DT)  # brake
+        seqs[:, 2] = -world.drone_vel[:, None, :] / (R * sim.dt)  # brake
         seqs[:, 3] = 0.0
         seqs = np.clip(seqs, -sim.a_max, sim.a_max)
 
-        # exact dynamics of the simulator, frame by frame, for every sample
-        pos = np.broadcast_to(world.drone_pos[:, None], (B, N, 3)).copy()
-        vel = np.broadcast_to(world.drone_vel[:, None], (B, N, 3)).copy()
-        a = np.broadcast_to(self._hold[:, None], (B, N, 3)).copy()
+        # the simulator's own flight model, frame by frame, for every sample
+        drones = world.state.drone.take(np.repeat(np.arange(B), N))  # (B * N) drones
+        active = np.ones(B * N, dtype=bool)
+        a = np.repeat(self._hold, N, axis=0)  # (B * N, 3)
+        flat = seqs.reshape(B * N, K, 3)
         sm = p.smoothing
         pts = np.empty((B, N, K, 3))
         for k in range(K):
             for _ in range(R):
-                a = sm * a + (1.0 - sm) * seqs[:, :, k]
-                vel = vel + a * sim.dt
-                sp = np.linalg.norm(vel, axis=-1, keepdims=True)
-                vel = vel * np.minimum(1.0, sim.v_max / np.maximum(sp, 1e-12))
-                pos = pos + vel * sim.dt
-            pts[:, :, k] = pos
+                a = sm * a + (1.0 - sm) * flat[:, k]
+                drones = self.flight.integrate(drones, a, sim.dt, active)
+            pts[:, :, k] = drones.pos.reshape(B, N, 3)
 
         frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
         bidx = np.arange(B)[:, None]
         comp = self._future[frames, bidx, 0]  # (B, K, 2)
-        centre = np.concatenate([comp, np.full((B, K, 1), 1.2)], axis=-1)
+        centre = np.concatenate([comp, np.full((B, K, 1), self.centre_height)], axis=-1)
         cost = p.w_metric * (1.0 - proxemic_score(centre[:, None], pts, self.metric))
         dist = np.linalg.norm(pts - centre[:, None], axis=-1)
         cost += p.w_distance * np.maximum(0.0, dist - self.metric.d_b)
@@ -247,11 +249,8 @@ class ExpertController:
         w = world
         threads_for(B * N)
         _point_costs(
-            pts, frames, self._future, w.people_mask, w.wall_center, w.wall_half, w.wall_cos,
-            w.wall_sin, w.wall_mask, w.trunk_center, w.trunk_radius, w.trunk_height,
-            w.trunk_mask, w.canopy_center, w.canopy_radius, w.canopy_mask, w.bounds_lo,
-            w.bounds_hi, w.has_bounds, sim.collision_radius, p.margin, sim.people.radius,
-            sim.people.height, p.w_obstacle, p.w_contact, barrier,
+            pts, frames, self._future, w.people_mask, w.solids.arrays, sim.collision_radius,
+            p.margin, sim.people.radius, sim.people.height, p.w_obstacle, p.w_contact, barrier,
         )  # fmt: skip
         cost += barrier
         total = cost.sum(axis=2)

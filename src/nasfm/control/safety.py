@@ -12,30 +12,26 @@ passes unchanged, so a good policy is never disturbed.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from .._threads import threads_for
-from ..config import SimParams
+from ..config import Frozen, SimParams
 from ..sim.state import WorldBatch
 from ..world.geometry import (
-    bounds_nearest,
+    env_bounds_nearest,
     floor_nearest,
     solid_nearest,
-    solid_present,
+    surface_normal,
     trunk_nearest,
 )
 
 __all__ = ["SafetyFilter", "SafetyParams", "most_demanding_surface"]
 
 
-class SafetyParams(BaseModel):
+class SafetyParams(Frozen):
     """Settings of the braking filter."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     margin: float = Field(0.2, ge=0, description="clearance kept beyond the contact radius, m")
     decel: float = Field(2.0, gt=0, description="deceleration the filter plans with, m/s²")
@@ -45,11 +41,9 @@ class SafetyParams(BaseModel):
 @njit(cache=True, inline="always")
 def _surface(x, y, z, q):
     """Outward unit normal and signed distance from the nearest-point tuple ``q``."""
-    nx, ny, nz = x - q[0], y - q[1], z - q[2]
-    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-    s = 1.0 if q[3] >= 0.0 else -1.0
-    if nn > 1e-12:
-        return s * nx / nn, s * ny / nn, s * nz / nn, q[3]
+    nx, ny, nz, ok = surface_normal(x, y, z, q[0], q[1], q[2], q[3])
+    if ok:
+        return nx, ny, nz, q[3]
     return 0.0, 0.0, 1.0, q[3]
 
 
@@ -66,42 +60,34 @@ def _need(nx, ny, nz, vx, vy, vz, d, rc, margin, push, dt):
 
 
 @njit(cache=True, parallel=True)
-def _constraint_kernel(
-    pos, vel, people_pos, people_vel, people_mask, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
-    trunk_c, trunk_r, trunk_h, trunk_mask, canopy_c, canopy_r, canopy_mask,
-    bounds_lo, bounds_hi, has_bounds, pr, ph, rc, margin, push, dt, out,
-):  # fmt: skip
+def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr, ph, rc, margin,
+                       push, dt, out):  # fmt: skip
     """Per drone, the most demanding surface: (normal (3), needed accel, its distance)."""
-    W = wall_c.shape[1]
-    T = trunk_c.shape[1]
-    S = canopy_c.shape[1]
     P = people_pos.shape[1]
     for b in prange(pos.shape[0]):
         x = pos[b, 0]
         y = pos[b, 1]
         z = pos[b, 2]
+        n_solids = solids[2][b]
         best_need = -1.0
         bx = 0.0
         by = 0.0
         bz = 1.0
         bd = 1e30
-        for k in range(-1, W + T + S + P + 1):
+        # surfaces: -1 the floor, 0 the bounds, 1 .. n_solids the solids, then the people
+        for k in range(-1, n_solids + P + 1):
             ux = 0.0  # velocity of the surface (people walk)
             uy = 0.0
             if k == -1:
                 q = floor_nearest(x, y, z)
             elif k == 0:
-                if not has_bounds[b]:
+                if not solids[4][b]:
                     continue
-                q = bounds_nearest(x, y, z, bounds_lo[b, 0], bounds_lo[b, 1], bounds_lo[b, 2],
-                                   bounds_hi[b, 0], bounds_hi[b, 1], bounds_hi[b, 2])  # fmt: skip
-            elif k <= W + T + S:
-                if not solid_present(b, k - 1, wall_mask, trunk_mask, canopy_mask):
-                    continue
-                q = solid_nearest(b, k - 1, x, y, z, wall_c, wall_h, wall_cos, wall_sin,
-                                  trunk_c, trunk_r, trunk_h, canopy_c, canopy_r)  # fmt: skip
+                q = env_bounds_nearest(solids, b, x, y, z)
+            elif k <= n_solids:
+                q = solid_nearest(solids, b, k - 1, x, y, z)
             else:
-                j = k - 1 - W - T - S
+                j = k - 1 - n_solids
                 if not people_mask[b, j]:
                     continue
                 q = trunk_nearest(x, y, z, people_pos[b, j, 0], people_pos[b, j, 1], pr, ph)
@@ -138,10 +124,7 @@ def most_demanding_surface(
     out = np.empty((w.batch_size, 5))
     threads_for(w.batch_size)
     _constraint_kernel(
-        w.drone_pos, w.drone_vel, w.people_pos, w.people_vel, w.people_mask,
-        w.wall_center, w.wall_half, w.wall_cos, w.wall_sin, w.wall_mask,
-        w.trunk_center, w.trunk_radius, w.trunk_height, w.trunk_mask,
-        w.canopy_center, w.canopy_radius, w.canopy_mask, w.bounds_lo, w.bounds_hi, w.has_bounds,
+        w.drone_pos, w.drone_vel, w.people_pos, w.people_vel, w.people_mask, w.solids.arrays,
         sim.people.radius, sim.people.height, sim.collision_radius,
         params.margin, params.push, sim.dt, out,
     )  # fmt: skip

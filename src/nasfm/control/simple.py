@@ -4,17 +4,16 @@ collision dataset."""
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from ..config import Frozen
 from ..sim.state import WorldBatch
 
 __all__ = ["FollowController", "FollowParams", "StraightController"]
 
 
-class FollowParams(BaseModel):
+class FollowParams(Frozen):
     """A follow-me autopilot mode: hold a fixed offset from the person, no obstacle avoidance."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     offset: tuple[float, float, float] = Field(
         (0.0, -1.2, 2.2),

@@ -1,13 +1,13 @@
 """Episodes on disk: one Parquet file per episode, with a documented schema.
 
-An episode file holds one row per frame (30 Hz, frame ``t`` at time ``t * DT``).
+An episode file holds one row per frame (30 Hz by default, frame ``t`` at time ``t * dt``).
 Columns, in this order (world frame, z up; SI units):
 
 =====================  ========  ====  ==================================================
 column                 type      unit  meaning
 =====================  ========  ====  ==================================================
 ``frame``              int32     –     frame index, 0 .. T-1
-``time``               float64   s     ``frame * DT``
+``time``               float64   s     ``frame * dt``
 ``drone_x/y/z``        float64   m     drone position
 ``drone_vx/vy/vz``     float64   m/s   drone velocity
 ``drone_ax/ay/az``     float64   m/s²  acceleration commanded in this frame (0 in the last)
@@ -47,6 +47,7 @@ message is ``"<path>: <what is wrong>"``.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -56,9 +57,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from ..config import SimParams
 from ..io_utils import atomic_path
 from ..sim.episode import Episode
-from ..sim.state import DT, Contact, Outcome
+from ..sim.state import Contact, Outcome
 from ..world.metric import MetricParams
 from ..world.spec import EnvFileError, dump_env, parse_env
 
@@ -81,6 +83,7 @@ _KEY_OUTCOME = "nasfm.outcome"
 _KEY_SEED = "nasfm.seed"
 _KEY_PEOPLE = "nasfm.people"
 _KEY_DT = "nasfm.dt"
+_DT = SimParams().dt  # s, of files written before the time step was stored
 
 _F64 = pa.float64()
 
@@ -188,7 +191,7 @@ def _episode_table(ep: Episode) -> pa.Table:
         _KEY_OUTCOME: Outcome(ep.outcome).name,
         _KEY_SEED: json.dumps(None if ep.seed is None else int(ep.seed)),
         _KEY_PEOPLE: str(P),
-        _KEY_DT: repr(DT),
+        _KEY_DT: repr(float(ep.dt)),
     }
     schema = pa.schema(fields, metadata=metadata)
     arrays = [pa.array(values[name], type=typ) for name, typ, _ in columns]
@@ -318,6 +321,13 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
         raise StoreError(f"{path}: {_KEY_SEED}: {meta[_KEY_SEED]!r} is not an integer or null")
 
+    try:
+        dt = float(meta.get(_KEY_DT, repr(_DT)))
+    except ValueError:
+        raise StoreError(f"{path}: {_KEY_DT}: {meta[_KEY_DT]!r} is not a number") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise StoreError(f"{path}: {_KEY_DT}: {dt!r} is not a positive time step")
+
     frame = _column(table, "frame", np.int64)
     if not np.array_equal(frame, np.arange(frame.size)):
         raise StoreError(f"{path}: column 'frame' is not 0, 1, ..., T-1")
@@ -347,6 +357,7 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         people_vel=people_vel,
         contact=_column(table, "contact", np.int8),
         seed=seed,
+        dt=dt,
     )
 
 
@@ -356,7 +367,7 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
 def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[str, Any]:
     """Per-episode figures (SPEC §8), as flat plain Python values (JSON- and table-ready).
 
-    Each frame stands for one step of ``DT``, so durations are frame counts times ``DT``.
+    Each frame stands for one step of ``ep.dt``, so durations are frame counts times ``dt``.
 
     Args:
         ep: the episode.
@@ -364,7 +375,7 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
             metric's ``d_c`` (0.81 m, :class:`~nasfm.world.metric.MetricParams`).
 
     Returns:
-        ``frames`` (int); ``duration_s`` (``frames * DT``, s); ``mean_metric`` (mean
+        ``frames`` (int); ``duration_s`` (``frames * dt``, s); ``mean_metric`` (mean
         proxemic score, NaN without frames); ``contacts`` (contact onsets);
         ``contact_frames`` (frames in contact); ``contact_frames_obstacle``,
         ``_floor``, ``_person``, ``_bounds`` (frames touching each :class:`Contact`
@@ -383,7 +394,7 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
     nan = float("nan")
     return {
         "frames": int(T),
-        "duration_s": float(T * DT),
+        "duration_s": float(T * ep.dt),
         "mean_metric": float(np.mean(ep.metric)) if T else nan,
         "contacts": int(ep.contacts),
         "contact_frames": int(np.count_nonzero(contact)),
@@ -395,5 +406,5 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
         "people": int(ep.people_pos.shape[1]),
         "mean_distance_m": float(dist.mean()) if T else nan,
         "min_distance_m": float(dist.min()) if T else nan,
-        "time_in_personal_space_s": float(np.count_nonzero(dist < personal_space_m) * DT),
+        "time_in_personal_space_s": float(np.count_nonzero(dist < personal_space_m) * ep.dt),
     }

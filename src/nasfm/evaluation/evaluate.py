@@ -22,7 +22,6 @@ from ..config import SimParams
 from ..episodes.store import episode_summary
 from ..sim.episode import Episode
 from ..sim.rollout import Controller, rollout
-from ..sim.state import DT
 from ..world.spec import EnvSpec
 
 __all__ = ["behaviour", "evaluate", "summarise"]
@@ -43,7 +42,7 @@ def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
         beyond 135° / within 45°–135° / within 45°.
     """
     acc = ep.drone_acc[:-1]
-    jerk = np.linalg.norm(np.diff(acc, axis=0), axis=1) / DT if len(acc) > 1 else np.zeros(1)
+    jerk = np.linalg.norm(np.diff(acc, axis=0), axis=1) / ep.dt if len(acc) > 1 else np.zeros(1)
     v = ep.companion_vel
     speed = np.linalg.norm(v, axis=1)
     walking = speed > min_speed

@@ -31,8 +31,9 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
+from ..config import Frozen
 from .datasets import PARTS, Dataset, Kind
 from .models import MODELS, Model, ModelName, make_model
 
@@ -46,10 +47,8 @@ __all__ = [
 ]
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(Frozen):
     """How to train (thesis 5.1.3: Adam, lr 5e-4, betas (0.9, 0.999), batch 512, 400 epochs)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     epochs: int = Field(400, ge=1, description="passes over the train split")
     lr: float = Field(5e-4, gt=0, description="Adam learning rate")

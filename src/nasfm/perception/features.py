@@ -48,10 +48,10 @@ import numpy as np
 from numba import njit, prange
 
 from .._threads import threads_for
-from ..config import FeatureParams
+from ..config import FeatureParams, SimParams
 from ..sim.episode import Episode
 from ..sim.state import WorldBatch, from_specs, take
-from ..world.geometry import floor_nearest, solid_nearest, solid_present
+from ..world.geometry import floor_nearest, solid_gradient, solid_nearest, surface_normal
 
 __all__ = [
     "GROUPS",
@@ -167,28 +167,9 @@ def goal_force(
 # ----------------------------------------------------------------------------- obstacle force
 
 
-@njit(cache=True)
-def _solid_normal(b, k, x, y, z, solids):
-    """Unit gradient of solid k's signed distance at (x, y, z), by central differences."""
-    e = 1e-6
-    gx = solid_nearest(b, k, x + e, y, z, *solids)[3] - solid_nearest(b, k, x - e, y, z, *solids)[3]
-    gy = solid_nearest(b, k, x, y + e, z, *solids)[3] - solid_nearest(b, k, x, y - e, z, *solids)[3]
-    gz = solid_nearest(b, k, x, y, z + e, *solids)[3] - solid_nearest(b, k, x, y, z - e, *solids)[3]
-    n = math.sqrt(gx * gx + gy * gy + gz * gz)
-    if n < 1e-12:
-        return 0.0, 0.0, 0.0
-    return gx / n, gy / n, gz / n
-
-
 @njit(cache=True, parallel=True)
-def _obstacle_kernel(drone_pos, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
-                     trunk_c, trunk_r, trunk_h, trunk_mask, canopy_c, canopy_r, canopy_mask,
-                     bounds_lo, bounds_hi, has_bounds, a, bb, d0, rng, out):  # fmt: skip
+def _obstacle_kernel(drone_pos, solids, a, bb, d0, rng, out):
     B = drone_pos.shape[0]
-    W = wall_c.shape[1]
-    T = trunk_c.shape[1]
-    S = canopy_c.shape[1]
-    solids = (wall_c, wall_h, wall_cos, wall_sin, trunk_c, trunk_r, trunk_h, canopy_c, canopy_r)
     for b in prange(B):
         x = drone_pos[b, 0]
         y = drone_pos[b, 1]
@@ -197,24 +178,14 @@ def _obstacle_kernel(drone_pos, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
         fy = 0.0
         fz = 0.0
         # ---- solids: walls, trunks, canopies
-        for k in range(W + T + S):
-            if not solid_present(b, k, wall_mask, trunk_mask, canopy_mask):
-                continue
-            qx, qy, qz, d = solid_nearest(b, k, x, y, z, *solids)
+        for k in range(solids[2][b]):
+            qx, qy, qz, d = solid_nearest(solids, b, k, x, y, z)
             if d > rng:
                 continue
-            nx = x - qx
-            ny = y - qy
-            nz = z - qz
-            nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-            if nn > 1e-12:
-                s = 1.0 if d >= 0.0 else -1.0
-                nx = s * nx / nn
-                ny = s * ny / nn
-                nz = s * nz / nn
-            else:
+            nx, ny, nz, ok = surface_normal(x, y, z, qx, qy, qz, d)
+            if not ok:
                 # on the surface: the outward normal is the gradient of the signed distance
-                nx, ny, nz = _solid_normal(b, k, x, y, z, solids)
+                nx, ny, nz = solid_gradient(solids, b, k, x, y, z)
                 if nx == 0.0 and ny == 0.0 and nz == 0.0:
                     continue
             mag = a * math.exp((d0 - d) / bb)
@@ -226,17 +197,18 @@ def _obstacle_kernel(drone_pos, wall_c, wall_h, wall_cos, wall_sin, wall_mask,
         if d <= rng:
             fz += a * math.exp((d0 - d) / bb)
         # ---- the bounds: six faces, the normal pointing into the box
-        if has_bounds[b]:
+        if solids[4][b]:
+            bounds = solids[3][b]
             for axis in range(3):
                 p = drone_pos[b, axis]
                 for side in range(2):
                     if side == 0:
-                        if axis == 2 and bounds_lo[b, 2] <= 0.0:
+                        if axis == 2 and bounds[2] <= 0.0:
                             continue  # at or below the floor, which counts already
-                        d = p - bounds_lo[b, axis]
+                        d = p - bounds[axis]
                         sgn = 1.0
                     else:
-                        d = bounds_hi[b, axis] - p
+                        d = bounds[3 + axis] - p
                         sgn = -1.0
                     if d > rng:
                         continue
@@ -274,11 +246,7 @@ def obstacle_force(world: WorldBatch, params: FeatureParams = _DEFAULT) -> np.nd
     out = np.empty((w.batch_size, 3))
     threads_for(world.batch_size)
     _obstacle_kernel(
-        np.ascontiguousarray(w.drone_pos, dtype=np.float64),
-        w.wall_center, w.wall_half, w.wall_cos, w.wall_sin, w.wall_mask,
-        w.trunk_center, w.trunk_radius, w.trunk_height, w.trunk_mask,
-        w.canopy_center, w.canopy_radius, w.canopy_mask,
-        w.bounds_lo, w.bounds_hi, w.has_bounds,
+        np.ascontiguousarray(w.drone_pos, dtype=np.float64), w.solids.arrays,
         params.a_obstacle, params.b_obstacle, params.d_obstacle, params.sensing_range, out,
     )  # fmt: skip
     return out
@@ -419,7 +387,7 @@ def episode_world(episode: Episode) -> WorldBatch:
     The static contents (obstacles, bounds, masks) are those of ``episode.env`` repeated T
     times; the drone and the people are the recorded states.
     """
-    base = from_specs([episode.env])
+    base = from_specs([episode.env], params=SimParams(dt=episode.dt))
     T = episode.frames
     P = base.people_pos.shape[1]
     if episode.people_pos.shape[1:] != (P, 2):

@@ -7,16 +7,15 @@ from typing import Literal
 
 import numpy as np
 from numba import njit
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-from ..sim.state import DT, WorldBatch
+from ..config import Frozen, SimParams
+from ..sim.state import WorldBatch
+
+_DT = SimParams().dt  # s, the default time step
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class PredictorParams(_Frozen):
+class PredictorParams(Frozen):
     """The online linear-regression path predictor (thesis 3.4.1, eq. 3.12-3.19)."""
 
     p: int = Field(5, ge=1, le=50, description="past increments per sample (thesis: 5)")
@@ -44,7 +43,7 @@ class PredictorParams(_Frozen):
 
     @model_validator(mode="after")
     def _check(self) -> PredictorParams:
-        need = self.p + self.horizon_frames if self.mode == "direct" else self.p + 1
+        need = self.p + self.frames(_DT) if self.mode == "direct" else self.p + 1
         if self.window < need:
             raise ValueError(
                 f"window: {self.window} increments cannot hold one training sample of mode "
@@ -53,10 +52,9 @@ class PredictorParams(_Frozen):
             )
         return self
 
-    @property
-    def horizon_frames(self) -> int:
-        """Frames in the horizon (30 for 1 s at 30 Hz)."""
-        return max(1, round(self.horizon / DT))
+    def frames(self, dt: float) -> int:
+        """Frames of ``dt`` s in the horizon (30 for 1 s at 30 Hz)."""
+        return max(1, round(self.horizon / dt))
 
 
 # ----------------------------------------------------------------------------- online predictor
@@ -168,8 +166,9 @@ class OnlinePathPredictor:
     State shapes: ``vel (B, 2, N)`` m/s, ``count (B,)``, ``w (B, p+1)``, ``eg2 (B, p+1)``.
     """
 
-    def __init__(self, params: PredictorParams | None = None) -> None:
+    def __init__(self, params: PredictorParams | None = None, dt: float = _DT) -> None:
         self.params = params or PredictorParams()
+        self.dt = float(dt)  # s, between the frames it observes (``reset`` takes the world's)
         self._B = -1
 
     def start(self, batch_size: int) -> None:
@@ -188,6 +187,7 @@ class OnlinePathPredictor:
 
     def reset(self, world: WorldBatch) -> None:
         """:class:`~nasfm.features.PathPredictor` protocol: start a batch."""
+        self.dt = world.dt
         self.start(world.batch_size)
 
     def update(
@@ -223,8 +223,8 @@ class OnlinePathPredictor:
         out = np.empty((B, 2))
         _predictor_kernel(
             position, np.ascontiguousarray(active, dtype=np.bool_), np.ascontiguousarray(fallback),
-            self.last, self.vel, self.count, self.w, self.eg2, pp.horizon_frames,
-            pp.mode == "direct", pp.lr, pp.gamma, pp.eps, pp.steps, DT,
+            self.last, self.vel, self.count, self.w, self.eg2, pp.frames(self.dt),
+            pp.mode == "direct", pp.lr, pp.gamma, pp.eps, pp.steps, self.dt,
             pp.max_speed * pp.horizon, out,
         )  # fmt: skip
         return out

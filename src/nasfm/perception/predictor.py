@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from ..config import SimParams
 from ..learn.datasets import Kind, file_sha256, increment_windows
 from ..learn.models import Model, load_model
-from ..sim.state import DT, WorldBatch
+from ..sim.state import WorldBatch
 
 __all__ = ["LearnedPathPredictor", "PathModel", "load_predictor"]
 
@@ -41,6 +42,7 @@ class PathModel:
         dataset = model.metadata.get("dataset", {})
         self.window = int(dataset.get("window", len(model.feature_names)))
         self.horizon_frames = int(dataset.get("horizon_frames", 30))
+        self.dt = float(dataset.get("dt", SimParams().dt))  # s, between the frames it learned
 
     @property
     def metadata(self) -> dict[str, Any]:
@@ -49,7 +51,7 @@ class PathModel:
     @property
     def horizon(self) -> float:
         """s, how far ahead the model predicts."""
-        return self.horizon_frames * DT
+        return self.horizon_frames * self.dt
 
     def predict(self, increments: np.ndarray) -> np.ndarray:
         """(N, window) m, per-frame increments (oldest first) -> (N,) m, displacement ahead."""

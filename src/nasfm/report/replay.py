@@ -31,10 +31,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Polygon, Rectangle
 from plotly.subplots import make_subplots
 
+from ..config import PeopleParams
 from ..io_utils import atomic_path
 from ..sim.episode import Episode
-from ..sim.state import DT
-from ..world.spec import PERSON_HEIGHT, PERSON_RADIUS, EnvSpec
+from ..world.spec import EnvSpec
 
 __all__ = [
     "MAX_ANIMATION_FRAMES",
@@ -53,6 +53,7 @@ MAX_ANIMATION_FRAMES = 200
 #: At most this many points per trail in the HTML page.
 MAX_TRAIL_POINTS = 3000
 
+_PEOPLE = PeopleParams()  # the bodies drawn
 _METRIC_SCALE = "Viridis"
 _COMPANION_COLOUR = "#1f77b4"
 _BOT_COLOUR = "#ff7f0e"
@@ -64,7 +65,7 @@ def _title(ep: Episode, metric: np.ndarray) -> str:
     mean = float(np.mean(metric)) if metric.size else float("nan")
     return (
         f"{ep.env.env_type} · {ep.controller} · mean metric {mean:.3f} · "
-        f"{ep.outcome.name.lower()} · {ep.frames * DT:.1f} s"
+        f"{ep.outcome.name.lower()} · {ep.frames * ep.dt:.1f} s"
     )
 
 
@@ -197,12 +198,12 @@ def _bounds_lines(env: EnvSpec) -> tuple[list, list, list]:
 
 
 def _bodies(xy: np.ndarray) -> tuple[list, list, list]:
-    """Vertical segments 0 .. PERSON_HEIGHT at ground points ``xy (n, 2)``, None-separated."""
+    """Vertical segments 0 .. the person height at ground points ``xy (n, 2)``, None-separated."""
     xs, ys, zs = [], [], []
     for x, y in np.asarray(xy, dtype=np.float64):
         xs += [x, x, None]
         ys += [y, y, None]
-        zs += [0.0, PERSON_HEIGHT, None]
+        zs += [0.0, _PEOPLE.height, None]
     return xs, ys, zs
 
 
@@ -315,7 +316,7 @@ def _moving_data(ep: Episode, metric: np.ndarray, t: int) -> list:
         go.Scatter3d(x=[d[0]], y=[d[1]], z=[d[2]]),
         go.Scatter3d(x=cx, y=cy, z=cz),
         go.Scatter3d(x=bx, y=by, z=bz),
-        go.Scatter(x=[t * DT], y=[metric[t]]),
+        go.Scatter(x=[t * ep.dt], y=[metric[t]]),
     ]
 
 
@@ -334,7 +335,7 @@ def _animation_controls(ep: Episode, frames: np.ndarray) -> dict:
     """Layout of the play/pause buttons and the frame slider (below the score panel)."""
     stride = max(1, round(ep.frames / len(frames)))
     play = dict(
-        frame=dict(duration=1000 * DT * stride, redraw=True),
+        frame=dict(duration=1000 * ep.dt * stride, redraw=True),
         fromcurrent=True,
         transition=dict(duration=0),
         mode="immediate",
@@ -367,7 +368,7 @@ def _animation_controls(ep: Episode, frames: np.ndarray) -> dict:
                 pad=dict(t=20),
                 currentvalue=dict(prefix="t = ", suffix=" s"),
                 steps=[
-                    dict(label=f"{t * DT:.1f}", method="animate", args=[[str(t)], jump])
+                    dict(label=f"{t * ep.dt:.1f}", method="animate", args=[[str(t)], jump])
                     for t in frames.tolist()
                 ],
             )
@@ -520,7 +521,7 @@ def top_down_figure(ep: Episode) -> Figure:
         if len(p):
             ax.plot(*p[0], "o", color=_BOT_COLOUR, ms=5)
             ax.plot(*p[-1], "s", color=_BOT_COLOUR, ms=5)
-            ax.add_patch(Circle(p[-1], PERSON_RADIUS, fill=False, edgecolor=_BOT_COLOUR, lw=0.8))
+            ax.add_patch(Circle(p[-1], _PEOPLE.radius, fill=False, edgecolor=_BOT_COLOUR, lw=0.8))
     comp = ep.companion_pos
     ax.plot(comp[:, 0], comp[:, 1], color=_COMPANION_COLOUR, lw=2.0, label="companion")
     goals = np.asarray(env.companion.goals, dtype=np.float64)
@@ -539,7 +540,7 @@ def top_down_figure(ep: Episode) -> Figure:
     if len(drone):
         ax.plot(*comp[0], "o", color=_COMPANION_COLOUR, ms=8, mec="black", zorder=5)
         ax.plot(*comp[-1], "s", color=_COMPANION_COLOUR, ms=8, mec="black", zorder=5)
-        ax.add_patch(Circle(comp[-1], PERSON_RADIUS, fill=False, edgecolor=_COMPANION_COLOUR))
+        ax.add_patch(Circle(comp[-1], _PEOPLE.radius, fill=False, edgecolor=_COMPANION_COLOUR))
         ax.plot(*drone[0], "o", color=_DRONE_COLOUR, ms=8, mec="black", label="start", zorder=5)
         ax.plot(*drone[-1], "s", color=_DRONE_COLOUR, ms=8, mec="black", label="end", zorder=5)
     # the drone's trail is a collection: add a proxy so it shows in the legend

@@ -6,20 +6,21 @@ import dataclasses
 
 import numpy as np
 
+from ..config import FeatureParams, SimParams
+from ..world.metric import proxemic_score
 from ..world.spec import EnvSpec
-from .state import DT, Outcome
+from .state import Outcome
 
-__all__ = ["COMPANION_CENTRE_HEIGHT", "Episode"]
+__all__ = ["Episode"]
 
-#: Height of a person's centre point above the ground, m (chest height, SPEC §5/§8).
-COMPANION_CENTRE_HEIGHT = 1.2
+_FEATURES = FeatureParams()
 
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
     """The recorded states of one environment.
 
-    Frame ``t`` holds the state at time ``t * DT`` and the acceleration the
+    Frame ``t`` holds the state at time ``t * dt`` and the acceleration the
     controller commanded in that state (applied from frame ``t`` to ``t + 1``;
     zero in the last frame, where the episode ended). ``T`` frames, ``P`` people
     (0 = companion, 1.. = bots).
@@ -35,6 +36,7 @@ class Episode:
     people_vel: np.ndarray  # (T, P, 2) m/s
     contact: np.ndarray  # (T,) int8 Contact bits: what the drone touched on arriving in frame t
     seed: int | None = None  # seed of the controller's randomness, if any
+    dt: float = SimParams().dt  # s, the time between frames
 
     @property
     def frames(self) -> int:
@@ -43,7 +45,7 @@ class Episode:
     @property
     def time(self) -> np.ndarray:
         """(T,) s."""
-        return np.arange(self.frames) * DT
+        return np.arange(self.frames) * self.dt
 
     @property
     def companion_pos(self) -> np.ndarray:
@@ -57,15 +59,13 @@ class Episode:
 
     @property
     def companion_centre(self) -> np.ndarray:
-        """(T, 3) m, the companion's centre point (ground position + chest height)."""
+        """(T, 3) m, the companion's centre point (ground + ``FeatureParams.centre_height``)."""
         xy = self.companion_pos
-        return np.concatenate([xy, np.full((xy.shape[0], 1), COMPANION_CENTRE_HEIGHT)], axis=1)
+        return np.concatenate([xy, np.full((xy.shape[0], 1), _FEATURES.centre_height)], axis=1)
 
     @property
     def metric(self) -> np.ndarray:
         """(T,) the proxemic score of every frame (SPEC §8)."""
-        from ..world.metric import proxemic_score
-
         return proxemic_score(self.companion_centre, self.drone_pos)
 
     @property

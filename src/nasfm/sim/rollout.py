@@ -11,6 +11,7 @@ from ..config import SimParams
 from ..world.spec import EnvSpec
 from .engine import step
 from .episode import Episode
+from .flight import FlightModel
 from .state import Outcome, WorldBatch, from_specs
 
 __all__ = ["Controller", "rollout", "rollout_world"]
@@ -39,16 +40,19 @@ def rollout_world(
     max_steps: int | None = None,
     params: SimParams = SimParams(),
     on_step: Callable[[int, WorldBatch], None] | None = None,
+    flight: FlightModel | None = None,
 ) -> list[Episode]:
     """Run ``controller`` from ``world`` until every environment is done (or ``max_steps``).
 
     Args:
-        world: the initial batch (from :func:`~nasfm.sim.state.from_specs`).
+        world: the initial batch (from :func:`~nasfm.sim.state.from_specs` with ``params``
+            and ``flight``).
         specs: the environment of each batch entry (stored in the episodes).
         controller: the drone's controller.
         max_steps: stop after this many steps (default: each environment's time limit).
         params: simulator settings.
         on_step: called after every step with (steps done, world), e.g. for a progress bar.
+        flight: the drone's flight model (default: the ideal point mass of ``params``).
 
     Returns:
         One :class:`Episode` per environment, frames 0 .. its last state.
@@ -78,7 +82,7 @@ def rollout_world(
             break
         accel = np.asarray(controller.act(world), dtype=np.float64)
         running = ~world.done
-        world = step(world, np.where(running[:, None], accel, 0.0), params)
+        world = step(world, np.where(running[:, None], accel, 0.0), params, flight)
         dacc[t] = np.where(running[:, None], world.drone_acc, 0.0)
         ended = running & world.done
         last[ended] = t + 1
@@ -110,6 +114,7 @@ def rollout_world(
                 people_pos=ppos[:n, b][:, mask].copy(),
                 people_vel=pvel[:n, b][:, mask].copy(),
                 contact=contact[:n, b].copy(),
+                dt=world.dt,
             )
         )
     return episodes
@@ -122,6 +127,7 @@ def rollout(
     params: SimParams = SimParams(),
     batch_size: int = 256,
     on_step: Callable[[int, WorldBatch], None] | None = None,
+    flight: FlightModel | None = None,
 ) -> list[Episode]:
     """Fly ``controller`` in every environment, ``batch_size`` environments at a time.
 
@@ -131,11 +137,14 @@ def rollout(
         max_steps: stop after this many steps (default: each environment's time limit).
         params: simulator settings.
         batch_size: environments stepped together (bounds the memory of the recording).
+        on_step: see :func:`rollout_world`.
+        flight: the drone's flight model (default: the ideal point mass of ``params``).
     """
     episodes: list[Episode] = []
     for i in range(0, len(specs), batch_size):
         chunk = list(specs[i : i + batch_size])
         is_instance = isinstance(controller, Controller) and not isinstance(controller, type)
         ctrl = controller if is_instance else controller()
-        episodes += rollout_world(from_specs(chunk), chunk, ctrl, max_steps, params, on_step)
+        world = from_specs(chunk, params=params, flight=flight)
+        episodes += rollout_world(world, chunk, ctrl, max_steps, params, on_step, flight)
     return episodes

@@ -1,12 +1,22 @@
-"""The batched world state: every environment of a batch stepped together as arrays.
+"""The batched world: what never changes in an episode (statics) and what each step changes (state).
 
-A :class:`WorldBatch` holds ``B`` environments. Ragged contents (people, goals,
-obstacles) are padded to the largest environment of the batch and masked;
-padded entries are zero and never change a result. Person 0 of every
-environment is the companion; persons 1.. are bots.
+A :class:`WorldBatch` holds ``B`` environments as two parts:
 
-Shapes use ``B`` (environments), ``P`` (people), ``G`` (goals), ``W`` (walls),
-``T`` (trunks), ``S`` (canopies). Units: m, m/s, m/s², s; world frame, z up.
+- :class:`Statics`: the obstacles (:class:`~nasfm.world.geometry.Solids`), the bounds, the
+  companion's goals and their waits, the bots' homes and aways, desired speeds, masks, the
+  noise key, the time limit, ``end_on_contact`` and the time step ``dt``. Built once by
+  :func:`from_specs`; :func:`~nasfm.sim.engine.step` passes it on without copying.
+- :class:`State`: the people, the drone (a :class:`~nasfm.sim.flight.FlightState` of the
+  flight model), time, the goal cursor, waits, counters, done / outcome / contact.
+
+Ragged contents (people, goals, solids) are padded to the largest environment of the batch
+and masked; padded entries are zero and never change a result. Person 0 of every
+environment is the companion; persons 1.. are bots. Controllers receive the composite
+:class:`WorldBatch` and read its fields as properties (``world.drone_pos``,
+``world.goals``, ``world.solids`` ...).
+
+Shapes use ``B`` (environments), ``P`` (people), ``G`` (goals). Units: m, m/s, m/s², s;
+world frame, z up.
 """
 
 from __future__ import annotations
@@ -19,12 +29,25 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..world.spec import EnvSpec
+from ..config import SimParams
+from ..world.geometry import Solids, solids_of
+from ..world.spec import EnvSpec, dump_env
+from .flight import FlightModel, FlightState
+from .flight.ideal import IdealFlight
 
-__all__ = ["DT", "Contact", "Outcome", "WorldBatch", "env_noise_key", "from_specs", "take"]
+__all__ = [
+    "Contact",
+    "Outcome",
+    "State",
+    "Statics",
+    "WorldBatch",
+    "concat",
+    "env_noise_key",
+    "from_specs",
+    "take",
+]
 
-#: Simulation step, s (30 Hz, SPEC §1).
-DT = 1.0 / 30.0
+_DEFAULT = SimParams()
 
 
 class Outcome(enum.IntEnum):
@@ -46,83 +69,154 @@ class Contact(enum.IntFlag):
     BOUNDS = 8
 
 
-@dataclasses.dataclass(frozen=True)
-class WorldBatch:
-    """State of ``B`` environments. Treat every array as read-only: ``step`` returns a new batch."""
+def _take_fields(obj, index):
+    """A dataclass of batched fields with environments ``index`` selected."""
 
-    # time
-    step: np.ndarray  # (B,) int64, frames elapsed
-    # drone
-    drone_pos: np.ndarray  # (B, 3) m
-    drone_vel: np.ndarray  # (B, 3) m/s
-    drone_acc: np.ndarray  # (B, 3) m/s², the acceleration applied in the last step
-    # people (0 = companion)
-    people_pos: np.ndarray  # (B, P, 2) m, on the ground
-    people_vel: np.ndarray  # (B, P, 2) m/s
+    def pick(v):
+        if isinstance(v, np.ndarray):
+            return v[index]
+        return v.take(index) if hasattr(v, "take") else v  # Solids, FlightState; dt as is
+
+    return type(obj)(**{f.name: pick(getattr(obj, f.name)) for f in dataclasses.fields(obj)})
+
+
+@dataclasses.dataclass(frozen=True)
+class Statics:
+    """What never changes in an episode, for ``B`` environments. Read-only."""
+
+    solids: Solids  # walls, trunks, canopies and bounds
     people_mask: np.ndarray  # (B, P) bool
     people_speed: np.ndarray  # (B, P) m/s, desired speed
-    people_target: np.ndarray  # (B, P, 2) m, where each person walks now
     bot_home: np.ndarray  # (B, P, 2) m, a bot's start (it loops home <-> away)
     bot_away: np.ndarray  # (B, P, 2) m, a bot's goal
-    # companion goals
-    goals: np.ndarray  # (B, G, 2) m
+    goals: np.ndarray  # (B, G, 2) m, the companion's goals
     goals_mask: np.ndarray  # (B, G) bool
     goals_wait: np.ndarray  # (B, G) s, standing time at each goal
+    noise_key: np.ndarray  # (B,) uint64, key of the people's noise
+    max_steps: np.ndarray  # (B,) int64, time limit in frames of dt
+    end_on_contact: np.ndarray  # (B,) bool
+    dt: float  # s, the time step these statics were built for (``SimParams.dt``)
+
+    def take(self, index) -> Statics:
+        """Select environments (index array or slice)."""
+        return _take_fields(self, index)
+
+
+@dataclasses.dataclass(frozen=True)
+class State:
+    """What each step changes, for ``B`` environments. Read-only: ``step`` makes a new one."""
+
+    step: np.ndarray  # (B,) int64, frames elapsed
+    drone: FlightState  # the flight model's state: pos (B, 3) m, vel (B, 3) m/s, acc (B, 3) m/s²
+    people_pos: np.ndarray  # (B, P, 2) m, on the ground (0 = companion)
+    people_vel: np.ndarray  # (B, P, 2) m/s
+    people_target: np.ndarray  # (B, P, 2) m, where each person walks now
     goal_index: np.ndarray  # (B,) int64, the companion's current goal
     wait_left: np.ndarray  # (B,) s, standing time left at the current goal (0 = walking)
-    # static obstacles
-    wall_center: np.ndarray  # (B, W, 3) m
-    wall_half: np.ndarray  # (B, W, 3) m, half extents along the box axes
-    wall_cos: np.ndarray  # (B, W) cos(yaw)
-    wall_sin: np.ndarray  # (B, W) sin(yaw)
-    wall_mask: np.ndarray  # (B, W) bool
-    trunk_center: np.ndarray  # (B, T, 2) m
-    trunk_radius: np.ndarray  # (B, T) m
-    trunk_height: np.ndarray  # (B, T) m
-    trunk_mask: np.ndarray  # (B, T) bool
-    canopy_center: np.ndarray  # (B, S, 3) m
-    canopy_radius: np.ndarray  # (B, S) m
-    canopy_mask: np.ndarray  # (B, S) bool
-    bounds_lo: np.ndarray  # (B, 3) m
-    bounds_hi: np.ndarray  # (B, 3) m
-    has_bounds: np.ndarray  # (B,) bool
-    # episode bookkeeping
-    noise_key: np.ndarray  # (B,) uint64, key of the people's noise
-    max_steps: np.ndarray  # (B,) int64, time limit in frames
-    end_on_contact: np.ndarray  # (B,) bool
     done: np.ndarray  # (B,) bool
     outcome: np.ndarray  # (B,) int8, an :class:`Outcome`
     contact: np.ndarray  # (B,) int8, :class:`Contact` bits of the last step
     n_contacts: np.ndarray  # (B,) int64, contact onsets so far (frames where a contact begins)
     contact_frames: np.ndarray  # (B,) int64, frames spent in contact so far
 
+    def take(self, index) -> State:
+        """Select environments (index array or slice)."""
+        return _take_fields(self, index)
+
+    def replace(self, **changes) -> State:
+        return dataclasses.replace(self, **changes)
+
+
+_STATE_FIELDS = frozenset(f.name for f in dataclasses.fields(State))
+_DRONE_FIELDS = {"drone_pos": "pos", "drone_vel": "vel", "drone_acc": "acc"}
+
+
+def _of_state(name: str, doc: str) -> property:
+    return property(lambda self: getattr(self.state, name), doc=doc)
+
+
+def _of_drone(name: str, doc: str) -> property:
+    return property(lambda self: getattr(self.state.drone, name), doc=doc)
+
+
+def _of_statics(name: str, doc: str) -> property:
+    return property(lambda self: getattr(self.statics, name), doc=doc)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldBatch:
+    """``B`` environments: their :class:`Statics` and their :class:`State`, read as one.
+
+    The fields of both parts are properties of the batch (``world.goals``, ``world.done``);
+    the drone's are ``drone_pos``, ``drone_vel`` and ``drone_acc``.
+    """
+
+    statics: Statics
+    state: State
+
+    # the state
+    step = _of_state("step", "(B,) int64, frames elapsed")
+    people_pos = _of_state("people_pos", "(B, P, 2) m, on the ground (0 = companion)")
+    people_vel = _of_state("people_vel", "(B, P, 2) m/s")
+    people_target = _of_state("people_target", "(B, P, 2) m, where each person walks now")
+    goal_index = _of_state("goal_index", "(B,) int64, the companion's current goal")
+    wait_left = _of_state("wait_left", "(B,) s, standing time left at the current goal")
+    done = _of_state("done", "(B,) bool")
+    outcome = _of_state("outcome", "(B,) int8, an Outcome")
+    contact = _of_state("contact", "(B,) int8, Contact bits of the last step")
+    n_contacts = _of_state("n_contacts", "(B,) int64, contact onsets so far")
+    contact_frames = _of_state("contact_frames", "(B,) int64, frames in contact so far")
+    drone_pos = _of_drone("pos", "(B, 3) m")
+    drone_vel = _of_drone("vel", "(B, 3) m/s")
+    drone_acc = _of_drone("acc", "(B, 3) m/s², the acceleration realised in the last step")
+    # the statics
+    solids = _of_statics("solids", "the obstacles and bounds (a Solids)")
+    people_mask = _of_statics("people_mask", "(B, P) bool")
+    people_speed = _of_statics("people_speed", "(B, P) m/s, desired speed")
+    bot_home = _of_statics("bot_home", "(B, P, 2) m")
+    bot_away = _of_statics("bot_away", "(B, P, 2) m")
+    goals = _of_statics("goals", "(B, G, 2) m")
+    goals_mask = _of_statics("goals_mask", "(B, G) bool")
+    goals_wait = _of_statics("goals_wait", "(B, G) s")
+    noise_key = _of_statics("noise_key", "(B,) uint64")
+    max_steps = _of_statics("max_steps", "(B,) int64, time limit in frames")
+    end_on_contact = _of_statics("end_on_contact", "(B,) bool")
+    dt = _of_statics("dt", "s, the time step")
+
     @property
     def batch_size(self) -> int:
-        return self.drone_pos.shape[0]
+        return self.state.step.shape[0]
 
     @property
     def time(self) -> np.ndarray:
         """(B,) s, simulated time."""
-        return self.step * DT
+        return self.state.step * self.statics.dt
 
     @property
     def companion_pos(self) -> np.ndarray:
         """(B, 2) m."""
-        return self.people_pos[:, 0]
+        return self.state.people_pos[:, 0]
 
     @property
     def companion_vel(self) -> np.ndarray:
         """(B, 2) m/s."""
-        return self.people_vel[:, 0]
+        return self.state.people_vel[:, 0]
 
-    def replace(self, **changes: np.ndarray) -> WorldBatch:
-        return dataclasses.replace(self, **changes)
+    def replace(self, **changes) -> WorldBatch:
+        """A batch with some state fields (or ``drone_pos/vel/acc``, ``statics``) replaced."""
+        statics = changes.pop("statics", self.statics)
+        drone = {_DRONE_FIELDS[k]: changes.pop(k) for k in list(changes) if k in _DRONE_FIELDS}
+        unknown = set(changes) - _STATE_FIELDS
+        if unknown:
+            raise TypeError(f"WorldBatch.replace: not state fields: {sorted(unknown)}")
+        if drone:
+            changes["drone"] = changes.get("drone", self.state.drone).replace(**drone)
+        state = dataclasses.replace(self.state, **changes) if changes else self.state
+        return WorldBatch(statics, state)
 
 
 def env_noise_key(env: EnvSpec) -> int:
     """A 64-bit key for the people's noise, fixed by the environment's content."""
-    from ..world.spec import dump_env
-
     digest = hashlib.blake2b(dump_env(env).encode(), digest_size=8).digest()
     return int.from_bytes(digest, "little")
 
@@ -140,91 +234,100 @@ def _pad(
     return out, mask
 
 
-def from_specs(specs: Sequence[EnvSpec], noise_keys: Sequence[int] | None = None) -> WorldBatch:
+def max_steps_of(time_limit: float, dt: float) -> int:
+    """Frames of ``dt`` in a time limit of ``time_limit`` s (rounded up)."""
+    return math.ceil(time_limit / dt - 1e-9)
+
+
+def from_specs(
+    specs: Sequence[EnvSpec],
+    noise_keys: Sequence[int] | None = None,
+    params: SimParams = _DEFAULT,
+    flight: FlightModel | None = None,
+) -> WorldBatch:
     """Build the initial batch of a list of environments of any mix of types.
 
     Args:
         specs: the environments.
         noise_keys: one 64-bit key per environment for the people's noise;
             default :func:`env_noise_key` (so an environment always plays the same way).
+        params: the simulator's settings; ``params.dt`` sets the time base (``max_steps``,
+            ``time``). Step the batch with the same ``params``.
+        flight: the drone's flight model (default the ideal point mass of ``params``);
+            step the batch with the same model.
     """
     if len(specs) == 0:
         raise ValueError("from_specs: at least one environment is needed")
     B = len(specs)
     if noise_keys is None:
         noise_keys = [env_noise_key(s) for s in specs]
+    flight = flight or IdealFlight.of(params)
     P = max(1 + len(s.bots) for s in specs)
     G = max(len(s.companion.goals) for s in specs)
-    W = max(1, max(len(s.walls) for s in specs))
-    T = max(1, max(len(s.trunks) for s in specs))
-    S = max(1, max(len(s.canopies) for s in specs))
 
     pos = [[s.companion.position] + [b.start for b in s.bots] for s in specs]
     people_pos, people_mask = _pad(pos, P, (2,))
     speed, _ = _pad([[s.companion.speed] + [b.speed for b in s.bots] for s in specs], P, ())
-    home = people_pos.copy()
     away, _ = _pad([[s.companion.goals[0]] + [b.goal for b in s.bots] for s in specs], P, (2,))
     goals, goals_mask = _pad([list(s.companion.goals) for s in specs], G, (2,))
     wait, _ = _pad([list(s.companion.wait or [0.0] * len(s.companion.goals)) for s in specs], G, ())
-
-    wc, wall_mask = _pad([[w.center for w in s.walls] for s in specs], W, (3,))
-    wh, _ = _pad([[tuple(v / 2 for v in w.size) for w in s.walls] for s in specs], W, (3,))
-    yaw, _ = _pad([[w.yaw for w in s.walls] for s in specs], W, ())
-    tc, trunk_mask = _pad([[t.center for t in s.trunks] for s in specs], T, (2,))
-    tr, _ = _pad([[t.radius for t in s.trunks] for s in specs], T, ())
-    th, _ = _pad([[t.height for t in s.trunks] for s in specs], T, ())
-    cc, canopy_mask = _pad([[c.center for c in s.canopies] for s in specs], S, (3,))
-    cr, _ = _pad([[c.radius for c in s.canopies] for s in specs], S, ())
-
-    lo = np.array([s.bounds.min if s.bounds else (0.0, 0.0, 0.0) for s in specs], dtype=np.float64)
-    hi = np.array([s.bounds.max if s.bounds else (0.0, 0.0, 0.0) for s in specs], dtype=np.float64)
-    zeros3 = np.zeros((B, 3))
-    cos_yaw = np.where(wall_mask, np.cos(yaw), 1.0)
-    return WorldBatch(
-        step=np.zeros(B, dtype=np.int64),
-        drone_pos=np.array([s.drone.position for s in specs], dtype=np.float64),
-        drone_vel=np.array([s.drone.velocity for s in specs], dtype=np.float64),
-        drone_acc=zeros3.copy(),
-        people_pos=people_pos,
-        people_vel=np.zeros_like(people_pos),
+    dt = params.dt
+    statics = Statics(
+        solids=solids_of(specs),
         people_mask=people_mask,
         people_speed=speed,
-        people_target=away.copy(),
-        bot_home=home,
+        bot_home=people_pos.copy(),
         bot_away=away,
         goals=goals,
         goals_mask=goals_mask,
         goals_wait=wait,
+        noise_key=np.array(noise_keys, dtype=np.uint64),
+        max_steps=np.array([max_steps_of(s.time_limit, dt) for s in specs], dtype=np.int64),
+        end_on_contact=np.array([s.end_on_contact for s in specs]),
+        dt=dt,
+    )
+    drone = flight.initial(
+        np.array([s.drone.position for s in specs], dtype=np.float64),
+        np.array([s.drone.velocity for s in specs], dtype=np.float64),
+    )
+    state = State(
+        step=np.zeros(B, dtype=np.int64),
+        drone=drone,
+        people_pos=people_pos,
+        people_vel=np.zeros_like(people_pos),
+        people_target=away.copy(),
         goal_index=np.zeros(B, dtype=np.int64),
         wait_left=np.zeros(B),
-        wall_center=wc,
-        wall_half=wh,
-        wall_cos=cos_yaw,
-        wall_sin=np.where(wall_mask, np.sin(yaw), 0.0),
-        wall_mask=wall_mask,
-        trunk_center=tc,
-        trunk_radius=tr,
-        trunk_height=th,
-        trunk_mask=trunk_mask,
-        canopy_center=cc,
-        canopy_radius=cr,
-        canopy_mask=canopy_mask,
-        bounds_lo=lo,
-        bounds_hi=hi,
-        has_bounds=np.array([s.bounds is not None for s in specs]),
-        noise_key=np.array(noise_keys, dtype=np.uint64),
-        max_steps=np.array([math.ceil(s.time_limit / DT - 1e-9) for s in specs], dtype=np.int64),
-        end_on_contact=np.array([s.end_on_contact for s in specs]),
         done=np.zeros(B, dtype=bool),
         outcome=np.zeros(B, dtype=np.int8),
         contact=np.zeros(B, dtype=np.int8),
         n_contacts=np.zeros(B, dtype=np.int64),
         contact_frames=np.zeros(B, dtype=np.int64),
     )
+    return WorldBatch(statics, state)
 
 
 def take(world: WorldBatch, index) -> WorldBatch:
     """Select environments of a batch (``index``: int, slice, or index array); keeps padding."""
     if isinstance(index, int | np.integer):
         index = [int(index)]
-    return WorldBatch(**{f.name: getattr(world, f.name)[index] for f in dataclasses.fields(world)})
+    return WorldBatch(world.statics.take(index), world.state.take(index))
+
+
+def concat(worlds: Sequence[WorldBatch]) -> WorldBatch:
+    """Stack batches of the same padding (same ``P``, ``G`` and solids width) into one."""
+
+    def cat(parts):
+        first = parts[0]
+        if isinstance(first, np.ndarray):
+            return np.concatenate(parts)
+        if dataclasses.is_dataclass(first):
+            return type(first)(
+                **{
+                    f.name: cat([getattr(p, f.name) for p in parts])
+                    for f in dataclasses.fields(first)
+                }
+            )
+        return first  # dt
+
+    return WorldBatch(cat([w.statics for w in worlds]), cat([w.state for w in worlds]))

@@ -12,14 +12,14 @@ import numpy as np
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402  (after the prompt is hidden)
 
-from ..config import SimParams  # noqa: E402
+from ..config import FeatureParams, SimParams  # noqa: E402
 from ..episodes.store import save_episode  # noqa: E402
 from ..sim.engine import step  # noqa: E402
-from ..sim.episode import COMPANION_CENTRE_HEIGHT, Episode  # noqa: E402
+from ..sim.episode import Episode  # noqa: E402
 from ..sim.state import Outcome, WorldBatch, from_specs  # noqa: E402
 from ..world.metric import proxemic_score  # noqa: E402
 from ..world.spec import EnvSpec  # noqa: E402
-from .devices import FPS, DeviceKind, GamepadDevice, InputDevice, TeleopController, make_device
+from .devices import DeviceKind, GamepadDevice, InputDevice, TeleopController, make_device
 from .view import TeleopView
 
 # ----------------------------------------------------------------------------- the loop
@@ -66,7 +66,7 @@ def run_teleop(
         pygame.error: no display could be opened.
     """
     params = params or SimParams()
-    world = from_specs([spec])
+    world = from_specs([spec], params=params)
     limit = int(world.max_steps[0]) if max_steps is None else int(max_steps)
     P = world.people_pos.shape[1]
     dpos = np.zeros((limit + 1, 3))
@@ -75,7 +75,7 @@ def run_teleop(
     ppos = np.zeros((limit + 1, P, 2))
     pvel = np.zeros((limit + 1, P, 2))
     contact = np.zeros(limit + 1, dtype=np.int8)
-    centre = np.array([0.0, 0.0, COMPANION_CENTRE_HEIGHT])
+    centre = np.array([0.0, 0.0, FeatureParams().centre_height])
     score_sum = 0.0
 
     def record(t: int, w: WorldBatch) -> float:
@@ -123,7 +123,7 @@ def run_teleop(
                     world, mean_metric=score_sum / (last + 1), command=controller.last_command
                 )
                 if realtime:
-                    clock.tick(FPS)
+                    clock.tick(round(1.0 / params.dt))
         except KeyboardInterrupt:
             stopped = True
             dacc[last] = 0.0  # the last frame commands nothing
@@ -146,6 +146,7 @@ def run_teleop(
         people_pos=ppos[:n][:, mask].copy(),
         people_vel=pvel[:n][:, mask].copy(),
         contact=contact[:n].copy(),
+        dt=params.dt,
     )
     if out_path is not None:
         save_episode(episode, Path(out_path))

@@ -9,20 +9,16 @@ from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402  (after the prompt is hidden)
 
-from ..config import SimParams  # noqa: E402
-from ..sim.state import DT, WorldBatch  # noqa: E402
+from ..config import Frozen, SimParams  # noqa: E402
+from ..sim.state import WorldBatch  # noqa: E402
 
 #: Look-ahead of the companion's predicted position drawn as a red circle, s (thesis Fig. 4.1).
 PREDICTION_HORIZON = 1.0
-
-#: Frame rate of the view and of the simulator, Hz.
-FPS = round(1.0 / DT)
-
 
 # ----------------------------------------------------------------------------- commands
 
@@ -153,15 +149,13 @@ def apply_deadzone(stick: Sequence[float] | np.ndarray, deadzone: float) -> np.n
     return v / n * min((n - deadzone) / (1.0 - deadzone), 1.0)
 
 
-class GamepadParams(BaseModel):
+class GamepadParams(Frozen):
     """Layout and dead zone of a game pad read through ``pygame.joystick``.
 
     The axis numbers are SDL's joystick axes. The defaults fit Xbox and PlayStation pads on
     Linux (axes: 0/1 left stick, 3/4 right stick); on Windows (XInput) the right stick's
     vertical axis is 3.
     """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     deadzone: float = Field(0.15, ge=0, lt=1, description="radial dead zone of each stick")
     x_axis: int = Field(0, ge=0, description="left stick horizontal: right = +")

@@ -11,11 +11,11 @@ import numpy as np
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402  (after the prompt is hidden)
 
-from ..config import SimParams  # noqa: E402
-from ..sim.episode import COMPANION_CENTRE_HEIGHT  # noqa: E402
-from ..sim.state import DT, Contact, WorldBatch  # noqa: E402
+from ..config import FeatureParams, SimParams  # noqa: E402
+from ..sim.state import Contact, WorldBatch  # noqa: E402
+from ..world.geometry import BOX, CYLINDER, SPHERE  # noqa: E402
 from ..world.metric import MetricParams, proxemic_score  # noqa: E402
-from ..world.spec import PERSON_HEIGHT, PERSON_RADIUS, EnvSpec  # noqa: E402
+from ..world.spec import EnvSpec  # noqa: E402
 from .devices import PREDICTION_HORIZON, Command
 
 # ----------------------------------------------------------------------------- view
@@ -81,6 +81,7 @@ class TeleopView:
         self.pixels_per_metre = float(pixels_per_metre)
         self.sim_params = sim_params or SimParams()
         self.metric_params = metric_params or MetricParams()
+        self.centre_height = FeatureParams().centre_height  # m, the metric's point
         self.font = pygame.font.Font(None, 24)
         self.small = pygame.font.Font(None, 19)
         self.panel_width = 90
@@ -163,9 +164,9 @@ class TeleopView:
             pygame.draw.line(self.surface, _GRID_5 if y % 5 == 0 else _GRID, (0, row), (w, row))
 
     def _draw_bounds(self, world: WorldBatch) -> None:
-        if not world.has_bounds[0]:
+        if not world.solids.has_bounds[0]:
             return
-        lo, hi = world.bounds_lo[0], world.bounds_hi[0]
+        lo, hi = world.solids.bounds_lo[0], world.solids.bounds_hi[0]
         corners = [(lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1])]
         pygame.draw.polygon(self.surface, _INK, [self.to_screen(c) for c in corners], 2)
 
@@ -185,9 +186,9 @@ class TeleopView:
 
     def _draw_obstacles(self, world: WorldBatch, z: float) -> None:
         rc = self.sim_params.collision_radius
-        for k in np.flatnonzero(world.wall_mask[0]):
-            c, half = world.wall_center[0, k], world.wall_half[0, k]
-            cos, sin = world.wall_cos[0, k], world.wall_sin[0, k]
+        solids = world.solids
+        for row in solids.of(0, BOX):
+            c, half, cos, sin = row[0:3], row[3:6], row[6], row[7]
             corners = []
             for u, v in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
                 dx, dy = u * half[0], v * half[1]
@@ -195,13 +196,13 @@ class TeleopView:
                                                c[1] + sin * dx + cos * dy)))  # fmt: skip
             hits = c[2] - half[2] - rc < z < c[2] + half[2] + rc
             pygame.draw.polygon(self.surface, _BLOCK if hits else _BLOCK_CLEAR, corners)
-        for k in np.flatnonzero(world.trunk_mask[0]):
-            at = self.to_screen(world.trunk_center[0, k])
-            hits = z < world.trunk_height[0, k] + rc
+        for row in solids.of(0, CYLINDER):
+            at = self.to_screen(row[0:2])
+            hits = z < row[3] + rc
             colour = _TRUNK if hits else _BLOCK_CLEAR
-            pygame.draw.circle(self.surface, colour, at, self._px(world.trunk_radius[0, k]))
-        for k in np.flatnonzero(world.canopy_mask[0]):
-            c, r = world.canopy_center[0, k], float(world.canopy_radius[0, k])
+            pygame.draw.circle(self.surface, colour, at, self._px(row[2]))
+        for row in solids.of(0, SPHERE):
+            c, r = row[0:3], float(row[3])
             at = self.to_screen(c[:2])
             pygame.draw.circle(self._overlay, (*_CANOPY, 70), at, self._px(r))
             pygame.draw.circle(self._overlay, (*_CANOPY, 160), at, self._px(r), 1)
@@ -213,7 +214,7 @@ class TeleopView:
 
     def _draw_zones(self, world: WorldBatch, z: float) -> None:
         """Zones B and C of the metric (balls round the companion's centre), cut at height z."""
-        dz = z - COMPANION_CENTRE_HEIGHT
+        dz = z - self.centre_height
         at = self.to_screen(world.companion_pos[0])
         m = self.metric_params
         for radius, colour in ((m.d_b, _ZONE_B), (m.d_c, _ZONE_C)):
@@ -229,7 +230,7 @@ class TeleopView:
 
     def _draw_people(self, world: WorldBatch) -> None:
         mask = world.people_mask[0]
-        pr = self._px(PERSON_RADIUS)
+        pr = self._px(self.sim_params.people.radius)
         for i in np.flatnonzero(mask[1:]) + 1:
             at = self.to_screen(world.people_pos[0, i])
             pygame.draw.circle(self.surface, _BOT, at, pr)
@@ -258,10 +259,10 @@ class TeleopView:
         self.surface.blit(label, (centre[0] + arm + 6, centre[1] - arm - 14))
 
     def _draw_hud(self, world: WorldBatch, mean_metric: float | None) -> None:
-        centre = np.array([*world.companion_pos[0], COMPANION_CENTRE_HEIGHT])
+        centre = np.array([*world.companion_pos[0], self.centre_height])
         score = float(proxemic_score(centre, world.drone_pos[0], self.metric_params))
         t = float(world.time[0])
-        limit = float(world.max_steps[0]) * DT
+        limit = float(world.max_steps[0]) * world.dt
         speed = float(np.linalg.norm(world.drone_vel[0]))
         lines = [f"t {t:6.1f} s / {limit:.0f} s", f"metric {score:.2f}"]
         if mean_metric is not None:
@@ -293,7 +294,8 @@ class TeleopView:
         pygame.draw.rect(self.surface, _PANEL, (x0, 0, self.panel_width, h))
         pygame.draw.line(self.surface, _INK, (x0, 0), (x0, h))
         z = float(world.drone_pos[0, 2])
-        top = float(world.bounds_hi[0, 2]) if world.has_bounds[0] else max(4.0, math.ceil(z + 1))
+        solids = world.solids
+        top = float(solids.bounds_hi[0, 2]) if solids.has_bounds[0] else max(4.0, math.ceil(z + 1))
         y_lo, y_hi = h - 40, 40
         bar_x = x0 + 22
 
@@ -305,7 +307,7 @@ class TeleopView:
         for m in range(int(top) + 1):
             pygame.draw.line(self.surface, _INK, (bar_x - 4, row(m)), (bar_x, row(m)))
             self.surface.blit(self.small.render(str(m), True, _INK), (bar_x - 16, row(m) - 6))
-        head = row(PERSON_HEIGHT)
+        head = row(self.sim_params.people.height)
         pygame.draw.line(self.surface, _COMPANION, (bar_x, head), (bar_x + 16, head), 2)
         self.surface.blit(self.small.render("head", True, _COMPANION), (bar_x + 19, head - 6))
         tip = row(z)

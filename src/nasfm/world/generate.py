@@ -17,8 +17,8 @@ Placement rules, checked on every layout (:func:`_check_layout`):
 
 - every person point (companion start, goals, bot starts and goals) lies at least
   ``CLEARANCE`` from the footprint of every obstacle that reaches below head
-  height (beams and canopies at or above ``PERSON_HEIGHT`` are not obstacles to
-  people: they walk under them);
+  height (beams and canopies at or above the person height, ``PeopleParams.height``,
+  are not obstacles to people: they walk under them);
 - the drone starts at least ``CLEARANCE`` from every obstacle and ``PERSON_GAP``
   (horizontally) from every person unless it is above their heads;
 - people start at least ``PERSON_GAP`` apart;
@@ -37,10 +37,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..config import PeopleParams
 from .geometry import point_clearance
 from .spec import (
-    PERSON_HEIGHT,
-    PERSON_RADIUS,
     Bot,
     Bounds,
     Canopy,
@@ -73,6 +72,7 @@ PASSAGE = 1.5
 #: Least horizontal distance between two people at the start, and between the
 #: drone's start and a person when the drone is not above heads, m.
 PERSON_GAP = 1.0
+_PEOPLE = PeopleParams()  # the bodies the placement rules keep clear
 #: Desired walking speed of the companion, used to size time limits, m/s (SPEC §4).
 COMPANION_SPEED = 0.7
 #: Decimal places kept in the files: millimetres, and 1e-4 rad for yaws.
@@ -173,8 +173,8 @@ def _obstacles(walls=(), trunks=(), canopies=()) -> SimpleNamespace:
 
 def _below_heads(lay: Layout) -> SimpleNamespace:
     """The obstacles of a layout that people walk into (their bottom is below head height)."""
-    walls = [w for w in lay.walls if w.center[2] - w.size[2] / 2 < PERSON_HEIGHT]
-    canopies = [c for c in lay.canopies if c.center[2] - c.radius < PERSON_HEIGHT]
+    walls = [w for w in lay.walls if w.center[2] - w.size[2] / 2 < _PEOPLE.height]
+    canopies = [c for c in lay.canopies if c.center[2] - c.radius < _PEOPLE.height]
     return _obstacles(walls, lay.trunks, canopies)
 
 
@@ -182,7 +182,7 @@ def _person_clearance(obstacles: SimpleNamespace, xy: Sequence[float]) -> float:
     """Least distance, m, from a standing person's axis point to ``obstacles``."""
     return min(
         point_clearance(obstacles, (xy[0], xy[1], z))[0]
-        for z in (0.05, PERSON_HEIGHT / 2, PERSON_HEIGHT - 0.05)
+        for z in (0.05, _PEOPLE.height / 2, _PEOPLE.height - 0.05)
     )
 
 
@@ -204,7 +204,7 @@ def _check_layout(lay: Layout) -> None:
     for i, s in enumerate(starts):
         if any(math.dist(s, t) < PERSON_GAP for t in starts[i + 1 :]):
             raise _Retry
-    if lay.drone[2] < PERSON_HEIGHT + CLEARANCE and any(
+    if lay.drone[2] < _PEOPLE.height + CLEARANCE and any(
         math.dist(lay.drone[:2], s) < PERSON_GAP for s in starts
     ):
         raise _Retry
@@ -335,7 +335,7 @@ def _place_drone(rng, lay: Layout, draw: Callable) -> tuple[float, float, float]
     obs = _obstacles(lay.walls, lay.trunks, lay.canopies)
     for _ in range(50):
         p = draw(rng)
-        near_person = p[2] < PERSON_HEIGHT + CLEARANCE and any(
+        near_person = p[2] < _PEOPLE.height + CLEARANCE and any(
             math.dist(p[:2], s) < PERSON_GAP for s in starts
         )
         if not near_person and point_clearance(obs, p)[0] >= CLEARANCE:
@@ -389,7 +389,7 @@ def _column(rng: np.random.Generator, x: float) -> Trunk:
     """
     r = rng.uniform(0.3, 0.8)
     side = rng.choice([-1.0, 1.0])
-    y = float(side * rng.uniform(0.1, 0.75) * (r + PERSON_RADIUS))
+    y = float(side * rng.uniform(0.1, 0.75) * (r + _PEOPLE.radius))
     return Trunk(center=(x, y), radius=r, height=rng.uniform(4.0, 8.0))
 
 

@@ -1,363 +1,341 @@
-"""Nearest points and signed distances to the obstacles of the world.
+"""One obstacle query API over the static world of a batch: nearest point, signed distance,
+outward normal.
 
-Every shape has a scalar kernel compiled with numba (used inside the simulator's
-fused step and the feature kernels) and a batched numpy-facing wrapper that
-broadcasts its arguments. Signed distance is positive outside the solid and
-negative inside; the nearest point is on the surface.
+The static world of ``B`` environments is packed into :class:`Solids` (one float array of
+parameters per solid, kind codes, counts, bounds); every kernel receives it as one tuple,
+:attr:`Solids.arrays`, and asks it through the scalar numba functions here (per point, inside
+kernels): :func:`solid_nearest`, :func:`solid_footprint` (what people walk around),
+:func:`static_nearest` (solids, floor and bounds), :func:`static_clearance`,
+:func:`surface_normal` and :func:`solid_gradient`. Python code asks the batched
+:func:`nearest` and :func:`clearance`. The per-shape kernels live in :mod:`nasfm.world.shapes`
+and are re-exported here.
 
-Shapes (SPEC §2), all in the world frame, metres:
-
-- box: centre ``c (3)``, half extents ``h (3)``, yaw ``psi`` about z;
-- trunk: vertical cylinder standing on z = 0, ``centre (2)``, ``radius``, ``height``;
-- sphere: ``centre (3)``, ``radius``;
-- floor: the plane z = 0 (the solid is z < 0);
-- bounds: an axis-aligned box the drone must stay *inside* (the solid is the outside).
+Signed distance is positive outside a solid and negative inside (for the bounds: positive
+inside the box the drone must stay in). World frame, metres.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 from numba import njit
 
+from .shapes import (
+    bounds_nearest,
+    box_nearest,
+    floor_nearest,
+    nearest_box,
+    nearest_sphere,
+    nearest_trunk,
+    point_clearance,
+    sphere_nearest,
+    trunk_nearest,
+)
+
 __all__ = [
-    "box_nearest",
+    "BOX",
+    "CYLINDER",
+    "PARAM_WIDTH",
+    "SPHERE",
+    "Solids",
     "bounds_nearest",
+    "box_nearest",
+    "clearance",
+    "env_bounds_nearest",
     "floor_nearest",
+    "nearest",
     "nearest_box",
-    "nearest_bounds",
-    "nearest_floor",
     "nearest_sphere",
     "nearest_trunk",
     "point_clearance",
+    "solid_footprint",
+    "solid_gradient",
+    "solid_nearest",
+    "solids_of",
     "sphere_nearest",
+    "static_clearance",
+    "static_nearest",
+    "surface_normal",
     "trunk_nearest",
 ]
 
 
-# ----------------------------------------------------------------------------- scalar kernels
+# ----------------------------------------------------------------------------- solids of a batch
+
+#: Kind code of a box (a wall, yawed): param = cx, cy, cz, hx, hy, hz, cos(yaw), sin(yaw).
+BOX = 0
+#: Kind code of a vertical cylinder standing on the floor (a trunk): param = cx, cy, radius, height.
+CYLINDER = 1
+#: Kind code of a sphere (a canopy): param = cx, cy, cz, radius.
+SPHERE = 2
+#: Floats per solid in :attr:`Solids.param`.
+PARAM_WIDTH = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Solids:
+    """The static obstacles of ``B`` environments, packed into a few arrays.
+
+    Environment ``b`` owns rows ``0 .. count[b] - 1`` of ``kind`` and ``param``: its walls,
+    then its trunks, then its canopies, each in the order of its file; later rows are zero
+    padding and never read. Kernels receive :attr:`arrays`, one tuple, and query it with
+    :func:`solid_nearest`, :func:`solid_footprint`, :func:`static_nearest` and
+    :func:`static_clearance`; Python code uses :func:`nearest` and :func:`clearance`.
+    """
+
+    kind: np.ndarray  # (B, N) int8, BOX / CYLINDER / SPHERE
+    param: np.ndarray  # (B, N, PARAM_WIDTH) float64, m (cos/sin of a box's yaw unitless)
+    count: np.ndarray  # (B,) int64, solids of each environment
+    bounds: np.ndarray  # (B, 6) m, the bounds' min corner then max corner (zero without bounds)
+    has_bounds: np.ndarray  # (B,) bool
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(kind, param, count, bounds, has_bounds)``: what numba kernels receive."""
+        return (self.kind, self.param, self.count, self.bounds, self.has_bounds)
+
+    @property
+    def bounds_lo(self) -> np.ndarray:
+        """(B, 3) m."""
+        return self.bounds[:, :3]
+
+    @property
+    def bounds_hi(self) -> np.ndarray:
+        """(B, 3) m."""
+        return self.bounds[:, 3:]
+
+    def take(self, index) -> Solids:
+        """Select environments (index array or slice), keeping the padding."""
+        return Solids(*(np.ascontiguousarray(a[index]) for a in self.arrays))
+
+    def of(self, b: int, kind: int) -> np.ndarray:
+        """(n, PARAM_WIDTH): the parameter rows of environment ``b``'s solids of one kind."""
+        n = int(self.count[b])
+        return self.param[b, :n][self.kind[b, :n] == kind]
+
+
+def solids_of(envs) -> Solids:
+    """Pack the walls, trunks, canopies and bounds of environments (``EnvSpec``-like objects)."""
+    envs = list(envs)
+    # cos and sin of every yaw by one numpy call over a padded array, as the simulator always did
+    W = max(1, max((len(env.walls) for env in envs), default=0))
+    yaw = np.zeros((len(envs), W))
+    for b, env in enumerate(envs):
+        yaw[b, : len(env.walls)] = [w.yaw for w in env.walls]
+    cos, sin = np.cos(yaw), np.sin(yaw)
+    rows = []
+    for b, env in enumerate(envs):
+        r = []
+        for j, w in enumerate(env.walls):
+            half = [v / 2 for v in w.size]
+            r.append((BOX, [*w.center, *half, cos[b, j], sin[b, j]]))
+        r += [(CYLINDER, [*t.center, t.radius, t.height]) for t in env.trunks]
+        r += [(SPHERE, [*c.center, c.radius]) for c in env.canopies]
+        rows.append(r)
+    B, N = len(rows), max(1, max((len(r) for r in rows), default=0))
+    kind = np.zeros((B, N), dtype=np.int8)
+    param = np.zeros((B, N, PARAM_WIDTH))
+    for b, r in enumerate(rows):
+        for k, (code, values) in enumerate(r):
+            kind[b, k] = code
+            param[b, k, : len(values)] = values
+    bounds = np.zeros((B, 6))
+    for b, env in enumerate(envs):
+        if env.bounds is not None:
+            bounds[b] = (*env.bounds.min, *env.bounds.max)
+    has = np.array([env.bounds is not None for env in envs], dtype=bool)
+    count = np.array([len(r) for r in rows], dtype=np.int64)
+    return Solids(kind, param, count, bounds, has)
 
 
 @njit(cache=True, inline="always")
-def box_nearest(px, py, pz, cx, cy, cz, hx, hy, hz, cos_yaw, sin_yaw):
-    """Nearest surface point of a yawed box and the signed distance to it.
+def solid_nearest(solids, b, k, x, y, z):
+    """Nearest surface point ``(qx, qy, qz)`` and signed distance ``d`` of solid ``k`` of env ``b``.
 
-    Returns:
-        (qx, qy, qz, d): surface point (m) and signed distance (m, < 0 inside).
+    ``solids`` is :attr:`Solids.arrays`; ``k < count[b]``.
     """
-    dx = px - cx
-    dy = py - cy
-    lx = cos_yaw * dx + sin_yaw * dy
-    ly = -sin_yaw * dx + cos_yaw * dy
-    lz = pz - cz
-    ox = abs(lx) - hx
-    oy = abs(ly) - hy
-    oz = abs(lz) - hz
-    if ox > 0.0 or oy > 0.0 or oz > 0.0:
-        qx = min(max(lx, -hx), hx)
-        qy = min(max(ly, -hy), hy)
-        qz = min(max(lz, -hz), hz)
-        d = math.sqrt((lx - qx) ** 2 + (ly - qy) ** 2 + (lz - qz) ** 2)
-    else:
-        # inside: the nearest face is the one with the largest (least negative) offset
-        qx, qy, qz = lx, ly, lz
-        if ox >= oy and ox >= oz:
-            qx = hx if lx >= 0.0 else -hx
-            d = ox
-        elif oy >= oz:
-            qy = hy if ly >= 0.0 else -hy
-            d = oy
-        else:
-            qz = hz if lz >= 0.0 else -hz
-            d = oz
-    wx = cx + cos_yaw * qx - sin_yaw * qy
-    wy = cy + sin_yaw * qx + cos_yaw * qy
-    return wx, wy, cz + qz, d
+    kind = solids[0][b, k]
+    p = solids[1][b, k]
+    if kind == BOX:
+        return box_nearest(x, y, z, p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+    if kind == CYLINDER:
+        return trunk_nearest(x, y, z, p[0], p[1], p[2], p[3])
+    return sphere_nearest(x, y, z, p[0], p[1], p[2], p[3])
 
 
 @njit(cache=True, inline="always")
-def trunk_nearest(px, py, pz, cx, cy, radius, height):
-    """Nearest surface point of a vertical cylinder on the floor, and the signed distance."""
-    dx = px - cx
-    dy = py - cy
-    rho = math.sqrt(dx * dx + dy * dy)
-    if rho > 0.0:
-        ux = dx / rho
-        uy = dy / rho
-    else:
-        ux = 1.0
-        uy = 0.0
-    orad = rho - radius
-    otop = pz - height
-    obot = -pz
-    if orad > 0.0 or otop > 0.0 or obot > 0.0:
-        r = min(rho, radius)
-        z = min(max(pz, 0.0), height)
-        qx = cx + ux * r
-        qy = cy + uy * r
-        d = math.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - z) ** 2)
-        return qx, qy, z, d
-    if orad >= otop and orad >= obot:
-        return cx + ux * radius, cy + uy * radius, pz, orad
-    if otop >= obot:
-        return px, py, height, otop
-    return px, py, 0.0, obot
+def solid_footprint(solids, b, k, px, py, head):
+    """Nearest point ``(qx, qy)`` and signed distance of solid ``k``'s footprint on the ground.
+
+    What a person of height ``head`` at ``(px, py)`` walks around: a box cut at its centre
+    height, a trunk's disc, a canopy's widest disc below the head. A solid whose bottom lies
+    at or above ``head`` is none (people walk under it): ``d = +inf``.
+    """
+    kind = solids[0][b, k]
+    p = solids[1][b, k]
+    if kind == BOX:
+        cz = p[2]
+        hz = p[5]
+        if cz - hz >= head:
+            return 0.0, 0.0, math.inf
+        qx, qy, _, d = box_nearest(px, py, cz, p[0], p[1], cz, p[3], p[4], hz, p[6], p[7])
+        return qx, qy, d
+    if kind == CYLINDER:
+        qx, qy, _, d = trunk_nearest(px, py, 0.5 * head, p[0], p[1], p[2], 1e30)
+        return qx, qy, d
+    cz = p[2]
+    r = p[3]
+    if cz - r >= head:
+        return 0.0, 0.0, math.inf
+    h = min(max(cz, 0.0), head)
+    rr = math.sqrt(max(r * r - (cz - h) * (cz - h), 0.0))
+    qx, qy, _, d = trunk_nearest(px, py, 0.5, p[0], p[1], rr, 1e30)
+    return qx, qy, d
 
 
 @njit(cache=True, inline="always")
-def sphere_nearest(px, py, pz, cx, cy, cz, radius):
-    """Nearest surface point of a sphere, and the signed distance."""
-    dx = px - cx
-    dy = py - cy
-    dz = pz - cz
-    n = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if n > 0.0:
-        s = radius / n
-        return cx + dx * s, cy + dy * s, cz + dz * s, n - radius
-    return cx, cy, cz + radius, -radius
+def env_bounds_nearest(solids, b, x, y, z):
+    """:func:`bounds_nearest` of environment ``b``'s bounds (call only where it has bounds)."""
+    q = solids[3][b]
+    return bounds_nearest(x, y, z, q[0], q[1], q[2], q[3], q[4], q[5])
 
 
 @njit(cache=True, inline="always")
-def floor_nearest(px, py, pz):
-    """Nearest point of the floor plane z = 0, and the signed height above it."""
-    return px, py, 0.0, pz
+def static_nearest(solids, b, x, y, z):
+    """Nearest surface point and signed distance of env ``b``'s static world.
 
-
-@njit(cache=True, inline="always")
-def bounds_nearest(px, py, pz, lox, loy, loz, hix, hiy, hiz):
-    """Nearest face point of the bounds and the signed clearance (> 0 inside the bounds)."""
-    best = px - lox
-    qx, qy, qz = lox, py, pz
-    v = hix - px
-    if v < best:
-        best, qx, qy, qz = v, hix, py, pz
-    v = py - loy
-    if v < best:
-        best, qx, qy, qz = v, px, loy, pz
-    v = hiy - py
-    if v < best:
-        best, qx, qy, qz = v, px, hiy, pz
-    v = pz - loz
-    if v < best:
-        best, qx, qy, qz = v, px, py, loz
-    v = hiz - pz
-    if v < best:
-        best, qx, qy, qz = v, px, py, hiz
-    return qx, qy, qz, best
-
-
-# ----------------------------------------------------------------------------- batched wrappers
-
-
-def _flat(*arrays):
-    bc = np.broadcast_arrays(*[np.asarray(a, dtype=np.float64) for a in arrays])
-    shape = bc[0].shape
-    return shape, [np.ascontiguousarray(a).reshape(-1) for a in bc]
-
-
-@njit(cache=True)
-def _box_loop(px, py, pz, cx, cy, cz, hx, hy, hz, yaw, out):
-    for i in range(px.shape[0]):
-        c = math.cos(yaw[i])
-        s = math.sin(yaw[i])
-        q = box_nearest(px[i], py[i], pz[i], cx[i], cy[i], cz[i], hx[i], hy[i], hz[i], c, s)
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
-
-
-@njit(cache=True)
-def _trunk_loop(px, py, pz, cx, cy, r, h, out):
-    for i in range(px.shape[0]):
-        q = trunk_nearest(px[i], py[i], pz[i], cx[i], cy[i], r[i], h[i])
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
-
-
-@njit(cache=True)
-def _sphere_loop(px, py, pz, cx, cy, cz, r, out):
-    for i in range(px.shape[0]):
-        q = sphere_nearest(px[i], py[i], pz[i], cx[i], cy[i], cz[i], r[i])
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
-
-
-@njit(cache=True)
-def _bounds_loop(px, py, pz, lx, ly, lz, hx, hy, hz, out):
-    for i in range(px.shape[0]):
-        q = bounds_nearest(px[i], py[i], pz[i], lx[i], ly[i], lz[i], hx[i], hy[i], hz[i])
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
-
-
-def _run(loop, shape, flat):
-    out = np.empty((flat[0].shape[0], 4))
-    loop(*flat, out)
-    out = out.reshape(*shape, 4)
-    return out[..., :3], out[..., 3]
-
-
-def nearest_box(points, center, half_size, yaw):
-    """Nearest surface points of yawed boxes.
-
-    Args:
-        points: (..., 3) m.
-        center: (..., 3) m, box centres (broadcast against ``points``).
-        half_size: (..., 3) m, half extents along the box axes.
-        yaw: (...) rad, rotation about z.
-
-    Returns:
-        (nearest (..., 3) m, signed distance (...) m, negative inside).
-    """
-    p, c, h = (np.asarray(a, dtype=np.float64) for a in (points, center, half_size))
-    shape, flat = _flat(
-        p[..., 0], p[..., 1], p[..., 2], c[..., 0], c[..., 1], c[..., 2],
-        h[..., 0], h[..., 1], h[..., 2], yaw,
-    )  # fmt: skip
-    return _run(_box_loop, shape, flat)
-
-
-def nearest_trunk(points, center, radius, height):
-    """Nearest surface points of vertical cylinders standing on the floor.
-
-    Args:
-        points: (..., 3) m.
-        center: (..., 2) m, axis position on the ground.
-        radius, height: (...) m.
-    """
-    p, c = np.asarray(points, dtype=np.float64), np.asarray(center, dtype=np.float64)
-    shape, flat = _flat(p[..., 0], p[..., 1], p[..., 2], c[..., 0], c[..., 1], radius, height)
-    return _run(_trunk_loop, shape, flat)
-
-
-def nearest_sphere(points, center, radius):
-    """Nearest surface points of spheres.
-
-    Args:
-        points: (..., 3) m; center: (..., 3) m; radius: (...) m.
-    """
-    p, c = np.asarray(points, dtype=np.float64), np.asarray(center, dtype=np.float64)
-    shape, flat = _flat(p[..., 0], p[..., 1], p[..., 2], c[..., 0], c[..., 1], c[..., 2], radius)
-    return _run(_sphere_loop, shape, flat)
-
-
-def nearest_floor(points):
-    """Nearest points of the floor z = 0 and the height above it: ``points (..., 3)``."""
-    p = np.asarray(points, dtype=np.float64)
-    q = p.copy()
-    q[..., 2] = 0.0
-    return q, p[..., 2].copy()
-
-
-def nearest_bounds(points, lo, hi):
-    """Nearest face points of bounds boxes and the clearance (> 0 inside).
-
-    Args:
-        points: (..., 3) m; lo, hi: (..., 3) m, the box corners.
-    """
-    p, a, b = (np.asarray(x, dtype=np.float64) for x in (points, lo, hi))
-    shape, flat = _flat(
-        p[..., 0], p[..., 1], p[..., 2], a[..., 0], a[..., 1], a[..., 2],
-        b[..., 0], b[..., 1], b[..., 2],
-    )  # fmt: skip
-    return _run(_bounds_loop, shape, flat)
-
-
-def point_clearance(env, point) -> tuple[float, str]:
-    """Smallest signed distance from a point to the static obstacles of an environment.
-
-    The floor and bounds are not counted here (a point on the ground is fine).
-
-    Args:
-        env: an :class:`~nasfm.world.spec.EnvSpec`.
-        point: (3,) m.
-
-    Returns:
-        (clearance m, a description of the nearest obstacle such as ``"walls[2]"``).
-    """
-    px, py, pz = (float(v) for v in point)
-    best, what = math.inf, "nothing"
-    for i, w in enumerate(env.walls):
-        c, s = math.cos(w.yaw), math.sin(w.yaw)
-        h = [v / 2 for v in w.size]
-        d = box_nearest(px, py, pz, *w.center, *h, c, s)[3]
-        if d < best:
-            best, what = d, f"walls[{i}]"
-    for i, t in enumerate(env.trunks):
-        d = trunk_nearest(px, py, pz, *t.center, t.radius, t.height)[3]
-        if d < best:
-            best, what = d, f"trunks[{i}]"
-    for i, s in enumerate(env.canopies):
-        d = sphere_nearest(px, py, pz, *s.center, s.radius)[3]
-        if d < best:
-            best, what = d, f"canopies[{i}]"
-    return best, what
-
-
-@njit(cache=True, inline="always")
-def static_nearest(b, x, y, z, wall_c, wall_h, wall_cos, wall_sin, wall_mask, trunk_c, trunk_r,
-                   trunk_h, trunk_mask, canopy_c, canopy_r, canopy_mask, bounds_lo, bounds_hi,
-                   has_bounds):  # fmt: skip
-    """Nearest surface point of environment ``b``'s static world (obstacles, floor, bounds).
-
-    The arrays are those of a :class:`~nasfm.sim.state.WorldBatch` (padded, with masks).
+    The static world is the floor, the bounds (their outside is solid) and the solids.
 
     Returns:
         (qx, qy, qz, d): the nearest surface point (m) and the signed distance (m, < 0 inside).
     """
     bq = floor_nearest(x, y, z)
-    if has_bounds[b]:
-        q = bounds_nearest(x, y, z, bounds_lo[b, 0], bounds_lo[b, 1], bounds_lo[b, 2],
-                           bounds_hi[b, 0], bounds_hi[b, 1], bounds_hi[b, 2])  # fmt: skip
+    if solids[4][b]:
+        q = env_bounds_nearest(solids, b, x, y, z)
         if q[3] < bq[3]:
             bq = q
-    for j in range(wall_c.shape[1]):
-        if wall_mask[b, j]:
-            q = box_nearest(x, y, z, wall_c[b, j, 0], wall_c[b, j, 1], wall_c[b, j, 2],
-                            wall_h[b, j, 0], wall_h[b, j, 1], wall_h[b, j, 2], wall_cos[b, j],
-                            wall_sin[b, j])  # fmt: skip
-            if q[3] < bq[3]:
-                bq = q
-    for j in range(trunk_c.shape[1]):
-        if trunk_mask[b, j]:
-            q = trunk_nearest(x, y, z, trunk_c[b, j, 0], trunk_c[b, j, 1], trunk_r[b, j],
-                              trunk_h[b, j])  # fmt: skip
-            if q[3] < bq[3]:
-                bq = q
-    for j in range(canopy_c.shape[1]):
-        if canopy_mask[b, j]:
-            q = sphere_nearest(x, y, z, canopy_c[b, j, 0], canopy_c[b, j, 1], canopy_c[b, j, 2],
-                               canopy_r[b, j])  # fmt: skip
-            if q[3] < bq[3]:
-                bq = q
+    for k in range(solids[2][b]):
+        q = solid_nearest(solids, b, k, x, y, z)
+        if q[3] < bq[3]:
+            bq = q
     return bq
 
 
-@njit(cache=True)
-def solid_present(b, k, wall_mask, trunk_mask, canopy_mask):
-    """Whether solid ``k`` of environment ``b`` exists (walls, then trunks, then canopies)."""
-    W = wall_mask.shape[1]
-    T = trunk_mask.shape[1]
-    if k < W:
-        return wall_mask[b, k]
-    if k < W + T:
-        return trunk_mask[b, k - W]
-    return canopy_mask[b, k - W - T]
+@njit(cache=True, inline="always")
+def static_clearance(solids, b, x, y, z, vertical):
+    """Smallest signed distance of env ``b``'s solids and the side faces of its bounds.
 
-
-@njit(cache=True)
-def solid_nearest(b, k, x, y, z, wall_c, wall_h, wall_cos, wall_sin, trunk_c, trunk_r, trunk_h,
-                  canopy_c, canopy_r):  # fmt: skip
-    """Nearest point and signed distance of solid ``k`` of environment ``b``.
-
-    Solids are indexed walls first, then trunks, then canopies (``W + T + S`` in all).
+    With ``vertical`` the floor and the top and bottom faces of the bounds count too (then
+    it is ``static_nearest(...)[3]``); +inf where nothing counts.
     """
-    W = wall_c.shape[1]
-    T = trunk_c.shape[1]
-    if k < W:
-        return box_nearest(x, y, z, wall_c[b, k, 0], wall_c[b, k, 1], wall_c[b, k, 2],
-                           wall_h[b, k, 0], wall_h[b, k, 1], wall_h[b, k, 2],
-                           wall_cos[b, k], wall_sin[b, k])  # fmt: skip
-    if k < W + T:
-        j = k - W
-        return trunk_nearest(x, y, z, trunk_c[b, j, 0], trunk_c[b, j, 1], trunk_r[b, j],
-                             trunk_h[b, j])  # fmt: skip
-    j = k - W - T
-    return sphere_nearest(x, y, z, canopy_c[b, j, 0], canopy_c[b, j, 1], canopy_c[b, j, 2],
-                          canopy_r[b, j])  # fmt: skip
+    best = math.inf
+    for k in range(solids[2][b]):
+        best = min(best, solid_nearest(solids, b, k, x, y, z)[3])
+    if solids[4][b]:
+        q = solids[3][b]
+        best = min(best, x - q[0], q[3] - x)
+        best = min(best, y - q[1], q[4] - y)
+        if vertical:
+            best = min(best, z - q[2], q[5] - z)
+    if vertical:
+        best = min(best, z)
+    return best
+
+
+@njit(cache=True, inline="always")
+def surface_normal(x, y, z, qx, qy, qz, d):
+    """Outward unit normal at a nearest point: ``sign(d) (p - q) / |p - q|``.
+
+    Returns:
+        (nx, ny, nz, ok): ``ok`` is False where ``p`` lies on the surface (``|p - q| < 1e-12``),
+        where the direction is undefined and the caller chooses (then the normal is zero).
+    """
+    nx = x - qx
+    ny = y - qy
+    nz = z - qz
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn < 1e-12:
+        return 0.0, 0.0, 0.0, False
+    s = 1.0 if d >= 0.0 else -1.0
+    return s * nx / nn, s * ny / nn, s * nz / nn, True
+
+
+@njit(cache=True)
+def solid_gradient(solids, b, k, x, y, z):
+    """Unit gradient of solid ``k``'s signed distance at a point, by central differences.
+
+    The outward normal where :func:`surface_normal` has none; zero where flat.
+    """
+    e = 1e-6
+    gx = solid_nearest(solids, b, k, x + e, y, z)[3] - solid_nearest(solids, b, k, x - e, y, z)[3]
+    gy = solid_nearest(solids, b, k, x, y + e, z)[3] - solid_nearest(solids, b, k, x, y - e, z)[3]
+    gz = solid_nearest(solids, b, k, x, y, z + e)[3] - solid_nearest(solids, b, k, x, y, z - e)[3]
+    n = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if n < 1e-12:
+        return 0.0, 0.0, 0.0
+    return gx / n, gy / n, gz / n
+
+
+@njit(cache=True)
+def _nearest_loop(solids, points, out):
+    for b in range(points.shape[0]):
+        for i in range(points.shape[1]):
+            x, y, z = points[b, i, 0], points[b, i, 1], points[b, i, 2]
+            qx, qy, qz, d = static_nearest(solids, b, x, y, z)
+            nx, ny, nz, ok = surface_normal(x, y, z, qx, qy, qz, d)
+            out[b, i, 0], out[b, i, 1], out[b, i, 2], out[b, i, 3] = qx, qy, qz, d
+            out[b, i, 4], out[b, i, 5], out[b, i, 6] = nx, ny, nz
+
+
+@njit(cache=True)
+def _clearance_loop(solids, points, vertical, out):
+    for b in range(points.shape[0]):
+        for i in range(points.shape[1]):
+            x, y, z = points[b, i, 0], points[b, i, 1], points[b, i, 2]
+            out[b, i] = static_clearance(solids, b, x, y, z, vertical)
+
+
+def _points(solids: Solids, points) -> np.ndarray:
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    B = solids.count.shape[0]
+    if pts.ndim != 3 or pts.shape[0] != B or pts.shape[2] != 3:
+        raise ValueError(f"points must have shape ({B}, Q, 3), got {pts.shape}")
+    return pts
+
+
+def nearest(solids: Solids, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest surface point, signed distance and outward normal of the static world.
+
+    The static world is the floor, the bounds and the solids (see :func:`static_nearest`).
+
+    Args:
+        solids: the obstacles of ``B`` environments.
+        points: (B, Q, 3) m, world frame, ``Q`` points per environment.
+
+    Returns:
+        (nearest (B, Q, 3) m, signed distance (B, Q) m, unit normal (B, Q, 3); a zero normal
+        for a point on a surface).
+    """
+    pts = _points(solids, points)
+    out = np.empty((*pts.shape[:2], 7))
+    _nearest_loop(solids.arrays, pts, out)
+    return out[..., :3], out[..., 3], out[..., 4:]
+
+
+def clearance(solids: Solids, points, vertical: bool = True) -> np.ndarray:
+    """Smallest signed distance of points to the solids and bounds (see :func:`static_clearance`).
+
+    Args:
+        solids: the obstacles of ``B`` environments.
+        points: (B, Q, 3) m, world frame.
+        vertical: count the floor and the top and bottom of the bounds too.
+
+    Returns:
+        (B, Q) m, negative inside a solid or outside the bounds; +inf where nothing counts.
+    """
+    pts = _points(solids, points)
+    out = np.empty(pts.shape[:2])
+    _clearance_loop(solids.arrays, pts, bool(vertical), out)
+    return out

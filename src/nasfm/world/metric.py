@@ -26,7 +26,9 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from ..config import Frozen
 
 __all__ = [
     "AsfmMetricParams",
@@ -104,10 +106,8 @@ def ball_intersection_volume(
     return np.where(disjoint, 0.0, np.where(contained, v_small, v_lens))
 
 
-class MetricParams(BaseModel):
+class MetricParams(Frozen):
     """Radii of the proxemic zones and of the drone (SPEC §8; thesis 5.3, fitted to the experts)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     d_c: float = Field(0.81, gt=0, description="radius of C, personal space (2 % quantile), m")
     d_b: float = Field(1.6, gt=0, description="outer radius of B (80 % quantile), m")
@@ -192,15 +192,13 @@ def episode_score(metric_per_frame: np.ndarray) -> float:
 # ASFM variant (thesis 3.4.6)
 
 
-class AsfmMetricParams(BaseModel):
+class AsfmMetricParams(Frozen):
     """Anisotropic zones of the original ASFM metric (thesis 3.4.6, eq. 3.26-3.27, 3.32).
 
     ``lam`` and ``xi`` default to the human's values of thesis Fig. 3.2 (top row). With ``h`` the
     body height (1.8 m, SPEC §2) the personal space C reaches 1.22 m at the sides (Hall's personal
     distance) and 0.47 m behind (Hall's intimate distance).
     """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     lam: float = Field(0.25, ge=0, le=1, description="lambda: weight behind the person (1 = none)")
     xi: float = Field(0.25, ge=0, description="xi: extra reach in front, multiplies omega, m")

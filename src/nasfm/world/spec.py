@@ -24,13 +24,13 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, Field, ValidationError, model_validator
 
+from ..config import Frozen, PeopleParams
 from ..io_utils import atomic_write_text
+from .geometry import point_clearance
 
 __all__ = [
-    "PERSON_RADIUS",
-    "PERSON_HEIGHT",
     "Bounds",
     "Bot",
     "Canopy",
@@ -47,9 +47,8 @@ __all__ = [
     "save_env",
 ]
 
-#: Body of every person (companion and bots): vertical cylinder, m (SPEC §2).
-PERSON_RADIUS = 0.3
-PERSON_HEIGHT = 1.8
+#: Body of every person (companion and bots): a vertical cylinder (SPEC §2).
+_PEOPLE = PeopleParams()
 
 # libyaml's C loader and dumper when present (10x faster on fields of 200 columns)
 _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -71,11 +70,7 @@ Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False)
-
-
-class Meta(_Frozen):
+class Meta(Frozen):
     """Where an environment came from."""
 
     type: str = Field("custom", description="environment type: " + ", ".join(ENV_TYPES))
@@ -90,14 +85,14 @@ class Meta(_Frozen):
         return self
 
 
-class Drone(_Frozen):
+class Drone(Frozen):
     """Drone start state."""
 
     position: Vec3 = Field(description="start position, m")
     velocity: Vec3 = Field((0.0, 0.0, 0.0), description="start velocity, m/s")
 
 
-class Companion(_Frozen):
+class Companion(Frozen):
     """The accompanied person: walks through ``goals`` in order."""
 
     position: Vec2 = Field(description="start position on the ground, m")
@@ -119,7 +114,7 @@ class Companion(_Frozen):
         return self
 
 
-class Bot(_Frozen):
+class Bot(Frozen):
     """A pedestrian walking from ``start`` to ``goal`` and back, forever."""
 
     start: Vec2
@@ -127,7 +122,7 @@ class Bot(_Frozen):
     speed: Positive = Field(0.8, description="desired walking speed, m/s")
 
 
-class Wall(_Frozen):
+class Wall(Frozen):
     """A box of any size and yaw (walls, beams of bridges)."""
 
     center: Vec3 = Field(description="centre of the box, m")
@@ -135,7 +130,7 @@ class Wall(_Frozen):
     yaw: Finite = Field(0.0, description="rotation about z, rad")
 
 
-class Trunk(_Frozen):
+class Trunk(Frozen):
     """A vertical cylinder standing on the floor (columns, tree trunks)."""
 
     center: Vec2
@@ -143,14 +138,14 @@ class Trunk(_Frozen):
     height: Positive
 
 
-class Canopy(_Frozen):
+class Canopy(Frozen):
     """A sphere (tree crowns)."""
 
     center: Vec3
     radius: Positive
 
 
-class Bounds(_Frozen):
+class Bounds(Frozen):
     """An axis-aligned box the drone must stay inside."""
 
     min: Vec3
@@ -164,7 +159,7 @@ class Bounds(_Frozen):
         return self
 
 
-class EnvSpec(_Frozen):
+class EnvSpec(Frozen):
     """One environment: the people, the obstacles and the drone's start."""
 
     meta: Meta = Meta()
@@ -180,15 +175,13 @@ class EnvSpec(_Frozen):
 
     @model_validator(mode="after")
     def _placement(self) -> EnvSpec:
-        from .geometry import point_clearance  # local: geometry imports nothing from here
-
         comp = self.companion
         people = [("companion.position", comp.position)]
         people += [(f"goals[{i}]", g) for i, g in enumerate(comp.goals)]
         people += [(f"bots[{i}].start", b.start) for i, b in enumerate(self.bots)]
         people += [(f"bots[{i}].goal", b.goal) for i, b in enumerate(self.bots)]
         for where, (x, y) in people:
-            for z in (0.05, PERSON_HEIGHT / 2, PERSON_HEIGHT - 0.05):
+            for z in (0.05, _PEOPLE.height / 2, _PEOPLE.height - 0.05):
                 clear, what = point_clearance(self, (x, y, z))
                 if clear < 0.0:
                     raise ValueError(f"{where}: ({x}, {y}) lies inside {what}")

@@ -8,20 +8,16 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-from ...config import FeatureParams
+from ...config import FeatureParams, Frozen
 from ...io_utils import atomic_write_text
 from ...perception.online import PredictorParams
 
 # ----------------------------------------------------------------------------- parameters
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class ASFMParams(_Frozen):
+class ASFMParams(Frozen):
     """Every parameter of the ASFM controller (SPEC §11, thesis 3.4); see the module notes.
 
     The parts marked (ours) go beyond the thesis; each can be switched off (``alt_heights=()``,

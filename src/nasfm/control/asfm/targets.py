@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit
 
-from ...sim.state import DT, WorldBatch
-from ...world.geometry import box_nearest, sphere_nearest, trunk_nearest
+from ...sim.state import WorldBatch
+from ...world.geometry import clearance as static_clearance
 from .forces import (
     _brake,
     body_repulsion,
@@ -19,43 +16,6 @@ from .forces import (
     speed_limit,
 )
 from .params import ASFMParams
-
-
-@njit(cache=True)
-def _clearance_kernel(points, wall_c, wall_h, wall_cos, wall_sin, wall_mask, trunk_c, trunk_r,
-                      trunk_h, trunk_mask, canopy_c, canopy_r, canopy_mask, bounds_lo, bounds_hi,
-                      has_bounds, vertical, out):  # fmt: skip
-    B, Q = points.shape[0], points.shape[1]
-    for b in range(B):
-        for q in range(Q):
-            x = points[b, q, 0]
-            y = points[b, q, 1]
-            z = points[b, q, 2]
-            best = math.inf
-            for k in range(wall_c.shape[1]):
-                if wall_mask[b, k]:
-                    d = box_nearest(x, y, z, wall_c[b, k, 0], wall_c[b, k, 1], wall_c[b, k, 2],
-                                    wall_h[b, k, 0], wall_h[b, k, 1], wall_h[b, k, 2],
-                                    wall_cos[b, k], wall_sin[b, k])[3]  # fmt: skip
-                    best = min(best, d)
-            for k in range(trunk_c.shape[1]):
-                if trunk_mask[b, k]:
-                    d = trunk_nearest(x, y, z, trunk_c[b, k, 0], trunk_c[b, k, 1], trunk_r[b, k],
-                                      trunk_h[b, k])[3]  # fmt: skip
-                    best = min(best, d)
-            for k in range(canopy_c.shape[1]):
-                if canopy_mask[b, k]:
-                    d = sphere_nearest(x, y, z, canopy_c[b, k, 0], canopy_c[b, k, 1],
-                                       canopy_c[b, k, 2], canopy_r[b, k])[3]  # fmt: skip
-                    best = min(best, d)
-            if has_bounds[b]:
-                best = min(best, x - bounds_lo[b, 0], bounds_hi[b, 0] - x)
-                best = min(best, y - bounds_lo[b, 1], bounds_hi[b, 1] - y)
-                if vertical:
-                    best = min(best, z - bounds_lo[b, 2], bounds_hi[b, 2] - z)
-            if vertical:
-                best = min(best, z)  # the floor
-            out[b, q] = best
 
 
 def clearance(world: WorldBatch, points: np.ndarray, vertical: bool = False) -> np.ndarray:
@@ -70,18 +30,7 @@ def clearance(world: WorldBatch, points: np.ndarray, vertical: bool = False) -> 
     Returns:
         (B, Q) m, negative inside an obstacle or outside the bounds; +inf with no obstacle.
     """
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    if pts.ndim != 3 or pts.shape[0] != world.batch_size or pts.shape[2] != 3:
-        raise ValueError(f"points must have shape ({world.batch_size}, Q, 3), got {pts.shape}")
-    w = world
-    out = np.empty(pts.shape[:2])
-    _clearance_kernel(
-        pts, w.wall_center, w.wall_half, w.wall_cos, w.wall_sin, w.wall_mask,
-        w.trunk_center, w.trunk_radius, w.trunk_height, w.trunk_mask,
-        w.canopy_center, w.canopy_radius, w.canopy_mask,
-        w.bounds_lo, w.bounds_hi, w.has_bounds, bool(vertical), out,
-    )  # fmt: skip
-    return out
+    return static_clearance(world.solids, points, vertical)
 
 
 def nearest_obstacle(world: WorldBatch) -> tuple[np.ndarray, np.ndarray]:
@@ -105,8 +54,9 @@ def nearest_obstacle(world: WorldBatch) -> tuple[np.ndarray, np.ndarray]:
 def candidate_heights(world: WorldBatch, params: ASFMParams) -> np.ndarray:
     """(B, H) m: the cruise height then ``alt_heights``, below the top of any bounds."""
     h = np.array([params.cruise_height, *params.alt_heights], dtype=np.float64)
-    top = world.bounds_hi[:, 2:3] - params.bounds_margin
-    return np.where(world.has_bounds[:, None], np.minimum(h[None, :], top), h[None, :])
+    solids = world.solids
+    top = solids.bounds_hi[:, 2:3] - params.bounds_margin
+    return np.where(solids.has_bounds[:, None], np.minimum(h[None, :], top), h[None, :])
 
 
 def candidate_targets(
@@ -257,18 +207,18 @@ def asfm_force(
         + body_repulsion(world, params)
     )
     # speed zones: the velocity one step ahead stays within the cap
-    v_next = world.drone_vel + force * DT
+    v_next = world.drone_vel + force * world.dt
     s = np.linalg.norm(v_next, axis=1)
     scale = np.minimum(1.0, v_cap / np.maximum(s, 1e-12))
-    force = (v_next * scale[:, None] - world.drone_vel) / DT
+    force = (v_next * scale[:, None] - world.drone_vel) / world.dt
     # brake (ours): the approach speed to the nearest obstacle, and to each body (relative to
     # the person), is at most brake_gain (d - brake_distance)
     if params.brake_gain > 0.0:
-        v_next = world.drone_vel + force * DT
+        v_next = world.drone_vel + force * world.dt
         d, n = nearest_obstacle(world)
         v_next = _brake(v_next, d, n, params.brake_gain, params.brake_distance)
         v_next = brake_bodies(world, v_next, params)
-        force = (v_next - world.drone_vel) / DT
+        force = (v_next - world.drone_vel) / world.dt
     # the simulator's per-axis limit, keeping the direction
     peak = np.abs(force).max(axis=1)
     return force * np.minimum(1.0, params.a_max / np.maximum(peak, 1e-12))[:, None]

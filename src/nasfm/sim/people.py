@@ -1,0 +1,254 @@
+"""Stage 1 of the step, the people: a social force model on the ground plane (SPEC §4).
+
+Per person: relaxation to the desired velocity toward its target, exponential repulsion by
+the other people with an anisotropic field of view, exponential repulsion by the footprints
+of the solids that reach below head height and by the side faces of the bounds, and seeded
+noise (a counter-based hash of the environment's key, the frame and the person, so no
+generator state is carried); the speed is capped and a standing companion damped. Then
+every person moves and is projected out of every footprint (people never end a step inside
+an obstacle); bots swap home <-> away at their target; the companion's goal cursor and waits
+advance.
+
+:func:`people_stage` is a scalar numba function of one environment, inlined into the
+engine's kernels. Its tuples: ``st`` = (step, people_pos, people_vel, people_target,
+goal_index, wait_left) at time t; ``sx`` = (people_mask, people_speed, bot_home, bot_away,
+goals, goals_mask, goals_wait, noise_key); ``pp`` = :func:`people_args`. Arrays are taken out
+of a tuple by index, never by unpacking (see :mod:`nasfm.sim.engine`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from ..config import SimParams
+from ..noise import gauss2
+from ..world.geometry import solid_footprint
+
+__all__ = ["people_args", "people_stage"]
+
+
+def people_args(params: SimParams) -> tuple[float, ...]:
+    """The :class:`~nasfm.config.PeopleParams` of ``params`` as the tuple ``pp`` of the kernels."""
+    pp = params.people
+    return (
+        pp.tau, pp.radius, pp.height, pp.a_person, pp.b_person, pp.a_obstacle, pp.b_obstacle,
+        pp.anisotropy, pp.noise, pp.max_speed_factor, pp.goal_radius,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po):
+    """``(fx, fy)`` plus the repulsion of env b's footprints and bounds on a person at (x, y)."""
+    for k in range(solids[2][b]):
+        qx, qy, d = solid_footprint(solids, b, k, x, y, ph)
+        if d == math.inf:
+            continue
+        nx = x - qx
+        ny = y - qy
+        nn = math.sqrt(nx * nx + ny * ny)
+        if nn < 1e-12:
+            continue
+        s = 1.0 if d >= 0.0 else -1.0
+        mag = a_po * math.exp((pr - d) / b_po)
+        fx += s * mag * nx / nn
+        fy += s * mag * ny / nn
+    if solids[4][b]:
+        bounds = solids[3][b]
+        for axis in range(2):
+            c = x if axis == 0 else y
+            dlo = c - bounds[axis]
+            dhi = bounds[3 + axis] - c
+            f = a_po * (math.exp((pr - dlo) / b_po) - math.exp((pr - dhi) / b_po))
+            if axis == 0:
+                fx += f
+            else:
+                fy += f
+    return fx, fy
+
+
+@njit(cache=True, inline="always")
+def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt):
+    """Social force on person p of env b (state at the start of the step) -> its new velocity."""
+    step = st[0]
+    people_pos = st[1]
+    people_vel = st[2]
+    people_mask = sx[0]
+    people_speed = sx[1]
+    noise_key = sx[7]
+    tau, pr, ph, a_pp, b_pp, a_po, b_po, lam, sigma, vfac = pp[:10]
+    P = people_pos.shape[1]
+    x = people_pos[b, p, 0]
+    y = people_pos[b, p, 1]
+    vx = people_vel[b, p, 0]
+    vy = people_vel[b, p, 1]
+    ex = tx - x
+    ey = ty - y
+    dist = math.sqrt(ex * ex + ey * ey)
+    if dist > 1e-9:
+        ex /= dist
+        ey /= dist
+    else:
+        ex = 0.0
+        ey = 0.0
+    v0 = 0.0 if stand else people_speed[b, p]
+    fx = (v0 * ex - vx) / tau
+    fy = (v0 * ey - vy) / tau
+    # heading for the field of view: the direction of motion, else of the goal
+    sp = math.sqrt(vx * vx + vy * vy)
+    if sp > 1e-6:
+        hx = vx / sp
+        hy = vy / sp
+    else:
+        hx = ex
+        hy = ey
+    for q in range(P):
+        if q == p or not people_mask[b, q]:
+            continue
+        dx = x - people_pos[b, q, 0]
+        dy = y - people_pos[b, q, 1]
+        d = math.sqrt(dx * dx + dy * dy)
+        if d < 1e-9:
+            continue
+        nx = dx / d
+        ny = dy / d
+        cos_phi = -(nx * hx + ny * hy)  # 1 when the other is straight ahead
+        w = lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi)
+        mag = a_pp * math.exp((2.0 * pr - d) / b_pp) * w
+        fx += mag * nx
+        fy += mag * ny
+    fx, fy = _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po)
+    if sigma > 0.0:
+        gx, gy = gauss2(noise_key[b], step[b], p)
+        fx += sigma * gx
+        fy += sigma * gy
+    nvx = vx + fx * dt
+    nvy = vy + fy * dt
+    cap = vfac * people_speed[b, p]
+    ns = math.sqrt(nvx * nvx + nvy * nvy)
+    if ns > cap:
+        nvx *= cap / ns
+        nvy *= cap / ns
+    if stand:
+        nvx *= 0.5  # standing still: damp to rest
+        nvy *= 0.5
+    return nvx, nvy
+
+
+@njit(cache=True, inline="always")
+def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
+    """Person p of env b at (x, y) projected out of every footprint and into the bounds."""
+    for _ in range(3):
+        moved = False
+        for k in range(solids[2][b]):
+            qx, qy, d = solid_footprint(solids, b, k, x, y, ph)
+            if d >= pr:
+                continue
+            nx = x - qx
+            ny = y - qy
+            nn = math.sqrt(nx * nx + ny * ny)
+            if nn < 1e-12:
+                continue
+            s = 1.0 if d >= 0.0 else -1.0
+            nx = s * nx / nn
+            ny = s * ny / nn
+            x = qx + nx * pr * 1.000001
+            y = qy + ny * pr * 1.000001
+            vn = o_pvel[b, p, 0] * nx + o_pvel[b, p, 1] * ny
+            if vn < 0.0:
+                o_pvel[b, p, 0] -= vn * nx
+                o_pvel[b, p, 1] -= vn * ny
+            moved = True
+        if solids[4][b]:
+            q = solids[3][b]
+            lim = pr * 1.000001
+            x = min(max(x, q[0] + lim), q[3] - lim)
+            y = min(max(y, q[1] + lim), q[4] - lim)
+        if not moved:
+            break
+    return x, y
+
+
+@njit(cache=True, inline="always")
+def _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_wait_left):
+    """The companion's goal cursor and waits after it moved; True when it reached its last."""
+    goal_index = st[4]
+    wait_left = st[5]
+    goals = sx[4]
+    goals_mask = sx[5]
+    goals_wait = sx[6]
+    gi = goal_index[b]
+    reached_last = False
+    if wait_left[b] > 0.0:
+        wl = wait_left[b] - dt
+        if wl <= 0.0:
+            wl = 0.0
+            o_goal_index[b] = gi + 1
+        o_wait_left[b] = wl
+    else:
+        cx = o_ppos[b, 0, 0] - goals[b, gi, 0]
+        cy = o_ppos[b, 0, 1] - goals[b, gi, 1]
+        if cx * cx + cy * cy < goal_r * goal_r:
+            last = gi + 1 >= goals.shape[1] or not goals_mask[b, gi + 1]
+            if last:
+                reached_last = True
+            elif goals_wait[b, gi] > 0.0:
+                o_wait_left[b] = goals_wait[b, gi]
+            else:
+                o_goal_index[b] = gi + 1
+    o_ptarget[b, 0, 0] = goals[b, o_goal_index[b], 0]
+    o_ptarget[b, 0, 1] = goals[b, o_goal_index[b], 1]
+    return reached_last
+
+
+@njit(cache=True, inline="always")
+def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_index, o_wait_left):
+    """Stage 1 for running env b: move every person; returns whether the companion is home.
+
+    ``st`` = (step, people_pos, people_vel, people_target, goal_index, wait_left) at time t;
+    ``sx`` = (people_mask, people_speed, bot_home, bot_away, goals, goals_mask, goals_wait,
+    noise_key); ``pp`` = the :class:`~nasfm.config.PeopleParams` tuple of :func:`_people_args`.
+    The outputs hold copies of the inputs on entry.
+    """
+    people_pos = st[1]
+    people_target = st[3]
+    goal_index = st[4]
+    wait_left = st[5]
+    people_mask = sx[0]
+    bot_home = sx[2]
+    bot_away = sx[3]
+    goals = sx[4]
+    pr, ph, goal_r = pp[1], pp[2], pp[10]
+    P = people_pos.shape[1]
+    gi = goal_index[b]
+    waiting = wait_left[b] > 0.0
+    # forces from the state at the start of the step
+    for p in range(P):
+        if not people_mask[b, p]:
+            continue
+        if p == 0:
+            tx, ty, stand = goals[b, gi, 0], goals[b, gi, 1], waiting
+        else:
+            tx, ty, stand = people_target[b, p, 0], people_target[b, p, 1], False
+        o_pvel[b, p, 0], o_pvel[b, p, 1] = _person_force(b, p, tx, ty, stand, st, sx, solids,
+                                                         pp, dt)  # fmt: skip
+    # integrate, then keep every body out of the obstacles
+    for p in range(P):
+        if not people_mask[b, p]:
+            continue
+        x = people_pos[b, p, 0] + o_pvel[b, p, 0] * dt
+        y = people_pos[b, p, 1] + o_pvel[b, p, 1] * dt
+        x, y = _keep_out(b, p, x, y, solids, pr, ph, o_pvel)
+        o_ppos[b, p, 0] = x
+        o_ppos[b, p, 1] = y
+        if p > 0:
+            # bots loop between home and away
+            tx = people_target[b, p, 0]
+            ty = people_target[b, p, 1]
+            if (x - tx) ** 2 + (y - ty) ** 2 < goal_r * goal_r:
+                ah = (tx - bot_away[b, p, 0]) ** 2 + (ty - bot_away[b, p, 1]) ** 2
+                src = bot_home if ah < 1e-18 else bot_away
+                o_ptarget[b, p, 0] = src[b, p, 0]
+                o_ptarget[b, p, 1] = src[b, p, 1]
+    return _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_wait_left)
