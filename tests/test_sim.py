@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -250,11 +251,24 @@ def test_a_batch_gives_exactly_the_episodes_of_single_runs():
         assert es.outcome == eb.outcome
 
 
+def _arrays(obj, prefix=""):
+    """Every array of a nested dataclass, by dotted name."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, np.ndarray):
+            out[prefix + f.name] = v
+        elif dataclasses.is_dataclass(v):
+            out.update(_arrays(v, f"{prefix}{f.name}."))
+    return out
+
+
 def test_step_is_pure():
     w = from_specs([K_ENV, CROWD_ENV])
-    before = {k: v.copy() for k, v in vars(w).items()}
+    before = {k: v.copy() for k, v in _arrays(w).items()}
+    assert "statics.solids.param" in before and "state.drone.pos" in before
     w2 = step(w, np.ones((2, 3)))
-    for k, v in vars(w).items():
+    for k, v in _arrays(w).items():
         assert np.array_equal(v, before[k]), k
     assert not np.array_equal(w2.drone_pos, w.drone_pos)
 

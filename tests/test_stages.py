@@ -124,10 +124,11 @@ def test_dt_of_the_params_sets_time_episode_length_and_the_metric_time_base(tmp_
     assert ep.outcome == Outcome.TIMEOUT
     assert ep.frames == 180 + 1  # frames = time_limit / dt, plus the start
     assert ep.dt == 1 / 60 and ep.time[-1] == pytest.approx(3.0, abs=1e-12)
-    summary = episode_summary(ep)
+    summary = episode_summary(ep, personal_space_m=1.5)
     assert summary["duration_s"] == pytest.approx(181 / 60)
     # time near the companion counts seconds, not frames
-    near = np.linalg.norm(ep.drone_pos[:, :2] - ep.companion_pos, axis=1) < 1.5
+    near = np.linalg.norm(ep.drone_pos - ep.companion_centre, axis=1) < 1.5
+    assert 0 < near.sum() < ep.frames
     assert summary["time_in_personal_space_s"] == pytest.approx(near.sum() / 60)
     save_episode(ep, tmp_path / "fine.parquet")
     assert load_episode(tmp_path / "fine.parquet").dt == 1 / 60
