@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 import deploy_models
 from nasfm.cli import app
+from nasfm.config import SimParams
 from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.onnx import export_folder
 from nasfm.deploy.runtime import OnnxModel, load_models
@@ -21,7 +22,9 @@ from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model
 from nasfm.learn.modelset import parse_learned
 from nasfm.sim.engine import step
-from nasfm.sim.state import DT, from_specs
+from nasfm.sim.state import from_specs
+
+DT = SimParams().dt  # s, the default time step
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..deploy.core import ControllerCore
 from ..deploy.runtime import load_models
-from ..sim.state import DT, from_specs
+from ..sim.state import from_specs
 from ..world.spec import load_env
 
 __all__ = ["bench_core", "bench_ros", "roscore"]
@@ -40,7 +40,7 @@ def bench_core(models: Path, env_file: Path, frames: int = 600) -> dict[str, Any
         core = ControllerCore(env, load_models(models, fmt))
         times = []
         for k in range(frames):
-            t = k * DT
+            t = k * world.dt
             core.observe_drone(t, world.drone_pos[0], world.drone_vel[0])
             for i in range(core.people):
                 core.observe_person(i, t, world.people_pos[0, i], world.people_vel[0, i])

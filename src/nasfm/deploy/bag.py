@@ -1,7 +1,7 @@
 """Episodes as ROS 1 bags and back, with the pure-Python ``rosbags`` (no ROS install needed).
 
 :func:`write_bag` (``nasfm export bag EP.parquet --out EP.bag``) writes, stamped
-``start + frame * DT``:
+``start + frame * dt``:
 
 =========================  ==================================  ===============================
 topic                      type                                contents
@@ -38,8 +38,9 @@ import yaml
 from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from ..config import SimParams
 from ..sim.episode import Episode
-from ..sim.state import DT, Outcome
+from ..sim.state import Outcome
 from ..world.spec import EnvSpec, dump_env, parse_env
 
 __all__ = ["BagError", "read_bag", "write_bag"]
@@ -134,7 +135,7 @@ def write_bag(ep: Episode, path: str | os.PathLike[str], start: float = 1.0) -> 
                                                         "std_msgs/msg/String"))  # fmt: skip
             w.write(c["markers"], t0, TS.serialize_ros1(_markers(ep.env), MARKERS))
             for k in range(ep.frames):
-                t = start + k * DT
+                t = start + k * ep.dt
                 stamp = _ns(t)
                 for i in range(P):
                     msg = _odometry(t, (*ep.people_pos[k, i], 0.0), (*ep.people_vel[k, i], 0.0),
@@ -171,7 +172,9 @@ def _hold(t: np.ndarray, grid: np.ndarray, values: np.ndarray) -> np.ndarray:
     return values[idx]
 
 
-def read_bag(path: str | os.PathLike[str], env: EnvSpec | None = None) -> Episode:
+def read_bag(
+    path: str | os.PathLike[str], env: EnvSpec | None = None, dt: float = SimParams().dt
+) -> Episode:
     """Read a bag (see the module docstring) back into an episode.
 
     Raises:
@@ -207,8 +210,8 @@ def read_bag(path: str | os.PathLike[str], env: EnvSpec | None = None) -> Episod
             raise BagError(f"{path}: /nasfm/episode: no environment in the bag (give --env)")
         env = parse_env(yaml.safe_load(info["env"]), f"{path}:/nasfm/episode")
     t, drone = _series(odom["/drone/odom"])
-    frames = int(math.floor((t[-1] - t[0]) / DT + 1e-6)) + 1
-    grid = t[0] + DT * np.arange(frames)
+    frames = int(math.floor((t[-1] - t[0]) / dt + 1e-6)) + 1
+    grid = t[0] + dt * np.arange(frames)
     d = _interp(t, grid, drone)
     topics = ["/companion/odom"] + [f"/bot{i}/odom" for i in range(1, 1 + len(env.bots))]
     pp, pv = np.zeros((frames, len(topics), 2)), np.zeros((frames, len(topics), 2))
@@ -228,4 +231,4 @@ def read_bag(path: str | os.PathLike[str], env: EnvSpec | None = None) -> Episod
     outcome = Outcome[info["outcome"]] if info else Outcome.TIMEOUT
     controller = info["controller"] if info else f"bag:{path.name}"
     return Episode(env, controller, outcome, d[:, :3], d[:, 3:], acc, pp, pv, bits,
-                   seed=info.get("seed") if info else None)  # fmt: skip
+                   seed=info.get("seed") if info else None, dt=dt)  # fmt: skip

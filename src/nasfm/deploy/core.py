@@ -37,7 +37,7 @@ from ..control.nasfm import NASFMController
 from ..control.safety import SafetyFilter, SafetyParams
 from ..perception.collision import CollisionDetector
 from ..perception.features import ConstantVelocityPredictor
-from ..sim.state import DT, WorldBatch, from_specs
+from ..sim.state import WorldBatch, from_specs
 from ..world.spec import EnvSpec
 from .runtime import ModelFiles
 
@@ -129,11 +129,12 @@ class ResampledPathPredictor:
             metadata names ``dataset.window`` and ``dataset.horizon_frames``.
     """
 
-    def __init__(self, model) -> None:
+    def __init__(self, model, dt: float = SimParams().dt) -> None:
         self.model = model
+        self.dt = dt  # s, the frame time of the model's training data
         dataset = model.metadata.get("dataset", {})
         self.window = int(dataset.get("window", len(model.feature_names)))
-        self.horizon = int(dataset.get("horizon_frames", 30)) * DT
+        self.horizon = int(dataset.get("horizon_frames", 30)) * dt
         self._track: collections.deque[tuple[float, float, float]] = collections.deque()
 
     def reset(self, world: WorldBatch | None = None) -> None:
@@ -144,7 +145,7 @@ class ResampledPathPredictor:
         if self._track and stamp <= self._track[-1][0]:
             return
         self._track.append((float(stamp), float(xy[0]), float(xy[1])))
-        keep = stamp - (self.window + 2) * DT
+        keep = stamp - (self.window + 2) * self.dt
         while len(self._track) > 2 and self._track[1][0] <= keep:
             self._track.popleft()
 
@@ -156,9 +157,9 @@ class ResampledPathPredictor:
             return out
         track = np.array(self._track)
         last = track[-1, 0]
-        if last - track[0, 0] < self.window * DT - 1e-6:
+        if last - track[0, 0] < self.window * self.dt - 1e-6:
             return out
-        t = last - DT * np.arange(self.window, -1, -1)
+        t = last - self.dt * np.arange(self.window, -1, -1)
         xs = np.interp(t, track[:, 0], track[:, 1])
         ys = np.interp(t, track[:, 0], track[:, 2])
         inc = np.stack([np.diff(xs), np.diff(ys)])  # (2, window): x row, y row

@@ -33,7 +33,7 @@ from ..config import SimParams
 from ..episodes.store import episode_summary, save_episode
 from ..sim.engine import step
 from ..sim.episode import Episode
-from ..sim.state import DT, Outcome, from_specs
+from ..sim.state import Outcome, from_specs
 from ..world.spec import EnvSpec, load_env
 from . import ros
 from .ros import rospy
@@ -156,7 +156,7 @@ class SimNode:
             if w.done[0] or t >= limit or rospy.is_shutdown():
                 break
             wait = self.timeout if self.lockstep else period
-            accel = self._command(t0 + t * DT, time.monotonic() + wait)
+            accel = self._command(t0 + t * self.params.dt, time.monotonic() + wait)
             accel = np.where(np.isfinite(accel), accel, 0.0)
             with self.cond:
                 self.world = step(w, accel[None, :], self.params)

@@ -18,8 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from ..config import SimParams
 from ..io_utils import file_sha256
-from ..sim.state import DT, WorldBatch
+from ..sim.state import WorldBatch
 from ..stages import ModelKind
 
 __all__ = ["LearnedPathPredictor", "PathModel", "increment_windows"]
@@ -61,6 +62,7 @@ class PathModel:
         dataset = model.metadata.get("dataset", {})
         self.window = int(dataset.get("window", len(model.feature_names)))
         self.horizon_frames = int(dataset.get("horizon_frames", 30))
+        self.dt = float(dataset.get("dt", SimParams().dt))  # s, between the frames it learned
 
     @property
     def metadata(self) -> dict[str, Any]:
@@ -69,7 +71,7 @@ class PathModel:
     @property
     def horizon(self) -> float:
         """s, how far ahead the model predicts."""
-        return self.horizon_frames * DT
+        return self.horizon_frames * self.dt
 
     def predict(self, increments: np.ndarray) -> np.ndarray:
         """(N, window) m, per-frame increments (oldest first) -> (N,) m, displacement ahead."""

@@ -36,8 +36,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..config import FeatureParams
 from ..io_utils import atomic_path
-from ..sim.episode import COMPANION_CENTRE_HEIGHT
 from ..world.metric import MetricParams
 
 __all__ = [
@@ -332,7 +332,7 @@ def _expert_distances(demos_dir: Path, types: Sequence[str]) -> tuple[np.ndarray
 
             d = np.sqrt((col("drone_x") - col("companion_x")) ** 2
                         + (col("drone_y") - col("companion_y")) ** 2
-                        + (col("drone_z") - COMPANION_CENTRE_HEIGHT) ** 2)  # fmt: skip
+                        + (col("drone_z") - FeatureParams().centre_height) ** 2)  # fmt: skip
             out.append(d)
             counts[env_type] = counts.get(env_type, 0) + 1
     return (np.concatenate(out) if out else np.zeros(0)), counts
@@ -370,8 +370,9 @@ def distance_histogram(
     ax.grid(alpha=0.3)
     _save(fig, Path(path))
     per_type = ", ".join(f"{t} {n}" for t, n in counts.items())
+    h = FeatureParams().centre_height
     return (f"Figure 5.6 (thesis) — histogram of the drone–companion distance (to the centre "
-            f"point, {COMPANION_CENTRE_HEIGHT:g} m above the ground) over all {d.size:,} frames "
+            f"point, {h:g} m above the ground) over all {d.size:,} frames "
             f"of the expert demonstrations (episodes: {per_type}), with the metric's d_C, d_B "
             f"and d_A marked")  # fmt: skip
 

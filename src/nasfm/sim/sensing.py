@@ -45,9 +45,9 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field
 
-from nasfm._threads import threads_for
-from nasfm.config import _Frozen
-from nasfm.noise import gauss2, mix64
+from .._threads import threads_for
+from ..config import Frozen
+from ..noise import gauss2, mix64
 
 __all__ = [
     "SENSING_MODES",
@@ -88,7 +88,7 @@ _SALT_FLOW = 0x666C6F7700000004
 _SALT_PEOPLE = 0x70656F706C650005
 
 
-class SensingParams(_Frozen):
+class SensingParams(Frozen):
     """The sensing model (see the module docstring)."""
 
     mode: SensingMode = Field(SensingMode.EXACT, description="exact, mocap or onboard")

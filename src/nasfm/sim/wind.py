@@ -38,9 +38,9 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field
 
-from nasfm._threads import threads_for
-from nasfm.config import _Frozen
-from nasfm.noise import gauss2, mix64
+from .._threads import threads_for
+from ..config import Frozen
+from ..noise import gauss2, mix64
 
 __all__ = [
     "WIND_MODES",
@@ -69,7 +69,7 @@ class WindMode(enum.StrEnum):
 WIND_MODES: dict[str, WindMode] = {m.value: m for m in WindMode}
 
 
-class WindParams(_Frozen):
+class WindParams(Frozen):
     """The wind model (see the module docstring)."""
 
     mode: WindMode = Field(WindMode.NONE, description="none, steady or gusts")

@@ -24,14 +24,14 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, Field, ValidationError, model_validator
 
+from ..config import Frozen, PeopleParams
 from ..io_utils import atomic_write_text
 from ..loaders import InputError, load_yaml, read_text
+from .geometry import point_clearance
 
 __all__ = [
-    "PERSON_RADIUS",
-    "PERSON_HEIGHT",
     "Bounds",
     "Bot",
     "Canopy",
@@ -57,9 +57,8 @@ __all__ = [
     "save_env",
 ]
 
-#: Body of every person (companion and bots): vertical cylinder, m (SPEC §2).
-PERSON_RADIUS = 0.3
-PERSON_HEIGHT = 1.8
+#: Body of every person (companion and bots): a vertical cylinder (SPEC §2).
+_PEOPLE = PeopleParams()
 
 # libyaml's C dumper when present (10x faster on fields of 200 columns); the reader is
 # nasfm.loaders.load_yaml (libyaml's C parser too)
@@ -105,11 +104,7 @@ Vec2 = tuple[Finite, Finite]
 Vec3 = tuple[Finite, Finite, Finite]
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False)
-
-
-class Meta(_Frozen):
+class Meta(Frozen):
     """Where an environment came from."""
 
     type: str = Field("custom", description="environment type: " + ", ".join(ENV_TYPES))
@@ -124,7 +119,7 @@ class Meta(_Frozen):
         return self
 
 
-class Drone(_Frozen):
+class Drone(Frozen):
     """Drone start state."""
 
     position: Vec3 = Field(description="start position, m")
@@ -133,7 +128,7 @@ class Drone(_Frozen):
     )
 
 
-class Companion(_Frozen):
+class Companion(Frozen):
     """The accompanied person: walks through ``goals`` in order."""
 
     position: Vec2 = Field(description="start position on the ground, m")
@@ -157,7 +152,7 @@ class Companion(_Frozen):
         return self
 
 
-class Bot(_Frozen):
+class Bot(Frozen):
     """A pedestrian walking from ``start`` to ``goal`` and back, forever."""
 
     start: Vec2
@@ -165,7 +160,7 @@ class Bot(_Frozen):
     speed: WalkSpeed = Field(0.8, description="desired walking speed, m/s")
 
 
-class Wall(_Frozen):
+class Wall(Frozen):
     """A box of any size and yaw (walls, beams of bridges)."""
 
     center: Vec3 = Field(description="centre of the box, m")
@@ -173,7 +168,7 @@ class Wall(_Frozen):
     yaw: Angle = Field(0.0, description="rotation about z, rad")
 
 
-class Trunk(_Frozen):
+class Trunk(Frozen):
     """A vertical cylinder standing on the floor (columns, tree trunks)."""
 
     center: Vec2
@@ -181,14 +176,14 @@ class Trunk(_Frozen):
     height: Positive
 
 
-class Canopy(_Frozen):
+class Canopy(Frozen):
     """A sphere (tree crowns)."""
 
     center: Vec3
     radius: Positive
 
 
-class Bounds(_Frozen):
+class Bounds(Frozen):
     """An axis-aligned box the drone must stay inside."""
 
     min: Vec3
@@ -202,7 +197,7 @@ class Bounds(_Frozen):
         return self
 
 
-class EnvSpec(_Frozen):
+class EnvSpec(Frozen):
     """One environment: the people, the obstacles and the drone's start."""
 
     meta: Meta = Meta()
@@ -218,8 +213,6 @@ class EnvSpec(_Frozen):
 
     @model_validator(mode="after")
     def _placement(self) -> EnvSpec:
-        from .geometry import point_clearance  # local: geometry imports nothing from here
-
         n_obstacles = len(self.walls) + len(self.trunks) + len(self.canopies)
         if n_obstacles > MAX_OBSTACLES:
             raise ValueError(
@@ -235,7 +228,7 @@ class EnvSpec(_Frozen):
         people += [(f"bots[{i}].start", b.start) for i, b in enumerate(self.bots)]
         people += [(f"bots[{i}].goal", b.goal) for i, b in enumerate(self.bots)]
         for where, (x, y) in people:
-            for z in (0.05, PERSON_HEIGHT / 2, PERSON_HEIGHT - 0.05):
+            for z in (0.05, _PEOPLE.height / 2, _PEOPLE.height - 0.05):
                 clear, what = point_clearance(self, (x, y, z))
                 if clear < 0.0:
                     raise ValueError(f"{where}: ({x}, {y}) lies inside {what}")
@@ -260,10 +253,10 @@ class EnvSpec(_Frozen):
         people = [("companion", self.companion.position)]
         people += [(f"bots[{i}]", b.start) for i, b in enumerate(self.bots)]
         for who, (px, py) in people:
-            if z <= PERSON_HEIGHT and math.hypot(x - px, y - py) < PERSON_RADIUS:
+            if z <= _PEOPLE.height and math.hypot(x - px, y - py) < _PEOPLE.radius:
                 raise ValueError(
                     f"drone.position: ({x}, {y}, {z}) lies inside the body of {who} "
-                    f"(a cylinder of radius {PERSON_RADIUS} m and height {PERSON_HEIGHT} m "
+                    f"(a cylinder of radius {_PEOPLE.radius} m and height {_PEOPLE.height} m "
                     f"at ({px}, {py}))"
                 )
 

@@ -2,6 +2,7 @@
 
 from .ardrone import ARDroneFlight, ARDroneState
 from .base import FlightModel, FlightState
+from .ideal import IdealFlight
 from .quadrotor import QuadrotorFlight, QuadrotorState
 from .vehicles import ARDRONE, CRAZYFLIE, ARDroneParams, QuadrotorParams, VehicleFileError
 
@@ -14,6 +15,7 @@ __all__ = [
     "ARDroneState",
     "FlightModel",
     "FlightState",
+    "IdealFlight",
     "QuadrotorFlight",
     "QuadrotorParams",
     "QuadrotorState",
@@ -22,7 +24,7 @@ __all__ = [
 
 #: flight models by name (``--flight NAME``)
 FLIGHT_MODELS: dict[str, type[FlightModel]] = {
-    # "ideal" (the engine's point mass) is registered here by the engine's author
+    IdealFlight.name: IdealFlight,
     QuadrotorFlight.name: QuadrotorFlight,
     ARDroneFlight.name: ARDroneFlight,
 }

@@ -18,8 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from nasfm._threads import limit, threads_for
-
+from ..._threads import limit, threads_for
+from ...config import SimParams
 from .ardrone import ARDroneFlight
 from .base import FlightModel
 from .quadrotor import QuadrotorFlight
@@ -27,7 +27,7 @@ from .vehicles import CRAZYFLIE
 
 __all__ = ["bench_model", "bench_rotorpy", "main"]
 
-DT = 1.0 / 30.0
+DT = SimParams().dt  # s, the control step
 GRAVITY = np.array([0.0, 0.0, 9.81])
 
 

@@ -55,8 +55,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
-from nasfm._threads import threads_for
-
+from ..._threads import threads_for
 from .base import FlightModel, FlightState, batch_pos_vel, substeps
 from .vehicles import CRAZYFLIE, QuadrotorParams
 

@@ -33,7 +33,7 @@ import numpy as np
 import yaml  # pyyaml: a core dependency of nasfm (environment files use it too)
 from pydantic import Field, ValidationError, model_validator
 
-from nasfm.config import _Frozen
+from ...config import Frozen
 
 __all__ = [
     "ARDRONE",
@@ -58,7 +58,7 @@ def _first_error(exc: ValidationError) -> str:
     return f"{where}: {msg}"
 
 
-class _Vehicle(_Frozen):
+class _Vehicle(Frozen):
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str]) -> Self:
         """Read a parameter set from a YAML mapping; missing fields keep their defaults.
