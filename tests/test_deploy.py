@@ -23,10 +23,10 @@ from nasfm.learn.models import load_model
 from nasfm.learn.modelset import parse_learned
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
-
-DT = SimParams().dt  # s, the default time step
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
+
+DT = SimParams().dt  # s, the default time step
 
 ALL = {
     "policy": ("naive", "linear", "mlp3"),
