@@ -63,7 +63,8 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     assert result.exit_code == 0, result.output
     md = (out / "REPORT.md").read_text()
     for heading in ("Table 5.1", "Table 5.2", "Table 6.1", "Table 6.2", "Table 6.3", "Table 6.4",
-                    "Table 8.1", "Table 8.2", "Table 8.3", "Table 8.4", "The bar"):  # fmt: skip
+                    "Table 8.1", "Table 8.2", "Table 8.3", "Table 8.4", "The headline",
+                    "Social-navigation metrics", "Glossary"):  # fmt: skip
         assert heading in md, heading
     assert "thesis expert" in md and "0.924" in md  # the thesis's A expert figure, beside ours
     # every trained model is kept under its thesis name
@@ -76,6 +77,15 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     for t in ("A", "B", "D", "L", "M", "C", "Lab"):
         assert (t, "expert") in evaluated and (t, "mlp5") in evaluated
     assert all(0.0 <= r["mean_metric"] <= 1.0 for r in results["episodes"])
+    # our variant is chosen per type on the validation environments, never on the test ones
+    assert {r["part"] for r in results["episodes"]} == {"test"}
+    assert {s["stage"] for s in results["validation"]} == {"AB", "D", "KL", "Lab"}
+    for stage, types in (("AB", "AB"), ("D", "D"), ("KL", "LMC"), ("Lab", ["Lab"])):
+        assert set(results["chosen"][stage]) == set(types)
+    assert all("success_rate" in s and "contacts_person" in s for s in results["summary"])
+    # the DAgger policy's runs carry its own name (not the 3-layer network's)
+    assert "nasfm:policy-AB-mlp3-dagger" in {r["controller_name"] for r in results["episodes"]
+                                             if r["controller"] == "mlp3-dagger"}  # fmt: skip
     assert (out / "index.html").read_text().count("<table>") >= 8
     assert list((out / "replays").glob("*.html"))
     again = CliRunner().invoke(app, args)

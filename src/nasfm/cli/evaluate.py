@@ -62,4 +62,19 @@ def evaluate(
                       f"{s['mean_metric']:.3f}", f"{s['ci95']:.3f}",
                       str(s["episodes_with_contact"]), f"{s['contacts_per_min']:.2f}",
                       f"{s['frac_in_personal_space']:.3f}", f"{s['frac_behind']:.2f}")  # fmt: skip
-    Console().print(table)
+    console = Console()
+    console.print(table)
+    social = Table(title=f"social-navigation metrics: stage {stage} (means over episodes)")
+    for col in ("type", "controller", "success", "contacts person/obst./floor/bounds",
+                "min/mean dist. companion m", "min dist. bystander m",
+                "intimate/personal/social", "path m", "jerk m/s³", "min TTC s"):  # fmt: skip
+        social.add_column(col)
+    for s in summary:
+        contacts = "/".join(str(int(s[f"contacts_{k}"]))
+                            for k in ("person", "obstacle", "floor", "bounds"))  # fmt: skip
+        zones = "/".join(f"{s[k]:.2f}" for k in ("frac_intimate", "frac_personal", "frac_social"))
+        social.add_row(s["env_type"], s["controller"], f"{s['success_rate']:.2f}", contacts,
+                       f"{s['min_companion_m']:.2f}/{s['mean_companion_m']:.2f}",
+                       f"{s['min_bystander_m']:.2f}", zones, f"{s['path_length_m']:.1f}",
+                       f"{s['mean_jerk_m_s3']:.1f}", f"{s['min_ttc_s']:.1f}")  # fmt: skip
+    console.print(social)

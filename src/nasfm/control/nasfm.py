@@ -154,7 +154,10 @@ def from_argument(arg: str | None) -> NASFMController:
         if path is not None:
             detector = load_model(path)
     suffix = "".join(f",{k}={v}" for k, v in opts.items() if k != "policy")
-    ctrl = NASFMController(policy, predictor, detector, name=f"nasfm:{policy.stem}{suffix}")
+    # the file's name, not the model's own stem: a DAgger policy is an "mlp3" network kept
+    # as policy-<stage>-mlp3-dagger, and its runs must say so
+    stem = policy_path.name.split(".")[0]
+    ctrl = NASFMController(policy, predictor, detector, name=f"nasfm:{stem}{suffix}")
     if opts.get("safety", "off") not in ("on", "off"):
         raise ValueError(f"nasfm:{arg}: safety= takes on or off")
     if opts.get("safety") == "on":

@@ -1,11 +1,13 @@
 """Closed-loop evaluation: fly controllers in test environments and tabulate the results.
 
-Per episode: the figures of :func:`nasfm.episodes.store.episode_summary` plus the
-behaviour figures of :func:`behaviour`. Per environment type and controller:
-mean metric with a 95 % confidence interval (Student t over episodes),
-episodes with any contact, contacts per minute, fraction of time in the
-personal sphere C, mean drone-companion distance, mean jerk, and the fraction
-of walking time spent behind vs beside the companion.
+Per episode: the figures of :func:`nasfm.episodes.store.episode_summary`, the
+behaviour figures of :func:`behaviour` and the standard social-navigation metrics
+of :func:`nasfm.evaluation.social.social_metrics`. Per environment type and
+controller (:func:`summarise`): mean metric with a 95 % confidence interval
+(Student t over episodes, clipped to [0, 1]), episodes with any contact, contacts
+per minute, fraction of time in the personal sphere C, mean drone-companion
+distance, mean jerk, the fraction of walking time spent behind vs beside the
+companion, the success rate and the means of the social-navigation metrics.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ from ..sim.episode import Episode
 from ..sim.rollout import Controller, rollout
 from ..sim.state import DT
 from ..world.spec import EnvSpec
+from .social import SOCIAL_KEYS, social_metrics
 
-__all__ = ["behaviour", "evaluate", "summarise"]
+__all__ = ["behaviour", "episode_rows", "evaluate", "is_learned", "stage_controllers", "summarise"]
 
 
 def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
@@ -59,6 +62,21 @@ def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
     }
 
 
+def episode_rows(episodes: Sequence[Episode], controller: str) -> list[dict[str, Any]]:
+    """One row per episode: summary + behaviour + social metrics, ``env_name``.
+
+    ``controller`` is the row name given; ``controller_name`` the flown controller's own.
+    """
+    rows = []
+    for ep, social in zip(episodes, social_metrics(episodes), strict=True):
+        row = episode_summary(ep) | behaviour(ep) | social
+        row["controller_name"] = row["controller"]
+        row["controller"] = controller
+        row["env_name"] = ep.env.meta.name
+        rows.append(row)
+    return rows
+
+
 def evaluate(
     specs: Sequence[EnvSpec],
     controllers: dict[str, Callable[[], Controller]],
@@ -76,11 +94,7 @@ def evaluate(
     kept: dict[str, list[Episode]] = {}
     for name, factory in controllers.items():
         episodes = rollout(specs, factory, params=params)
-        for ep in episodes:
-            row = episode_summary(ep) | behaviour(ep)
-            row["controller"] = name
-            row["env_name"] = ep.env.meta.name
-            rows.append(row)
+        rows += episode_rows(episodes, name)
         if keep_episodes:
             kept[name] = episodes
         if on_done is not None:
@@ -98,9 +112,13 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     """Aggregate episode rows per (environment type, controller).
 
     Returns:
-        rows with ``env_type``, ``controller``, ``episodes``, ``mean_metric``, ``ci95``,
-        ``episodes_with_contact``, ``contacts_per_min``, ``frac_in_personal_space``,
-        ``mean_distance_m``, ``mean_jerk``, ``frac_behind``, ``frac_beside``.
+        rows with ``env_type``, ``controller``, ``episodes``, ``mean_metric``, ``ci95``
+        (half width), ``ci_low`` / ``ci_high`` (the interval clipped to [0, 1]; all three
+        NaN for one episode), ``episodes_with_contact``, ``contacts_per_min``,
+        ``frac_in_personal_space``, ``mean_distance_m``, ``mean_jerk``, ``frac_behind``,
+        ``frac_beside``; where the episode rows have them, ``success_rate`` and the mean
+        over episodes of every other key of :data:`~nasfm.evaluation.social.SOCIAL_KEYS`
+        (contact counts summed instead).
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
@@ -109,13 +127,16 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
     for (env_type, controller), rs in groups.items():
         metric = np.array([r["mean_metric"] for r in rs])
         minutes = sum(r["duration_s"] for r in rs) / 60.0
+        ci, mean = _ci95(metric), float(metric.mean())
         out.append(
             {
                 "env_type": env_type,
                 "controller": controller,
                 "episodes": len(rs),
                 "mean_metric": float(metric.mean()),
-                "ci95": _ci95(metric),
+                "ci95": ci,
+                "ci_low": max(0.0, mean - ci) if ci == ci else float("nan"),
+                "ci_high": min(1.0, mean + ci) if ci == ci else float("nan"),
                 "episodes_with_contact": sum(1 for r in rs if r["contacts"] > 0),
                 "contacts_per_min": sum(r["contacts"] for r in rs) / max(minutes, 1e-12),
                 "frac_in_personal_space": sum(r["time_in_personal_space_s"] for r in rs)
@@ -124,8 +145,24 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 "mean_jerk": float(np.mean([r["mean_jerk"] for r in rs])),
                 "frac_behind": float(np.mean([r["frac_behind"] for r in rs])),
                 "frac_beside": float(np.mean([r["frac_beside"] for r in rs])),
+                **_social_summary(rs),
             }
         )
+    return out
+
+
+def _social_summary(rs: list[dict[str, Any]]) -> dict[str, float]:
+    """Success rate, contacts per kind (summed) and means of the other social metrics."""
+    if not all("success" in r for r in rs):
+        return {}
+    out: dict[str, float] = {"success_rate": float(np.mean([r["success"] for r in rs]))}
+    for key in SOCIAL_KEYS[1:]:
+        values = np.array([r[key] for r in rs], dtype=np.float64)
+        if key.startswith("contacts_"):
+            out[key] = float(values.sum())
+        else:
+            finite = values[~np.isnan(values)]
+            out[key] = float(finite.mean()) if finite.size else float("nan")
     return out
 
 
@@ -136,25 +173,38 @@ STAGE_EVAL_TYPES: dict[str, tuple[str, ...]] = {
     "KL": ("L", "M", "C"),
     "Lab": ("Lab",),
 }
-#: Stages whose environments have static obstacles: there the collision detector is on.
-OBSTACLE_STAGES = ("KL", "Lab")
 #: Policy models in the order of the thesis's tables.
 POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger")
+#: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
+VARIANTS: dict[str, str] = {
+    " w/o predictor": ",predictor=cv",
+    " w/o collision override": ",collision=off",
+    " + safety filter": ",safety=on",
+    " w/o collision override + safety filter": ",collision=off,safety=on",
+}
+#: Baselines: never candidates for "our best learned variant".
+BASELINES = ("expert", "asfm", "follow")
+
+
+def is_learned(row: str) -> bool:
+    """Whether a row of :func:`stage_controllers` is a learned policy (any variant)."""
+    return row.partition(" ")[0] in POLICY_MODELS
 
 
 def stage_controllers(
     stage: str,
     models_dir: str | None,
-    baselines: Sequence[str] = ("expert", "asfm", "follow"),
+    baselines: Sequence[str] = BASELINES,
     ablations: bool = True,
 ) -> dict[str, str]:
-    """The controllers compared on a stage's test environments: row name -> controller spec.
+    """The controllers compared on a stage's environments: row name -> controller spec.
 
-    Every trained policy of the stage (``policy-<stage>-<model>`` in ``models_dir``) with the
-    learned predictor and (in stages with obstacles) the collision detector, the baselines,
-    and for the best policy (the DAgger one, else the 5-layer one) the ablations without
-    the predictor and with the collision override toggled, and the same policy over the
-    braking safety filter. Build each with :func:`nasfm.control.make_controller`.
+    The baselines; every trained policy of the stage (``policy-<stage>-<model>`` in
+    ``models_dir``) flown as the thesis flew its policies — with the learned path predictor
+    and the collision override, no safety filter — in a row named after the model; and
+    for the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`:
+    without the predictor, without the collision override, over the braking safety filter,
+    and both of the latter. Build each with :func:`nasfm.control.make_controller`.
     """
     from pathlib import Path
 
@@ -165,22 +215,12 @@ def stage_controllers(
         return out
     folder = Path(models_dir)
     present = [m for m in POLICY_MODELS if any(folder.glob(f"policy-{stage}-{m}.*"))]
-    # the detector warns of static obstacles (SPEC §7); open space (AB, D) has none but the
-    # floor, where its false alarms only get in the way: there it is off, and the ablation
-    # turns it on
-    detector = stage in OBSTACLE_STAGES
-    own = "" if detector else ",collision=off"
     for m in present:
-        out[m] = f"nasfm:{folder},policy=policy-{stage}-{m}{own}"
+        out[m] = f"nasfm:{folder},policy=policy-{stage}-{m}"
     if ablations and present:
         best = next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
-        arg = f"nasfm:{folder},policy=policy-{stage}-{best}"
-        out[f"{best} w/o predictor"] = arg + ",predictor=cv" + own
-        if detector:
-            out[f"{best} w/o collision override"] = arg + ",collision=off"
-        else:
-            out[f"{best} with collision override"] = arg
-        out[f"{best} + safety filter"] = arg + own + ",safety=on"
+        for suffix, options in VARIANTS.items():
+            out[best + suffix] = out[best] + options
     return out
 
 

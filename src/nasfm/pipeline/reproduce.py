@@ -10,9 +10,12 @@ so a second run reuses them and an interrupted run resumes where it stopped):
 4. ``policies``  per stage AB, D, KL, Lab: dataset (goal feature from the learned
                  predictor) -> naive, linear, 3- and 5-layer policies (Tables 6.1-6.4);
 5. ``evaluate``  every policy in closed loop with predictor and collision override,
-                 the expert, ASFM and follow-me, plus ablations, on each stage's test
-                 environments (Tables 8.1-8.4);
-6. ``report``    ``OUT/REPORT.md`` and ``OUT/index.html``.
+                 the expert, ASFM and follow-me, plus variants of the best policy, on
+                 each stage's test environments (Tables 8.1-8.4); the learned rows also
+                 on the validation environments, where our best variant per type is
+                 chosen; showcase episodes for the figures (:mod:`.closed_loop`);
+6. ``report``    ``OUT/results.json``, then ``OUT/REPORT.md`` and ``OUT/index.html``
+                 written from it (:func:`nasfm.report.reproduce.write_report`).
 
 Models are kept under ``OUT/models/`` with the names ``<kind>-<stage>-<model>``.
 """
@@ -82,6 +85,10 @@ class ReproduceSettings:
         if self.eval_count is not None:
             return self.eval_count
         return self.per_split[2] if self.quick else None
+
+    def val_count(self) -> int | None:
+        """Validation environments per type for the choice of our variant (None: all)."""
+        return self.per_split[1] if self.quick else None
 
 
 def _key(payload: Any) -> str:
@@ -239,17 +246,10 @@ def _dagger(
 def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the pipeline and write the report. Returns what was done, with timings."""
     from ..episodes.record import record_many
-    from ..evaluation.evaluate import (
-        STAGE_EVAL_TYPES,
-        evaluate,
-        factories,
-        stage_controllers,
-        summarise,
-    )
+    from ..evaluation.evaluate import STAGE_EVAL_TYPES, summarise
     from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
     from ..report.reproduce import write_report
-    from ..world.generate import generate
-    from ..world.splits import split_indices
+    from .closed_loop import closed_loop
 
     out = settings.out
     cache, demos, models_dir = out / "cache", out / "demos", out / "models"
@@ -315,46 +315,39 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         )
     timings["dagger"] = time.perf_counter() - t0
 
-    # 5. closed-loop evaluation
+    # 5. closed-loop evaluation: validation, choice of our variant, test, showcase episodes
     t0 = time.perf_counter()
-    rows: list[dict[str, Any]] = []
-    eval_specs: dict[str, list[Any]] = {}
-    for stage, env_types in STAGE_EVAL_TYPES.items():
-        specs = [
-            generate(t, i, settings.seed)
-            for t in env_types
-            for i in split_indices(t, "test", settings.test_count())
-        ]
-        eval_specs[stage] = specs
+    model_keys = {}
+    for stage in STAGE_EVAL_TYPES:
         model_key = {k: v["files"] for k, v in learned.items() if k[0] != "policy"}
         model_key["policy"] = learned[("policy", stage)]["files"]
         model_key["dagger"] = learned[("policy", stage)].get("dagger", {}).get("file")
-        specs_by_name = stage_controllers(stage, str(models_dir))
-        for name, factory in factories(specs_by_name).items():
-            key = {**learn_key, "stage": stage, "controller": name, "spec": specs_by_name[name],
-                   "envs": [s.meta.name for s in specs], "models": str(model_key)}  # fmt: skip
-
-            def run(
-                factory: Callable = factory, name: str = name, specs: list = specs
-            ) -> list[dict[str, Any]]:
-                r, _ = evaluate(specs, {name: factory})
-                return r
-
-            r, hit = cached_json(cache, f"evaluate-{stage}", key, run)
-            for row in r:
-                row["stage"] = stage
-            rows += r
-            log(f"evaluate {stage}: {name} ({'cached' if hit else 'flown'})")
+        model_keys[stage] = model_key
+    loop = closed_loop(
+        settings.seed, models_dir, out / "episodes", (settings.val_count(), settings.test_count()),
+        {**learn_key, "models": model_keys},
+        lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
+    )  # fmt: skip
     timings["evaluate"] = time.perf_counter() - t0
 
-    # 6. report
+    # 6. report: written from the results file alone
     t0 = time.perf_counter()
-    summary = summarise_by_stage(rows, summarise)
-    write_report(out, settings, eval_specs, rows, summary, learned, demo_stats, timings, models_dir)
+    results = {
+        "settings": {"quick": settings.quick, "seed": settings.seed,
+                     "epochs": settings.train_epochs, "replays": settings.replays},
+        "summary": summarise_by_stage(loop["test"], summarise),
+        "validation": summarise_by_stage(loop["validation"], summarise),
+        "chosen": loop["chosen"], "showcase": loop["showcase"], "test_envs": loop["specs"],
+        "episodes": loop["test"], "demos": demo_stats,
+        "learning": {f"{k[0]}-{k[1]}": v for k, v in learned.items()},
+        "timings_s": timings,
+    }  # fmt: skip
+    atomic_write_text(out / "results.json", json.dumps(results, default=float, indent=1))
+    write_report(out)
     timings["report"] = time.perf_counter() - t0
     atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
     log(f"report: {out / 'REPORT.md'} and {out / 'index.html'}")
-    return {"episodes": len(rows), "timings_s": timings, "settings": asdict(settings)}
+    return {"episodes": len(loop["test"]), "timings_s": timings, "settings": asdict(settings)}
 
 
 def summarise_by_stage(rows: list[dict[str, Any]], summarise: Callable) -> list[dict[str, Any]]:

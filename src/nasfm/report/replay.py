@@ -58,13 +58,22 @@ _COMPANION_COLOUR = "#1f77b4"
 _BOT_COLOUR = "#ff7f0e"
 _DRONE_COLOUR = "#d62728"
 _GOAL_COLOUR = "#2ca02c"
+_CONTACT_COLOUR = "#e377c2"
+_PATH_LEGEND_COLOUR = "#21918c"  # viridis at 0.5
+
+
+def _contact_frames(ep: Episode) -> np.ndarray:
+    """Indices of the frames in which the drone touches anything."""
+    return np.flatnonzero(np.asarray(ep.contact) != 0)
 
 
 def _title(ep: Episode, metric: np.ndarray) -> str:
     mean = float(np.mean(metric)) if metric.size else float("nan")
+    touched = _contact_frames(ep).size
+    contacts = f"{ep.contacts} contacts ({touched} frames)" if touched else "no contact"
     return (
-        f"{ep.env.env_type} · {ep.controller} · mean metric {mean:.3f} · "
-        f"{ep.outcome.name.lower()} · {ep.frames * DT:.1f} s"
+        f"{ep.env.env_type} · {ep.controller} · mean metric {mean:.3f} · {contacts} · "
+        f"companion {ep.outcome.name.lower()} · {ep.frames * DT:.1f} s"
     )
 
 
@@ -298,8 +307,36 @@ def _trail_traces(ep: Episode, metric: np.ndarray) -> list:
                 "drone<br>t = %{customdata[0]:.2f} s<br>metric = %{customdata[1]:.3f}"
                 "<extra></extra>"
             ),
+            legendgroup="drone path",
+            showlegend=False,  # a legend swatch cannot take a colour array: the proxy below
         )
     )
+    traces.append(
+        go.Scatter3d(
+            x=[None],
+            y=[None],
+            z=[None],
+            mode="lines",
+            name="drone path (colour: metric)",
+            legendgroup="drone path",
+            line=dict(color=_PATH_LEGEND_COLOUR, width=6),
+        )
+    )
+    hit = _contact_frames(ep)
+    if hit.size:
+        at = ep.drone_pos[hit]
+        traces.append(
+            go.Scatter3d(
+                x=at[:, 0],
+                y=at[:, 1],
+                z=at[:, 2],
+                mode="markers",
+                name=f"contact ({hit.size} frames)",
+                marker=dict(symbol="x", size=5, color=_CONTACT_COLOUR),
+                customdata=ep.time[hit],
+                hovertemplate="contact<br>t = %{customdata:.2f} s<extra></extra>",
+            )
+        )
     return traces
 
 
@@ -419,17 +456,38 @@ def replay_figure(ep: Episode) -> go.Figure:
         height=950,
         template="plotly_white",
         legend=dict(x=0.0, y=0.98),
-        scene=dict(
-            aspectmode="data",
-            xaxis_title="x [m]",
-            yaxis_title="y [m]",
-            zaxis_title="z [m]",
-        ),
+        scene=_scene(ep),
         margin=dict(l=20, r=20, t=60, b=110),
     )
     fig.update_xaxes(title_text="time [s]", row=2, col=1)
     fig.update_yaxes(range=[-0.02, 1.02], row=2, col=1)
     return fig
+
+
+def _scene(ep: Episode) -> dict:
+    """Axes spanning every path, goal and obstacle, and a camera far enough to see them all.
+
+    The ground extent fixes the x and y ranges; the box keeps the data's proportions (the
+    height at least a fifth of the longer side, so that flat scenes stay readable) and the
+    camera looks from far enough along the diagonal that no corner leaves the view.
+    """
+    x0, x1, y0, y1 = _extent(ep)
+    top = max(float(np.nanmax(ep.drone_pos[:, 2])) if ep.frames else 0.0, PERSON_HEIGHT) + 0.5
+    for c in ep.env.canopies:
+        top = max(top, c.center[2] + c.radius + 0.2)
+    for t in ep.env.trunks:
+        top = max(top, t.height + 0.2)
+    sx, sy = x1 - x0, y1 - y0
+    longest = max(sx, sy, 1e-9)
+    ratio = dict(x=sx / longest, y=sy / longest, z=max(top / longest, 0.2))
+    return dict(
+        xaxis=dict(title="x [m]", range=[x0, x1]),
+        yaxis=dict(title="y [m]", range=[y0, y1]),
+        zaxis=dict(title="z [m]", range=[0.0, top]),
+        aspectmode="manual",
+        aspectratio=ratio,
+        camera=dict(eye=dict(x=-1.1, y=-1.5, z=1.1), center=dict(x=0, y=0, z=-0.1)),
+    )
 
 
 def replay_html(ep: Episode, path: str | os.PathLike[str]) -> None:
@@ -542,6 +600,20 @@ def top_down_figure(ep: Episode) -> Figure:
         ax.add_patch(Circle(comp[-1], PERSON_RADIUS, fill=False, edgecolor=_COMPANION_COLOUR))
         ax.plot(*drone[0], "o", color=_DRONE_COLOUR, ms=8, mec="black", label="start", zorder=5)
         ax.plot(*drone[-1], "s", color=_DRONE_COLOUR, ms=8, mec="black", label="end", zorder=5)
+    hit = _contact_frames(ep)
+    if hit.size:
+        ax.plot(
+            drone[hit, 0],
+            drone[hit, 1],
+            "X",
+            color=_CONTACT_COLOUR,
+            ms=9,
+            mec="black",
+            mew=0.6,
+            linestyle="none",
+            zorder=6,
+            label=f"contact ({hit.size} frames)",
+        )
     # the drone's trail is a collection: add a proxy so it shows in the legend
     ax.plot([], [], color=colormaps["viridis"](0.6), lw=2.5, label="drone")
 

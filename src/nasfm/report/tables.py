@@ -12,7 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .reproduce import markdown_table, thesis_figures
+from .document import markdown_table
+from .thesis import thesis_figures
 
 __all__ = ["LEARNING_TABLES", "learning_table", "learning_tables"]
 
@@ -22,7 +23,7 @@ PARTS = ("train", "val", "test")
 LEARNING_TABLES: dict[tuple[str, str], tuple[str, str, tuple[str, ...]]] = {
     ("predictor", "paths"): (
         "table_5_1_path_prediction_mse",
-        "Table 5.1 — human path prediction MSE (m²)",
+        "Table 5.1 — human path prediction MSE",
         ("naive", "linear", "mlp3", "mlp5"),
     ),
     ("collision", "collision"): (
@@ -78,8 +79,10 @@ def learning_table(
             row += [test.get("precision", nan), test.get("recall", nan), test.get("roc_auc", nan)]
             rows.append(row)
         return title, markdown_table(header, rows)
-    header = ["model"] + [f"{p} MSE (ours)" for p in PARTS] + ["test skill (ours)"]
-    header += [f"{p} MSE (thesis)" for p in PARTS] + ["test skill (thesis)"]
+    ours_unit = "m²" if kind == "predictor" else "(m/s²)²"
+    thesis_unit = "units not stated" if kind == "predictor" else "×1e-3, units not stated"
+    header = ["model"] + [f"{p} MSE (ours, {ours_unit})" for p in PARTS] + ["test skill (ours)"]
+    header += [f"{p} MSE (thesis, {thesis_unit})" for p in PARTS] + ["test skill (thesis)"]
     t_naive = thesis.get("naive", {})
     for m in models:
         ours = metrics.get(m, {})
@@ -90,8 +93,11 @@ def learning_table(
         row += [th.get(p, nan) for p in PARTS]
         row.append(_skill(th.get("test", nan), t_naive.get("test", nan)) if th else nan)
         rows.append(row)
-    unit = "m²" if kind == "predictor" else "(m/s²)²; thesis in its own units (×1e-3)"
-    return title, markdown_table(header, rows) + f"\n\nMSE units: ours {unit}."
+    note = (
+        f"MSE units: ours {ours_unit}; the thesis does not state its units, so its MSE is "
+        "compared through the skill (1 − MSE ÷ naive MSE, unitless)."
+    )
+    return title, markdown_table(header, rows) + f"\n\n{note}"
 
 
 def learning_tables(

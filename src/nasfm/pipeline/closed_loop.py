@@ -1,0 +1,170 @@
+"""The closed-loop stage of ``nasfm reproduce``: validation, choice, test, showcase episodes.
+
+Per policy stage (AB, D, KL, Lab) and each environment type it is scored on:
+
+1. **validation**: every learned row of
+   :func:`~nasfm.evaluation.evaluate.stage_controllers` (the thesis's method per
+   model and the variants of the best one) flies the type's *validation*
+   environments (:mod:`nasfm.world.splits`);
+2. **choice**: per type, the learned row with the highest validation success
+   rate, ties broken by the higher mean metric (:func:`choose`) — our best
+   variant, chosen without looking at the test environments;
+3. **test**: every row, baselines included, flies the *test* environments; the
+   report scores the chosen row there;
+4. **showcase**: the expert, the thesis's method (3-layer policy) and the chosen
+   row fly the first test environment of the stage once more and are saved as
+   episode files (``OUT/episodes/<env>-<row>.parquet``) for the report's
+   top-down figures and replay pages — the report only reads them.
+
+Every step is cached through the ``cached`` function it is given
+(:func:`nasfm.pipeline.reproduce.cached_json`, keyed by the step's inputs).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "row_slug"]
+
+#: The row flown as the thesis's method: its best learned model on every type of Table 8.
+THESIS_METHOD_ROW = "mlp3"
+
+Cached = Callable[[str, Any, Callable[[], Any]], tuple[Any, bool]]
+
+
+def row_slug(row: str) -> str:
+    """A file-name form of a row name: ``"mlp5 + safety filter"`` -> ``"mlp5-safety-filter"``."""
+    return re.sub(r"[^A-Za-z0-9]+", "-", row.replace("w/o", "without")).strip("-")
+
+
+def choose(val_summary: Sequence[dict[str, Any]], learned: Callable[[str], bool]) -> dict:
+    """Per environment type, the learned row with the best validation score.
+
+    Score: success rate (higher first), then mean metric (higher first), then the
+    row name (so that ties are broken the same way every run).
+
+    Returns:
+        ``{env_type: row name}``.
+    """
+    best: dict[str, tuple] = {}
+    for s in val_summary:
+        if not learned(s["controller"]):
+            continue
+        key = (s.get("success_rate", 0.0), s["mean_metric"], s["controller"])
+        if s["env_type"] not in best or key > best[s["env_type"]]:
+            best[s["env_type"]] = key
+    return {t: k[2] for t, k in best.items()}
+
+
+def _evaluate_rows(
+    stage: str, part: str, specs: list, rows: dict[str, str], key: dict, cached: Cached, log
+) -> list[dict[str, Any]]:
+    from ..evaluation.evaluate import evaluate, factories
+
+    out: list[dict[str, Any]] = []
+    for name, factory in factories(rows).items():
+        k = {
+            **key,
+            "stage": stage,
+            "part": part,
+            "controller": name,
+            "spec": rows[name],
+            "envs": [s.meta.name for s in specs],
+        }
+
+        def run(factory: Callable = factory, name: str = name) -> list[dict[str, Any]]:
+            r, _ = evaluate(specs, {name: factory})
+            return r
+
+        r, hit = cached(
+            f"evaluate-{stage}-{part}" if part != "test" else f"evaluate-{stage}", k, run
+        )
+        for row in r:
+            row["stage"] = stage
+            row["part"] = part
+        out += r
+        log(f"evaluate {stage} {part}: {name} ({'cached' if hit else 'flown'})")
+    return out
+
+
+def _showcase(
+    stage: str, spec: Any, rows: dict[str, str], episodes_dir: Path, key: dict, cached: Cached
+) -> list[dict[str, Any]]:
+    from ..control import make_controller
+    from ..episodes.store import save_episode
+    from ..sim.rollout import rollout
+
+    shown = []
+    for row, controller in rows.items():
+        path = episodes_dir / f"{spec.meta.name}-{row_slug(row)}.parquet"
+
+        def fly(controller: str = controller, path: Path = path) -> str:
+            (ep,) = rollout([spec], make_controller(controller))
+            save_episode(ep, path)
+            return str(path)
+
+        k = {**key, "stage": stage, "row": row, "spec": controller, "env": spec.meta.name}
+        file, hit = cached(f"showcase-{stage}", k, fly)
+        if hit and not Path(file).exists():
+            file = fly()
+        shown.append({"stage": stage, "row": row, "env": spec.meta.name, "file": file})
+    return shown
+
+
+def closed_loop(
+    seed: int,
+    models_dir: Path,
+    episodes_dir: Path,
+    counts: tuple[int | None, int | None],
+    key: dict[str, Any],
+    cached: Cached,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Validation, choice, test and showcase of every stage (see the module docstring).
+
+    Args:
+        seed: seed of the environment generators.
+        models_dir: the folder of trained models (``policy-<stage>-<model>.npz`` ...).
+        episodes_dir: where the showcase episodes are written.
+        counts: (validation, test) environments per type; None: the thesis's split.
+        key: what the results depend on besides the stage (settings, model files).
+        cached: ``cached(stage_name, key, compute) -> (value, hit)``.
+        log: one line per step.
+
+    Returns:
+        ``{"test": episode rows, "validation": episode rows, "chosen": {stage: {type: row}},
+        "showcase": [{"stage", "row", "env", "file"}], "specs": {stage: [env names]}}``.
+    """
+    from ..evaluation.evaluate import STAGE_EVAL_TYPES, is_learned, stage_controllers, summarise
+    from ..world.generate import generate
+    from ..world.splits import split_indices
+
+    out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "showcase": [], "specs": {}}
+    for stage, types in STAGE_EVAL_TYPES.items():
+        rows = stage_controllers(stage, str(models_dir))
+        learned = {n: s for n, s in rows.items() if is_learned(n)}
+        stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
+        val_specs = [
+            generate(t, i, seed) for t in types for i in split_indices(t, "val", counts[0])
+        ]
+        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log)
+        chosen = choose(summarise(val), is_learned)
+        test_specs = [
+            generate(t, i, seed) for t in types for i in split_indices(t, "test", counts[1])
+        ]
+        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log)
+        out["validation"] += val
+        out["test"] += test
+        out["chosen"][stage] = chosen
+        out["specs"][stage] = [s.meta.name for s in test_specs]
+        if test_specs:
+            first = chosen.get(test_specs[0].env_type)
+            names = [n for n in ("expert", THESIS_METHOD_ROW, first) if n in rows]
+            show = {n: rows[n] for n in dict.fromkeys(names)}
+            out["showcase"] += _showcase(
+                stage, test_specs[0], show, episodes_dir, stage_key, cached
+            )
+    return out

@@ -1,0 +1,355 @@
+"""The report's headline: does the learned drone work as well as the thesis's?
+
+Per environment type, two rows scored on the *test* episodes:
+
+- **the thesis's method** — the 3-layer policy with the learned path predictor and
+  the collision override, no safety filter (row ``mlp3`` of the closed-loop tables);
+- **ours** — the learned row (any model and variant) with the best score on the
+  type's *validation* episodes (:func:`nasfm.pipeline.closed_loop.choose`).
+
+Our expert (a privileged planner) and the thesis's (a person at a joystick) are
+different, so absolute metrics of the two simulators do not compare; the
+comparable figure is the **ratio to the expert**: the row's mean metric over the
+test episodes divided by our expert's over the same episodes, beside the thesis's
+3-layer ÷ its expert. Its 95 % interval is a paired percentile bootstrap over the
+test environments (:func:`ratio_interval`). The verdict (:func:`verdict`):
+*reached* when the whole interval lies at or above the thesis's ratio, *short*
+when it lies below, *not distinguishable* otherwise (and with fewer than two
+episodes, where there is no interval).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .document import fmt, markdown_table
+from .thesis import THESIS_METHOD_MODEL, thesis_closed_loop, thesis_ratio_to_expert
+
+__all__ = ["GLOSSARY", "VERDICT_RULE", "headline", "ratio_interval", "verdict"]
+
+#: Resamples of the bootstrap interval of the ratio to the expert.
+BOOTSTRAP = 2000
+
+VERDICT_RULE = (
+    "**Verdict rule.** The ratio to the expert is the row's mean metric over the test "
+    "episodes ÷ our expert's mean metric over the same episodes; its 95 % interval is a "
+    f"paired percentile bootstrap ({BOOTSTRAP} resamples of the test environments). "
+    "*reached*: the whole interval is at or above the thesis's ratio (its 3-layer policy ÷ its "
+    "expert); *short*: the whole interval is below it; *not distinguishable*: the interval "
+    "holds it, or there are fewer than two test episodes. The verdict speaks of the metric "
+    "only: the thesis reports no contacts, so success and contacts are shown beside it, not "
+    "compared."
+)
+
+
+def ratio_interval(
+    ours: np.ndarray, expert: np.ndarray, seed: int = 0
+) -> tuple[float, float, float]:
+    """(ratio, low, high): ``mean(ours) / mean(expert)`` and its 95 % paired bootstrap interval.
+
+    Args:
+        ours: (N,) per-episode mean metric of the row, one per test environment.
+        expert: (N,) the expert's in the same environments, same order.
+        seed: of the resampling.
+
+    Returns:
+        NaN bounds with fewer than two episodes; NaN everywhere without any.
+    """
+    ours, expert = np.asarray(ours, dtype=np.float64), np.asarray(expert, dtype=np.float64)
+    n = len(ours)
+    if n == 0 or expert.mean() <= 0:
+        return float("nan"), float("nan"), float("nan")
+    ratio = float(ours.mean() / expert.mean())
+    if n < 2:
+        return ratio, float("nan"), float("nan")
+    idx = np.random.default_rng(seed).integers(0, n, size=(BOOTSTRAP, n))
+    den = expert[idx].mean(axis=1)
+    boot = ours[idx].mean(axis=1) / np.where(den > 0, den, np.nan)
+    low, high = np.nanpercentile(boot, [2.5, 97.5])
+    return ratio, float(low), float(high)
+
+
+def verdict(low: float, high: float, thesis: float) -> str:
+    """*reached*, *short* or *not distinguishable* (see :data:`VERDICT_RULE`)."""
+    if low != low or high != high:
+        return "not distinguishable"
+    if low >= thesis:
+        return "reached"
+    if high < thesis:
+        return "short"
+    return "not distinguishable"
+
+
+def _paired(episodes: Sequence[dict[str, Any]], stage: str, t: str, row: str) -> tuple:
+    """Per-episode metrics of ``row`` and the expert on their common test environments."""
+
+    def per_env(name: str) -> dict[str, float]:
+        return {
+            e["env_name"]: e["mean_metric"]
+            for e in episodes
+            if e.get("stage") == stage and e["env_type"] == t and e["controller"] == name
+        }
+
+    ours, expert = per_env(row), per_env("expert")
+    common = sorted(set(ours) & set(expert))
+    return np.array([ours[k] for k in common]), np.array([expert[k] for k in common])
+
+
+def _interval(s: dict[str, Any]) -> str:
+    return f"{s['mean_metric']:.3f} [{fmt(s.get('ci_low'), 2)}, {fmt(s.get('ci_high'), 2)}]"
+
+
+def headline_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """One dict per (type, row kind) with the figures of the headline table."""
+    thesis, thesis_ratio = thesis_closed_loop(), thesis_ratio_to_expert()
+    summary = {(s["stage"], s["env_type"], s["controller"]): s for s in results["summary"]}
+    val = {(s["stage"], s["env_type"], s["controller"]): s for s in results.get("validation", [])}
+    stage_of = {t: st for st, t, _ in summary}
+    out = []
+    for t in thesis["expert"]:
+        stage = stage_of.get(t)
+        if stage is None:
+            continue
+        chosen = results.get("chosen", {}).get(stage, {}).get(t)
+        for kind, row in (
+            ("thesis's method", THESIS_METHOD_MODEL),
+            ("ours (best variant)", chosen),
+        ):
+            s = summary.get((stage, t, row)) if row else None
+            if s is None:
+                continue
+            ratio, low, high = ratio_interval(*_paired(results["episodes"], stage, t, row))
+            v = val.get((stage, t, row))
+            out.append(
+                {
+                    "type": t,
+                    "kind": kind,
+                    "row": row,
+                    "s": s,
+                    "ratio": ratio,
+                    "low": low,
+                    "high": high,
+                    "thesis_metric": thesis[THESIS_METHOD_MODEL][t],
+                    "thesis_ratio": thesis_ratio[t],
+                    "expert": summary.get((stage, t, "expert")),
+                    "thesis_expert": thesis["expert"][t],
+                    "val": v,
+                    "verdict": verdict(low, high, thesis_ratio[t]),
+                }
+            )
+    return out
+
+
+def _table(rows: list[dict[str, Any]]) -> str:
+    header = [
+        "type",
+        "row",
+        "controller",
+        "test episodes",
+        "metric [95 % CI]",
+        "ratio to our expert [95 % CI]",
+        "thesis 3-layer metric",
+        "thesis ratio to its expert",
+        "success rate",
+        "episodes w/ contact",
+        "validation (success, metric)",
+        "verdict",
+    ]
+    table = []
+    for r in rows:
+        s, v = r["s"], r["val"]
+        chosen_on = (
+            "–"
+            if v is None
+            else f"{v.get('success_rate', float('nan')):.2f}, {v['mean_metric']:.3f}"
+        )
+        table.append(
+            [
+                r["type"],
+                r["kind"],
+                f"`{r['row']}`",
+                s["episodes"],
+                _interval(s),
+                f"{fmt(r['ratio'], 2)} [{fmt(r['low'], 2)}, {fmt(r['high'], 2)}]",
+                r["thesis_metric"],
+                fmt(r["thesis_ratio"], 2),
+                fmt(s.get("success_rate"), 2),
+                f"{s['episodes_with_contact']}/{s['episodes']}",
+                chosen_on,
+                f"**{r['verdict']}**",
+            ]
+        )
+    return markdown_table(header, table)
+
+
+def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
+    """The plain-language paragraph at the top of the report."""
+
+    def tally(kind: str) -> tuple[dict[str, int], int, int, int]:
+        sel = [r for r in rows if r["kind"] == kind]
+        counts = {
+            v: sum(r["verdict"] == v for r in sel)
+            for v in ("reached", "not distinguishable", "short")
+        }
+        touched = sum(r["s"]["episodes_with_contact"] for r in sel)
+        return counts, len(sel), touched, sum(r["s"]["episodes"] for r in sel)
+
+    (m, n_m, c_m, e_m), (o, n_o, c_o, e_o) = tally("thesis's method"), tally("ours (best variant)")
+    if not n_m and not n_o:
+        return "No learned policy was evaluated, so this run cannot answer the question."
+    per_type = max((r["s"]["episodes"] for r in rows), default=0)
+    text = (
+        f"**Does the learned drone accompany its person as well as the thesis's did?** Flown as "
+        f"the thesis flew it (3-layer policy, learned path predictor, collision override, no "
+        f"safety filter), our policy keeps at least the thesis's share of its expert's score on "
+        f"{m['reached']} of {n_m} environment types, falls short on {m['short']} and cannot be "
+        f"told apart on {m['not distinguishable']}; it touched something in {c_m} of its {e_m} "
+        f"test episodes. Our best variant per type (chosen on validation episodes, scored on "
+        f"test) reaches the thesis's share on {o['reached']} of {n_o} types, falls short on "
+        f"{o['short']}, cannot be told apart on {o['not distinguishable']}, and touched "
+        f"something in {c_o} of {e_o} test episodes. Shares of the expert's score are compared, "
+        f"not raw scores: our expert is a privileged planner and far better than the thesis's "
+        f"human one, so the raw metrics of the two simulators do not compare."
+    )
+    if quick or per_type < 10:
+        text += (
+            f" With at most {per_type} test episodes per type (a quick run), the intervals "
+            "are wide and most verdicts cannot be firm."
+        )
+    return text
+
+
+def headline(results: dict[str, Any]) -> tuple[str, str]:
+    """(the plain-language answer, the headline section in Markdown)."""
+    rows = headline_rows(results)
+    experts = [
+        f"{t}: ours {fmt(r['expert']['mean_metric'], 2) if r['expert'] else '–'} vs thesis "
+        f"{r['thesis_expert']:.2f}"
+        for t, r in {r["type"]: r for r in rows}.items()
+    ]
+    section = [
+        "## The headline: the thesis's method and our best variant, per type",
+        "",
+        "Each type has two rows scored on its test episodes: the thesis's method (the 3-layer "
+        "policy with the learned path predictor and the collision override, no safety filter) "
+        "and our best variant (any learned model and variant, chosen on the type's validation "
+        "episodes — the column *validation* gives its score there).",
+        "",
+        _table(rows),
+        "",
+        VERDICT_RULE,
+        "",
+        "Mean metric of the experts (why ratios, not raw metrics, are compared): "
+        + "; ".join(experts)
+        + ".",
+        "",
+    ]
+    return _answer(rows, bool(results.get("settings", {}).get("quick"))), "\n".join(section)
+
+
+#: (term, definition), shown as the report's glossary.
+GLOSSARY: tuple[tuple[str, str], ...] = (
+    (
+        "metric (proxemic score)",
+        "per frame, the share of the drone's ball (radius d_R = "
+        "0.35 m) inside zone B plus half the share inside zone A, in [0, 1]: 1 with the whole "
+        "drone in B, 0.5 wholly in A, 0 far away or inside C (thesis eq. 5.9). Tables give its "
+        "mean over the frames of an episode, then over episodes.",
+    ),
+    (
+        "d_A, d_B, d_C; zones A, B, C",
+        "radii of three balls around the companion's centre "
+        "point (ground position, 1.2 m up): C = closer than d_C = 0.81 m, the personal space the "
+        "drone must not enter; B = between d_C and d_B = 1.6 m, where it should be; A = between "
+        "d_B and d_A = 3.1 m, allowed but worse (`nasfm.world.metric.MetricParams`), m.",
+    ),
+    (
+        "time in C",
+        "share (0–1) of an episode's frames with the drone inside d_C of the "
+        "companion; not seconds.",
+    ),
+    (
+        "behind / beside",
+        "share (0–1) of the frames where the companion walks (> 0.3 m/s) with "
+        "the drone's bearing from the companion, relative to the walking direction, beyond 135° "
+        "(behind) or within 45°–135° (beside).",
+    ),
+    (
+        "stage",
+        "the set of environment types a policy is trained on and the types it is "
+        "scored on: AB (trained on A, B; scored on A, B), D (D; D), KL (K, L; L, M, C), Lab "
+        "(Lab; Lab).",
+    ),
+    (
+        "contact",
+        "a frame in which the drone's body (radius 0.25 m) touches a person "
+        "(companion or bystander), an obstacle (wall, trunk, canopy), the floor or the bounds of "
+        "the environment; *contacts* count onsets (a touch lasting several frames counts once); "
+        "*episodes w/ contact* count episodes with at least one.",
+    ),
+    (
+        "success",
+        "the companion reached its last goal, the drone touched nothing in any frame, "
+        "and it ended within the social zone (< 3.6 m) of the companion. `outcome`/*reached* in a "
+        "figure title is the companion's, not a success.",
+    ),
+    (
+        "zones",
+        "drone–companion distance (to the centre point): intimate < 0.45 m, personal "
+        "0.45–1.2 m, social 1.2–3.6 m; shares of frames, 0–1. *bystander* columns use the nearest "
+        "bot.",
+    ),
+    (
+        "min TTC",
+        "minimum time to collision with any person, s: with both keeping their "
+        "velocity, the time until their horizontal gap falls to the sum of the radii; capped at "
+        "10 s (never on a collision course).",
+    ),
+    ("path length", "length of the drone's path, m."),
+    ("jerk", "mean norm of the change of the commanded acceleration per second, m/s³."),
+    (
+        "95 % CI",
+        "for a mean metric: Student t interval over the episodes, clipped to [0, 1] "
+        "(– for a single episode); for a ratio: paired percentile bootstrap.",
+    ),
+    (
+        "ratio to the expert",
+        "the row's mean metric ÷ the expert's over the same episodes "
+        "(ours), or the thesis's 3-layer ÷ its expert (thesis).",
+    ),
+    (
+        "thesis's method",
+        "learned policy + learned path predictor + collision override, no "
+        "safety filter — how the thesis flew every learned policy.",
+    ),
+    (
+        "w/o predictor, w/o collision override, + safety filter",
+        "variants of the stage's best "
+        "policy: constant-velocity prediction instead of the learned predictor; no collision "
+        "override; the braking safety filter of `nasfm.control.safety` under it (ours).",
+    ),
+    (
+        "mlp3-dagger",
+        "the 3-layer policy trained again on the states it visits itself, labelled "
+        "by the expert (DAgger, beyond the thesis).",
+    ),
+    (
+        "expert, asfm, follow",
+        "our privileged planner (MPPI, sees the future of the simulation); "
+        "the aerial social force model baseline; a plain follow-me controller.",
+    ),
+    (
+        "MSE, skill",
+        "mean squared error of a prediction (ours in m² or (m/s²)²; the thesis's "
+        "units are not stated); skill = 1 − MSE ÷ MSE of the naive model, comparable across "
+        "units.",
+    ),
+    (
+        "worker seconds",
+        "CPU seconds the recording workers spent, the first compile of the "
+        "numba kernels in each worker included.",
+    ),
+)
