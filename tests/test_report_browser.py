@@ -3,7 +3,8 @@
 The report is written by :func:`nasfm.report.reproduce.write_report` from a small
 ``results.json`` of hand-built episodes (no pipeline run), then opened in Debian's
 ``chromium`` driven by Playwright: every table has body cells, Markdown is rendered
-(no literal ``**`` or ``---``), the page logs no console error and requests nothing
+(no literal ``**`` or ``---``), the page logs no console error (nor a warning of
+plotly's, such as ``Invalid color specifier``) and requests nothing
 outside ``file://``, and each replay page draws a plotly 3-D scene.
 
 ``python tests/test_report_browser.py REPORT_DIR`` prints the same findings for any
@@ -109,11 +110,16 @@ def read_in_browser(report: Path) -> dict[str, Any]:
             browser.close()
 
 
+def _problem(message: Any) -> bool:
+    """A console error, or a warning of plotly's own (it logs them with ``console.trace``)."""
+    return message.type == "error" or message.text.startswith(("WARN:", "ERROR:"))
+
+
 def _open(browser: Any, path: Path) -> tuple[Any, dict[str, list[str]]]:
     page = browser.new_page()
     page.set_default_timeout(TIMEOUT_MS)
     seen: dict[str, list[str]] = {"errors": [], "requests": []}
-    page.on("console", lambda m: seen["errors"].append(m.text) if m.type == "error" else None)
+    page.on("console", lambda m: seen["errors"].append(m.text) if _problem(m) else None)
     page.on("pageerror", lambda e: seen["errors"].append(str(e)))
     page.on("request", lambda r: seen["requests"].append(r.url))
     page.goto(path.resolve().as_uri(), wait_until="load")
@@ -145,9 +151,8 @@ def _read(browser: Any, report: Path) -> dict[str, Any]:
     page.close()
     for href in hrefs:
         replay, seen = _open(browser, Path(href.removeprefix("file://")))
-        replay.wait_for_selector(
-            ".js-plotly-plot .gl-container canvas",
-        )
+        replay.wait_for_selector(".js-plotly-plot .gl-container canvas")
+        replay.wait_for_timeout(2000)  # plotly's warnings come while the scene settles
         found["replays"].append(
             {
                 "page": href.rsplit("/", 1)[-1],

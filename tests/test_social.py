@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from nasfm.cli import app
 from nasfm.evaluation.social import SOCIAL_KEYS, social_metrics
 from nasfm.sim.episode import Episode
 from nasfm.sim.state import DT, Contact, Outcome
@@ -134,3 +137,17 @@ def test_already_touching_is_zero_time_to_collision():
 
 def test_no_episodes():
     assert social_metrics([]) == []
+
+
+def test_evaluate_command_shows_the_social_metrics():
+    args = ["evaluate", "--stage", "AB", "--count", "1", "--baselines", "follow", "--no-ablations"]
+    result = CliRunner().invoke(app, [*args, "--json"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.stdout)
+    assert {r["env_type"] for r in rows} == {"A", "B"}
+    for r in rows:
+        assert r["success_rate"] in (0.0, 1.0)  # one episode per type
+        assert 0.0 <= r["frac_intimate"] + r["frac_personal"] + r["frac_social"] <= 1.0
+        assert r["path_length_m"] > 0.0 and 0.0 <= r["min_ttc_s"] <= 10.0
+    shown = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert shown.exit_code == 0 and "social-navigation metrics" in shown.stdout
