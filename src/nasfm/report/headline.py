@@ -201,6 +201,8 @@ def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
     if not n_m and not n_o:
         return "No learned policy was evaluated, so this run cannot answer the question."
     per_type = max((r["s"]["episodes"] for r in rows), default=0)
+    experts = {r["type"]: r for r in rows if r["expert"] is not None}
+    better = sum(r["expert"]["mean_metric"] > r["thesis_expert"] for r in experts.values())
     text = (
         f"**Does the learned drone accompany its person as well as the thesis's did?** Flown as "
         f"the thesis flew it (3-layer policy, learned path predictor, collision override, no "
@@ -210,9 +212,10 @@ def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
         f"test episodes. Our best variant per type (chosen on validation episodes, scored on "
         f"test) reaches the thesis's share on {o['reached']} of {n_o} types, falls short on "
         f"{o['short']}, cannot be told apart on {o['not distinguishable']}, and touched "
-        f"something in {c_o} of {e_o} test episodes. Shares of the expert's score are compared, "
-        f"not raw scores: our expert is a privileged planner and far better than the thesis's "
-        f"human one, so the raw metrics of the two simulators do not compare."
+        f"something in {c_o} of {e_o} test episodes. Shares of each one's own expert's score "
+        f"are compared, not raw scores: our expert is a privileged planner, not a person at a "
+        f"joystick, and scores higher than the thesis's on {better} of {len(experts)} types, so "
+        f"the raw metrics of the two simulators do not compare."
     )
     if quick or per_type < 10:
         text += (
