@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ..control import CONTROLLERS, make_controller
 from ..learn.models import model_stem
@@ -19,10 +20,13 @@ from ..sim.rollout import Controller
 from ..stages import ModelKind, policy_stage
 
 __all__ = [
+    "BASELINES",
     "POLICY_MODELS",
+    "VARIANTS",
     "BaselineSpec",
     "ControllerSpec",
     "controller_choices",
+    "is_learned",
     "parse_controller",
     "stage_controllers",
 ]
@@ -74,43 +78,52 @@ def _present(folder: Path, stage: str) -> list[str]:
     ]
 
 
+#: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
+VARIANTS: dict[str, dict[str, Any]] = {
+    " w/o predictor": {"predictor": CONSTANT_VELOCITY},
+    " w/o collision override": {"collision": OFF},
+    " + safety filter": {"safety": True},
+    " w/o collision override + safety filter": {"collision": OFF, "safety": True},
+}
+#: Baselines: never candidates for "our best learned variant".
+BASELINES = ("expert", "asfm", "follow")
+
+
+def is_learned(row: str) -> bool:
+    """Whether a row of :func:`stage_controllers` is a learned policy (any variant)."""
+    return row.partition(" ")[0] in POLICY_MODELS
+
+
 def stage_controllers(
     stage: str,
     models_dir: str | None,
-    baselines: tuple[str, ...] = ("expert", "asfm", "follow"),
+    baselines: tuple[str, ...] = BASELINES,
     ablations: bool = True,
 ) -> dict[str, ControllerSpec]:
-    """The controllers compared on a stage's test environments: row name -> controller.
+    """The controllers compared on a stage's environments: row name -> controller.
 
-    Every trained policy of the stage with the learned predictor and (in stages with
-    obstacles) the collision override, the baselines, and for the best policy (the DAgger
-    one, else the 5-layer one) the ablations without the predictor and with the collision
-    override toggled, and the same policy over the braking safety filter.
+    The baselines; every trained policy of the stage (``policy-<stage>-<model>`` in
+    ``models_dir``) flown as the thesis flew its policies — with the learned path predictor
+    and the collision override, no safety filter — in a row named after the model; and for
+    the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`: without the
+    predictor, without the collision override, over the braking safety filter, and both of
+    the latter.
     """
-    st = policy_stage(stage)
+    policy_stage(stage)  # an unknown stage is refused here
     out: dict[str, ControllerSpec] = {b: parse_controller(b) for b in baselines}
     if models_dir is None:
         return out
     folder = Path(models_dir)
     present = _present(folder, stage)
-    own = None if st.obstacles else OFF  # the collision override only among obstacles
 
-    def learned(model: str, name: str, **kw) -> LearnedSpec:
+    def learned(model: str, name: str, **options: Any) -> LearnedSpec:
         policy = model_stem(ModelKind.POLICY, stage, model)
-        return LearnedSpec(str(folder), policy=policy, name=name, **{"collision": own, **kw})
+        return LearnedSpec(str(folder), policy=policy, name=name, **options)
 
     for m in present:
         out[m] = learned(m, m)
     if ablations and present:
         best = next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
-        out[f"{best} w/o predictor"] = learned(
-            best, f"{best} w/o predictor", predictor=CONSTANT_VELOCITY
-        )
-        if st.obstacles:
-            name = f"{best} w/o collision override"
-            out[name] = learned(best, name, collision=OFF)
-        else:
-            name = f"{best} with collision override"
-            out[name] = learned(best, name, collision=None)
-        out[f"{best} + safety filter"] = learned(best, f"{best} + safety filter", safety=True)
+        for suffix, options in VARIANTS.items():
+            out[best + suffix] = learned(best, best + suffix, **options)
     return out

@@ -178,7 +178,12 @@ class ModelSet:
         ctrl = NASFMController(
             self.policy, self.predictor, self.detector, name=name or self.policy.stem
         )
-        return SafetyFilter(ctrl) if safety else ctrl
+        if not safety:
+            return ctrl
+        guarded = SafetyFilter(ctrl)
+        if name is not None:
+            guarded.name = name  # the row's own name already says "+ safety filter"
+        return guarded
 
 
 @dataclass(frozen=True)
