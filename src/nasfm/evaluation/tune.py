@@ -89,6 +89,22 @@ def _import_optuna():
     return optuna
 
 
+def _search_space(
+    base: ASFMParams, space: dict[str, tuple[float, float, bool]] | None
+) -> tuple[dict[str, tuple[float, float, bool]], dict[str, float]]:
+    """The searched ranges (widened to hold the starting point, trial 0) and that point."""
+    space = dict(SEARCH_SPACE if space is None else space)
+    for name in space:
+        if not isinstance(getattr(base, name, None), float):
+            raise ValueError(f"cannot tune {name!r}: not a float parameter of ASFMParams")
+    start = {name: getattr(base, name) for name in space}
+    widened = {
+        name: (min(lo, start[name]), max(hi, start[name]), log)
+        for name, (lo, hi, log) in space.items()
+    }
+    return widened, start
+
+
 def tune_asfm(
     env_type: str,
     trials: int = 30,
@@ -129,17 +145,8 @@ def tune_asfm(
         raise ValueError(f"trials must be >= 1, got {trials}")
     optuna = _import_optuna()
     base = base or ASFMParams()
-    space = dict(SEARCH_SPACE if space is None else space)
-    for name in space:
-        if not isinstance(getattr(base, name, None), float):
-            raise ValueError(f"cannot tune {name!r}: not a float parameter of ASFMParams")
+    space, start = _search_space(base, space)
     specs = validation_envs(env_type, count, env_seed)
-    start = {name: getattr(base, name) for name in space}
-    # trial 0 is the starting point: widen a range that does not hold it
-    space = {
-        name: (min(lo, start[name]), max(hi, start[name]), log)
-        for name, (lo, hi, log) in space.items()
-    }
     history: list[dict[str, Any]] = []
 
     def objective(trial) -> float:

@@ -98,6 +98,20 @@ def _pos_weight(y: np.ndarray, config: TrainConfig) -> float:
 # ----------------------------------------------------------------------------- the torch loop
 
 
+def _epoch(module, optim, loss_fn, x, y, order, batch_size: int) -> float:
+    """One pass over the train split in the given order; the summed loss (× samples)."""
+    module.train()
+    total = 0.0
+    for start in range(0, x.shape[0], batch_size):
+        idx = order[start : start + batch_size]
+        optim.zero_grad(set_to_none=True)
+        loss = loss_fn(module(x[idx]), y[idx])
+        loss.backward()
+        optim.step()
+        total += loss.item() * idx.numel()
+    return total
+
+
 def fit_torch(
     model: Model,
     dataset: Dataset,
@@ -152,16 +166,8 @@ def fit_torch(
         optim = torch.optim.Adam(module.parameters(), lr=config.lr, betas=config.betas)
         best = (float("inf"), -1, None)  # (val loss, epoch, state)
         for epoch in range(config.epochs):
-            module.train()
             order = torch.from_numpy(shuffle.permutation(n))
-            total = 0.0
-            for start in range(0, n, config.batch_size):
-                idx = order[start : start + config.batch_size]
-                optim.zero_grad(set_to_none=True)
-                loss = loss_fn(module(x_train[idx]), y_train[idx])
-                loss.backward()
-                optim.step()
-                total += loss.item() * idx.numel()
+            total = _epoch(module, optim, loss_fn, x_train, y_train, order, config.batch_size)
             module.eval()
             with torch.no_grad():
                 val = float(loss_fn(module(x_val), y_val)) if x_val.shape[0] else float("nan")

@@ -59,65 +59,72 @@ def rollout_world(
     """
     B = world.batch_size
     limit = int(world.max_steps.max()) if max_steps is None else int(max_steps)
-    P = world.people_pos.shape[1]
-    dpos = np.zeros((limit + 1, B, 3))
-    dvel = np.zeros((limit + 1, B, 3))
-    dacc = np.zeros((limit + 1, B, 3))
-    ppos = np.zeros((limit + 1, B, P, 2))
-    pvel = np.zeros((limit + 1, B, P, 2))
-    contact = np.zeros((limit + 1, B), dtype=np.int8)
+    tape = _Tape(limit + 1, B, world.people_pos.shape[1])
     last = np.full(B, limit, dtype=np.int64)
     last[world.done] = 0
     controller.reset(world)
     t = 0
     for t in range(limit):
-        dpos[t], dvel[t], ppos[t], pvel[t] = (
-            world.drone_pos,
-            world.drone_vel,
-            world.people_pos,
-            world.people_vel,
-        )
-        contact[t] = world.contact
+        tape.record(t, world)
         if world.done.all():
             break
         accel = np.asarray(controller.act(world), dtype=np.float64)
         running = ~world.done
         world = step(world, np.where(running[:, None], accel, 0.0), params, flight)
-        dacc[t] = np.where(running[:, None], world.drone_acc, 0.0)
-        ended = running & world.done
-        last[ended] = t + 1
+        tape.acc[t] = np.where(running[:, None], world.drone_acc, 0.0)
+        last[running & world.done] = t + 1
         if on_step is not None:
             on_step(t + 1, world)
     else:
         t = limit
-    dpos[t], dvel[t], ppos[t], pvel[t] = (
-        world.drone_pos,
-        world.drone_vel,
-        world.people_pos,
-        world.people_vel,
-    )
-    contact[t] = world.contact
+    tape.record(t, world)
     outcome = world.outcome.copy()
     outcome[outcome == Outcome.RUNNING] = Outcome.TIMEOUT if max_steps is None else 0
-    episodes = []
-    for b in range(B):
-        n = int(last[b]) + 1
-        mask = world.people_mask[b]
-        episodes.append(
-            Episode(
-                env=specs[b],
-                controller=controller.name,
-                outcome=Outcome(int(outcome[b])),
-                drone_pos=dpos[:n, b].copy(),
-                drone_vel=dvel[:n, b].copy(),
-                drone_acc=dacc[:n, b].copy(),
-                people_pos=ppos[:n, b][:, mask].copy(),
-                people_vel=pvel[:n, b][:, mask].copy(),
-                contact=contact[:n, b].copy(),
-                dt=world.dt,
-            )
+    return [
+        tape.episode(
+            b,
+            int(last[b]) + 1,
+            world.people_mask[b],
+            specs[b],
+            controller.name,
+            Outcome(int(outcome[b])),
+            world.dt,
+        )  # fmt: skip
+        for b in range(B)
+    ]
+
+
+class _Tape:
+    """Frame-by-frame buffers of a batched rollout: ``(frames, B, ...)``."""
+
+    def __init__(self, frames: int, B: int, P: int) -> None:
+        self.pos = np.zeros((frames, B, 3))
+        self.vel = np.zeros((frames, B, 3))
+        self.acc = np.zeros((frames, B, 3))
+        self.ppos = np.zeros((frames, B, P, 2))
+        self.pvel = np.zeros((frames, B, P, 2))
+        self.contact = np.zeros((frames, B), dtype=np.int8)
+
+    def record(self, t: int, world: WorldBatch) -> None:
+        """Store frame ``t`` (the command of frame t is stored by the caller, once known)."""
+        self.pos[t], self.vel[t] = world.drone_pos, world.drone_vel
+        self.ppos[t], self.pvel[t] = world.people_pos, world.people_vel
+        self.contact[t] = world.contact
+
+    def episode(self, b, n, mask, spec, name, outcome, dt) -> Episode:
+        """Environment ``b``'s first ``n`` frames as an episode (padded people dropped)."""
+        return Episode(
+            env=spec,
+            controller=name,
+            outcome=outcome,
+            drone_pos=self.pos[:n, b].copy(),
+            drone_vel=self.vel[:n, b].copy(),
+            drone_acc=self.acc[:n, b].copy(),
+            people_pos=self.ppos[:n, b][:, mask].copy(),
+            people_vel=self.pvel[:n, b][:, mask].copy(),
+            contact=self.contact[:n, b].copy(),
+            dt=dt,
         )
-    return episodes
 
 
 def rollout(
