@@ -14,7 +14,7 @@ from .episode import Episode
 from .flight import FlightModel
 from .state import Outcome, WorldBatch, from_specs
 
-__all__ = ["Controller", "rollout", "rollout_world"]
+__all__ = ["Controller", "Tape", "rollout", "rollout_world"]
 
 
 @runtime_checkable
@@ -59,7 +59,7 @@ def rollout_world(
     """
     B = world.batch_size
     limit = int(world.max_steps.max()) if max_steps is None else int(max_steps)
-    tape = _Tape(limit + 1, B, world.people_pos.shape[1])
+    tape = Tape(limit + 1, B, world.people_pos.shape[1])
     last = np.full(B, limit, dtype=np.int64)
     last[world.done] = 0
     controller.reset(world)
@@ -94,7 +94,7 @@ def rollout_world(
     ]
 
 
-class _Tape:
+class Tape:
     """Frame-by-frame buffers of a batched rollout: ``(frames, B, ...)``."""
 
     def __init__(self, frames: int, B: int, P: int) -> None:

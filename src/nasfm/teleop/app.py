@@ -16,6 +16,7 @@ from ..config import FeatureParams, SimParams  # noqa: E402
 from ..episodes.store import save_episode  # noqa: E402
 from ..sim.engine import step  # noqa: E402
 from ..sim.episode import Episode  # noqa: E402
+from ..sim.rollout import Tape
 from ..sim.state import Outcome, WorldBatch, from_specs  # noqa: E402
 from ..world.metric import proxemic_score  # noqa: E402
 from ..world.spec import EnvSpec  # noqa: E402
@@ -68,21 +69,13 @@ def run_teleop(
     params = params or SimParams()
     world = from_specs([spec], params=params)
     limit = int(world.max_steps[0]) if max_steps is None else int(max_steps)
-    P = world.people_pos.shape[1]
-    dpos = np.zeros((limit + 1, 3))
-    dvel = np.zeros((limit + 1, 3))
-    dacc = np.zeros((limit + 1, 3))
-    ppos = np.zeros((limit + 1, P, 2))
-    pvel = np.zeros((limit + 1, P, 2))
-    contact = np.zeros(limit + 1, dtype=np.int8)
+    tape = Tape(limit + 1, 1, world.people_pos.shape[1])
     centre = np.array([0.0, 0.0, FeatureParams().centre_height])
     score_sum = 0.0
 
     def record(t: int, w: WorldBatch) -> float:
         """Store frame ``t`` of ``w``; return its proxemic score."""
-        dpos[t], dvel[t] = w.drone_pos[0], w.drone_vel[0]
-        ppos[t], pvel[t] = w.people_pos[0], w.people_vel[0]
-        contact[t] = w.contact[0]
+        tape.record(t, w)
         centre[:2] = w.companion_pos[0]
         return float(proxemic_score(centre, w.drone_pos[0]))
 
@@ -116,7 +109,7 @@ def run_teleop(
                     break
                 accel = np.asarray(controller.act(world), dtype=np.float64)
                 nxt = step(world, accel, params)
-                dacc[t] = nxt.drone_acc[0]
+                tape.acc[t] = nxt.drone_acc
                 score_sum += record(t + 1, nxt)
                 world, last = nxt, t + 1
                 view.draw(
@@ -126,7 +119,7 @@ def run_teleop(
                     clock.tick(round(1.0 / params.dt))
         except KeyboardInterrupt:
             stopped = True
-            dacc[last] = 0.0  # the last frame commands nothing
+            tape.acc[last] = 0.0  # the last frame commands nothing
     finally:
         numba.set_num_threads(threads)
         pygame.quit()
@@ -134,20 +127,8 @@ def run_teleop(
     outcome = Outcome(int(world.outcome[0]))
     if outcome == Outcome.RUNNING and not stopped and max_steps is None:
         outcome = Outcome.TIMEOUT
-    n = last + 1
-    mask = world.people_mask[0]
-    episode = Episode(
-        env=spec,
-        controller=TeleopController.name,
-        outcome=outcome,
-        drone_pos=dpos[:n].copy(),
-        drone_vel=dvel[:n].copy(),
-        drone_acc=dacc[:n].copy(),
-        people_pos=ppos[:n][:, mask].copy(),
-        people_vel=pvel[:n][:, mask].copy(),
-        contact=contact[:n].copy(),
-        dt=params.dt,
-    )
+    episode = tape.episode(0, last + 1, world.people_mask[0], spec, TeleopController.name,
+                           outcome, params.dt)  # fmt: skip
     if out_path is not None:
         save_episode(episode, Path(out_path))
     return episode
