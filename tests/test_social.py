@@ -10,14 +10,17 @@ import pytest
 from typer.testing import CliRunner
 
 from nasfm.cli import app
+from nasfm.config import SimParams
 from nasfm.evaluation.social import SOCIAL_KEYS, social_metrics
 from nasfm.sim.episode import Episode
-from nasfm.sim.state import DT, Contact, Outcome
+from nasfm.sim.state import Contact, Outcome
 from nasfm.world.spec import parse_env
 
 SPEC = parse_env(
     {"drone": {"position": [0.0, 1.0, 2.0]}, "companion": {"position": [0, 0], "goals": [[9, 0]]}}
 )
+
+DT = SimParams().dt  # s, the default time step
 
 
 def hovering(T=31, offset=(1.0, 0.0, 1.2), outcome=Outcome.REACHED):
