@@ -167,7 +167,7 @@ def test_simulate_help_lists_every_controller():
     from nasfm.cli.sim import CONTROLLER_NAMES
     from nasfm.control import CONTROLLERS
 
-    assert sorted(CONTROLLER_NAMES) == sorted(CONTROLLERS)
+    assert sorted(CONTROLLER_NAMES) == sorted([*CONTROLLERS, "nasfm"])  # nasfm: learned models
     text = " ".join(_help("simulate").split())
     for name in CONTROLLERS:
         assert name in text

@@ -155,7 +155,7 @@ def test_on_the_surface_uses_the_outward_normal(obstacle, drone, normal):
 def test_bounds_faces():
     spec = env(
         bounds={"min": [-2.5, -2.5, 0.0], "max": [2.5, 2.5, 2.5]},
-        drone={"position": [0.0, 0.0, 1.0]},
+        drone={"position": [1.0, 1.0, 1.0]},  # the start only (beside the companion)
         companion={"position": [0.0, 0.0], "goals": [[1.0, 0.0]]},
     )
     fo = obstacle_force(world_at(spec, [2.0, 0.5, 1.0]))[0]

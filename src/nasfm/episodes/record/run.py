@@ -93,7 +93,7 @@ def record_many(
             folder that holds another set (see :func:`record`), or a folder another live
             run records the same episodes into (:class:`~nasfm.episodes.lock.FolderBusyError`).
     """
-    from ..control import make_controller
+    from ...control import make_controller
 
     t0 = time.perf_counter()
     if chunk < 1:

@@ -66,8 +66,8 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     ``{"env_type", "out_dir", "seconds", "episodes": [summary, ...]}`` where
     ``seconds`` is the wall time of this chunk in its worker.
     """
-    from ..control import make_controller
-    from ..sim.rollout import rollout
+    from ...control import make_controller
+    from ...sim.rollout import rollout
 
     t0 = time.perf_counter()
     env_type, indices, seed, controller, out_dir = task
