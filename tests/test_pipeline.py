@@ -84,8 +84,8 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
         assert set(results["chosen"][stage]) == set(types)
     assert all("success_rate" in s and "contacts_person" in s for s in results["summary"])
     # the DAgger policy's runs carry its own name (not the 3-layer network's)
-    assert "nasfm:policy-AB-mlp3-dagger" in {r["controller_name"] for r in results["episodes"]
-                                             if r["controller"] == "mlp3-dagger"}  # fmt: skip
+    assert {r["controller_name"] for r in results["episodes"]
+            if r["controller"] == "mlp3-dagger"} == {"mlp3-dagger"}  # fmt: skip
     assert (out / "index.html").read_text().count("<table>") >= 8
     assert list((out / "replays").glob("*.html"))
     again = CliRunner().invoke(app, args)
