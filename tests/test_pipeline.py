@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from nasfm.cli import app
@@ -55,6 +56,7 @@ def test_summarise_aggregates_per_type_and_controller():
     assert abs(s["ci95"] - 12.706204736 * 0.1 / 1.0) < 1e-6  # t(0.975, 1) * sd / sqrt(n)
 
 
+@pytest.mark.slow
 def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     out = tmp_path / "report"
     args = ["reproduce", "--quick", "--per-split", "2,1,1", "--epochs", "3", "--workers", "1",

@@ -186,6 +186,7 @@ def test_ray_executor_runs_a_job_on_a_local_instance(job_a, tmp_path):
         assert _same_episode(a, b)
 
 
+@pytest.mark.slow
 def test_workers_compile_their_kernels_with_a_cold_cache(tmp_path):
     # a pool worker that compiles (no numba cache yet) must not trip over its thread settings
     import subprocess
