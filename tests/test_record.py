@@ -7,6 +7,10 @@ import json
 import math
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,11 +18,12 @@ from typer.testing import CliRunner
 
 from nasfm.cli import app
 from nasfm.episodes.executor import LocalExecutor, RayExecutor, make_executor
-from nasfm.episodes.record import MANIFEST_NAME, episode_path, record
+from nasfm.episodes.record import MANIFEST_NAME, episode_path
 from nasfm.episodes.store import load_episode
 from nasfm.sim.state import Outcome
 
 runner = CliRunner()
+HERE = Path(__file__).parent
 
 
 def _record_cli(*args: str) -> dict:
@@ -164,26 +169,28 @@ def test_paths_and_collision_use_their_default_controllers(tmp_path):
 
 
 def test_ray_executor_runs_a_job_on_a_local_instance(job_a, tmp_path):
-    import ray
-
-    ray.init(num_cpus=1, include_dashboard=False)
-    try:
-        ex = RayExecutor()
-        done = list(ex.map(math.factorial, [4, 2]))
-        assert sorted((c.index, c.result) for c in done) == [(0, 24), (1, 2)]
-        with pytest.raises(ValueError, match="negative"):
-            list(ex.map(math.factorial, [-1]))
-        (threads,) = ex.map(os.getenv, ["NUMBA_NUM_THREADS"])  # one thread per Ray task
-        assert threads.result == os.environ.get("NUMBA_NUM_THREADS", "1")
-        summary = record("A", 2, 0, None, tmp_path / "A", executor=ex, chunk=2, progress=False)
-        assert ray.is_initialized()  # an instance it did not start is left running
-    finally:
-        ray.shutdown()
-    assert (summary.recorded, summary.skipped) == (2, 0)
+    # in a process of its own: a Ray driver that loses its raylet ends its process
+    proc = subprocess.run([sys.executable, str(HERE / "ray_job.py"), str(tmp_path / "A")],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, _ray_failure(proc)
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["done"] == [[0, 24], [1, 2]]
+    assert "negative" in got["error"]
+    assert got["threads"] == os.environ.get("NUMBA_NUM_THREADS", "1")
+    assert got["still_up"]
+    assert (got["recorded"], got["skipped"]) == (2, 0)
     for i in range(2):  # the same chunk as job_a's first one: the same bits
         a = load_episode(episode_path(job_a[0], "A", i))
         b = load_episode(episode_path(tmp_path / "A", "A", i))
         assert _same_episode(a, b)
+
+
+def _ray_failure(proc: subprocess.CompletedProcess) -> str:
+    """What the Ray process and its raylet wrote, for a failed run."""
+    logs = Path(tempfile.gettempdir()) / "ray" / "session_latest" / "logs"
+    raylet = logs / "raylet.out"
+    tail = raylet.read_text(errors="replace")[-3000:] if raylet.is_file() else "(no raylet log)"
+    return f"exit {proc.returncode}\nstderr:\n{proc.stderr[-4000:]}\nraylet.out:\n{tail}"
 
 
 @pytest.mark.slow

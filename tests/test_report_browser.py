@@ -41,6 +41,7 @@ ARGS = [
     "--disable-component-update",
     "--disable-sync",
     "--no-first-run",
+    "--disable-dev-shm-usage",  # a container's /dev/shm can be a few MB
 ]
 #: Patience per page on a busy 2-core machine (a replay page embeds 4.6 MB of plotly.js).
 TIMEOUT_MS = 180_000

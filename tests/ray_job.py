@@ -1,0 +1,49 @@
+"""The Ray executor's checks, run in a process of their own by ``test_record.py``.
+
+A Ray driver whose raylet dies ends its own process (``_exit(1)``); run inside pytest,
+that would end the whole test run without a word. Here it ends only this process, and
+the test reports what Ray wrote. Prints one JSON object; argument: the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+
+import ray
+
+from nasfm.episodes.executor import RayExecutor
+from nasfm.episodes.record import record
+
+
+def main(out: str) -> None:
+    # a small object store: the results are small, and a large one on a small /dev/shm
+    # falls back to files
+    ray.init(num_cpus=1, include_dashboard=False, object_store_memory=100 * 2**20)
+    try:
+        ex = RayExecutor()
+        done = sorted((c.index, c.result) for c in ex.map(math.factorial, [4, 2]))
+        try:
+            list(ex.map(math.factorial, [-1]))
+            error = ""
+        except ValueError as e:
+            error = str(e)
+        (threads,) = ex.map(os.getenv, ["NUMBA_NUM_THREADS"])  # one thread per Ray task
+        summary = record("A", 2, 0, None, out, executor=ex, chunk=2, progress=False)
+        still_up = ray.is_initialized()  # an instance it did not start is left running
+    finally:
+        ray.shutdown()
+    print(json.dumps({
+        "done": done,
+        "error": error,
+        "threads": threads.result,
+        "still_up": still_up,
+        "recorded": summary.recorded,
+        "skipped": summary.skipped,
+    }))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
