@@ -74,3 +74,50 @@ def choice(values: tuple[str, ...] | list[str]) -> Callable[[str | None], str | 
 def metavar(values: tuple[str, ...] | list[str]) -> str:
     """``A|B|D|...``: how a choice option's values read in ``--help``."""
     return "|".join(values)
+
+
+#: ``--flight`` values: the flight models and the robustness study's presets
+#: (:data:`nasfm.sim.flight.FLIGHT_MODELS`, :data:`nasfm.sim.conditions.PRESETS`; written
+#: out so that ``--help`` does not import the simulator — a test keeps them equal).
+FLIGHT_NAMES = ("ideal", "quadrotor", "ardrone", "quadrotor+mocap", "quadrotor+mocap+gusts",
+                "ardrone+onboard")  # fmt: skip
+SENSING_NAMES = ("exact", "mocap", "onboard")
+WIND_NAMES = ("none", "steady", "gusts")
+
+
+def flight_option() -> Any:
+    return typer.Option(
+        "ideal", "--flight", callback=choice(FLIGHT_NAMES), metavar=metavar(FLIGHT_NAMES),
+        help="flight model (ideal: the thesis's point mass) or a preset that sets the sensing "
+             "and the wind too",
+    )  # fmt: skip
+
+
+def sensing_option() -> Any:
+    return typer.Option(
+        "exact", "--sensing", callback=choice(SENSING_NAMES), metavar=metavar(SENSING_NAMES),
+        help="what the controller sees of the drone: exact, mocap (Optitrack-like: mm noise, "
+             "10 ms, dropouts) or onboard (drifting odometry)",
+    )  # fmt: skip
+
+
+def wind_option() -> Any:
+    return typer.Option(
+        "none", "--wind", callback=choice(WIND_NAMES), metavar=metavar(WIND_NAMES),
+        help="none, steady (2 m/s along +x) or gusts (Dryden turbulence); needs a flight "
+             "model with drag",
+    )  # fmt: skip
+
+
+def latency_option() -> Any:
+    return typer.Option(
+        None, "--latency", min=0, max=64,
+        help="command latency, control steps [default: 0 with exact sensing, else 1]",
+    )  # fmt: skip
+
+
+def conditions_of(flight: str, sensing: str, wind: str, latency: int | None) -> Any:
+    """The :class:`~nasfm.sim.conditions.Conditions` the four options name."""
+    from ..sim.conditions import parse_conditions
+
+    return parse_conditions(flight, sensing, wind, latency)

@@ -10,7 +10,17 @@ from typing import Any
 import typer
 
 from ..stages import POLICY_STAGES
-from ._common import choice, metavar, user_errors, warn
+from ._common import (
+    choice,
+    conditions_of,
+    flight_option,
+    latency_option,
+    metavar,
+    sensing_option,
+    user_errors,
+    warn,
+    wind_option,
+)
 
 #: ``--stage`` choices.
 STAGES = POLICY_STAGES
@@ -74,6 +84,10 @@ def evaluate(
     no_ablations: bool = typer.Option(False, "--no-ablations", help="skip the ablations"),
     as_json: bool = typer.Option(False, "--json", help="print the summary rows as JSON"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+    flight: str = flight_option(),
+    sensing: str = sensing_option(),
+    wind: str = wind_option(),
+    latency: int | None = latency_option(),
 ) -> None:
     """Fly every trained policy and the baselines in the test environments; tabulate."""
     from ..evaluation.controllers import stage_controllers
@@ -83,6 +97,7 @@ def evaluate(
     from ..world.generate import ENV_TYPE_NAMES, generate
     from ..world.splits import split_indices
 
+    conditions = conditions_of(flight, sensing, wind, latency)
     st = policy_stage(stage)
     if models is not None and not models.is_dir():
         raise ValueError(f"{models}: no such model folder")
@@ -101,12 +116,12 @@ def evaluate(
     ctrls = {name: spec.build for name, spec in chosen.items()}
     progress = _EpisodeProgress(len(specs) * len(ctrls), enabled=not (quiet or as_json))
     with progress.bar:
-        rows, _ = run(specs, ctrls, on_step=progress.step)
-    summary = summarise(rows)
+        rows, _ = run(specs, ctrls, on_step=progress.step, conditions=conditions)
+    summary = [s | {"conditions": conditions.label} for s in summarise(rows)]
     if as_json:
         print(json.dumps(summary))
         return
-    _print_table(stage, summary)
+    _print_table(f"{stage}, {conditions.label}", summary)
 
 
 def _print_table(stage: str, summary: list[dict[str, Any]]) -> None:

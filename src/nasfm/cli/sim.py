@@ -8,7 +8,14 @@ from typing import Any
 
 import typer
 
-from ._common import user_errors
+from ._common import (
+    conditions_of,
+    flight_option,
+    latency_option,
+    sensing_option,
+    user_errors,
+    wind_option,
+)
 
 #: The controllers ``--controller`` takes (nasfm.control.CONTROLLERS; literal so --help is fast).
 CONTROLLER_HELP = (
@@ -45,6 +52,10 @@ def simulate(
         None, "--max-steps", min=1, help="stop after this many steps (default: the time limit)"
     ),
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
+    flight: str = flight_option(),
+    sensing: str = sensing_option(),
+    wind: str = wind_option(),
+    latency: int | None = latency_option(),
 ) -> None:
     """Fly a controller in an environment; print a summary (frames, mean metric, contacts)."""
     from ..episodes.store import episode_summary, save_episode
@@ -53,14 +64,17 @@ def simulate(
     from ..sim.rollout import rollout
     from ..world.spec import load_env
 
+    conditions = conditions_of(flight, sensing, wind, latency)
     spec = load_env(env_file)
     if out is not None:
         check_output(out)
     ctrl = parse_controller(controller).build()
-    (episode,) = rollout([spec], ctrl, max_steps=max_steps)
+    (episode,) = rollout([spec], ctrl, max_steps=max_steps, conditions=conditions)
     if out is not None:
         save_episode(episode, out)
     summary = with_seeds(episode_summary(episode), spec.meta.seed)
+    if not conditions.is_ideal:
+        summary["conditions"] = conditions.label
     if out is not None:
         summary["episode_file"] = str(out)
     if as_json:

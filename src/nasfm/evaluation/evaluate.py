@@ -22,6 +22,7 @@ from scipy import stats
 
 from ..config import SimParams
 from ..episodes.store import episode_summary
+from ..sim.conditions import IDEAL, Conditions
 from ..sim.episode import Episode
 from ..sim.rollout import Controller, rollout
 from ..world.spec import EnvSpec
@@ -83,11 +84,14 @@ def evaluate(
     keep_episodes: bool = False,
     on_done: Callable[[str], None] | None = None,
     on_step: Callable[[str, Any], None] | None = None,
+    conditions: Conditions = IDEAL,
 ) -> tuple[list[dict[str, Any]], dict[str, list[Episode]]]:
     """Fly every controller in every environment (batched per controller).
 
     ``on_done(name)`` is called when a controller's episodes are flown, ``on_step(name,
     world)`` after every step of its batched rollout (e.g. to count finished episodes).
+    ``conditions``: the flight model, sensing and wind flown under (default: the thesis's
+    ideal simulator).
 
     Returns:
         (one row per episode: summary + behaviour + ``controller``, episodes per controller
@@ -97,7 +101,7 @@ def evaluate(
     kept: dict[str, list[Episode]] = {}
     for name, factory in controllers.items():
         step = None if on_step is None else (lambda _t, world, name=name: on_step(name, world))
-        episodes = rollout(specs, factory, params=params, on_step=step)
+        episodes = rollout(specs, factory, params=params, on_step=step, conditions=conditions)
         rows += episode_rows(episodes, name)
         if keep_episodes:
             kept[name] = episodes

@@ -183,6 +183,7 @@ def step(
     accel: np.ndarray,
     params: SimParams = _DEFAULT,
     flight: FlightModel | None = None,
+    wind: np.ndarray | None = None,
 ) -> WorldBatch:
     """Advance every environment of the batch by one time step of ``params.dt``.
 
@@ -192,6 +193,8 @@ def step(
         params: simulator settings.
         flight: the drone's flight model; default the ideal point mass with the limits of
             ``params`` (:meth:`~nasfm.sim.flight.IdealFlight.of`), which runs fused.
+        wind: (B, 3) m/s, the air velocity at each drone over this step (None: still air);
+            only for a flight model with drag — the ideal point mass obeys its command.
 
     Returns:
         A new batch at time t + dt (environments already done are unchanged), sharing the
@@ -199,7 +202,8 @@ def step(
 
     Raises:
         ValueError: ``accel`` has the wrong shape or a non-finite value in a running
-            environment, or ``world`` was built for another ``dt``.
+            environment, or ``world`` was built for another ``dt``, or ``wind`` is given
+            for the ideal point mass.
     """
     accel = _check(world, accel, params)
     s, x = world.state, world.statics
@@ -218,6 +222,8 @@ def step(
     flight = flight if flight is not None else IdealFlight.of(params)
     threads_for(world.batch_size)
     if type(flight) is IdealFlight:
+        if wind is not None:
+            raise ValueError("wind: the ideal point mass obeys its command; use a flight model")
         d = s.drone
         o_drone = (np.empty_like(d.pos), np.empty_like(d.vel), np.empty_like(d.acc))
         fl = (params.dt, flight.a_max, flight.v_max, params.collision_radius)
@@ -225,17 +231,17 @@ def step(
                       o_people, o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
-        drone = _staged(world, accel, params, flight, st, sx, solids, bk, pp, o_people, o_bk)
+        drone = _staged(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk)
     return WorldBatch(world.statics, _new_state(drone, o_people, o_bk))
 
 
-def _staged(world, accel, params, flight, st, sx, solids, bk, pp, o_people, o_bk) -> FlightState:
+def _staged(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk):
     """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel."""
     s = world.state
     reached = np.empty(world.batch_size, dtype=np.bool_)
     _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
     running = ~s.done
-    flown = flight.integrate(s.drone, accel, params.dt, running)
+    flown = flight.integrate(s.drone, accel, params.dt, running, wind)
     flown = flown.replace(acc=np.where(running[:, None], flown.acc, 0.0))
     pos, vel = np.empty_like(flown.pos), np.empty_like(flown.vel)
     bits = np.empty(world.batch_size, dtype=np.int8)

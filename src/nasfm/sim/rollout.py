@@ -9,6 +9,7 @@ import numpy as np
 
 from ..config import SimParams
 from ..world.spec import EnvSpec
+from .conditions import IDEAL, Conditions, Disturbances
 from .engine import step
 from .episode import Episode
 from .flight import FlightModel
@@ -41,6 +42,7 @@ def rollout_world(
     params: SimParams = SimParams(),
     on_step: Callable[[int, WorldBatch], None] | None = None,
     flight: FlightModel | None = None,
+    conditions: Conditions = IDEAL,
 ) -> list[Episode]:
     """Run ``controller`` from ``world`` until every environment is done (or ``max_steps``).
 
@@ -53,11 +55,15 @@ def rollout_world(
         params: simulator settings.
         on_step: called after every step with (steps done, world), e.g. for a progress bar.
         flight: the drone's flight model (default: the ideal point mass of ``params``).
+        conditions: what the controller sees and the wind (the flight model is ``flight``,
+            built from ``conditions.flight`` by :func:`rollout`). The controller acts on
+            the world as sensed; the episode records the truth.
 
     Returns:
         One :class:`Episode` per environment, frames 0 .. its last state.
     """
     B = world.batch_size
+    senses = Disturbances(conditions, world)
     limit = int(world.max_steps.max()) if max_steps is None else int(max_steps)
     tape = Tape(limit + 1, B, world.people_pos.shape[1])
     last = np.full(B, limit, dtype=np.int64)
@@ -68,9 +74,10 @@ def rollout_world(
         tape.record(t, world)
         if world.done.all():
             break
-        accel = np.asarray(controller.act(world), dtype=np.float64)
+        accel = np.asarray(controller.act(senses.seen(world)), dtype=np.float64)
         running = ~world.done
-        world = step(world, np.where(running[:, None], accel, 0.0), params, flight)
+        command = senses.command(np.where(running[:, None], accel, 0.0))
+        world = step(world, command, params, flight, senses.air(world))
         tape.acc[t] = np.where(running[:, None], world.drone_acc, 0.0)
         last[running & world.done] = t + 1
         if on_step is not None:
@@ -135,6 +142,7 @@ def rollout(
     batch_size: int = 256,
     on_step: Callable[[int, WorldBatch], None] | None = None,
     flight: FlightModel | None = None,
+    conditions: Conditions = IDEAL,
 ) -> list[Episode]:
     """Fly ``controller`` in every environment, ``batch_size`` environments at a time.
 
@@ -145,13 +153,24 @@ def rollout(
         params: simulator settings.
         batch_size: environments stepped together (bounds the memory of the recording).
         on_step: see :func:`rollout_world`.
-        flight: the drone's flight model (default: the ideal point mass of ``params``).
+        flight: the drone's flight model (default: the one ``conditions`` names).
+        conditions: flight model, sensing and wind (default: the ideal point mass, exact
+            state, still air — the thesis's simulator).
+
+    Raises:
+        ValueError: ``flight`` given with ``conditions`` naming another flight model.
     """
+    if flight is None:
+        flight = conditions.flight_model()
+    elif conditions.flight not in ("ideal", flight.name):
+        raise ValueError(f"flight {flight.name!r} given with conditions of {conditions.flight!r}")
     episodes: list[Episode] = []
     for i in range(0, len(specs), batch_size):
         chunk = list(specs[i : i + batch_size])
         is_instance = isinstance(controller, Controller) and not isinstance(controller, type)
         ctrl = controller if is_instance else controller()
         world = from_specs(chunk, params=params, flight=flight)
-        episodes += rollout_world(world, chunk, ctrl, max_steps, params, on_step, flight)
+        episodes += rollout_world(
+            world, chunk, ctrl, max_steps, params, on_step, flight, conditions
+        )
     return episodes

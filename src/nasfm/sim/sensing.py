@@ -283,18 +283,19 @@ def observe_people(
 
     Args:
         params: the sensing model.
-        people_pos: (B, P, 3) m, world frame.
+        people_pos: (B, P, D) m, world frame (D = 2 for the simulator's people, on the
+            floor; 3 for points in space).
         step: (B,) int, the control step.
         key: (B,) uint64.
 
     Returns:
-        (B, P, 3) m, a new array.
+        (B, P, D) m, a new array.
     """
     people_pos = np.asarray(people_pos, dtype=np.float64)
     if params.people_sigma == 0.0:
         return people_pos.copy()
-    B, P, _ = people_pos.shape
-    noise = counter_normals(key, step, _SALT_PEOPLE, 3 * P).reshape(B, P, 3)
+    B, P, D = people_pos.shape
+    noise = counter_normals(key, step, _SALT_PEOPLE, D * P).reshape(B, P, D)
     return people_pos + params.people_sigma * noise
 
 

@@ -1,0 +1,164 @@
+"""The robustness study: every controller under realistic flight (the report's Table 8.5).
+
+The thesis's policies looked good in its simulator and failed in Gazebo and on the real
+AR.Drone (§8.2): slower, oscillating, a wrong height, a constant drift while the person
+stood still, no obstacle avoided. :func:`robustness` flies the same controllers in the
+same test environments under several :class:`~nasfm.sim.conditions.Conditions` and
+:func:`robustness_summary` tabulates, per type, controller and conditions: the mean
+metric with its 95 % interval, episodes with contact, time in the personal sphere, mean
+distance, the ratio to the same controller under ``ideal`` — and the thesis's real-drone
+symptoms as measured quantities (:func:`flight_symptoms`):
+
+=====================  =====  ==========================================================
+key                    unit   meaning
+=====================  =====  ==========================================================
+``height_error_m``     m      mean |z − cruise height| over the episode (the expert's
+                              cruise height, :class:`~nasfm.control.expert.ExpertParams`)
+``wait_drift_m``       m      the largest horizontal drift of the drone while the
+                              companion waits (stands still ≥ ``min_wait_s``): after the
+                              first ``settle_s`` of the wait (the drone may still take
+                              its place), the largest distance from where it was then;
+                              NaN when the companion never waits that long
+``min_clearance_m``    m      the smallest distance of the drone to a solid or a wall
+                              over the episode (the floor and the ceiling not counted)
+=====================  =====  ==========================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..config import SimParams
+from ..control.expert import ExpertParams
+from ..sim.conditions import Conditions
+from ..sim.episode import Episode
+from ..sim.rollout import Controller
+from ..world.geometry import clearance, solids_of
+from ..world.spec import EnvSpec
+from .evaluate import episode_rows, evaluate, summarise
+
+__all__ = [
+    "MIN_WAIT_S",
+    "SETTLE_S",
+    "SYMPTOM_KEYS",
+    "flight_symptoms",
+    "robustness",
+    "robustness_summary",
+    "wait_spans",
+]
+
+#: the per-episode symptom keys (module docstring)
+SYMPTOM_KEYS = ("height_error_m", "wait_drift_m", "min_clearance_m")
+
+
+#: s, a wait shorter than this does not count (:func:`wait_spans`)
+MIN_WAIT_S = 3.0
+#: s, the start of a wait in which the drone may still move to its place
+SETTLE_S = 1.5
+
+
+def wait_spans(speed: np.ndarray, dt: float, still: float = 0.05, min_wait_s: float = MIN_WAIT_S):
+    """The frame spans ``[start, end)`` where the companion stands still long enough.
+
+    Args:
+        speed: (T,) m/s, the companion's speed per frame.
+        dt: frame period, s.
+        still: slower than this counts as standing, m/s.
+        min_wait_s: a span shorter than this is not a wait, s.
+    """
+    standing = np.concatenate([[False], speed < still, [False]])
+    edges = np.flatnonzero(np.diff(standing.astype(np.int8)))
+    starts, ends = edges[0::2], edges[1::2]
+    keep = (ends - starts) * dt >= min_wait_s
+    return list(zip(starts[keep].tolist(), ends[keep].tolist(), strict=True))
+
+
+def flight_symptoms(
+    episodes: Sequence[Episode],
+    cruise_height: float = ExpertParams().cruise_height,
+    settle_s: float = SETTLE_S,
+) -> list[dict[str, float]]:
+    """The real-drone symptoms of each episode (module docstring)."""
+    if not episodes:
+        return []
+    T = max(len(ep.drone_pos) for ep in episodes)
+    pts = np.stack([np.pad(ep.drone_pos, ((0, T - len(ep.drone_pos)), (0, 0)), mode="edge")
+                    for ep in episodes])  # fmt: skip
+    clear = clearance(solids_of([ep.env for ep in episodes]), pts, vertical=False)
+    out = []
+    for b, ep in enumerate(episodes):
+        n = len(ep.drone_pos)
+        settle = round(settle_s / ep.dt)
+        xy = ep.drone_pos[:, :2]
+        drift = [
+            float(np.linalg.norm(xy[s + settle : e] - xy[s + settle], axis=1).max())
+            for s, e in wait_spans(np.linalg.norm(ep.companion_vel, axis=1), ep.dt)
+            if e - s > settle
+        ]
+        out.append(
+            {
+                "height_error_m": float(np.abs(ep.drone_pos[:, 2] - cruise_height).mean()),
+                "wait_drift_m": max(drift) if drift else float("nan"),
+                "min_clearance_m": float(np.min(clear[b, :n])),
+            }
+        )
+    return out
+
+
+def robustness(
+    specs: Sequence[EnvSpec],
+    controllers: Mapping[str, Callable[[], Controller]],
+    conditions: Mapping[str, Conditions],
+    params: SimParams = SimParams(),
+    on_done: Callable[[str, str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Fly every controller in every environment under every named conditions.
+
+    Returns:
+        One row per episode (:func:`~nasfm.evaluation.evaluate.episode_rows`, the
+        symptoms of :func:`flight_symptoms`, and ``conditions``: the name).
+    """
+    rows: list[dict[str, Any]] = []
+    for label, cond in conditions.items():
+        for name, factory in controllers.items():
+            _, kept = evaluate(specs, {name: factory}, params, keep_episodes=True,
+                               conditions=cond)  # fmt: skip
+            episodes = kept[name]
+            for row, symptoms in zip(episode_rows(episodes, name), flight_symptoms(episodes),
+                                     strict=True):  # fmt: skip
+                rows.append(row | symptoms | {"conditions": label})
+            if on_done is not None:
+                on_done(label, name)
+    return rows
+
+
+def robustness_summary(rows: Sequence[dict[str, Any]], baseline: str = "ideal") -> list[dict]:
+    """Per (type, controller, conditions): :func:`summarise`'s figures, the symptoms' means
+    (the drift: the largest over episodes) and ``ratio_to_ideal`` — the mean metric over
+    the same controller's under ``baseline`` (NaN where that is missing or zero).
+    """
+    out = []
+    labels = list(dict.fromkeys(r["conditions"] for r in rows))
+    for label in labels:
+        mine = [r for r in rows if r["conditions"] == label]
+        for s in summarise(mine):
+            key = (s["env_type"], s["controller"])
+            group = [r for r in mine if (r["env_type"], r["controller"]) == key]
+            drift = np.array([r["wait_drift_m"] for r in group], dtype=np.float64)
+            drift = drift[~np.isnan(drift)]
+            s = s | {
+                "conditions": label,
+                "height_error_m": float(np.mean([r["height_error_m"] for r in group])),
+                "wait_drift_m": float(drift.max()) if drift.size else float("nan"),
+                "min_clearance_m": float(np.min([r["min_clearance_m"] for r in group])),
+            }
+            out.append(s)
+    ideal = {(s["env_type"], s["controller"]): s["mean_metric"]
+             for s in out if s["conditions"] == baseline}  # fmt: skip
+    for s in out:
+        ref = ideal.get((s["env_type"], s["controller"]))
+        s["ratio_to_ideal"] = s["mean_metric"] / ref if ref else float("nan")
+    return out

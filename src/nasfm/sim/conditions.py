@@ -1,0 +1,219 @@
+"""The conditions a drone flies in: its flight model, what it senses, and the wind.
+
+One :class:`Conditions` value names all three parts of SPEC §13's realistic flight:
+
+* ``flight`` — the drone stage (:data:`~nasfm.sim.flight.FLIGHT_MODELS`): ``ideal`` (the
+  point mass that obeys every command at once; the default, and every result of the
+  thesis's tables), ``quadrotor`` (rigid body behind a cascaded autopilot) or ``ardrone``
+  (the thesis's velocity-command interface and the AR.Drone 2.0's sluggish loop);
+* ``sensing`` — what the controller sees of the drone and the people, and how late its
+  command arrives (:class:`~nasfm.sim.sensing.SensingParams`);
+* ``wind`` — still air, a steady wind or Dryden gusts (:class:`~nasfm.sim.wind.WindParams`).
+
+:func:`~nasfm.sim.rollout.rollout` takes one (``conditions=``). :data:`PRESETS` holds the
+four conditions of the robustness study (the report's Table 8.5); :func:`parse_conditions`
+reads the command line's ``--flight/--sensing/--wind`` names.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field, field_validator, model_validator
+
+from ..config import Frozen
+from .flight import FLIGHT_MODELS, FlightModel
+from .sensing import (
+    SensingMode,
+    SensingParams,
+    delay_command,
+    observe,
+    observe_people,
+    sensing_initial,
+)
+from .state import WorldBatch
+from .wind import WindMode, WindParams, wind_initial, wind_step
+
+__all__ = ["IDEAL", "PRESETS", "STEADY_WIND", "Conditions", "Disturbances", "parse_conditions"]
+
+
+class Conditions(Frozen):
+    """A flight model, a sensing model and a wind model, flown together."""
+
+    flight: str = Field("ideal", description="flight model: ideal, quadrotor or ardrone")
+    sensing: SensingParams = Field(SensingParams(), description="what the controller sees")
+    wind: WindParams = Field(WindParams(), description="the air the drone flies in")
+
+    @field_validator("flight")
+    @classmethod
+    def _known_flight(cls, name: str) -> str:
+        if name not in FLIGHT_MODELS:
+            names = ", ".join(FLIGHT_MODELS)
+            raise ValueError(f"unknown flight model {name!r}: use one of {names}")
+        return name
+
+    @model_validator(mode="after")
+    def _wind_needs_a_body(self) -> Conditions:
+        if self.flight == "ideal" and self.wind.mode is not WindMode.NONE:
+            raise ValueError(
+                "the ideal point mass obeys its command whatever the air does: "
+                "wind needs a flight model with drag (flight quadrotor or ardrone)"
+            )
+        return self
+
+    @property
+    def is_ideal(self) -> bool:
+        """True when nothing differs from the thesis's simulator (exact state, no delay)."""
+        return self == IDEAL
+
+    @property
+    def observes_exactly(self) -> bool:
+        """True when the controller sees the true state and its command is not delayed."""
+        s = self.sensing
+        return s.mode is SensingMode.EXACT and s.people_sigma == 0.0 and s.command_latency == 0
+
+    @property
+    def label(self) -> str:
+        """A short name: ``ideal``, ``quadrotor + mocap``, ``ardrone + onboard + gusts``..."""
+        parts = [self.flight]
+        if self.sensing.mode is not SensingMode.EXACT:
+            parts.append(self.sensing.mode.value)
+        if self.wind.mode is not WindMode.NONE:
+            parts.append(self.wind.mode.value)
+        if self.sensing.command_latency:
+            parts.append(f"{self.sensing.command_latency}-step latency")
+        if self.sensing.people_sigma:
+            parts.append(f"people ± {self.sensing.people_sigma:g} m")
+        return " + ".join(parts)
+
+    def flight_model(self) -> FlightModel | None:
+        """The flight model to fly (None for ``ideal``: the simulator's fused point mass)."""
+        if self.flight == "ideal":
+            return None
+        return FLIGHT_MODELS[self.flight]()
+
+
+#: the thesis's simulator: the ideal point mass, exact state, still air
+IDEAL = Conditions()
+
+#: ``--wind steady``: a light breeze along +x, m/s (Beaufort 2)
+STEADY_WIND = (2.0, 0.0, 0.0)
+
+#: a radio link and an on-board loop take about one 30 Hz control step
+_LINK = 1
+
+#: The robustness study's conditions (the report's Table 8.5), by name.
+PRESETS: dict[str, Conditions] = {
+    "ideal": IDEAL,
+    "quadrotor+mocap": Conditions(
+        flight="quadrotor",
+        sensing=SensingParams(mode=SensingMode.MOCAP, command_latency=_LINK),
+    ),
+    "quadrotor+mocap+gusts": Conditions(
+        flight="quadrotor",
+        sensing=SensingParams(mode=SensingMode.MOCAP, command_latency=_LINK),
+        wind=WindParams(mode=WindMode.GUSTS),
+    ),
+    "ardrone+onboard": Conditions(
+        flight="ardrone",
+        sensing=SensingParams(mode=SensingMode.ONBOARD, command_latency=_LINK),
+    ),
+}
+
+
+def parse_conditions(
+    flight: str = "ideal",
+    sensing: str = "exact",
+    wind: str = "none",
+    latency: int | None = None,
+) -> Conditions:
+    """Conditions from the command line's names.
+
+    Args:
+        flight: a flight model (``ideal``, ``quadrotor``, ``ardrone``) or a preset name of
+            :data:`PRESETS` (then ``sensing`` and ``wind`` must be left at their defaults).
+        sensing: ``exact``, ``mocap`` or ``onboard`` (the documented default noise levels).
+        wind: ``none``, ``steady`` (:data:`STEADY_WIND`) or ``gusts`` (Dryden turbulence of
+            the documented intensity, no mean wind).
+        latency: command latency, control steps (default: 0 with exact sensing, else one
+            step, as in the presets).
+
+    Raises:
+        ValueError: an unknown name, or a combination that does not fly (wind without drag).
+    """
+    if flight in PRESETS and flight != "ideal":
+        if (sensing, wind) != ("exact", "none"):
+            raise ValueError(f"--flight {flight} is a preset: it sets the sensing and the wind")
+        preset = PRESETS[flight]
+        if latency is None:
+            return preset
+        return preset.model_copy(
+            update={"sensing": preset.sensing.model_copy(update={"command_latency": latency})}
+        )
+    modes = {m.value: m for m in SensingMode}
+    if sensing not in modes:
+        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(modes)}")
+    winds = {m.value: m for m in WindMode}
+    if wind not in winds:
+        raise ValueError(f"unknown wind {wind!r}: use one of {', '.join(winds)}")
+    if flight not in FLIGHT_MODELS:
+        names = [*FLIGHT_MODELS, *(p for p in PRESETS if p != "ideal")]
+        raise ValueError(f"unknown flight model {flight!r}: use one of {', '.join(names)}")
+    if flight == "ideal" and wind != "none":
+        raise ValueError(
+            f"--wind {wind}: the ideal point mass obeys its command whatever the air does; "
+            "use --flight quadrotor or ardrone"
+        )
+    mode = modes[sensing]
+    if latency is None:
+        latency = 0 if mode is SensingMode.EXACT else _LINK
+    return Conditions(
+        flight=flight,
+        sensing=SensingParams(mode=mode, command_latency=latency),
+        wind=WindParams(mode=winds[wind], mean=STEADY_WIND if wind == "steady" else (0, 0, 0)),
+    )
+
+
+class Disturbances:
+    """The sensing and wind of one batched rollout under ``conditions`` (stateful).
+
+    Per control step, in this order: :meth:`seen` (the world as the controller sees it),
+    :meth:`command` (the command as the drone receives it), :meth:`air` (the wind over the
+    step). Every draw is counter-based on the environment's key and step, so an
+    environment's noise never depends on its batch.
+    """
+
+    def __init__(self, conditions: Conditions, world: WorldBatch) -> None:
+        self.conditions = conditions
+        self.dt = world.dt
+        s = conditions.sensing
+        self._sensor = sensing_initial(s, world.drone_pos, world.drone_vel, self.dt)
+        self._gusts = wind_initial(conditions.wind, world.drone_pos, world.noise_key)
+
+    def seen(self, world: WorldBatch) -> WorldBatch:
+        """``world`` with the drone and the people as measured now (the truth if exact)."""
+        s = self.conditions.sensing
+        if s.mode is SensingMode.EXACT and s.people_sigma == 0.0:
+            return world
+        pos, vel, self._sensor = observe(
+            s, self._sensor, world.drone_pos, world.drone_vel, world.step, world.noise_key,
+            self.dt,
+        )  # fmt: skip
+        changes = {"drone_pos": pos, "drone_vel": vel}
+        if s.people_sigma:
+            changes["people_pos"] = observe_people(s, world.people_pos, world.step, world.noise_key)
+        return world.replace(**changes)
+
+    def command(self, accel: np.ndarray) -> np.ndarray:
+        """The command the drone receives now (``command_latency`` steps old; hover first)."""
+        delayed, self._sensor = delay_command(self.conditions.sensing, self._sensor, accel)
+        return delayed
+
+    def air(self, world: WorldBatch) -> np.ndarray | None:
+        """The wind at each drone over the next step, m/s (None: still air)."""
+        w = self.conditions.wind
+        if w.mode is WindMode.NONE:
+            return None
+        wind, self._gusts = wind_step(
+            w, self._gusts, world.drone_pos, world.drone_vel, world.step, world.noise_key, self.dt
+        )
+        return wind

@@ -1,0 +1,221 @@
+"""Flying under conditions: flight model, sensing and wind threaded through the rollout."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from nasfm.cli import app
+from nasfm.cli._common import FLIGHT_NAMES, SENSING_NAMES, WIND_NAMES
+from nasfm.control import make_controller
+from nasfm.evaluation.robustness import (
+    flight_symptoms,
+    robustness,
+    robustness_summary,
+    wait_spans,
+)
+from nasfm.sim.conditions import IDEAL, PRESETS, Conditions, parse_conditions
+from nasfm.sim.flight import FLIGHT_MODELS
+from nasfm.sim.rollout import rollout
+from nasfm.sim.sensing import SensingMode, SensingParams
+from nasfm.sim.wind import WindMode, WindParams
+from nasfm.world.generate import generate
+from nasfm.world.geometry import clearance, solids_of
+from nasfm.world.spec import save_env
+from test_store import assert_same_episode, make_episode
+
+runner = CliRunner()
+
+
+class Seeing:
+    """Commands a constant acceleration and keeps what it saw of the drone."""
+
+    name = "seeing"
+
+    def __init__(self, accel=(0.0, 0.0, 0.0)) -> None:
+        self.accel = np.asarray(accel, dtype=np.float64)
+        self.seen: list[np.ndarray] = []
+
+    def reset(self, world) -> None:
+        self.seen = []
+
+    def act(self, world) -> np.ndarray:
+        self.seen.append(world.drone_pos.copy())
+        return np.tile(self.accel, (world.batch_size, 1))
+
+
+def _specs(kind="K", n=2, time_limit=2.0):
+    return [generate(kind, i, 0).model_copy(update={"time_limit": time_limit}) for i in range(n)]
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+def test_the_command_line_names_are_the_models_and_presets():
+    assert set(FLIGHT_NAMES) == set(FLIGHT_MODELS) | set(PRESETS)
+    assert tuple(m.value for m in SensingMode) == SENSING_NAMES
+    assert tuple(m.value for m in WindMode) == WIND_NAMES
+
+
+def test_parse_conditions_names_presets_and_refuses_what_does_not_fly():
+    assert parse_conditions() == IDEAL and IDEAL.is_ideal and IDEAL.label == "ideal"
+    assert parse_conditions("quadrotor+mocap+gusts") == PRESETS["quadrotor+mocap+gusts"]
+    c = parse_conditions("quadrotor", "mocap", "gusts")
+    assert c == PRESETS["quadrotor+mocap+gusts"]  # the preset is the same thing spelt out
+    assert c.label == "quadrotor + mocap + gusts + 1-step latency" and not c.is_ideal
+    assert parse_conditions("ardrone", "onboard", latency=3).sensing.command_latency == 3
+    assert parse_conditions("quadrotor").sensing.command_latency == 0
+    assert parse_conditions("quadrotor", wind="steady").wind.mean == (2.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="unknown flight model 'helicopter'"):
+        parse_conditions("helicopter")
+    with pytest.raises(ValueError, match="unknown sensing 'gps'"):
+        parse_conditions("quadrotor", "gps")
+    with pytest.raises(ValueError, match="unknown wind 'storm'"):
+        parse_conditions("quadrotor", wind="storm")
+    with pytest.raises(ValueError, match="ideal point mass"):
+        parse_conditions("ideal", wind="gusts")
+    with pytest.raises(ValueError, match="is a preset"):
+        parse_conditions("ardrone+onboard", sensing="mocap")
+    with pytest.raises(ValueError, match="wind needs a flight model with drag"):
+        Conditions(wind=WindParams(mode=WindMode.STEADY, mean=(1.0, 0.0, 0.0)))
+
+
+# ----------------------------------------------------------------------------- rollout
+
+
+def test_ideal_conditions_change_nothing():
+    specs = _specs("Lab", 2, 3.0)
+    plain = rollout(specs, make_controller("follow"))
+    under = rollout(specs, make_controller("follow"), conditions=parse_conditions())
+    for a, b in zip(plain, under, strict=True):
+        assert_same_episode(a, b)
+
+
+def test_the_controller_sees_the_sensed_drone_and_the_episode_keeps_the_truth():
+    specs = _specs("K", 1, 2.0)
+    exact, mocap, onboard = Seeing(), Seeing(), Seeing()
+    (e0,) = rollout(specs, exact)
+    (e1,) = rollout(specs, mocap, conditions=Conditions(sensing=SensingParams(mode="mocap")))
+    onboard_c = Conditions(sensing=SensingParams(mode="onboard", drift_h=0.5))
+    (e2,) = rollout(specs, onboard, conditions=onboard_c)
+    for ep in (e1, e2):  # the drone flies the same (hover command): the truth is recorded
+        np.testing.assert_array_equal(ep.drone_pos, e0.drone_pos)
+    truth = e0.drone_pos[: len(exact.seen)]
+    np.testing.assert_array_equal(np.concatenate(exact.seen), truth)
+    err_mocap = np.abs(np.concatenate(mocap.seen) - truth)
+    assert 0 < err_mocap.max() < 0.01  # mm noise (and a held sample on a dropout)
+    drift = np.linalg.norm(np.concatenate(onboard.seen)[:, :2] - truth[:, :2], axis=1)
+    assert drift[-1] > 0.05 and drift[0] < drift[-1]  # a random walk away from the truth
+
+
+def test_the_command_arrives_latency_steps_late():
+    specs = _specs("K", 1, 1.0)
+    c = Conditions(sensing=SensingParams(command_latency=2))
+    (ep,) = rollout(specs, Seeing((0.5, 0.0, 0.0)), conditions=c)
+    assert not ep.drone_acc[:2].any()  # hover until the first command arrives
+    np.testing.assert_allclose(ep.drone_acc[2:-1, 0], 0.5)
+    (now,) = rollout(specs, Seeing((0.5, 0.0, 0.0)))
+    np.testing.assert_allclose(now.drone_acc[:-3], ep.drone_acc[2:-1])
+
+
+def test_conditions_are_batch_independent():
+    specs = _specs("Lab", 2, 2.0)
+    c = PRESETS["quadrotor+mocap+gusts"]
+    together = rollout(specs, make_controller("follow"), conditions=c)
+    for spec, ep in zip(specs, together, strict=True):
+        (alone,) = rollout([spec], make_controller("follow"), conditions=c)
+        assert_same_episode(ep, alone)
+
+
+def test_wind_blows_a_hovering_quadrotor_downwind():
+    specs = _specs("K", 1, 2.0)
+    still = parse_conditions("quadrotor")
+    windy = parse_conditions("quadrotor", wind="steady")
+    (a,) = rollout(specs, Seeing(), conditions=still)
+    (b,) = rollout(specs, Seeing(), conditions=windy)
+    assert np.abs(a.drone_pos[-1] - a.drone_pos[0]).max() < 0.05  # hover holds in still air
+    assert b.drone_pos[-1, 0] - a.drone_pos[-1, 0] > 0.1  # pushed along +x
+    with pytest.raises(ValueError, match="flight 'quadrotor' given with conditions"):
+        rollout(
+            specs,
+            Seeing(),
+            flight=FLIGHT_MODELS["quadrotor"](),
+            conditions=PRESETS["ardrone+onboard"],
+        )
+
+
+# ----------------------------------------------------------------------------- symptoms
+
+
+def test_wait_spans_keep_long_enough_standing():
+    speed = np.array([1, 0, 0, 0, 1, 0, 0, 1, 0, 0, 0, 0], dtype=float)
+    assert wait_spans(speed, dt=1.0, min_wait_s=3.0) == [(1, 4), (8, 12)]
+    assert wait_spans(np.zeros(5), dt=0.5, min_wait_s=2.0) == [(0, 5)]
+    assert wait_spans(np.ones(5), dt=0.5) == []
+
+
+def test_flight_symptoms_known_answers():
+    base = make_episode(frames=300)
+    dt = base.dt
+    comp = base.people_pos.copy()
+    comp[100:250, 0] = comp[100, 0]  # the companion stands 5 s
+    vel = np.gradient(comp, dt, axis=0)
+    vel[100:250, 0] = 0.0
+    drone = base.drone_pos.copy()
+    drone[:, 2] = 2.0  # 0.2 m under the 2.2 m cruise height
+    settle = round(1.5 / dt)
+    drone[100:250, :2] = drone[100, :2]
+    drone[100 + settle : 250, 0] += np.linspace(0.0, 0.25, 250 - 100 - settle)  # a slow drift
+    ep = dataclasses.replace(base, drone_pos=drone, people_pos=comp, people_vel=vel)
+    (s,) = flight_symptoms([ep])
+    assert s["height_error_m"] == pytest.approx(0.2)
+    assert s["wait_drift_m"] == pytest.approx(0.25)
+    clear = clearance(solids_of([ep.env]), drone[None], vertical=False)
+    assert s["min_clearance_m"] == pytest.approx(clear.min())
+    short = dataclasses.replace(ep, drone_pos=drone[:120], people_pos=comp[:120],
+                                people_vel=vel[:120], drone_vel=ep.drone_vel[:120],
+                                drone_acc=ep.drone_acc[:120], contact=ep.contact[:120])  # fmt: skip
+    both = flight_symptoms([short, ep])  # padded in one batch: the same as alone
+    assert both[1] == s
+    assert both[0] == pytest.approx(flight_symptoms([short])[0], nan_ok=True)
+    assert np.isnan(both[0]["wait_drift_m"])  # its wait is cut short
+
+
+def test_robustness_rows_and_ratio_to_ideal():
+    specs = _specs("K", 2, 2.0)
+    conds = {"ideal": IDEAL, "quadrotor+mocap": PRESETS["quadrotor+mocap"]}
+    rows = robustness(specs, {"follow": lambda: make_controller("follow")}, conds)
+    assert len(rows) == 4 and {r["conditions"] for r in rows} == set(conds)
+    summary = {s["conditions"]: s for s in robustness_summary(rows)}
+    assert summary["ideal"]["ratio_to_ideal"] == 1.0
+    real = summary["quadrotor+mocap"]
+    assert real["ratio_to_ideal"] == pytest.approx(
+        real["mean_metric"] / summary["ideal"]["mean_metric"]
+    )
+    for key in ("height_error_m", "min_clearance_m", "episodes_with_contact"):
+        assert key in real
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def test_simulate_flies_under_the_named_conditions(tmp_path):
+    env = tmp_path / "k.yaml"
+    save_env(_specs("K", 1, 1.0)[0], env)
+    ok = runner.invoke(app, ["simulate", str(env), "--flight", "quadrotor+mocap", "--json"])
+    assert ok.exit_code == 0, ok.output
+    assert json.loads(ok.stdout)["conditions"] == "quadrotor + mocap + 1-step latency"
+    plain = runner.invoke(app, ["simulate", str(env), "--json"])
+    assert "conditions" not in json.loads(plain.stdout)
+    bad = runner.invoke(app, ["simulate", str(env), "--wind", "gusts"])
+    assert bad.exit_code == 1
+    assert bad.stderr.strip().splitlines() == [
+        "error: --wind gusts: the ideal point mass obeys its command whatever the air does; "
+        "use --flight quadrotor or ardrone"
+    ]
+    unknown = runner.invoke(app, ["simulate", str(env), "--flight", "blimp"])
+    assert unknown.exit_code == 2 and "is not one of ideal" in unknown.output
