@@ -219,3 +219,63 @@ def test_simulate_flies_under_the_named_conditions(tmp_path):
     ]
     unknown = runner.invoke(app, ["simulate", str(env), "--flight", "blimp"])
     assert unknown.exit_code == 2 and "is not one of ideal" in unknown.output
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def _summary_row(t, controller, conditions, metric, ratio, contacts):
+    return {"stage": "KL", "env_type": t, "controller": controller, "conditions": conditions,
+            "episodes": 2, "mean_metric": metric, "ci95": 0.01, "ratio_to_ideal": ratio,
+            "episodes_with_contact": contacts, "frac_in_personal_space": 0.0,
+            "mean_distance_m": 1.5, "height_error_m": 0.1, "wait_drift_m": float("nan"),
+            "min_clearance_m": 0.8}  # fmt: skip
+
+
+def test_table_8_5_says_which_targets_are_met(tmp_path):
+    from nasfm.report.robustness import robustness_section, targets_met
+
+    gusts = "quadrotor+mocap+gusts"
+    summary = [
+        _summary_row("L", "expert", "ideal", 0.95, 1.0, 0),
+        _summary_row("L", "mlp3", "ideal", 0.9, 1.0, 0),
+        _summary_row("M", "mlp3", "ideal", 0.9, 1.0, 0),
+        _summary_row("L", "mlp3", gusts, 0.85, 0.944, 0),
+        _summary_row("M", "mlp3", gusts, 0.85, 0.944, 0),
+        _summary_row("L", "mlp5", gusts, 0.89, 0.99, 1),  # a contact: not met
+        _summary_row("L", "mlp3", "ardrone+onboard", 0.5, 0.55, 0),
+        _summary_row("L", "expert", gusts, 0.95, 1.0, 0),  # not learned: never counts
+    ]
+    assert targets_met(summary, gusts, 0.9) == ["mlp3"]
+    assert targets_met(summary, "ardrone+onboard", 0.8) == []
+    md = "\n".join(robustness_section(tmp_path, summary))
+    assert "met by `mlp3`" in md and "**not met** by any learned row" in md
+    assert md.count("| L | mlp3 |") == 3 and "### Stage KL" in md
+    assert (tmp_path / "figures" / "robustness.png").read_bytes()[:4] == b"\x89PNG"
+    empty = "\n".join(robustness_section(tmp_path, []))
+    assert "no robustness study" in empty
+
+
+def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path):
+    import deploy_models
+    from nasfm.pipeline.robustness import robustness_by_stage, robustness_rows, study_controllers
+
+    models = deploy_models.train(tmp_path / "models")
+    rows = study_controllers("KL", models, quick=True)
+    assert list(rows) == ["expert", "asfm", "follow", "mlp3", "mlp3 + safety filter"]
+    assert rows["mlp3 + safety filter"].safety and not rows["mlp3"].safety
+    assert list(study_controllers("AB", models, quick=True)) == ["expert", "asfm", "follow"]
+
+    calls = []
+
+    def cached(stage, key, compute):
+        calls.append((stage, key["conditions"]["flight"], key["controller"]))
+        value = compute() if key["controller"] == "follow" else []
+        return value, False
+
+    flown = robustness_rows(0, models, 1, True, {}, cached, log=lambda _m: None)
+    assert len(calls) == 4 * (3 + 3 + 5 + 3)  # AB, D, KL, Lab: conditions x controllers
+    summary = robustness_by_stage(flown)
+    assert {s["stage"] for s in summary} == {"AB", "D", "KL", "Lab"}
+    assert {s["conditions"] for s in summary} == set(PRESETS)
+    assert all(s["controller"] == "follow" for s in summary)

@@ -30,6 +30,12 @@ def reproduce(
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"
     ),
+    robust_count: int | None = typer.Option(
+        None,
+        min=0,
+        help="test environments per type of the robustness study (Table 8.5; "
+        "default: 8, or 1 with --quick; 0: none)",
+    ),
 ) -> None:
     """Regenerate the thesis end to end: demonstrations, datasets, models, evaluation, report."""
     from rich.console import Console
@@ -56,6 +62,7 @@ def reproduce(
         workers=workers,
         executor=executor,
         dagger=dagger,
+        robust_count=robust_count,
     )
     result = run(settings, log=lambda m: console.log(m))
     total = sum(result["timings_s"].values())

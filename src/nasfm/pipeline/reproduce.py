@@ -55,6 +55,8 @@ class ReproduceSettings:
         executor: ``local`` or ``ray``.
         replays: replay pages written per stage.
         dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
+        robust_count: test environments per type of the robustness study (Table 8.5;
+            default 1 with ``quick``, else 8; 0: no study).
     """
 
     out: Path = Path("report")
@@ -67,6 +69,7 @@ class ReproduceSettings:
     executor: str = "local"
     replays: int = 2
     dagger: int | None = None
+    robust_count: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -76,6 +79,12 @@ class ReproduceSettings:
     @property
     def dagger_iterations(self) -> int:
         return self.dagger if self.dagger is not None else 1
+
+    @property
+    def robustness_count(self) -> int:
+        if self.robust_count is not None:
+            return self.robust_count
+        return 1 if self.quick else 8
 
     def test_count(self) -> int | None:
         if self.eval_count is not None:
@@ -272,6 +281,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
     from ..learn.modelset import load_path_predictor
     from ..report.reproduce import write_report
     from .closed_loop import closed_loop
+    from .robustness import robustness_by_stage, robustness_rows
 
     out = settings.out
     cache, demos, models_dir = out / "cache", out / "demos", out / "models"
@@ -353,6 +363,17 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
     )  # fmt: skip
     timings["evaluate"] = time.perf_counter() - t0
 
+    # 5b. robustness study (beyond the thesis): every controller under realistic flight
+    t0 = time.perf_counter()
+    robust: list[dict[str, Any]] = []
+    if settings.robustness_count > 0:
+        robust = robustness_by_stage(robustness_rows(
+            settings.seed, models_dir, settings.robustness_count, settings.quick,
+            {**learn_key, "models": model_keys},
+            lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
+        ))  # fmt: skip
+    timings["robustness"] = time.perf_counter() - t0
+
     # 6. report: written from the results file alone
     t0 = time.perf_counter()
     results = {
@@ -361,7 +382,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         "summary": summarise_by_stage(loop["test"], summarise),
         "validation": summarise_by_stage(loop["validation"], summarise),
         "chosen": loop["chosen"], "showcase": loop["showcase"], "test_envs": loop["specs"],
-        "episodes": loop["test"], "demos": demo_stats,
+        "episodes": loop["test"], "demos": demo_stats, "robustness": robust,
         "learning": {f"{k[0]}-{k[1]}": v for k, v in learned.items()},
         "timings_s": timings,
     }  # fmt: skip

@@ -21,13 +21,14 @@ from matplotlib.figure import Figure
 from ..io_utils import atomic_path
 from .thesis import thesis_closed_loop
 
-__all__ = ["metric_chart", "summary_chart"]
+__all__ = ["metric_chart", "save_png", "summary_chart"]
 
 _THESIS_ROWS = ("expert", "linear", "mlp3", "mlp5")
 _DPI = 110
 
 
-def _save(fig: Figure, path: Path) -> None:
+def save_png(fig: Figure, path: Path) -> None:
+    """Write a figure as a PNG, whole or not at all."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=_DPI)
 
@@ -106,7 +107,7 @@ def metric_chart(
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("mean proxemic metric (bars: 95 % CI)")
     ax.set_title(title)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def summary_chart(path: Path, summary: Sequence[dict[str, Any]], types: Sequence[str]) -> None:
@@ -146,4 +147,4 @@ def summary_chart(path: Path, summary: Sequence[dict[str, Any]], types: Sequence
     bottom.set_title(
         "success: companion at its goal, no contact, drone within 3.6 m (the thesis reports none)"
     )
-    _save(fig, path)
+    save_png(fig, path)

@@ -25,6 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from ..config import SimParams
+from ..control.expert import ExpertParams
+from ..evaluation.robustness import MIN_WAIT_S, SETTLE_S
+from ..sim.sensing import SensingParams
 from .document import fmt, markdown_table
 from .thesis import THESIS_METHOD_MODEL, thesis_closed_loop, thesis_ratio_to_expert
 
@@ -254,6 +258,8 @@ def headline(results: dict[str, Any]) -> tuple[str, str]:
 
 
 #: (term, definition), shown as the report's glossary.
+_SENSE = SensingParams()
+
 GLOSSARY: tuple[tuple[str, str], ...] = (
     (
         "metric (proxemic score)",
@@ -354,5 +360,37 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "worker seconds",
         "CPU seconds the recording workers spent, the first compile of the "
         "numba kernels in each worker included.",
+    ),
+    (
+        "conditions (Table 8.5)",
+        "what the drone flies under: `ideal` (the thesis's point mass, exact state), "
+        "`quadrotor+mocap` (a rigid-body quadrotor behind a cascaded autopilot, 240 Hz "
+        f"sub-steps; motion-capture position with {_SENSE.mocap_sigma * 1e3:g} mm noise, "
+        f"{_SENSE.mocap_latency * 1e3:g} ms latency and dropouts), "
+        "`quadrotor+mocap+gusts` (the same in Dryden turbulence), `ardrone+onboard` (the "
+        f"AR.Drone 2.0's velocity interface; on-board odometry drifting {_SENSE.drift_h} "
+        "m/√s); the realistic ones also deliver the command one control step late",
+    ),
+    (
+        "ratio to ideal",
+        "the row's mean metric over the same controller's mean metric under `ideal` in the "
+        "same environments",
+    ),
+    (
+        "height err. m",
+        f"mean over frames of |drone height − {ExpertParams().cruise_height} m|, the expert's "
+        "cruise height (the thesis's real drone flew at the wrong height)",
+    ),
+    (
+        "wait drift m",
+        f"while the companion stands still for at least {MIN_WAIT_S:g} s, after the first "
+        f"{SETTLE_S:g} s: the largest horizontal distance of the drone from where it was then; "
+        "the largest over the episodes (– where nobody waits)",
+    ),
+    (
+        "min clearance m",
+        "the smallest distance from the drone's centre to a solid or a wall over the "
+        "episodes (the floor and ceiling not counted); the collision radius is "
+        f"{SimParams().collision_radius} m",
     ),
 )

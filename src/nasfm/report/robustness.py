@@ -1,0 +1,122 @@
+"""The report's Table 8.5 (beyond the thesis): every controller under realistic flight.
+
+Reads the ``robustness`` rows of ``results.json`` (written by
+:func:`nasfm.pipeline.robustness.robustness_by_stage`); flies nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from ..evaluation.controllers import is_learned
+from .charts import save_png
+from .document import markdown_table
+
+__all__ = ["TARGETS", "robustness_section", "targets_met"]
+
+#: (conditions, the share of its ``ideal`` metric the best learned controller must keep) —
+#: with no episode with contact, on every type (the realistic-flight issue's targets)
+TARGETS = (("quadrotor+mocap+gusts", 0.90), ("ardrone+onboard", 0.80))
+
+_HEADER = ["type", "controller", "conditions", "episodes", "metric", "±95%", "ratio to ideal",
+           "w/ contact", "in C", "mean dist. m", "height err. m", "wait drift m",
+           "min clearance m"]  # fmt: skip
+
+
+def _rows(summary: Sequence[dict[str, Any]]) -> list[list[Any]]:
+    return [
+        [
+            s["env_type"],
+            s["controller"],
+            s["conditions"],
+            s["episodes"],
+            s["mean_metric"],
+            s["ci95"],
+            s["ratio_to_ideal"],
+            s["episodes_with_contact"],
+            s["frac_in_personal_space"],
+            s["mean_distance_m"],
+            s["height_error_m"],
+            s["wait_drift_m"],
+            s["min_clearance_m"],
+        ]  # fmt: skip
+        for s in summary
+    ]
+
+
+def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float) -> list[str]:
+    """The learned rows that keep ``share`` of their ideal metric with no contact on every type."""
+    mine = [s for s in summary if s["conditions"] == conditions and is_learned(s["controller"])]
+    by_row: dict[str, list[dict[str, Any]]] = {}
+    for s in mine:
+        by_row.setdefault(s["controller"], []).append(s)
+    return [
+        row
+        for row, group in by_row.items()
+        if all(g["ratio_to_ideal"] >= share and g["episodes_with_contact"] == 0 for g in group)
+    ]
+
+
+def _chart(path: Path, summary: Sequence[dict[str, Any]]) -> None:
+    """Ratio to ideal per controller and conditions, averaged over types (a bar each)."""
+    conds = [c for c in dict.fromkeys(s["conditions"] for s in summary) if c != "ideal"]
+    rows = list(dict.fromkeys(s["controller"] for s in summary))
+    fig = Figure(figsize=(max(6.0, 0.9 * len(rows) + 3.5), 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    width = 0.8 / max(len(conds), 1)
+    for j, c in enumerate(conds):
+        vals = []
+        for r in rows:
+            xs = [s["ratio_to_ideal"] for s in summary
+                  if (s["conditions"], s["controller"]) == (c, r)]  # fmt: skip
+            xs = [x for x in xs if x == x]  # NaN where the ideal metric is missing
+            vals.append(sum(xs) / len(xs) if xs else 0.0)
+        ax.bar([i + (j - (len(conds) - 1) / 2) * width for i in range(len(rows))], vals, width,
+               label=c)  # fmt: skip
+    ax.axhline(1.0, color="grey", lw=0.8)
+    ax.set_xticks(range(len(rows)), rows, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("metric / metric under ideal")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    save_png(fig, path)
+
+
+def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str]:
+    """The Markdown of Table 8.5 (a note when the run had no robustness study)."""
+    md = ["## Robustness under realistic flight (Table 8.5, beyond the thesis)", ""]
+    if not summary:
+        return md + ["*(this run had no robustness study: `--robust-count 0`)*", ""]
+    n = {s["episodes"] for s in summary}
+    md += [
+        "The thesis's policies failed where physics began (§8.2): slower and oscillating in "
+        "Gazebo, a wrong height, a constant drift while the person stood still and no "
+        "obstacle avoided on the real AR.Drone. Here the same controllers fly the same test "
+        "environments under four conditions: `ideal` (the thesis's simulator), a quadrotor "
+        "behind a cascaded autopilot with motion capture (`quadrotor+mocap`), the same in "
+        "Dryden gusts, and the AR.Drone's velocity interface on drifting on-board odometry "
+        "(`ardrone+onboard`); every realistic condition delays the command by one control "
+        f"step. Episodes per row: {', '.join(str(v) for v in sorted(n))}. The last three "
+        "columns measure the thesis's real-drone symptoms (see the glossary).",
+        "",
+    ]
+    for cond, share in TARGETS:
+        ok = targets_met(summary, cond, share)
+        verdict = (f"met by {', '.join(f'`{r}`' for r in ok)}" if ok
+                   else "**not met** by any learned row in this run")  # fmt: skip
+        md.append(
+            f"- Target under `{cond}`: a learned controller keeps ≥ {share:.0%} of its ideal "
+            f"metric with no episode with contact on every type — {verdict}."
+        )
+    md.append("")
+    png = out / "figures" / "robustness.png"
+    _chart(png, summary)
+    for stage in dict.fromkeys(s.get("stage", "") for s in summary):
+        rows = [s for s in summary if s.get("stage", "") == stage]
+        md += [f"### Stage {stage}", "", markdown_table(_HEADER, _rows(rows)), ""]
+    md += [f"![ratio to ideal per controller and conditions](figures/{png.name})", ""]
+    return md
