@@ -279,3 +279,25 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     assert {s["stage"] for s in summary} == {"AB", "D", "KL", "Lab"}
     assert {s["conditions"] for s in summary} == set(PRESETS)
     assert all(s["controller"] == "follow" for s in summary)
+
+
+def test_record_flies_under_conditions_and_keeps_them_apart(tmp_path):
+    from nasfm.episodes.record import episode_path
+    from nasfm.episodes.store import load_episode
+
+    out = tmp_path / "K"
+    args = ["record", "-t", "K", "-n", "1", "-c", "follow", "-o", str(out), "-w", "1", "-q"]
+    first = runner.invoke(app, [*args, "--flight", "quadrotor+mocap", "--json"])
+    assert first.exit_code == 0, first.output
+    (summary,) = json.loads(first.stdout)
+    assert summary["conditions"] == "quadrotor + mocap + 1-step latency"
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["conditions"]["flight"] == "quadrotor"
+    (expected,) = rollout([generate("K", 0, 0)], make_controller("follow"),
+                          conditions=PRESETS["quadrotor+mocap"])  # fmt: skip
+    assert_same_episode(load_episode(episode_path(out, "K", 0)), expected)
+    again = runner.invoke(app, [*args, "--flight", "quadrotor+mocap", "--json"])
+    assert json.loads(again.stdout)[0]["skipped"] == 1
+    other = runner.invoke(app, args)
+    assert other.exit_code == 1
+    assert "flown under 'quadrotor + mocap + 1-step latency', not 'ideal'" in other.stderr

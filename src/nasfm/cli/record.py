@@ -10,7 +10,16 @@ import typer
 from ..episodes.executor import ExecutorKind
 from ..episodes.record import DEFAULT_CHUNK
 from ..world.generate import ENV_TYPE_NAMES
-from ._common import choice, metavar, user_errors
+from ._common import (
+    choice,
+    conditions_of,
+    flight_option,
+    latency_option,
+    metavar,
+    sensing_option,
+    user_errors,
+    wind_option,
+)
 
 __all__ = ["record"]
 
@@ -63,6 +72,10 @@ def record(
     ),
     as_json: bool = typer.Option(False, "--json", help="print the summaries as JSON"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
+    flight: str = flight_option(),
+    sensing: str = sensing_option(),
+    wind: str = wind_option(),
+    latency: int | None = latency_option(),
 ) -> None:
     """Record demonstrations START … START+COUNT-1 of a type into OUT, one Parquet file each.
 
@@ -73,6 +86,7 @@ def record(
     from ..episodes.executor import make_executor
     from ..episodes.record import RecordJob, record_many, thesis_jobs
 
+    conditions = conditions_of(flight, sensing, wind, latency)
     if env_type == ALL_THESIS:
         if controller is not None:
             raise ValueError(
@@ -81,12 +95,12 @@ def record(
             )
         if start != 0:
             raise ValueError(f"--start does not apply to {ALL_THESIS}")
-        jobs = thesis_jobs(out, seed, count)
+        jobs = thesis_jobs(out, seed, count, conditions)
     else:
         from ..world.generate import DEFAULT_COUNTS
 
         n = count if count is not None else DEFAULT_COUNTS[env_type]
-        jobs = [RecordJob(env_type, n, seed, out, controller, start)]
+        jobs = [RecordJob(env_type, n, seed, out, controller, start, conditions)]
     pool = make_executor(executor, workers, ray_address)
     summaries = record_many(jobs, executor=pool, chunk=chunk, progress=not quiet)
     if as_json:
@@ -113,4 +127,7 @@ def _print_table(summaries) -> None:
     total = sum(s.recorded for s in summaries)
     busy = sum(s.worker_s for s in summaries)
     folder = summaries[0].out_dir if len(summaries) == 1 else str(Path(summaries[0].out_dir).parent)
-    print(f"recorded {total} episode(s) into {folder} in {wall:.1f} s (workers busy {busy:.1f} s)")
+    under = {s.conditions for s in summaries} - {"ideal"}
+    flown = f" under {', '.join(sorted(under))}" if under else ""
+    print(f"recorded {total} episode(s) into {folder}{flown} in {wall:.1f} s "
+          f"(workers busy {busy:.1f} s)")  # fmt: skip

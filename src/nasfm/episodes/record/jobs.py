@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ...sim.conditions import IDEAL, Conditions
 from ...world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES
 from .worker import default_controller
 
@@ -17,7 +18,8 @@ from .worker import default_controller
 class RecordJob:
     """Environments ``start .. start + count - 1`` of a type, flown by a controller into a folder.
 
-    ``controller`` None means the type's default (:func:`default_controller`).
+    ``controller`` None means the type's default (:func:`default_controller`);
+    ``conditions`` the flight model, sensing and wind flown under (default: ideal).
     """
 
     env_type: str
@@ -26,6 +28,7 @@ class RecordJob:
     out_dir: Path
     controller: str | None = None
     start: int = 0
+    conditions: Conditions = IDEAL
 
     def __post_init__(self) -> None:
         if self.env_type not in ENV_TYPE_NAMES:
@@ -43,6 +46,11 @@ class RecordJob:
         return self.controller or default_controller(self.env_type)
 
     @property
+    def conditions_data(self) -> dict[str, Any] | None:
+        """The conditions as JSON data (None when ideal: manifests of ideal sets omit them)."""
+        return None if self.conditions.is_ideal else self.conditions.model_dump(mode="json")
+
+    @property
     def indices(self) -> range:
         return range(self.start, self.start + self.count)
 
@@ -52,7 +60,7 @@ class RecordSummary:
     """What a job did, and figures over every episode of the job (recorded now or before).
 
     Attributes:
-        env_type, seed, controller, out_dir: the job.
+        env_type, seed, controller, out_dir: the job; ``conditions`` its label.
         episodes: episodes of the job, ``recorded + skipped``.
         recorded: episodes flown by this run (``corrupt`` of them replaced bad files).
         skipped: episodes whose file existed and loaded.
@@ -80,13 +88,17 @@ class RecordSummary:
     outcomes: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     worker_s: float = 0.0
+    conditions: str = "ideal"
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 def thesis_jobs(
-    out_dir: str | os.PathLike[str], seed: int, count: int | None = None
+    out_dir: str | os.PathLike[str],
+    seed: int,
+    count: int | None = None,
+    conditions: Conditions = IDEAL,
 ) -> list[RecordJob]:
     """The whole thesis set (SPEC §3): every type into ``<out_dir>/<TYPE>``, default controllers.
 
@@ -94,9 +106,10 @@ def thesis_jobs(
         out_dir: the parent folder.
         seed: seed of every type's set.
         count: at most this many environments of each type (default: the SPEC §3 counts).
+        conditions: flown under these (default: ideal).
     """
     out = Path(out_dir)
     return [
-        RecordJob(t, n if count is None else min(n, count), seed, out / t)
+        RecordJob(t, n if count is None else min(n, count), seed, out / t, conditions=conditions)
         for t, n in DEFAULT_COUNTS.items()
     ]

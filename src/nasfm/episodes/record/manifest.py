@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ... import __version__
 from ...io_utils import atomic_write_text
+from ...sim.conditions import Conditions
 from ..lock import folder_lock
 from ..store import StoreError, load_episode
 from .jobs import RecordJob
@@ -28,6 +29,14 @@ def _check_episode(path: Path, ep, job: RecordJob, index: int, controller_name: 
             f"{ep.controller!r}, not {job.env_type} #{index} of seed {job.seed} by "
             f"{controller_name!r}: record into another folder, or delete the file"
         )
+
+
+def _label(data: dict) -> str:
+    """The label of conditions as a manifest stores them (the data, if they do not parse)."""
+    try:
+        return Conditions.model_validate(data).label
+    except ValueError:
+        return json.dumps(data)
 
 
 def _scan(
@@ -63,6 +72,7 @@ def _read_manifest(job: RecordJob) -> dict[int, dict]:
     try:
         data = json.loads(path.read_text())
         head = (data["env_type"], data["seed"], data["controller"])
+        conditions = data.get("conditions")
         entries = {int(e["index"]): e for e in data["episodes"]}
     except (OSError, ValueError, KeyError, TypeError):
         return {}  # absent or unreadable: rebuilt from this job
@@ -71,6 +81,12 @@ def _read_manifest(job: RecordJob) -> dict[int, dict]:
             f"{path}: the folder holds {head[0]} of seed {head[1]} by {head[2]!r}, not "
             f"{job.env_type} of seed {job.seed} by {job.controller_name!r}: "
             "record into another folder"
+        )
+    if conditions != job.conditions_data:
+        theirs = "ideal" if conditions is None else _label(conditions)
+        raise ValueError(
+            f"{path}: the folder's episodes were flown under {theirs!r}, not "
+            f"{job.conditions.label!r}: record into another folder"
         )
     return {i: e for i, e in entries.items() if (job.out_dir / str(e.get("file", ""))).exists()}
 
@@ -94,6 +110,7 @@ def _write_manifest(job: RecordJob, episodes: dict[int, dict]) -> None:
         "env_type": job.env_type,
         "seed": job.seed,
         "controller": job.controller_name,
+        **({"conditions": job.conditions_data} if job.conditions_data is not None else {}),
         "indices": indices,
         "episodes": [episodes[i] for i in indices],
     }

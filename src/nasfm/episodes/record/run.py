@@ -65,6 +65,7 @@ def _summarise(
         outcomes=dict(sorted(Counter(r["outcome"] for r in mine).items())),
         wall_s=wall_s,
         worker_s=busy,
+        conditions=job.conditions.label,
     )
 
 
@@ -147,7 +148,14 @@ def _record_claimed(
         todo = [i for i in job.indices if i not in done]
         for part in _chunks(todo, chunk):
             tasks.append(
-                ChunkTask(job.env_type, part, job.seed, job.controller_name, str(job.out_dir))
+                ChunkTask(
+                    job.env_type,
+                    part,
+                    job.seed,
+                    job.controller_name,
+                    str(job.out_dir),
+                    job.conditions_data,
+                )  # fmt: skip
             )
             owner.append(k)
 

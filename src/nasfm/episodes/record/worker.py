@@ -42,6 +42,7 @@ class ChunkTask(NamedTuple):
     seed: int
     controller: str
     out_dir: str
+    conditions: dict[str, Any] | None = None  # JSON data of a Conditions; None: ideal
 
 
 def _plain(value: Any) -> Any:
@@ -67,10 +68,12 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     ``seconds`` is the wall time of this chunk in its worker.
     """
     from ...control import make_controller
+    from ...sim.conditions import IDEAL, Conditions
     from ...sim.rollout import rollout
 
     t0 = time.perf_counter()
-    env_type, indices, seed, controller, out_dir = task
+    env_type, indices, seed, controller, out_dir, cond = task
+    conditions = IDEAL if cond is None else Conditions.model_validate(cond)
     specs = [generate(env_type, i, seed) for i in indices]
     finished = [0]
 
@@ -81,8 +84,9 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
             finished[0] = n
 
     episodes = rollout(
-        specs, make_controller(controller), batch_size=max(1, len(specs)), on_step=on_step
-    )
+        specs, make_controller(controller), batch_size=max(1, len(specs)), on_step=on_step,
+        conditions=conditions,
+    )  # fmt: skip
     rows = []
     for index, ep in zip(indices, episodes, strict=True):
         path = episode_path(out_dir, env_type, index)
