@@ -11,6 +11,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 
 import ray
 
@@ -19,9 +20,16 @@ from nasfm.episodes.record import record
 
 
 def main(out: str) -> None:
-    # a small object store: the results are small, and a large one on a small /dev/shm
-    # falls back to files
-    ray.init(num_cpus=1, include_dashboard=False, object_store_memory=100 * 2**20)
+    # Only what the test needs, and nothing a container may lack: the loopback address
+    # (no network interface needed), a small object store in /tmp (a container's /dev/shm
+    # can be a few MB; the results are small).
+    ray.init(
+        num_cpus=1,
+        include_dashboard=False,
+        object_store_memory=100 * 2**20,
+        _plasma_directory=tempfile.gettempdir(),
+        _node_ip_address="127.0.0.1",
+    )
     try:
         ex = RayExecutor()
         done = sorted((c.index, c.result) for c in ex.map(math.factorial, [4, 2]))

@@ -170,8 +170,10 @@ def test_paths_and_collision_use_their_default_controllers(tmp_path):
 
 def test_ray_executor_runs_a_job_on_a_local_instance(job_a, tmp_path):
     # in a process of its own: a Ray driver that loses its raylet ends its process
+    # no usage reports (no network here) and no memory monitor killing workers of a busy machine
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_memory_monitor_refresh_ms": "0"}
     proc = subprocess.run([sys.executable, str(HERE / "ray_job.py"), str(tmp_path / "A")],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+                          capture_output=True, text=True, timeout=300, env=env)  # fmt: skip
     assert proc.returncode == 0, _ray_failure(proc)
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got["done"] == [[0, 24], [1, 2]]
