@@ -301,3 +301,27 @@ def test_record_flies_under_conditions_and_keeps_them_apart(tmp_path):
     other = runner.invoke(app, args)
     assert other.exit_code == 1
     assert "flown under 'quadrotor + mocap + 1-step latency', not 'ideal'" in other.stderr
+
+
+def test_an_environment_file_may_name_its_conditions(tmp_path):
+    from nasfm.world.spec import dump_env, load_env
+
+    spec = _specs("K", 1, 1.0)[0]
+    assert "flight" not in dump_env(spec)  # generated environments are unchanged
+    env = tmp_path / "k.yaml"
+    text = dump_env(spec) + "flight:\n  model: ardrone\n  sensing: onboard\n  latency: 2\n"
+    env.write_text(text)
+    loaded = load_env(env)
+    assert loaded.flight.model == "ardrone" and load_env(env) == loaded
+    ok = runner.invoke(app, ["simulate", str(env), "--json"])
+    assert ok.exit_code == 0, ok.output
+    assert json.loads(ok.stdout)["conditions"] == "ardrone + onboard + 2-step latency"
+    given = runner.invoke(app, ["simulate", str(env), "--flight", "quadrotor", "--json"])
+    assert json.loads(given.stdout)["conditions"] == "quadrotor"  # the command line first
+    for block, field in (("  model: blimp\n", "flight.model"), ("  wind: gusts\n", "flight"),
+                         ("  latency: -1\n", "flight.latency")):  # fmt: skip
+        env.write_text(dump_env(spec) + "flight:\n" + block)
+        bad = runner.invoke(app, ["simulate", str(env)])
+        assert bad.exit_code == 1
+        (line,) = bad.stderr.strip().splitlines()
+        assert str(env) in line and field in line, line

@@ -6,9 +6,19 @@ override (``SimParams(a_max=2.0)``). Derived quantities are properties.
 
 from __future__ import annotations
 
+import enum
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-__all__ = ["FeatureParams", "Frozen", "PeopleParams", "SimParams"]
+__all__ = [
+    "FeatureParams",
+    "FlightName",
+    "Frozen",
+    "PeopleParams",
+    "SensingMode",
+    "SimParams",
+    "WindMode",
+]
 
 
 class Frozen(BaseModel):
@@ -68,3 +78,31 @@ class FeatureParams(Frozen):
     )
     centre_height: float = Field(1.2, description="height of a person's centre point, m")
     horizon: float = Field(1.0, gt=0, description="path prediction horizon, s")
+
+
+# The names of the realistic-flight choices (:mod:`nasfm.sim.conditions`), here so that an
+# environment file (:mod:`nasfm.world.spec`) can name them as the command line does.
+
+
+class FlightName(enum.StrEnum):
+    """The flight models (:data:`nasfm.sim.flight.FLIGHT_MODELS`)."""
+
+    IDEAL = "ideal"
+    QUADROTOR = "quadrotor"
+    ARDRONE = "ardrone"
+
+
+class SensingMode(enum.StrEnum):
+    """How the drone's own position and velocity are measured (:mod:`nasfm.sim.sensing`)."""
+
+    EXACT = "exact"
+    MOCAP = "mocap"
+    ONBOARD = "onboard"
+
+
+class WindMode(enum.StrEnum):
+    """Kinds of wind (:mod:`nasfm.sim.wind`)."""
+
+    NONE = "none"
+    STEADY = "steady"
+    GUSTS = "gusts"

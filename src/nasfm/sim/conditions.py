@@ -21,6 +21,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from ..config import Frozen
+from ..world.spec import FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
 from .sensing import (
     SensingMode,
@@ -33,7 +34,15 @@ from .sensing import (
 from .state import WorldBatch
 from .wind import WindMode, WindParams, wind_initial, wind_step
 
-__all__ = ["IDEAL", "PRESETS", "STEADY_WIND", "Conditions", "Disturbances", "parse_conditions"]
+__all__ = [
+    "IDEAL",
+    "PRESETS",
+    "STEADY_WIND",
+    "Conditions",
+    "Disturbances",
+    "block_conditions",
+    "parse_conditions",
+]
 
 
 class Conditions(Frozen):
@@ -118,6 +127,11 @@ PRESETS: dict[str, Conditions] = {
         sensing=SensingParams(mode=SensingMode.ONBOARD, command_latency=_LINK),
     ),
 }
+
+
+def block_conditions(block: FlightBlock) -> Conditions:
+    """The conditions an environment file's ``flight:`` block names (:class:`FlightBlock`)."""
+    return parse_conditions(block.model.value, block.sensing.value, block.wind.value, block.latency)
 
 
 def parse_conditions(

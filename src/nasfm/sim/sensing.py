@@ -46,7 +46,7 @@ from numba import njit, prange
 from pydantic import Field
 
 from .._threads import threads_for
-from ..config import Frozen
+from ..config import Frozen, SensingMode
 from ..noise import gauss2, mix64
 
 __all__ = [
@@ -60,14 +60,6 @@ __all__ = [
     "observe_people",
     "sensing_initial",
 ]
-
-
-class SensingMode(enum.StrEnum):
-    """How the drone's own position and velocity are measured."""
-
-    EXACT = "exact"
-    MOCAP = "mocap"
-    ONBOARD = "onboard"
 
 
 class VelocitySource(enum.StrEnum):

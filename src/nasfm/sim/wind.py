@@ -31,7 +31,6 @@ stationary distribution.
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 
 import numpy as np
@@ -39,7 +38,7 @@ from numba import njit, prange
 from pydantic import Field
 
 from .._threads import threads_for
-from ..config import Frozen
+from ..config import Frozen, WindMode
 from ..noise import gauss2, mix64
 
 __all__ = [
@@ -55,14 +54,6 @@ __all__ = [
 FT = 0.3048  # m per foot
 _SALT_GUST = 0x6775737400000006
 _SALT_GUST0 = 0x6775737400000007
-
-
-class WindMode(enum.StrEnum):
-    """Kinds of wind."""
-
-    NONE = "none"
-    STEADY = "steady"
-    GUSTS = "gusts"
 
 
 #: wind modes by name

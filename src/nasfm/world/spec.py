@@ -18,6 +18,7 @@ Example (a K-type environment)::
 
 from __future__ import annotations
 
+import enum
 import math
 import os
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Annotated, Any
 import yaml
 from pydantic import AfterValidator, Field, ValidationError, model_validator
 
-from ..config import Frozen, PeopleParams
+from ..config import FlightName, Frozen, PeopleParams, SensingMode, WindMode
 from ..io_utils import atomic_write_text
 from ..loaders import InputError, load_yaml, read_text
 from .geometry import point_clearance
@@ -128,6 +129,27 @@ class Drone(Frozen):
     )
 
 
+class FlightBlock(Frozen):
+    """What the drone flies under by default in this environment (``flight:``).
+
+    The same names as ``nasfm simulate --flight/--sensing/--wind/--latency``; a command
+    line that names realistic conditions takes precedence over the file's.
+    """
+
+    model: FlightName = Field(FlightName.IDEAL, description="ideal, quadrotor or ardrone")
+    sensing: SensingMode = Field(SensingMode.EXACT, description="exact, mocap or onboard")
+    wind: WindMode = Field(WindMode.NONE, description="none, steady or gusts")
+    latency: int | None = Field(
+        None, ge=0, le=64, description="command latency, control steps (default: 0 exact, else 1)"
+    )
+
+    @model_validator(mode="after")
+    def _wind_needs_a_body(self) -> FlightBlock:
+        if self.model is FlightName.IDEAL and self.wind is not WindMode.NONE:
+            raise ValueError("wind: the ideal point mass obeys its command; set model too")
+        return self
+
+
 class Companion(Frozen):
     """The accompanied person: walks through ``goals`` in order."""
 
@@ -210,6 +232,7 @@ class EnvSpec(Frozen):
     bounds: Bounds | None = None
     time_limit: _Number = Field(180.0, gt=0, le=MAX_TIME_LIMIT, description="episode time limit, s")
     end_on_contact: Flag = Field(False, description="end the episode at the drone's first contact")
+    flight: FlightBlock | None = Field(None, description="the conditions flown under by default")
 
     @model_validator(mode="after")
     def _placement(self) -> EnvSpec:
@@ -365,6 +388,8 @@ def _plain(value: Any) -> Any:
         return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
+    if isinstance(value, enum.Enum):
+        return value.value
     return value
 
 
