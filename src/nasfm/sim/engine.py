@@ -209,7 +209,7 @@ def step(
     s, x = world.state, world.statics
     st = (s.step, s.people_pos, s.people_vel, s.people_target, s.goal_index, s.wait_left)
     sx = (x.people_mask, x.people_speed, x.bot_home, x.bot_away, x.goals, x.goals_mask,
-          x.goals_wait, x.noise_key)  # fmt: skip
+          x.goals_wait, x.noise_key, x.tracked, x.track, x.track_end)  # fmt: skip
     bk = (s.step, s.contact, s.n_contacts, s.contact_frames, x.max_steps, x.end_on_contact)
     o_people = (np.empty_like(s.people_pos), np.empty_like(s.people_vel),
                 np.empty_like(s.people_target), np.empty_like(s.goal_index),

@@ -7,13 +7,16 @@ noise (a counter-based hash of the environment's key, the frame and the person, 
 generator state is carried); the speed is capped and a standing companion damped. Then
 every person moves and is projected out of every footprint (people never end a step inside
 an obstacle); bots swap home <-> away at their target; the companion's goal cursor and waits
-advance.
+advance. A *tracked* person (a recorded walk, :class:`~nasfm.world.spec.Track`) feels no
+force and moves exactly to its recording's next frame; the others still avoid it. A tracked
+companion is home (the episode a success) on the frame its recording ends.
 
 :func:`people_stage` is a scalar numba function of one environment, inlined into the
 engine's kernels. Its tuples: ``st`` = (step, people_pos, people_vel, people_target,
 goal_index, wait_left) at time t; ``sx`` = (people_mask, people_speed, bot_home, bot_away,
-goals, goals_mask, goals_wait, noise_key); ``pp`` = :func:`people_args`. Arrays are taken out
-of a tuple by index, never by unpacking (see :mod:`nasfm.sim.engine`).
+goals, goals_mask, goals_wait, noise_key, tracked, track, track_end); ``pp`` =
+:func:`people_args`.
+Arrays are taken out of a tuple by index, never by unpacking (see :mod:`nasfm.sim.engine`).
 """
 
 from __future__ import annotations
@@ -208,7 +211,8 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
 
     ``st`` = (step, people_pos, people_vel, people_target, goal_index, wait_left) at time t;
     ``sx`` = (people_mask, people_speed, bot_home, bot_away, goals, goals_mask, goals_wait,
-    noise_key); ``pp`` = the :class:`~nasfm.config.PeopleParams` tuple of :func:`_people_args`.
+    noise_key, tracked, track, track_end); ``pp`` = the :class:`~nasfm.config.PeopleParams` tuple of
+    :func:`people_args`.
     The outputs hold copies of the inputs on entry.
     """
     people_pos = st[1]
@@ -219,13 +223,15 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
     bot_home = sx[2]
     bot_away = sx[3]
     goals = sx[4]
+    tracked = sx[8]
+    track = sx[9]
     pr, ph, goal_r = pp[1], pp[2], pp[10]
     P = people_pos.shape[1]
     gi = goal_index[b]
     waiting = wait_left[b] > 0.0
     # forces from the state at the start of the step
     for p in range(P):
-        if not people_mask[b, p]:
+        if not people_mask[b, p] or tracked[b, p]:
             continue
         if p == 0:
             tx, ty, stand = goals[b, gi, 0], goals[b, gi, 1], waiting
@@ -236,6 +242,13 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
     # integrate, then keep every body out of the obstacles
     for p in range(P):
         if not people_mask[b, p]:
+            continue
+        if tracked[b, p]:  # exactly along the recording: frame step + 1
+            k = min(st[0][b] + 1, track.shape[2] - 1)
+            o_ppos[b, p, 0] = track[b, p, k, 0]
+            o_ppos[b, p, 1] = track[b, p, k, 1]
+            o_pvel[b, p, 0] = (track[b, p, k, 0] - track[b, p, k - 1, 0]) / dt
+            o_pvel[b, p, 1] = (track[b, p, k, 1] - track[b, p, k - 1, 1]) / dt
             continue
         x = people_pos[b, p, 0] + o_pvel[b, p, 0] * dt
         y = people_pos[b, p, 1] + o_pvel[b, p, 1] * dt
@@ -251,4 +264,6 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
                 src = bot_home if ah < 1e-18 else bot_away
                 o_ptarget[b, p, 0] = src[b, p, 0]
                 o_ptarget[b, p, 1] = src[b, p, 1]
+    if tracked[b, 0]:  # a recorded companion is home when its recording ends
+        return st[0][b] + 1 >= sx[10][b]
     return _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_wait_left)

@@ -96,6 +96,9 @@ class Statics:
     max_steps: np.ndarray  # (B,) int64, time limit in frames of dt
     end_on_contact: np.ndarray  # (B,) bool
     dt: float  # s, the time step these statics were built for (``SimParams.dt``)
+    tracked: np.ndarray  # (B, P) bool, the person follows a recorded track
+    track: np.ndarray  # (B, P, T, 2) m, a tracked person's position at frame k (k < T)
+    track_end: np.ndarray  # (B,) int64, the frame a tracked companion's recording ends
 
     def take(self, index) -> Statics:
         """Select environments (index array or slice)."""
@@ -239,6 +242,33 @@ def max_steps_of(time_limit: float, dt: float) -> int:
     return math.ceil(time_limit / dt - 1e-9)
 
 
+def _tracks(
+    specs: Sequence[EnvSpec], P: int, max_steps: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``tracked`` (B, P) and ``track`` (B, P, T, 2): recorded tracks on the frame clock.
+
+    Frame k of a tracked person is its recording at k·dt, linear between samples and the
+    last sample after the end. ``T`` covers the longest episode with a track (1 if none).
+    """
+    B = len(specs)
+    tracked = np.zeros((B, P), dtype=np.bool_)
+    people = [[s.companion.track] + [b.track for b in s.bots] for s in specs]
+    with_track = [b for b in range(B) if any(t is not None for t in people[b])]
+    T = int(max((max_steps[b] + 1 for b in with_track), default=1))
+    track = np.zeros((B, P, T, 2))
+    for b in with_track:
+        t = np.arange(int(max_steps[b]) + 1) * dt
+        for p, tr in enumerate(people[b]):
+            if tr is None:
+                continue
+            times, xy = np.asarray(tr.times), np.asarray(tr.positions, dtype=np.float64)
+            track[b, p, : len(t), 0] = np.interp(t, times, xy[:, 0])
+            track[b, p, : len(t), 1] = np.interp(t, times, xy[:, 1])
+            track[b, p, len(t) :] = track[b, p, len(t) - 1]
+            tracked[b, p] = True
+    return tracked, track
+
+
 def from_specs(
     specs: Sequence[EnvSpec],
     noise_keys: Sequence[int] | None = None,
@@ -272,6 +302,11 @@ def from_specs(
     goals, goals_mask = _pad([list(s.companion.goals) for s in specs], G, (2,))
     wait, _ = _pad([list(s.companion.wait or [0.0] * len(s.companion.goals)) for s in specs], G, ())
     dt = params.dt
+    max_steps = np.array([max_steps_of(s.time_limit, dt) for s in specs], dtype=np.int64)
+    tracked, track = _tracks(specs, P, max_steps, dt)
+    track_end = np.array([0 if s.companion.track is None
+                          else math.ceil(s.companion.track.times[-1] / dt - 1e-9)
+                          for s in specs], dtype=np.int64)  # fmt: skip
     statics = Statics(
         solids=solids_of(specs),
         people_mask=people_mask,
@@ -282,9 +317,12 @@ def from_specs(
         goals_mask=goals_mask,
         goals_wait=wait,
         noise_key=np.array(noise_keys, dtype=np.uint64),
-        max_steps=np.array([max_steps_of(s.time_limit, dt) for s in specs], dtype=np.int64),
+        max_steps=max_steps,
         end_on_contact=np.array([s.end_on_contact for s in specs]),
         dt=dt,
+        tracked=tracked,
+        track=track,
+        track_end=track_end,
     )
     drone = flight.initial(
         np.array([s.drone.position for s in specs], dtype=np.float64),

@@ -40,6 +40,7 @@ __all__ = [
     "Drone",
     "EnvFileError",
     "EnvSpec",
+    "FlightBlock",
     "MAX_BOTS",
     "MAX_COORD",
     "MAX_DRONE_SPEED",
@@ -50,6 +51,7 @@ __all__ = [
     "MAX_TIME_LIMIT",
     "MAX_WALK_SPEED",
     "Meta",
+    "Track",
     "Trunk",
     "Wall",
     "dump_env",
@@ -78,6 +80,7 @@ MAX_COORD = 10_000.0  # m, |x|, |y|, |z| of every point
 MAX_SIZE = 1000.0  # m, radii, heights and box sizes
 MAX_WALK_SPEED = 5.0  # m/s, desired speeds of the companion and the bots
 MAX_DRONE_SPEED = 20.0  # m/s, each component of the drone's start velocity
+MAX_TRACK_POINTS = 20_000  # samples of one recorded track (11 min at 30 Hz)
 
 
 def _finite(v: float) -> float:
@@ -150,8 +153,44 @@ class FlightBlock(Frozen):
         return self
 
 
+class Track(Frozen):
+    """A recorded walk: the person is at ``positions[k]`` at ``times[k]`` seconds.
+
+    A tracked person moves exactly along its recording (linear between samples, standing
+    at the last position after the end) and never reacts to anyone: real people recorded
+    without a drone. The first sample is the person's start.
+    """
+
+    times: list[NonNeg] = Field(description="sample times, s, from 0, increasing",
+                                min_length=2, max_length=MAX_TRACK_POINTS)  # fmt: skip
+    positions: list[Vec2] = Field(description="ground positions at those times, m",
+                                  min_length=2, max_length=MAX_TRACK_POINTS)  # fmt: skip
+
+    @model_validator(mode="after")
+    def _check(self) -> Track:
+        if len(self.times) != len(self.positions):
+            raise ValueError(
+                f"positions: {len(self.positions)} positions for {len(self.times)} times"
+            )
+        if self.times[0] != 0.0:
+            raise ValueError(f"times[0]: {self.times[0]} s, a track starts at 0 s")
+        for k in range(1, len(self.times)):
+            if not self.times[k] > self.times[k - 1]:
+                raise ValueError(
+                    f"times[{k}]: {self.times[k]} s is not after times[{k - 1}] = "
+                    f"{self.times[k - 1]} s"
+                )
+        return self
+
+
+def _starts_on_track(start: tuple[float, float], track: Track | None) -> None:
+    if track is not None and math.dist(start, track.positions[0]) > 1e-6:
+        first = tuple(track.positions[0])
+        raise ValueError(f"track.positions[0]: {first} is not the start {tuple(start)}")
+
+
 class Companion(Frozen):
-    """The accompanied person: walks through ``goals`` in order."""
+    """The accompanied person: walks through ``goals`` in order (or along ``track``)."""
 
     position: Vec2 = Field(description="start position on the ground, m")
     goals: list[Vec2] = Field(
@@ -162,11 +201,15 @@ class Companion(Frozen):
     )
     speed: WalkSpeed = Field(0.7, description="desired walking speed, m/s")
     goals_hidden: Flag = Field(False, description="goals are not shown to the expert (Lab)")
+    track: Track | None = Field(
+        None, description="a recorded walk followed exactly (the goals then say where it ends)"
+    )
 
     @model_validator(mode="after")
     def _check(self) -> Companion:
         if len(self.goals) == 0:
             raise ValueError("goals: must hold at least one goal")
+        _starts_on_track(self.position, self.track)
         if self.wait is not None and len(self.wait) != len(self.goals):
             raise ValueError(
                 f"wait: has {len(self.wait)} values but there are {len(self.goals)} goals"
@@ -175,11 +218,17 @@ class Companion(Frozen):
 
 
 class Bot(Frozen):
-    """A pedestrian walking from ``start`` to ``goal`` and back, forever."""
+    """A pedestrian walking from ``start`` to ``goal`` and back, forever (or along ``track``)."""
 
     start: Vec2
     goal: Vec2
     speed: WalkSpeed = Field(0.8, description="desired walking speed, m/s")
+    track: Track | None = Field(None, description="a recorded walk followed exactly")
+
+    @model_validator(mode="after")
+    def _check(self) -> Bot:
+        _starts_on_track(self.start, self.track)
+        return self
 
 
 class Wall(Frozen):
