@@ -19,8 +19,11 @@ app = typer.Typer(
     no_args_is_help=True,
 )
 
-#: ``--type`` choices: every generated type, or all of them.
-TYPE_CHOICES = (*ENV_TYPE_NAMES, "all")
+#: The type cut out of imported recordings of real people (``--type Real --people DIR``).
+REAL = "Real"
+
+#: ``--type`` choices: every generated type, all of them, or Real.
+TYPE_CHOICES = (*ENV_TYPE_NAMES, "all", REAL)
 
 #: Below this many files no progress bar is drawn.
 _PROGRESS_FROM = 20
@@ -50,16 +53,29 @@ def generate_cmd(
     seed: int = typer.Option(0, "--seed", "-s", min=0, help="Seed of the set."),
     start: int = typer.Option(0, "--start", min=0, help="Index of the first environment."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors."),
+    people: Path | None = typer.Option(
+        None, "--people", help="With --type Real: a folder of `nasfm people import` recordings."
+    ),
+    window: float = typer.Option(
+        20.0, "--window", min=2.0, max=600.0, help="With --type Real: episode length, s."
+    ),
 ) -> None:
     """Write environments START … START+COUNT-1 of a type to OUT, one YAML file each.
 
     The files are a pure function of (type, index, seed): rerunning with the same
     seed rewrites byte-identical files. Each file is written atomically, so an
-    interrupted run leaves only whole files.
+    interrupted run leaves only whole files. ``--type Real`` cuts episodes out of
+    recorded scenes instead (``--people DIR``): one walker is the companion, the people
+    around it the bots, all moving exactly along their recordings.
     """
     from ..io_utils import check_output
 
     check_output(out, folder=True)
+    if (env_type == REAL) != (people is not None):
+        raise ValueError("--people goes with --type Real (and --type Real needs --people DIR)")
+    if env_type == REAL:
+        _write_real(people, out, count, window, quiet)
+        return
     types = list(ENV_TYPE_NAMES) if env_type == "all" else [env_type]
     jobs = [
         (t, i)
@@ -84,6 +100,19 @@ def generate_cmd(
             progress.advance(task)
     if not quiet:
         typer.echo(f"wrote {len(jobs)} environment file(s) to {out}")
+
+
+def _write_real(people: Path, out: Path, count: int | None, window: float, quiet: bool) -> None:
+    from ..people.real import real_envs
+    from ..people.tracks import load_people
+
+    specs = real_envs(load_people(people), window_s=window, count=count)
+    if not specs:
+        raise ValueError(f"{people}: no walker is recorded for {window:g} s: no Real environment")
+    for spec in specs:
+        save_env(spec, out / f"{spec.meta.name}.yaml")
+    if not quiet:
+        typer.echo(f"wrote {len(specs)} Real environment file(s) to {out}")
 
 
 @app.command("validate")

@@ -99,6 +99,7 @@ class Statics:
     tracked: np.ndarray  # (B, P) bool, the person follows a recorded track
     track: np.ndarray  # (B, P, T, 2) m, a tracked person's position at frame k (k < T)
     track_end: np.ndarray  # (B,) int64, the frame a tracked companion's recording ends
+    # (its last sample's, to 0.1 ms: files round times)
 
     def take(self, index) -> Statics:
         """Select environments (index array or slice)."""
@@ -305,7 +306,7 @@ def from_specs(
     max_steps = np.array([max_steps_of(s.time_limit, dt) for s in specs], dtype=np.int64)
     tracked, track = _tracks(specs, P, max_steps, dt)
     track_end = np.array([0 if s.companion.track is None
-                          else math.ceil(s.companion.track.times[-1] / dt - 1e-9)
+                          else math.ceil(s.companion.track.times[-1] / dt - 1e-4)
                           for s in specs], dtype=np.int64)  # fmt: skip
     statics = Statics(
         solids=solids_of(specs),

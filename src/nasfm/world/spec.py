@@ -67,7 +67,7 @@ _PEOPLE = PeopleParams()
 # nasfm.loaders.load_yaml (libyaml's C parser too)
 _Dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
-ENV_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab", "Paths", "Collision", "custom")
+ENV_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab", "Paths", "Collision", "Real", "custom")
 
 
 #: Maxima of an environment file (module docstring): larger values are refused on load.

@@ -1,0 +1,71 @@
+"""``Real`` environments cut out of recorded scenes, and flown."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from nasfm.cli import app
+from nasfm.control import make_controller
+from nasfm.people.importers import read_csv
+from nasfm.people.real import DRONE_HEIGHT, real_envs
+from nasfm.people.tracks import save_recording
+from nasfm.sim.rollout import rollout
+from nasfm.world.spec import load_env
+
+runner = CliRunner()
+
+
+def _scene(tmp_path):
+    """10 Hz for 25 s: a and b walk side by side 3 m apart, c walks 60 m away, d appears at
+    8 s beside a, e stands 2 m from a the whole time."""
+    rows = []
+    for k in range(251):
+        t = k / 10.0
+        rows += [f"{t},a,{1.0 * t:.3f},0", f"{t},b,{1.0 * t:.3f},3", f"{t},c,{0.8 * t:.3f},60",
+                 f"{t},e,2,-2"]  # fmt: skip
+        if t >= 8.0:
+            rows.append(f"{t},d,{1.0 * t:.3f},1.5")
+    path = tmp_path / "walk.csv"
+    path.write_text("time,id,x,y\n" + "\n".join(rows) + "\n")
+    return read_csv(path)
+
+
+def test_real_envs_pick_walkers_and_the_people_around_them(tmp_path):
+    rec = _scene(tmp_path)
+    envs = real_envs([rec], window_s=20.0)
+    names = {e.meta.name: e for e in envs}
+    pieces = {str(rec.person[rec.piece_bounds()[p]]): p for p in range(rec.pieces)}
+    # walkers a, b and c are companions; e stands; d is not recorded over a whole window
+    assert set(names) == {f"Real-walk-{pieces[w]:04d}" for w in "abc"}
+    a = names[f"Real-walk-{pieces['a']:04d}"]
+    assert a.meta.type == "Real" and a.time_limit == 20.0 and not a.walls and a.bounds is None
+    track = np.asarray(a.companion.track.positions)
+    assert len(track) == 600 and np.allclose(track[:, 0], np.arange(600) / 30.0, atol=1e-3)
+    starts = sorted(tuple(b.start) for b in a.bots)
+    assert starts == [(0.0, 3.0), (2.0, -2.0)]  # b and e; c is 60 m away, d came late
+    assert not names[f"Real-walk-{pieces['c']:04d}"].bots
+    x, y, z = a.drone.position
+    assert (x, y) == pytest.approx((0.0, -1.6)) and z == DRONE_HEIGHT  # right of +x heading
+    assert len(real_envs([rec], window_s=20.0, count=1)) == 1
+    assert real_envs([rec], window_s=30.0) == []  # nobody is recorded for 30 s
+
+
+def test_real_environments_are_flown_along_their_recordings(tmp_path):
+    rec = _scene(tmp_path)
+    folder = tmp_path / "people"
+    save_recording(rec, folder / f"{rec.name}.parquet")
+    out = tmp_path / "envs"
+    ok = runner.invoke(app, ["env", "generate", "--type", "Real", "--people", str(folder),
+                             "--out", str(out), "--window", "10", "-n", "2"])  # fmt: skip
+    assert ok.exit_code == 0, ok.output
+    files = sorted(out.glob("Real-*.yaml"))
+    assert len(files) == 2 and "wrote 2 Real environment file(s)" in ok.output
+    spec = load_env(files[0])
+    (ep,) = rollout([spec], make_controller("follow"))
+    assert ep.outcome.name == "REACHED" and len(ep.drone_pos) == 300  # home at 9.97 s
+    np.testing.assert_allclose(ep.people_pos[:, 0], np.asarray(spec.companion.track.positions),
+                               atol=1e-12)  # fmt: skip
+    bad = runner.invoke(app, ["env", "generate", "--type", "Real", "--out", str(out)])
+    assert bad.exit_code == 1 and "--type Real needs --people DIR" in bad.stderr
