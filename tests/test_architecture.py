@@ -12,10 +12,10 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "nasfm"
 
 #: The chain of folders: a module may import from its own folder, from folders before it and
 #: from the foundations. Top-level adapters (bench, teleop, gym, cli) may import anything.
-CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "evaluation", "report",
-         "pipeline")  # fmt: skip
+CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "people", "evaluation",
+         "report", "pipeline")  # fmt: skip
 FOUNDATIONS = {"config", "stages", "io_utils", "loaders", "noise", "_threads", "data", "__init__"}
-ADAPTERS = {"bench", "teleop", "gym", "cli", "deploy", "people"}
+ADAPTERS = {"bench", "teleop", "gym", "cli", "deploy"}
 
 
 def _module(path: Path) -> str:

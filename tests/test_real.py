@@ -69,3 +69,28 @@ def test_real_environments_are_flown_along_their_recordings(tmp_path):
                                atol=1e-12)  # fmt: skip
     bad = runner.invoke(app, ["env", "generate", "--type", "Real", "--out", str(out)])
     assert bad.exit_code == 1 and "--type Real needs --people DIR" in bad.stderr
+
+
+def test_table_8_6_compares_with_the_simulated_type(tmp_path):
+    from nasfm.report.real import real_section
+
+    def row(controller, metric, contacts):
+        return {"controller": controller, "episodes": 4, "mean_metric": metric, "ci95": 0.02,
+                "episodes_with_contact": contacts, "contacts_person": contacts,
+                "min_bystander_m": 1.1, "mean_bystander_m": 4.2,
+                "frac_in_personal_space": 0.0, "success_rate": 1.0}  # fmt: skip
+
+    study = tmp_path / "predictors.md"
+    study.write_text("## Path predictor on real walkers (beyond the thesis)\n\nchosen: cv\n")
+    real = {"people": "sdd", "envs": ["Real-a-0000"] * 4,
+            "predictor": {"name": "cv", "reason": "no learned model beat it"},
+            "predictor_report": str(study),
+            "summary": [row("expert", 0.95, 0), row("mlp3", 0.80, 0),
+                        row("mlp5", 0.9, 1)]}  # fmt: skip
+    sim = [{"stage": "KL", "env_type": "L", "controller": c, "mean_metric": m}
+           for c, m in (("expert", 0.97), ("mlp3", 0.85), ("mlp5", 0.9))]  # fmt: skip
+    md = "\n".join(real_section(real, sim))
+    assert "met by `mlp3`" in md  # 0.80 / 0.85 = 0.94, no contact; mlp5 touched someone
+    assert "| mlp3 | 4 | 0.800 | 0.020 | 0.941 | 0 | 0 |" in md
+    assert "### Path predictor on real walkers" in md and "**cv**" in md
+    assert "skipped" in "\n".join(real_section(None, sim))

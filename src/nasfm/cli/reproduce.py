@@ -30,6 +30,17 @@ def reproduce(
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"
     ),
+    people: Path | None = typer.Option(
+        None,
+        "--people",
+        help="a Stanford Drone Dataset folder: run the real-people stages "
+        "(predictor on real walkers, Table 8.6); without it they are skipped",
+    ),
+    real_count: int | None = typer.Option(
+        None,
+        min=1,
+        help="Real environments flown with --people (default: 8 with --quick, else all)",
+    ),
     robust_count: int | None = typer.Option(
         None,
         min=0,
@@ -43,6 +54,8 @@ def reproduce(
     from ..pipeline.reproduce import ReproduceSettings
     from ..pipeline.reproduce import reproduce as run
 
+    if people is not None and not people.is_dir():
+        raise ValueError(f"--people: {people}: no such folder")
     if executor not in ("local", "ray"):
         raise ValueError(f"--executor: {executor!r} is not local or ray")
     try:
@@ -63,6 +76,8 @@ def reproduce(
         executor=executor,
         dagger=dagger,
         robust_count=robust_count,
+        people=people,
+        real_count=real_count,
     )
     result = run(settings, log=lambda m: console.log(m))
     total = sum(result["timings_s"].values())

@@ -57,6 +57,9 @@ class ReproduceSettings:
         dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
         robust_count: test environments per type of the robustness study (Table 8.5;
             default 1 with ``quick``, else 8; 0: no study).
+        people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
+            the predictor on real walkers); None skips them.
+        real_count: Real environments flown (default 8 with ``quick``, else all).
     """
 
     out: Path = Path("report")
@@ -70,6 +73,8 @@ class ReproduceSettings:
     replays: int = 2
     dagger: int | None = None
     robust_count: int | None = None
+    people: Path | None = None
+    real_count: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -281,6 +286,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
     from ..learn.modelset import load_path_predictor
     from ..report.reproduce import write_report
     from .closed_loop import closed_loop
+    from .real import real_people
     from .robustness import robustness_by_stage, robustness_rows
 
     out = settings.out
@@ -374,6 +380,21 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         ))  # fmt: skip
     timings["robustness"] = time.perf_counter() - t0
 
+    # 5c. real people (beyond the thesis): the predictor on real walkers, Table 8.6
+    t0 = time.perf_counter()
+    real: dict[str, Any] | None = None
+    if settings.people is None:
+        log("people: no --people PATH given: the real-people stages are skipped")
+    else:
+        real = real_people(
+            settings.people, out, models_dir,
+            settings.real_count if settings.real_count is not None else (8 if settings.quick
+                                                                          else None),
+            settings.quick, settings.seed, {**learn_key, "models": model_keys.get("KL")},
+            lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
+        )  # fmt: skip
+        timings["people"] = time.perf_counter() - t0
+
     # 6. report: written from the results file alone
     t0 = time.perf_counter()
     results = {
@@ -382,7 +403,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         "summary": summarise_by_stage(loop["test"], summarise),
         "validation": summarise_by_stage(loop["validation"], summarise),
         "chosen": loop["chosen"], "showcase": loop["showcase"], "test_envs": loop["specs"],
-        "episodes": loop["test"], "demos": demo_stats, "robustness": robust,
+        "episodes": loop["test"], "demos": demo_stats, "robustness": robust, "real": real,
         "learning": {f"{k[0]}-{k[1]}": v for k, v in learned.items()},
         "timings_s": timings,
     }  # fmt: skip

@@ -24,6 +24,7 @@ from .charts import metric_chart, summary_chart
 from .document import fmt, markdown_table, render_html
 from .figures import learning_figures
 from .headline import GLOSSARY, headline
+from .real import real_section
 from .robustness import robustness_section
 from .tables import learning_tables
 from .thesis import thesis_closed_loop, thesis_figures
@@ -376,6 +377,7 @@ def write_report(out: Path) -> None:
     md += _closed_loop_section(out, summary)
     md += _social_section(out, summary)
     md += robustness_section(out, results.get("robustness", []))
+    md += real_section(results.get("real"), summary)
     md += _learning_section(out, results.get("learning", {}))
     md += ["## Demonstrations", "", markdown_table(*_demo_table(results.get("demos", []))), ""]
     md += ["## Details per stage, type and controller", "", markdown_table(*_details(summary)), ""]

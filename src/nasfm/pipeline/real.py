@@ -1,0 +1,97 @@
+"""The real-people stages of ``nasfm reproduce --people PATH`` (beyond the thesis).
+
+1. **import**: the Stanford Drone Dataset folder at ``PATH`` into 30 Hz recordings
+   (``OUT/people``; :mod:`nasfm.people.importers`);
+2. **path predictor**: the study of :func:`nasfm.people.study.run_study` — predictors
+   trained on real, simulated and both, scored per held-out scene, one chosen on the
+   validation scenes with constant velocity as the fallback (``OUT/people-study``);
+3. **Table 8.6**: ``Real`` environments cut out of the recordings
+   (:func:`nasfm.people.real.real_envs`; at most ``count``), flown by the baselines and
+   the stage-KL policies with and without the safety filter (the set of
+   :func:`~nasfm.pipeline.robustness.study_controllers`); the learned rows use the
+   chosen predictor when it is constant velocity (a real-trained model lives outside the
+   model folder, so otherwise they keep the folder's and the report says so).
+
+Without ``PATH`` the stages are skipped with one line. Each step is cached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ..evaluation.controllers import is_learned
+from ..evaluation.evaluate import evaluate, summarise
+from ..learn.modelset import LearnedSpec
+from ..people.importers import find_sdd_files, read_sdd
+from ..people.predictors import CV
+from ..people.real import real_envs
+from ..people.study import run_study
+from ..people.tracks import load_people, save_recording
+from .closed_loop import Cached
+from .robustness import study_controllers
+
+__all__ = ["REAL_STAGE", "real_people"]
+
+#: the policy stage whose models fly the Real environments (people, no obstacles)
+REAL_STAGE = "KL"
+
+
+def _import(people: Path, folder: Path) -> list[str]:
+    files = find_sdd_files([people])
+    for f in files:
+        rec = read_sdd(f, ("Pedestrian",))
+        save_recording(rec, folder / f"{rec.name}.parquet")
+    return sorted(str(f) for f in files)
+
+
+def real_people(
+    people: Path,
+    out: Path,
+    models_dir: Path,
+    count: int | None,
+    quick: bool,
+    seed: int,
+    key: dict[str, Any],
+    cached: Cached,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run the three stages (module docstring); returns what the report needs."""
+    folder = out / "people"
+    files, _ = cached("people-import", {"people": str(people)}, lambda: _import(people, folder))
+    if not any(folder.glob("*.parquet")):  # a cache without its files: import again
+        files = _import(people, folder)
+    log(f"people: {len(files)} recordings of {people}")
+    epochs = 10 if quick else 30
+    study, hit = cached(
+        "people-study", {"people": str(people), "epochs": epochs, "seed": seed},
+        lambda: run_study(folder, out / "people-study", epochs=epochs, seed=seed, log=log),
+    )  # fmt: skip
+    chosen = study["chosen"]["name"]
+    log(f"people: predictor study ({'cached' if hit else 'run'}): chosen {chosen}")
+    specs = real_envs(load_people(folder), count=count)
+    rows = study_controllers(REAL_STAGE, models_dir, quick)
+    if chosen == CV:
+        rows = {n: dataclasses.replace(s, predictor="cv") if isinstance(s, LearnedSpec) else s
+                for n, s in rows.items()}  # fmt: skip
+    episodes: list[dict[str, Any]] = []
+    for name, spec in rows.items():
+        k = {**key, "controller": name, "spec": spec.key, "envs": [s.meta.name for s in specs]}
+
+        def run(spec: Any = spec, name: str = name) -> list[dict[str, Any]]:
+            r, _ = evaluate(specs, {name: spec.build})
+            return r
+
+        r, hit = cached("real-evaluate", k, run)
+        episodes += r
+        log(f"people: Real {name} ({'cached' if hit else 'flown'})")
+    return {
+        "people": str(people),
+        "envs": [s.meta.name for s in specs],
+        "predictor": study["chosen"],
+        "predictor_report": str(out / "people-study" / "predictors.md"),
+        "summary": summarise(episodes),
+        "learned_rows": [n for n in rows if is_learned(n)],
+    }
