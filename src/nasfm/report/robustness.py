@@ -28,6 +28,11 @@ _HEADER = ["type", "controller", "conditions", "episodes", "metric", "±95%", "r
            "min clearance m"]  # fmt: skip
 
 
+def _finite(v: float) -> float | None:
+    """A clearance, or None (shown "–") where nothing is near: no solid, no wall."""
+    return v if v == v and abs(v) != float("inf") else None
+
+
 def _rows(summary: Sequence[dict[str, Any]]) -> list[list[Any]]:
     return [
         [
@@ -43,8 +48,8 @@ def _rows(summary: Sequence[dict[str, Any]]) -> list[list[Any]]:
             s["mean_distance_m"],
             s["height_error_m"],
             s["wait_drift_m"],
-            s["min_clearance_m"],
-        ]  # fmt: skip
+            _finite(s["min_clearance_m"]),
+        ]
         for s in summary
     ]
 
