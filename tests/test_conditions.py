@@ -325,3 +325,20 @@ def test_an_environment_file_may_name_its_conditions(tmp_path):
         assert bad.exit_code == 1
         (line,) = bad.stderr.strip().splitlines()
         assert str(env) in line and field in line, line
+
+
+@pytest.mark.parametrize("preset", ["quadrotor+mocap+gusts", "ardrone+onboard"])
+def test_no_flight_model_leaves_the_drone_inside_an_obstacle(preset):
+    from nasfm.config import SimParams
+
+    # straight into the columns (contact after 5-6 s), then pressing on against them
+    specs = [generate("Collision", i, 0).model_copy(update={"end_on_contact": False,
+                                                             "time_limit": 8.0})
+             for i in (0, 2)]  # fmt: skip
+    episodes = rollout(specs, make_controller("straight"), conditions=PRESETS[preset])
+    assert all(ep.contact.any() for ep in episodes)
+    T = max(len(ep.drone_pos) for ep in episodes)
+    pts = np.stack([np.pad(ep.drone_pos, ((0, T - len(ep.drone_pos)), (0, 0)), mode="edge")
+                    for ep in episodes])  # fmt: skip
+    gap = clearance(solids_of(specs), pts, vertical=True)
+    assert gap.min() >= SimParams().collision_radius - 1e-6

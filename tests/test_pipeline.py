@@ -66,8 +66,9 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     md = (out / "REPORT.md").read_text()
     for heading in ("Table 5.1", "Table 5.2", "Table 6.1", "Table 6.2", "Table 6.3", "Table 6.4",
                     "Table 8.1", "Table 8.2", "Table 8.3", "Table 8.4", "The headline",
-                    "Social-navigation metrics", "Glossary"):  # fmt: skip
+                    "Social-navigation metrics", "Table 8.5", "Glossary"):  # fmt: skip
         assert heading in md, heading
+    assert "real-people stages are skipped" in result.stderr and "no `--people PATH`" in md
     assert "thesis expert" in md and "0.924" in md  # the thesis's A expert figure, beside ours
     # every trained model is kept under its thesis name
     names = {p.name.split(".")[0] for p in (out / "models").iterdir()}
@@ -85,6 +86,16 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     for stage, types in (("AB", "AB"), ("D", "D"), ("KL", "LMC"), ("Lab", ["Lab"])):
         assert set(results["chosen"][stage]) == set(types)
     assert all("success_rate" in s and "contacts_person" in s for s in results["summary"])
+    # the robustness study: every stage under the four conditions, one test env per type
+    robust = results["robustness"]
+    assert {r["conditions"] for r in robust} == {
+        "ideal",
+        "quadrotor+mocap",
+        "quadrotor+mocap+gusts",
+        "ardrone+onboard",
+    }
+    assert {r["stage"] for r in robust} == {"AB", "D", "KL", "Lab"}
+    assert all(r["episodes"] == 1 for r in robust) and results["real"] is None
     # the DAgger policy's runs carry its own name (not the 3-layer network's)
     assert {r["controller_name"] for r in results["episodes"]
             if r["controller"] == "mlp3-dagger"} == {"mlp3-dagger"}  # fmt: skip
