@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -94,3 +96,46 @@ def test_table_8_6_compares_with_the_simulated_type(tmp_path):
     assert "| mlp3 | 4 | 0.800 | 0.020 | 0.941 | 0 | 0 |" in md
     assert "### Path predictor on real walkers" in md and "**cv**" in md
     assert "skipped" in "\n".join(real_section(None, sim))
+
+
+def test_the_pipeline_stage_imports_chooses_a_predictor_and_flies_table_8_6(tmp_path, monkeypatch):
+    import json
+
+    import deploy_models
+    from nasfm.people import study
+    from nasfm.pipeline.real import real_people
+    from test_people import SCALES, _walks
+
+    # three SDD scenes (the study's train / val / test), two walkers each, 22 s at 30 fps
+    root = tmp_path / "sdd"
+    root.mkdir()
+    (root / "estimated_scales.yaml").write_text(SCALES + "s3:\n   video0:\n      scale: 0.05\n"
+                                                "      certainty: 1.0\n")  # fmt: skip
+    for scene, video in (("s1", "video0"), ("s2", "video3"), ("s3", "video0")):
+        scale = 0.02 if scene == "s2" else 0.05
+        lines = []
+        for tid, y in ((0, 0.0), (1, 3.0)):
+            for k in range(660):
+                x0, y0 = round((1.0 * k / 30.0) / scale), round(1000 - y / scale)  # y down
+                lines.append(f'{tid} {x0} {y0} {x0 + 10} {y0 + 20} {k} 0 0 0 "Pedestrian"')
+        folder = root / scene / video
+        folder.mkdir(parents=True)
+        (folder / "annotations.txt").write_text("\n".join(lines) + "\n")
+    sim = [("sim-train", xy) for _, xy in _walks(5, n=6)] + [("sim-val", _walks(6, n=2)[0][1])]
+    monkeypatch.setattr(study, "simulated_tracks", lambda *a, **k: sim)
+    models = deploy_models.train(tmp_path / "models")
+    keys = []
+
+    def cached(stage, key, compute):  # as the pipeline's: a JSON key, a JSON value
+        keys.append(json.dumps(key, sort_keys=True))
+        return json.loads(json.dumps(compute(), default=float)), False
+
+    real = real_people(root, tmp_path / "out", models, 2, True, 0, {"models": "x"}, cached,
+                       log=lambda _m: None)  # fmt: skip
+    assert len(list((tmp_path / "out" / "people").glob("*.parquet"))) == 3
+    assert len(real["envs"]) == 2 and real["predictor"]["name"]
+    rows = {s["controller"]: s for s in real["summary"]}
+    assert set(rows) == {"expert", "asfm", "follow", "mlp3", "mlp3 + safety filter"}
+    assert all(s["episodes"] == 2 and s["env_type"] == "Real" for s in rows.values())
+    assert real["learned_rows"] == ["mlp3", "mlp3 + safety filter"]
+    assert Path(real["predictor_report"]).is_file()

@@ -390,7 +390,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
             settings.people, out, models_dir,
             settings.real_count if settings.real_count is not None else (8 if settings.quick
                                                                           else None),
-            settings.quick, settings.seed, {**learn_key, "models": model_keys.get("KL")},
+            settings.quick, settings.seed, {**learn_key, "models": str(model_keys.get("KL"))},
             lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
         )  # fmt: skip
         timings["people"] = time.perf_counter() - t0
