@@ -131,7 +131,8 @@ def horizontal(p, q) -> float:
 
 def test_table_names_every_type():
     assert set(GENERATORS) == set(ENV_TYPE_NAMES) == set(TYPE_CODES) == set(DEFAULT_COUNTS)
-    assert set(ENV_TYPE_NAMES) == set(ENV_TYPES) - {"custom"}
+    # every file type is generated here but hand-written ones and Real (cut from recordings)
+    assert set(ENV_TYPE_NAMES) == set(ENV_TYPES) - {"custom", "Real"}
     assert len(set(TYPE_CODES.values())) == len(TYPE_CODES)
     with pytest.raises(ValueError, match="unknown environment type"):
         generate("Z", 0, 0)
