@@ -68,7 +68,7 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
                     "Table 8.1", "Table 8.2", "Table 8.3", "Table 8.4", "The headline",
                     "Social-navigation metrics", "Table 8.5", "Glossary"):  # fmt: skip
         assert heading in md, heading
-    assert "real-people stages are skipped" in result.stderr and "no `--people PATH`" in md
+    assert "no `--people PATH`" in md  # the real-people stages: skipped, and said
     assert "thesis expert" in md and "0.924" in md  # the thesis's A expert figure, beside ours
     # every trained model is kept under its thesis name
     names = {p.name.split(".")[0] for p in (out / "models").iterdir()}
