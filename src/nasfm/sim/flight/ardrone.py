@@ -34,8 +34,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
-from ..._threads import threads_for
-from .base import FlightModel, FlightState, batch_pos_vel, substeps
+from .base import FlightModel, FlightState, batch_pos_vel, run_kernel, substeps
 from .vehicles import ARDRONE, ARDroneParams
 
 __all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
@@ -184,19 +183,5 @@ class ARDroneFlight(FlightModel):
             active: (B,) bool.
             wind: (B, 3) m/s, air velocity at the drone, world frame (None: still air).
         """
-        B = state.batch_size
-        f64 = np.float64
-        if wind is None:
-            wind = np.zeros((B, 3))
-        o = [np.empty((B, 3)) for _ in range(4)]
-        o_tilt = np.empty((B, 2))
-        threads_for(B)
-        _ardrone_kernel(
-            np.ascontiguousarray(state.pos, f64), np.ascontiguousarray(state.vel, f64),
-            np.ascontiguousarray(state.acc, f64), np.ascontiguousarray(state.v_cmd, f64),
-            np.ascontiguousarray(state.tilt, f64), np.ascontiguousarray(command, f64),
-            np.ascontiguousarray(wind, f64), np.ascontiguousarray(active, np.bool_),
-            float(dt), self.substeps(dt), self._P,
-            o[0], o[1], o[2], o[3], o_tilt,
-        )  # fmt: skip
-        return ARDroneState(pos=o[0], vel=o[1], acc=o[2], v_cmd=o[3], tilt=o_tilt)
+        return run_kernel(_ardrone_kernel, state, command, dt, active, wind, self.substeps(dt),
+                          (self._P,))  # fmt: skip

@@ -28,11 +28,14 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
-from typing import ClassVar
+from collections.abc import Callable
+from typing import ClassVar, TypeVar
 
 import numpy as np
 
-__all__ = ["FlightModel", "FlightState", "batch_pos_vel", "substeps"]
+from ..._threads import threads_for
+
+__all__ = ["FlightModel", "FlightState", "batch_pos_vel", "run_kernel", "substeps"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +104,37 @@ class FlightModel(abc.ABC):
     def after_contact(self, state: FlightState, pos: np.ndarray, vel: np.ndarray) -> FlightState:
         """The state with the contact stage's corrected position and velocity."""
         return state.replace(pos=pos, vel=vel)
+
+
+S = TypeVar("S", bound="FlightState")
+
+
+def run_kernel(
+    kernel: Callable[..., None],
+    state: S,
+    command: np.ndarray,
+    dt: float,
+    active: np.ndarray,
+    wind: np.ndarray | None,
+    n_sub: int,
+    params: tuple = (),
+) -> S:
+    """One control step of a sub-stepped flight model's numba kernel, from ``state``'s fields.
+
+    The kernel's arguments are, in order: every field of ``state`` (as declared), the
+    command, the wind (zero if None), ``active``, ``dt``, ``n_sub``, ``params``, then one
+    output array per field, of the same shapes. Returns the state those outputs hold.
+    """
+    f64 = np.float64
+    names = [f.name for f in dataclasses.fields(state)]
+    inputs = [np.ascontiguousarray(getattr(state, n), f64) for n in names]
+    outputs = [np.empty_like(a) for a in inputs]
+    if wind is None:
+        wind = np.zeros((state.batch_size, 3))
+    threads_for(state.batch_size)
+    kernel(*inputs, np.ascontiguousarray(command, f64), np.ascontiguousarray(wind, f64),
+           np.ascontiguousarray(active, np.bool_), float(dt), n_sub, *params, *outputs)  # fmt: skip
+    return type(state)(**dict(zip(names, outputs, strict=True)))
 
 
 def batch_pos_vel(pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

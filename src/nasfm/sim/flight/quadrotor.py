@@ -55,8 +55,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
-from ..._threads import threads_for
-from .base import FlightModel, FlightState, batch_pos_vel, substeps
+from .base import FlightModel, FlightState, batch_pos_vel, run_kernel, substeps
 from .vehicles import CRAZYFLIE, QuadrotorParams
 
 __all__ = ["INTEGRATORS", "RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorState"]
@@ -448,25 +447,6 @@ class QuadrotorFlight(FlightModel):
             active: (B,) bool.
             wind: (B, 3) m/s, air velocity at the drone, world frame (None: still air).
         """
-        B = state.batch_size
-        f64 = np.float64
-        if wind is None:
-            wind = np.zeros((B, 3))
-        out = [np.empty((B, 3)) for _ in range(3)]
-        o_quat = np.empty((B, 4))
-        o_rate = np.empty((B, 3))
-        o_rotor = np.empty((B, 4))
-        threads_for(B)
-        _quad_kernel(
-            np.ascontiguousarray(state.pos, f64), np.ascontiguousarray(state.vel, f64),
-            np.ascontiguousarray(state.acc, f64),
-            np.ascontiguousarray(state.quat, f64), np.ascontiguousarray(state.rate, f64),
-            np.ascontiguousarray(state.rotor, f64), np.ascontiguousarray(command, f64),
-            np.ascontiguousarray(wind, f64), np.ascontiguousarray(active, np.bool_),
-            float(dt), self.substeps(dt), self.integrator == "rk4",
-            self._P, self._mixer, self._rpos, self._rdir,
-            out[0], out[1], out[2], o_quat, o_rate, o_rotor,
-        )  # fmt: skip
-        return QuadrotorState(
-            pos=out[0], vel=out[1], acc=out[2], quat=o_quat, rate=o_rate, rotor=o_rotor
-        )
+        params = (self.integrator == "rk4", self._P, self._mixer, self._rpos, self._rdir)
+        return run_kernel(_quad_kernel, state, command, dt, active, wind, self.substeps(dt),
+                          params)  # fmt: skip
