@@ -85,28 +85,26 @@ SENSING_NAMES = ("exact", "mocap", "onboard")
 WIND_NAMES = ("none", "steady", "gusts")
 
 
+def _choice_option(default: str, flag: str, names: tuple[str, ...], help: str) -> Any:
+    return typer.Option(default, flag, callback=choice(names), metavar=metavar(names), help=help)
+
+
 def flight_option() -> Any:
-    return typer.Option(
-        "ideal", "--flight", callback=choice(FLIGHT_NAMES), metavar=metavar(FLIGHT_NAMES),
-        help="flight model (ideal: the thesis's point mass) or a preset that sets the sensing "
-             "and the wind too",
-    )  # fmt: skip
+    return _choice_option("ideal", "--flight", FLIGHT_NAMES,
+                          "flight model (ideal: the thesis's point mass) or a preset that sets "
+                          "the sensing and the wind too")  # fmt: skip
 
 
 def sensing_option() -> Any:
-    return typer.Option(
-        "exact", "--sensing", callback=choice(SENSING_NAMES), metavar=metavar(SENSING_NAMES),
-        help="what the controller sees of the drone: exact, mocap (Optitrack-like: mm noise, "
-             "10 ms, dropouts) or onboard (drifting odometry)",
-    )  # fmt: skip
+    return _choice_option("exact", "--sensing", SENSING_NAMES,
+                          "what the controller sees of the drone: exact, mocap (Optitrack-like: "
+                          "mm noise, 10 ms, dropouts) or onboard (drifting odometry)")  # fmt: skip
 
 
 def wind_option() -> Any:
-    return typer.Option(
-        "none", "--wind", callback=choice(WIND_NAMES), metavar=metavar(WIND_NAMES),
-        help="none, steady (2 m/s along +x) or gusts (Dryden turbulence); needs a flight "
-             "model with drag",
-    )  # fmt: skip
+    return _choice_option("none", "--wind", WIND_NAMES,
+                          "none, steady (2 m/s along +x) or gusts (Dryden turbulence); needs a "
+                          "flight model with drag")  # fmt: skip
 
 
 def latency_option() -> Any:

@@ -38,7 +38,7 @@ def import_(
 ) -> None:
     """Import recorded walkers: 30 Hz pieces (gaps kept), one Parquet file per input file."""
     from ..people.importers import find_sdd_files, read_csv, read_sdd
-    from ..people.tracks import save_recording
+    from ..people.tracks import save_recordings
 
     t0 = time.perf_counter()
     if fmt.value == "sdd":
@@ -49,12 +49,7 @@ def import_(
         if missing:
             raise FileNotFoundError(f"{missing[0]}: no such file")
         recs = [read_csv(p, scene, max_gap) for p in paths]
-    names = [r.name for r in recs]
-    if len(set(names)) != len(names):
-        dup = next(n for n in names if names.count(n) > 1)
-        raise ValueError(f"two inputs would both write {dup}.parquet: give --scene or rename")
-    for r in recs:
-        save_recording(r, out / f"{r.name}.parquet")
+    save_recordings(recs, out)
     summary = {
         "out": str(out),
         "files": len(recs),

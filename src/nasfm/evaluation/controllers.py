@@ -21,6 +21,7 @@ from ..stages import ModelKind, policy_stage
 
 __all__ = [
     "BASELINES",
+    "best_policy",
     "POLICY_MODELS",
     "VARIANTS",
     "BaselineSpec",
@@ -89,6 +90,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
 BASELINES = ("expert", "asfm", "follow")
 
 
+def best_policy(present: list[str]) -> str:
+    """The policy that gets the variants: the DAgger one, else the 5-layer one, else the first."""
+    return next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
+
+
 def is_learned(row: str) -> bool:
     """Whether a row of :func:`stage_controllers` is a learned policy (any variant)."""
     return row.partition(" ")[0] in POLICY_MODELS
@@ -123,7 +129,7 @@ def stage_controllers(
     for m in present:
         out[m] = learned(m, m)
     if ablations and present:
-        best = next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
+        best = best_policy(present)
         for suffix, options in VARIANTS.items():
             out[best + suffix] = learned(best, best + suffix, **options)
     return out

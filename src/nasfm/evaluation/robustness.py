@@ -38,7 +38,7 @@ from ..sim.episode import Episode
 from ..sim.rollout import Controller
 from ..world.geometry import clearance, solids_of
 from ..world.spec import EnvSpec
-from .evaluate import episode_rows, evaluate, summarise
+from .evaluate import evaluate, summarise
 
 __all__ = [
     "MIN_WAIT_S",
@@ -124,11 +124,9 @@ def robustness(
     rows: list[dict[str, Any]] = []
     for label, cond in conditions.items():
         for name, factory in controllers.items():
-            _, kept = evaluate(specs, {name: factory}, params, keep_episodes=True,
-                               conditions=cond)  # fmt: skip
-            episodes = kept[name]
-            for row, symptoms in zip(episode_rows(episodes, name), flight_symptoms(episodes),
-                                     strict=True):  # fmt: skip
+            flown, kept = evaluate(specs, {name: factory}, params, keep_episodes=True,
+                                   conditions=cond)  # fmt: skip
+            for row, symptoms in zip(flown, flight_symptoms(kept[name]), strict=True):
                 rows.append(row | symptoms | {"conditions": label})
             if on_done is not None:
                 on_done(label, name)

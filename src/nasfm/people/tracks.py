@@ -41,6 +41,7 @@ __all__ = [
     "load_recording",
     "resample",
     "save_recording",
+    "save_recordings",
 ]
 
 FORMAT = "nasfm.people"
@@ -253,6 +254,19 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
         xy=np.stack([col["x"], col["y"]], axis=1).astype(np.float64),
         info=dict(meta.get("info") or {}),
     )
+
+
+def save_recordings(recordings: list[Recording], folder: str | os.PathLike[str]) -> list[Path]:
+    """Write recordings as ``<folder>/<name>.parquet``, refusing two of one name (none written).
+
+    Raises:
+        ValueError: two recordings would both write one file.
+    """
+    names = [r.name for r in recordings]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise ValueError(f"two inputs would both write {dup}.parquet: give --scene or rename")
+    return [save_recording(r, Path(folder) / f"{r.name}.parquet") for r in recordings]
 
 
 def load_people(folder: str | os.PathLike[str]) -> list[Recording]:

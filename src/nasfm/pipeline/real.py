@@ -29,7 +29,7 @@ from ..people.importers import find_sdd_files, read_sdd
 from ..people.predictors import CV
 from ..people.real import real_envs
 from ..people.study import run_study
-from ..people.tracks import load_people, save_recording
+from ..people.tracks import load_people, save_recordings
 from .closed_loop import Cached
 from .robustness import study_controllers
 
@@ -41,9 +41,7 @@ REAL_STAGE = "KL"
 
 def _import(people: Path, folder: Path) -> list[str]:
     files = find_sdd_files([people])
-    for f in files:
-        rec = read_sdd(f, ("Pedestrian",))
-        save_recording(rec, folder / f"{rec.name}.parquet")
+    save_recordings([read_sdd(f) for f in files], folder)  # pedestrians, as `people import`
     return sorted(str(f) for f in files)
 
 

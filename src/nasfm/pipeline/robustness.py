@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..evaluation.controllers import VARIANTS, is_learned, stage_controllers
+from ..evaluation.controllers import VARIANTS, best_policy, is_learned, stage_controllers
 from ..evaluation.robustness import robustness, robustness_summary
 from ..sim.conditions import PRESETS
 from ..stages import POLICY_STAGES, STAGES
@@ -35,7 +35,7 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
     rows = stage_controllers(stage, str(models_dir), ablations=False)
     policies = [n for n in rows if is_learned(n)]
     if quick and policies:
-        best = next(m for m in ("mlp3-dagger", "mlp5", *policies) if m in policies)
+        best = best_policy(policies)
         policies = list(dict.fromkeys(p for p in (THESIS_METHOD_ROW, best) if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
     for p in policies:

@@ -24,6 +24,7 @@ from ..config import Frozen
 from ..world.spec import FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
 from .sensing import (
+    SENSING_MODES,
     SensingMode,
     SensingParams,
     delay_command,
@@ -32,7 +33,7 @@ from .sensing import (
     sensing_initial,
 )
 from .state import WorldBatch
-from .wind import WindMode, WindParams, wind_initial, wind_step
+from .wind import WIND_MODES, WindMode, WindParams, wind_initial, wind_step
 
 __all__ = [
     "IDEAL",
@@ -73,12 +74,6 @@ class Conditions(Frozen):
     def is_ideal(self) -> bool:
         """True when nothing differs from the thesis's simulator (exact state, no delay)."""
         return self == IDEAL
-
-    @property
-    def observes_exactly(self) -> bool:
-        """True when the controller sees the true state and its command is not delayed."""
-        s = self.sensing
-        return s.mode is SensingMode.EXACT and s.people_sigma == 0.0 and s.command_latency == 0
 
     @property
     def label(self) -> str:
@@ -163,12 +158,10 @@ def parse_conditions(
         return preset.model_copy(
             update={"sensing": preset.sensing.model_copy(update={"command_latency": latency})}
         )
-    modes = {m.value: m for m in SensingMode}
-    if sensing not in modes:
-        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(modes)}")
-    winds = {m.value: m for m in WindMode}
-    if wind not in winds:
-        raise ValueError(f"unknown wind {wind!r}: use one of {', '.join(winds)}")
+    if sensing not in SENSING_MODES:
+        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(SENSING_MODES)}")
+    if wind not in WIND_MODES:
+        raise ValueError(f"unknown wind {wind!r}: use one of {', '.join(WIND_MODES)}")
     if flight not in FLIGHT_MODELS:
         names = [*FLIGHT_MODELS, *(p for p in PRESETS if p != "ideal")]
         raise ValueError(f"unknown flight model {flight!r}: use one of {', '.join(names)}")
@@ -177,13 +170,13 @@ def parse_conditions(
             f"--wind {wind}: the ideal point mass obeys its command whatever the air does; "
             "use --flight quadrotor or ardrone"
         )
-    mode = modes[sensing]
+    mode = SENSING_MODES[sensing]
     if latency is None:
         latency = 0 if mode is SensingMode.EXACT else _LINK
     return Conditions(
         flight=flight,
         sensing=SensingParams(mode=mode, command_latency=latency),
-        wind=WindParams(mode=winds[wind], mean=STEADY_WIND if wind == "steady" else (0, 0, 0)),
+        wind=WindParams(mode=WIND_MODES[wind], mean=STEADY_WIND if wind == "steady" else (0, 0, 0)),
     )
 
 
@@ -219,6 +212,8 @@ class Disturbances:
 
     def command(self, accel: np.ndarray) -> np.ndarray:
         """The command the drone receives now (``command_latency`` steps old; hover first)."""
+        if self.conditions.sensing.command_latency == 0:
+            return accel  # nothing to delay: no copy on every step
         delayed, self._sensor = delay_command(self.conditions.sensing, self._sensor, accel)
         return delayed
 
