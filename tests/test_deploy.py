@@ -19,10 +19,11 @@ from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.onnx import export_folder
 from nasfm.deploy.runtime import OnnxModel, load_models
 from nasfm.learn.fastmlp import FastModel
-from nasfm.learn.models import load_model
+from nasfm.learn.models import load_model, save_model
 from nasfm.learn.modelset import parse_learned
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
+from nasfm.stages import find_model_file, stage_of_type
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
 
@@ -100,6 +101,48 @@ def test_cli_exports_onnx_and_refuses_bad_folders(models, tmp_path):
     assert missing.output.strip().splitlines() == [
         f"error: {tmp_path / 'nope'}: no such model folder"
     ]
+
+
+def test_a_variant_keeps_its_name_through_the_export(models, tmp_path):
+    """``policy-KL-mlp3-dagger`` (model mlp3) is its own .onnx file, beside the plain mlp3."""
+    folder = tmp_path / "variant"
+    folder.mkdir()
+    plain = load_model(models["all"] / "policy-KL-mlp3.npz")
+    other = deploy_models.train(tmp_path / "other", {"policy": ("mlp3",)})
+    variant = load_model(other / "policy-KL-mlp3.npz")
+    save_model(plain, folder)
+    save_model(variant, folder / "policy-KL-mlp3-dagger.npz")
+    written = export_folder(folder, folder)
+    assert sorted(p.name for p in written) == ["policy-KL-mlp3-dagger.onnx", "policy-KL-mlp3.onnx"]
+    X = np.random.default_rng(4).normal(0, 2, (64, 15))
+    for stem, model in (("policy-KL-mlp3", plain), ("policy-KL-mlp3-dagger", variant)):
+        np.testing.assert_allclose(OnnxModel(folder / f"{stem}.onnx").predict(X),
+                                   FastModel(model).predict(X), rtol=0, atol=1e-6)  # fmt: skip
+    picked = load_models(folder, "onnx", policy="mlp3-dagger").policy
+    assert picked.path.name == "policy-KL-mlp3-dagger.onnx"
+
+
+def test_the_environments_stage_picks_the_policy_among_several(models, tmp_path):
+    """A folder of every stage's policies: the env type's stage decides; a full name wins."""
+    folder = tmp_path / "stages"
+    folder.mkdir()
+    onnx_bytes = (models["all"] / "policy-KL-mlp3.onnx").read_bytes()
+    for stage in ("KL", "Lab"):
+        for name in ("mlp3", "mlp5"):
+            (folder / f"policy-{stage}-{name}.onnx").write_bytes(onnx_bytes)
+    assert stage_of_type("Lab") == "Lab" and stage_of_type("K") == "KL"
+    assert stage_of_type("C") == "KL" and stage_of_type("Paths") is None
+    pick = find_model_file
+    assert pick(folder, "policy", ".onnx", stage="Lab").name == "policy-Lab-mlp5.onnx"
+    assert pick(folder, "policy", ".onnx", "mlp3", stage="KL").name == "policy-KL-mlp3.onnx"
+    assert pick(folder, "policy", ".onnx", "policy-KL-mlp5", "Lab").name == "policy-KL-mlp5.onnx"
+    with pytest.raises(ValueError, match="several policy models fit .*: name one"):
+        pick(folder, "policy", ".onnx")
+    with pytest.raises(ValueError, match="several policy models fit"):
+        pick(folder, "policy", ".onnx", "mlp3")
+    with pytest.raises(ValueError, match=r"no model named 'mlp4' \(its policy models: "):
+        pick(folder, "policy", ".onnx", "mlp4", "KL")
+    assert pick(folder, "predictor", ".onnx") is None
 
 
 def test_a_bad_onnx_file_is_one_line(tmp_path):

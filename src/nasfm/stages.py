@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from pathlib import Path
 
 __all__ = [
     "POLICY_STAGES",
+    "PREFERRED",
     "STAGES",
     "ModelKind",
     "Stage",
+    "find_model_file",
     "get_stage",
     "policy_stage",
+    "stage_of_type",
 ]
 
 
@@ -95,3 +99,69 @@ def policy_stage(name: str) -> Stage:
     if stage is None or stage.kind is not ModelKind.POLICY:
         raise ValueError(f"unknown policy stage {name!r}: one of {', '.join(POLICY_STAGES)}")
     return stage
+
+
+def stage_of_type(env_type: str) -> str | None:
+    """The policy stage whose models fly environments of ``env_type``: the stage it is a test
+    type of, else the stage it is a training type of; None for a type no policy stage has."""
+    for field in ("eval_types", "train_types"):
+        for name in POLICY_STAGES:
+            if env_type in getattr(STAGES[name], field):
+                return name
+    return None
+
+
+#: The model of each kind used when a folder holds several and none is named: the thesis's
+#: choices (the 5-layer predictor had the lowest MSE, the 2-layer detector the best accuracy).
+PREFERRED = {ModelKind.PREDICTOR: "mlp5", ModelKind.COLLISION: "mlp2", ModelKind.POLICY: "mlp5"}
+
+
+def find_model_file(
+    folder: Path, kind: str, suffix: str, name: str | None = None, stage: str | None = None
+) -> Path | None:
+    """The ``<kind>-<stage>-<model><suffix>`` file of ``folder`` to use.
+
+    Args:
+        folder: the model folder.
+        kind: ``policy``, ``predictor`` or ``collision``.
+        suffix: ``.npz`` or ``.onnx``.
+        name: a file name, a stem (``policy-KL-mlp3-dagger``) or a model name (``mlp3``);
+            None: the only model of the kind, else the preferred one.
+        stage: where several files fit, the one of this stage is taken (a hint: a file named
+            in full is used whatever its stage).
+
+    Returns:
+        The file, or None when ``name`` is None and the folder has no model of the kind.
+
+    Raises:
+        ValueError: the named model is missing, or the choice is ambiguous (one line, listing
+            the folder's models of the kind).
+    """
+    kind = ModelKind(kind)
+    found = sorted(folder.glob(f"{kind}-*{suffix}"))
+
+    def stem(p: Path) -> str:
+        return p.name.removesuffix(suffix)
+
+    def narrow(paths: list[Path]) -> list[Path]:
+        if len(paths) > 1 and stage is not None:
+            fit = [p for p in paths if stem(p).split("-")[1:2] == [stage]]
+            return fit or paths
+        return paths
+
+    have = ", ".join(stem(p) for p in found) or "none"
+    if name is not None:
+        # a file named in full is taken whatever its kind: loading it then says what it holds
+        picked = [p for p in sorted(folder.glob(f"*{suffix}")) if name in (p.name, stem(p))]
+        picked = picked or narrow([p for p in found if stem(p).endswith(f"-{name}")])
+        if not picked:
+            raise ValueError(f"{folder}: no model named {name!r} (its {kind} models: {have})")
+    elif len(found) <= 1:
+        return found[0] if found else None
+    else:
+        picked = narrow(found)
+        if len(picked) > 1:
+            picked = [p for p in picked if stem(p).endswith(f"-{PREFERRED[kind]}")] or picked
+    if len(picked) > 1:
+        raise ValueError(f"{folder}: several {kind} models fit ({have}): name one")
+    return picked[0]

@@ -26,18 +26,22 @@ import numpy as np
 from ..deploy.core import ControllerCore
 from ..deploy.runtime import load_models
 from ..sim.state import from_specs
+from ..stages import stage_of_type
 from ..world.spec import load_env
 
 __all__ = ["bench_core", "bench_ros", "roscore"]
 
 
-def bench_core(models: Path, env_file: Path, frames: int = 600) -> dict[str, Any]:
+def bench_core(
+    models: Path, env_file: Path, frames: int = 600, policy: str | None = None
+) -> dict[str, Any]:
     """Median and 99th percentile of one ``command`` call, µs, per model format."""
     env = load_env(env_file)
     world = from_specs([env])
     out: dict[str, Any] = {}
     for fmt in ("onnx", "npz"):
-        core = ControllerCore(env, load_models(models, fmt))
+        files = load_models(models, fmt, policy=policy, stage=stage_of_type(env.env_type))
+        core = ControllerCore(env, files)
         times = []
         for k in range(frames):
             t = k * world.dt
@@ -123,7 +127,7 @@ def _measure(env, rate: float, seconds: float) -> dict[str, Any]:
 
 
 def bench_ros(models: Path, env_file: Path, rate: float = 100.0, seconds: float = 10.0,
-              home: Path | None = None) -> dict[str, Any]:  # fmt: skip
+              home: Path | None = None, policy: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Latency odometry -> command and the sustained rate of the controller node over ROS."""
     home = home or Path(os.environ.get("TMPDIR", "/tmp")) / f"nasfm-bench-ros-{os.getpid()}"
     with roscore(home) as env:
@@ -131,6 +135,8 @@ def bench_ros(models: Path, env_file: Path, rate: float = 100.0, seconds: float 
         cmd = [sys.executable, "-c", "from nasfm.cli import app; app()", "ros", "controller",
                "--models", str(models), "--env", str(env_file), "_mode:=acceleration",
                "_sync:=false", "_max_age:=0.5", "_marker_rate:=10"]  # fmt: skip
+        if policy:
+            cmd.append(f"_policy:={policy}")
         node = subprocess.Popen(cmd, env=env, start_new_session=True,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
         try:

@@ -7,12 +7,14 @@ benchmarks report, tests check.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from ..sim.engine import step
+from ..sim.flight import ARDroneFlight, FlightModel, QuadrotorFlight
 from ..sim.state import WorldBatch, from_specs
 from ..world.spec import EnvSpec
 
@@ -21,38 +23,48 @@ __all__ = ["bench_sim", "steps_per_second"]
 MIXED_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab")
 
 
-def steps_per_second(specs: Sequence[EnvSpec], steps: int, repeat: int = 3) -> float:
+def steps_per_second(
+    specs: Sequence[EnvSpec], steps: int, repeat: int = 3, flight: FlightModel | None = None
+) -> float:
     """Environment-steps per second of ``step`` on a batch of ``specs`` (best of ``repeat``).
 
-    The drone holds a hover command; a batch whose environments have all ended
-    starts again from its initial state, so no time is spent on finished episodes.
+    The drone holds a hover command; environments that end start again from their initial
+    state, so no time is spent on finished episodes. ``flight``: the drone's flight model
+    (default the ideal point mass, fused into the step).
     """
-    start = from_specs(list(specs))
+    start = from_specs(list(specs), flight=flight)
     accel = np.zeros((start.batch_size, 3))
-    world = step(start, accel)  # compile / warm up
+    world = step(start, accel, flight=flight)  # compile / warm up
     best = 0.0
     for _ in range(repeat):
         world = start
         t0 = time.perf_counter()
         for _ in range(steps):
-            world = step(world, accel)
+            world = step(world, accel, flight=flight)
             if world.done.any():
-                world = _restart(world, start)
+                world = WorldBatch(world.statics, _restart(world.state, start.state, world.done))
         dt = time.perf_counter() - t0
         best = max(best, steps * start.batch_size / dt)
     return best
 
 
-def _restart(world: WorldBatch, start: WorldBatch) -> WorldBatch:
-    done = world.done
+def _restart(cur, init, done: np.ndarray):
+    """``cur`` (a state dataclass) with the environments of ``done`` set back to ``init``."""
     changes = {}
-    for name in ("step", "drone_pos", "drone_vel", "drone_acc", "people_pos", "people_vel",
-                 "people_target", "goal_index", "wait_left", "done", "outcome", "contact",
-                 "n_contacts", "contact_frames"):  # fmt: skip
-        cur, init = getattr(world, name), getattr(start, name)
-        mask = done.reshape(-1, *([1] * (cur.ndim - 1)))
-        changes[name] = np.where(mask, init, cur)
-    return world.replace(**changes)
+    for f in dataclasses.fields(cur):
+        a, b = getattr(cur, f.name), getattr(init, f.name)
+        if dataclasses.is_dataclass(a):
+            changes[f.name] = _restart(a, b, done)
+        else:
+            changes[f.name] = np.where(done.reshape(-1, *([1] * (a.ndim - 1))), b, a)
+    return dataclasses.replace(cur, **changes)
+
+
+#: The flight models ``bench_sim`` also times on the mixed batch (the whole step, sub-steps in).
+FLIGHT_MODELS: dict[str, Callable[[], FlightModel]] = {
+    "quadrotor": QuadrotorFlight,
+    "ardrone": ARDroneFlight,
+}
 
 
 def _with(spec: EnvSpec, bots: int, trunks: int, rng: np.random.Generator) -> EnvSpec:
@@ -81,7 +93,9 @@ def bench_sim(
 
     Returns:
         a dict with ``steps_per_s_alone``, ``env_steps_per_s_batched``, their real-time
-        factors, ``batched_over_alone`` and ``scaling`` (bots/columns -> env-steps/s).
+        factors, ``batched_over_alone``, ``flight`` (the mixed batch's env-steps/s with each
+        of :data:`FLIGHT_MODELS`, and its ratio to the ideal point mass) and ``scaling``
+        (bots/columns -> env-steps/s).
     """
     from ..world.generate import generate
 
@@ -93,6 +107,11 @@ def bench_sim(
         generate(MIXED_TYPES[i % len(MIXED_TYPES)], i // len(MIXED_TYPES), 0) for i in range(batch)
     ]
     batched = steps_per_second(mixed, steps_batched)
+    flights = []
+    for name, make in FLIGHT_MODELS.items():
+        say(f"the mixed batch flown by the {name} model")
+        rate = steps_per_second(mixed, steps_batched, flight=make())
+        flights.append({"flight": name, "env_steps_per_s": rate, "over_ideal": rate / batched})
     rng = np.random.default_rng(0)
     base = generate("A", 0, 0)
     scaling = []
@@ -109,5 +128,6 @@ def bench_sim(
         "realtime_factor_alone": alone * (1 / 30),
         "realtime_factor_batched": batched * (1 / 30),
         "batched_over_alone": batched / alone,
+        "flight": flights,
         "scaling": scaling,
     }

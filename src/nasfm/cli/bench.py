@@ -32,6 +32,9 @@ def sim(
           f"({result['realtime_factor_alone']:,.0f}x real time)")  # fmt: skip
     print(f"batch of {batch:<5} mixed  : {result['env_steps_per_s_batched']:>12,.0f} env-steps/s "
           f"({result['realtime_factor_batched']:,.0f}x real time)")  # fmt: skip
+    for row in result["flight"]:
+        print(f"  flown by the {row['flight']:<9}: {row['env_steps_per_s']:>12,.0f} env-steps/s "
+              f"({row['over_ideal']:.2f}x the ideal point mass; sub-steps included)")  # fmt: skip
     print("cost of contents (batch of 256):")
     for row in result["scaling"]:
         print(f"  {row['bots']:>3} bots {row['columns']:>3} columns: "

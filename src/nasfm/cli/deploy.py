@@ -101,12 +101,18 @@ def ros_bench(
     env: Path = typer.Option(..., "--env", help="environment file"),
     rate: float = typer.Option(100.0, "--rate", help="odometry rate published, Hz"),
     seconds: float = typer.Option(10.0, "--seconds", help="measured time, s"),
+    policy: str = typer.Option(
+        None, "--policy", help="the policy's name or file stem (default: the env type's stage's)"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """Time the controller: the core in process, and the ROS node end to end (roscore here)."""
     from ..bench.ros import bench_core, bench_ros  # rospy: ROS 1 from Debian, optional
 
-    figures = {**bench_core(models, env), **bench_ros(models, env, rate, seconds)}
+    figures = {
+        **bench_core(models, env, policy=policy),
+        **bench_ros(models, env, rate, seconds, policy=policy),
+    }
     if as_json:
         print(json.dumps(figures))
     else:

@@ -112,8 +112,13 @@ def model_graph(model: Model) -> onnx.ModelProto:
 
 
 def export_model(model: Model, out_dir: str | os.PathLike[str]) -> Path:
-    """Write ``<out_dir>/<stem>.onnx`` atomically; returns its path."""
-    path = Path(out_dir) / f"{model.stem}.onnx"
+    """Write ``<out_dir>/<stem>.onnx`` atomically; returns its path.
+
+    The stem is the model file's (``policy-KL-mlp3-dagger``: a variant keeps its name), else
+    ``<kind>-<stage>-<model>``.
+    """
+    stem = Path(model.path).name.removesuffix(".npz") if model.path else model.stem
+    path = Path(out_dir) / f"{stem}.onnx"
     proto = model_graph(model)
     with atomic_path(path) as tmp:
         tmp.write_bytes(proto.SerializeToString())

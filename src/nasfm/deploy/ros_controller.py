@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..stages import stage_of_type
 from ..world.spec import load_env
 from . import ros
 from .core import Command, ControllerCore, CoreParams
@@ -165,7 +166,8 @@ def main(models: Path, env_file: Path, args: list[str]) -> None:
     env = load_env(env_file)
     rospy.init_node("nasfm_controller", argv=["nasfm", *args], disable_signals=False)
     names = {k: ros.param(k, "") or None for k in ("policy", "predictor", "collision")}
-    files = load_models(models, str(ros.param("format", "onnx")), **names)
+    fmt = str(ros.param("format", "onnx"))
+    files = load_models(models, fmt, **names, stage=stage_of_type(env.env_type))
     node = ControllerNode(ControllerCore(env, files, _core_params()))
-    rospy.loginfo("nasfm controller: %s, mode %s", files.policy.stem, node.mode)
+    rospy.loginfo("nasfm controller: %s, mode %s", Path(files.policy.path).name, node.mode)
     rospy.spin()

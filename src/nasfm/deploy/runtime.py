@@ -19,7 +19,9 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-__all__ = ["ModelFiles", "OnnxModel", "find_model", "load_models"]
+from ..stages import find_model_file
+
+__all__ = ["ModelFiles", "OnnxModel", "load_models"]
 
 #: The model of each kind used when a folder holds several and none is named (the thesis's
 #: choices, as :data:`nasfm.control.nasfm.PREFERRED`).
@@ -116,28 +118,6 @@ class ModelFiles:
     detector: Any | None
 
 
-def find_model(folder: Path, kind: str, suffix: str, name: str | None = None) -> Path | None:
-    """The ``<kind>-*<suffix>`` file of ``folder``: the one named, else the only or preferred.
-
-    Raises:
-        ValueError: the named model is missing, or several and none preferred (one line).
-    """
-    found = sorted(folder.glob(f"{kind}-*{suffix}"))
-    if name is not None:
-        named = [p for p in found if p.name == name or p.name == f"{name}{suffix}"]
-        named += [p for p in found if p.name.removesuffix(suffix).endswith(f"-{name}")]
-        if not named:
-            raise ValueError(f"{folder}: no {kind} model named {name!r} ({suffix})")
-        return named[0]
-    if len(found) <= 1:
-        return found[0] if found else None
-    preferred = [p for p in found if p.name.removesuffix(suffix).endswith(f"-{PREFERRED[kind]}")]
-    if len(preferred) == 1:
-        return preferred[0]
-    stems = ", ".join(p.name.removesuffix(suffix) for p in found)
-    raise ValueError(f"{folder}: several {kind} models ({stems}): name one")
-
-
 def _load_npz(path: Path) -> Any:
     # The training stack (torch) is imported only for .npz files: a deployment install that
     # runs .onnx files never needs it.
@@ -153,6 +133,7 @@ def load_models(
     policy: str | None = None,
     predictor: str | None = None,
     collision: str | None = None,
+    stage: str | None = None,
 ) -> ModelFiles:
     """The policy, path predictor and collision detector of a model folder.
 
@@ -161,6 +142,8 @@ def load_models(
         fmt: ``"onnx"`` (onnxruntime only) or ``"npz"`` (needs torch).
         policy, predictor, collision: a model name (e.g. ``mlp3`` or the file's stem);
             ``predictor="cv"``: constant velocity; ``collision="off"``: no override.
+        stage: the policy stage to take where several policies fit (e.g.
+            :func:`~nasfm.stages.stage_of_type` of the environment's type).
 
     Raises:
         ValueError: no such folder, no policy, or an ambiguous choice (one line).
@@ -172,11 +155,11 @@ def load_models(
         raise ValueError(f"model format {fmt!r}: onnx or npz")
     suffix = f".{fmt}"
     load = OnnxModel if fmt == "onnx" else _load_npz
-    policy_path = find_model(root, "policy", suffix, policy)
+    policy_path = find_model_file(root, "policy", suffix, policy, stage)
     if policy_path is None:
         raise ValueError(f"{root}: no policy model (policy-<stage>-<model>{suffix})")
-    pred = None if predictor == "cv" else find_model(root, "predictor", suffix, predictor)
-    det = None if collision == "off" else find_model(root, "collision", suffix, collision)
+    pred = None if predictor == "cv" else find_model_file(root, "predictor", suffix, predictor)
+    det = None if collision == "off" else find_model_file(root, "collision", suffix, collision)
     return ModelFiles(
         load(policy_path),
         None if pred is None else load(pred),

@@ -25,7 +25,7 @@ from ..control.safety import SafetyFilter
 from ..perception.collision import CollisionDetector
 from ..perception.predictor import LearnedPathPredictor, PathModel
 from ..sim.rollout import Controller
-from ..stages import STAGES, ModelKind, policy_stage
+from ..stages import PREFERRED, STAGES, ModelKind, find_model_file, policy_stage
 from .fastmlp import FastModel
 from .models import load_model
 
@@ -40,10 +40,6 @@ __all__ = [
     "parse_learned",
 ]
 
-#: The model of each kind used when a folder holds several and none is named: the thesis's
-#: choices (the 5-layer predictor had the lowest MSE, the 2-layer detector the best accuracy).
-PREFERRED = {ModelKind.PREDICTOR: "mlp5", ModelKind.COLLISION: "mlp2", ModelKind.POLICY: "mlp5"}
-
 #: Option values that switch a module off: constant velocity, no collision override.
 CONSTANT_VELOCITY = "cv"
 OFF = "off"
@@ -57,37 +53,20 @@ def _stem(path: Path) -> str:
     return path.name.split(".")[0]
 
 
-def find_model(folder: Path, kind: str, name: str | None = None) -> Path | None:
-    """The model file of ``kind`` in ``folder``: the one named, else the only or preferred one.
-
-    Args:
-        folder: the model folder.
-        kind: ``policy``, ``predictor`` or ``collision``.
-        name: a file name or stem (``policy-KL-mlp3``); None: pick one.
+def find_model(
+    folder: Path, kind: str, name: str | None = None, stage: str | None = None
+) -> Path | None:
+    """The ``.npz`` model file of ``kind`` in ``folder``
+    (:func:`~nasfm.stages.find_model_file`; ``stage``: the hint among several).
 
     Raises:
         ModelSetError: the named file is missing (listing those of the kind), or several
-            models of the kind and none preferred.
+            models of the kind fit and none is preferred.
     """
-    kind = ModelKind(kind)
-    found = sorted(p for p in folder.iterdir() if p.name.startswith(f"{kind}-"))
-    stems = sorted({_stem(p) for p in found})
-    if name is not None:
-        named = [p for p in folder.iterdir() if p.name == name or _stem(p) == name]
-        if not named:
-            have = ", ".join(stems) or "none"
-            raise ModelSetError(f"{folder}: no model named {name!r} (its {kind} models: {have})")
-        return named[0]
-    if not found:
-        return None
-    preferred = [p for p in found if _stem(p).endswith(f"-{PREFERRED[kind]}")]
-    if len(stems) > 1 and len(preferred) == 1:
-        return preferred[0]
-    if len(stems) > 1:
-        raise ModelSetError(
-            f"{folder}: several {kind} models ({', '.join(stems)}): name one with {kind}=NAME"
-        )
-    return found[0]
+    try:
+        return find_model_file(folder, kind, ".npz", name, stage)
+    except ValueError as exc:
+        raise ModelSetError(str(exc)) from None
 
 
 def _load(path: Path, kind: ModelKind, layout: str, numpy: bool = True) -> Any:
@@ -157,7 +136,7 @@ class ModelSet:
         root = Path(folder)
         if not root.is_dir():
             raise ModelSetError(f"{root}: no such model folder")
-        path = find_model(root, ModelKind.POLICY, policy)
+        path = find_model(root, ModelKind.POLICY, policy, stage)
         if path is None:
             raise ModelSetError(f"{root}: no policy model (policy-<stage>-<model>)")
         head = load_model(path, kind=ModelKind.POLICY, stage=stage)
