@@ -19,8 +19,8 @@ from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.onnx import export_folder
 from nasfm.deploy.runtime import OnnxModel, load_models
 from nasfm.learn.fastmlp import FastModel
+from nasfm.learn.learned import parse_learned
 from nasfm.learn.models import load_model, save_model
-from nasfm.learn.modelset import parse_learned
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
 from nasfm.stages import find_model_file, stage_of_type
@@ -272,8 +272,37 @@ def test_the_ros_commands_say_in_one_line_when_rospy_is_missing(tmp_path):
     path = [p for p in sys.path if "dist-packages" not in p]  # no system ROS by another route
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(path),
            "NASFM_ROS_PYTHONPATH": str(tmp_path / "no-ros")}  # fmt: skip
-    cmd = [sys.executable, "-c", "from nasfm.cli import app; app()", "ros", "sim", str(env_file)]
+    cmd = [sys.executable, "-c", "from nasfm.cli import main; main()", "ros", "sim", str(env_file)]
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 1
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ROS 1 (rospy) is not importable")
+
+
+def test_a_command_that_needs_the_learning_stack_says_which_extra_without_it(models, tmp_path):
+    """A deployment install (no torch): flying works; exporting .npz models names the extra."""
+    script = """
+import sys
+sys.modules["torch"] = None
+sys.modules["sklearn"] = None
+from nasfm.cli import main
+main()
+"""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+
+    def nasfm(*args):
+        return subprocess.run([sys.executable, "-c", script, *args], capture_output=True,
+                              text=True, env=env, timeout=120)  # fmt: skip
+
+    env_file = tmp_path / "K.yaml"
+    save_env(generate("K", 0, 0).model_copy(update={"time_limit": 2.0}), env_file)
+    flown = nasfm("simulate", str(env_file), "--controller", "follow")
+    assert flown.returncode == 0, flown.stderr
+    out = nasfm("ros", "sim", "--help")
+    assert out.returncode == 0, out.stderr
+    out = nasfm("export", "onnx", str(models["set"]), "--out", str(tmp_path / "onnx"))
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 1 and len(lines) == 1, out.stderr
+    assert lines[0] == (
+        "error: this command needs torch, which this install lacks: pip install 'nasfm[learn]'"
+    )

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from nasfm.cli import app
 
 runner = CliRunner()
-CLI = [sys.executable, "-c", "from nasfm.cli import app; app()"]
+CLI = [sys.executable, "-c", "from nasfm.cli import main; main()"]
 
 
 def _record(out: Path, *args: str) -> subprocess.Popen:

@@ -20,14 +20,15 @@ import pytest
 import deploy_models
 from nasfm.deploy.onnx import export_folder
 from nasfm.episodes.store import episode_summary, load_episode
-from nasfm.learn.modelset import parse_learned
+from nasfm.learn.learned import parse_learned
+from nasfm.sim.conditions import parse_conditions
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Contact
 from nasfm.world.generate import generate
 from nasfm.world.spec import load_env, save_env
 
 HERE = Path(__file__).parent
-CLI = [sys.executable, "-c", "from nasfm.cli import app; app()"]
+CLI = [sys.executable, "-c", "from nasfm.cli import main; main()"]
 
 
 def _learned(arg):
@@ -109,11 +110,18 @@ def _node(args, env, log: Path, **kw):
             _stop(proc)
 
 
-@pytest.mark.parametrize(("kind", "mode"), [("K", "velocity"), ("Lab", "acceleration")])
-def test_the_nodes_fly_an_environment_as_simulate_does(roscore, files, tmp_path, kind, mode):
+@pytest.mark.parametrize(
+    ("kind", "mode", "flight"),
+    [("K", "velocity", "ideal"), ("Lab", "acceleration", "ideal"),
+     ("Lab", "acceleration", "quadrotor+mocap+gusts")],
+)  # fmt: skip
+def test_the_nodes_fly_an_environment_as_simulate_does(
+    roscore, files, tmp_path, kind, mode, flight
+):
     env_file = files["envs"][kind]
     ep_file = tmp_path / "ep.parquet"
-    sim_args = ["ros", "sim", str(env_file), "--out", str(ep_file), "_lockstep:=true"]
+    sim_args = ["ros", "sim", str(env_file), "--out", str(ep_file), "--flight", flight,
+                "_lockstep:=true"]  # fmt: skip
     ctrl_args = ["ros", "controller", "--models", str(files["models"]), "--env", str(env_file),
                  f"_mode:={mode}", "_sync:=true", "_max_age:=5.0"]  # fmt: skip
     with _node(ctrl_args, roscore, tmp_path / "controller.log"):
@@ -122,13 +130,20 @@ def test_the_nodes_fly_an_environment_as_simulate_does(roscore, files, tmp_path,
                              start_new_session=True)  # fmt: skip
     assert sim.returncode == 0, sim.stdout + sim.stderr + (tmp_path / "controller.log").read_text()
     summary = json.loads(sim.stdout.strip().splitlines()[-1])
-    (reference,) = rollout([load_env(env_file)], _learned(str(files["models"])))
+    conditions = parse_conditions(flight)
+    (reference,) = rollout([load_env(env_file)], _learned(str(files["models"])),
+                           conditions=conditions)  # fmt: skip
     expected = episode_summary(reference)
     assert summary["missed_commands"] == 0
+    assert summary.get("conditions") == (None if conditions.is_ideal else conditions.label)
     assert summary["frames"] == expected["frames"] == 121  # 4 s to the end at 30 Hz
     assert summary["outcome"] == expected["outcome"]
     assert abs(summary["mean_metric"] - expected["mean_metric"]) <= 0.05
     episode = load_episode(ep_file)
+    if not conditions.is_ideal:  # flown under the conditions: their path, not the ideal one
+        (ideal,) = rollout([load_env(env_file)], _learned(str(files["models"])))
+        assert np.abs(episode.drone_pos - reference.drone_pos).max() < 0.05  # m (0.01 here)
+        assert np.abs(episode.drone_pos - ideal.drone_pos).max() > 0.2  # m (0.47 here)
     assert episode.frames == 121 and episode_summary(episode)["mean_metric"] == pytest.approx(
         summary["mean_metric"]
     )

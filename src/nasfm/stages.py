@@ -20,6 +20,8 @@ __all__ = [
     "Stage",
     "find_model_file",
     "get_stage",
+    "model_filename",
+    "model_stem",
     "policy_stage",
     "stage_of_type",
 ]
@@ -109,6 +111,16 @@ def stage_of_type(env_type: str) -> str | None:
             if env_type in getattr(STAGES[name], field):
                 return name
     return None
+
+
+def model_stem(kind: str, stage: str, name: str) -> str:
+    """``"<kind>-<stage>-<model>"``: how a model file is named (without its suffix)."""
+    return f"{kind}-{stage}-{name}"
+
+
+def model_filename(kind: str, stage: str, name: str) -> str:
+    """``"<kind>-<stage>-<model>.npz"``."""
+    return model_stem(kind, stage, name) + ".npz"
 
 
 #: The model of each kind used when a folder holds several and none is named: the thesis's

@@ -132,7 +132,7 @@ def bench_ros(models: Path, env_file: Path, rate: float = 100.0, seconds: float 
     home = home or Path(os.environ.get("TMPDIR", "/tmp")) / f"nasfm-bench-ros-{os.getpid()}"
     with roscore(home) as env:
         os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOME")})
-        cmd = [sys.executable, "-c", "from nasfm.cli import app; app()", "ros", "controller",
+        cmd = [sys.executable, "-c", "from nasfm.cli import main; main()", "ros", "controller",
                "--models", str(models), "--env", str(env_file), "_mode:=acceleration",
                "_sync:=false", "_max_age:=0.5", "_marker_rate:=10"]  # fmt: skip
         if policy:

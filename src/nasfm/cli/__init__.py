@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import typer
 
 from . import bench as _bench
@@ -43,5 +45,21 @@ app.command("reproduce")(reproduce)
 app.command("teleop")(teleop)
 
 
-def main() -> None:  # pragma: no cover - entry point
-    app()
+#: The optional parts of the install: a module missing at run time -> the extra that brings it.
+EXTRAS = {"torch": "learn", "sklearn": "learn", "onnxruntime": "deploy", "onnx": "dev",
+          "rosbags": "bag", "pygame": "teleop", "optuna": "tune", "ray": "ray"}  # fmt: skip
+
+
+def main() -> None:
+    """The ``nasfm`` script: :data:`app`, with a missing optional part said in one line."""
+    try:
+        app()
+    except ModuleNotFoundError as exc:
+        top = (exc.name or "").split(".")[0]
+        if top not in EXTRAS:
+            raise
+        sys.stderr.write(
+            f"error: this command needs {top}, which this install lacks: "
+            f"pip install 'nasfm[{EXTRAS[top]}]'\n"
+        )
+        sys.exit(1)

@@ -7,7 +7,15 @@ from pathlib import Path
 
 import typer
 
-from ._common import fail, user_errors
+from ._common import (
+    conditions_of,
+    fail,
+    flight_option,
+    latency_option,
+    sensing_option,
+    user_errors,
+    wind_option,
+)
 
 export_app = typer.Typer(help="Export models (ONNX) and episodes (ROS bags).", no_args_is_help=True)
 import_app = typer.Typer(help="Import recorded ROS bags as episodes.", no_args_is_help=True)
@@ -85,13 +93,18 @@ def ros_sim(
     ctx: typer.Context,
     env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
     out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
+    flight: str = flight_option(),
+    sensing: str = sensing_option(),
+    wind: str = wind_option(),
+    latency: int | None = latency_option(),
 ) -> None:
     """Run this project's simulator as a ROS node; print the episode's summary at the end."""
+    conditions = conditions_of(flight, sensing, wind, latency)
     try:
         from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
     except ImportError as exc:
         fail(str(exc))
-    main(env_file, out, ctx.args)
+    main(env_file, out, ctx.args, conditions)
 
 
 @ros_app.command("bench")

@@ -61,14 +61,12 @@ def simulate(
     from ..episodes.store import episode_summary, save_episode
     from ..evaluation.controllers import parse_controller
     from ..io_utils import check_output
-    from ..sim.conditions import block_conditions
+    from ..sim.conditions import env_conditions
     from ..sim.rollout import rollout
     from ..world.spec import load_env
 
-    conditions = conditions_of(flight, sensing, wind, latency)
     spec = load_env(env_file)
-    if conditions.is_ideal and spec.flight is not None:  # the command line's choice first
-        conditions = block_conditions(spec.flight)
+    conditions = env_conditions(spec, conditions_of(flight, sensing, wind, latency))
     if out is not None:
         check_output(out)
     ctrl = parse_controller(controller).build()

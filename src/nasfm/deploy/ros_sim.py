@@ -3,9 +3,14 @@
 Publishes ``nav_msgs/Odometry`` of the drone, the companion and every bot (world frame, z up;
 the people first, then the drone, all with the frame's stamp), applies the commands it receives
 (``geometry_msgs/Twist`` velocity setpoints in the body frame, turned into the acceleration
-``(R v_sp - v) / dt`` for the ideal point mass, or ``geometry_msgs/AccelStamped`` in the world
-frame), steps :func:`nasfm.sim.engine.step`, records the episode in the usual Parquet format
+``(R v_sp - v) / dt``, or ``geometry_msgs/AccelStamped`` in the world frame), steps
+:func:`nasfm.sim.engine.step`, records the episode in the usual Parquet format
 (:mod:`nasfm.episodes.store`) and prints its summary as one JSON line when the episode ends.
+
+Under realistic :class:`~nasfm.sim.conditions.Conditions` (``nasfm ros sim ENV.yaml --flight
+quadrotor+mocap``, or the file's ``flight:`` block) the drone is the named flight model in the
+named wind, the odometry published is what the sensing model measures (the episode records
+the truth), and each command reaches the drone ``latency`` control steps late.
 
 ``~lockstep: true`` (default): after publishing frame ``t`` the node waits for the command that
 answers it (an AccelStamped with the frame's stamp, or the first Twist after publishing) for at
@@ -31,6 +36,7 @@ import numpy as np
 
 from ..config import SimParams
 from ..episodes.store import episode_summary, save_episode
+from ..sim.conditions import IDEAL, Conditions, Disturbances, env_conditions
 from ..sim.engine import step
 from ..sim.episode import Episode
 from ..sim.state import Outcome, from_specs
@@ -44,11 +50,18 @@ __all__ = ["SimNode", "main"]
 class SimNode:
     """Steps one environment on the commands it receives (see the module docstring)."""
 
-    def __init__(self, env: EnvSpec, params: SimParams = SimParams()) -> None:
+    def __init__(
+        self, env: EnvSpec, params: SimParams = SimParams(), conditions: Conditions = IDEAL
+    ) -> None:
         self.env = env
         self.params = params
-        self.world = from_specs([env])
-        step(self.world, np.zeros((1, 3)), params)  # load the kernels now, not in frame 0
+        self.conditions = conditions
+        self.flight = conditions.flight_model()
+        self.world = from_specs([env], params=params, flight=self.flight)
+        self.senses = Disturbances(conditions, self.world)
+        # load the kernels now, not in frame 0
+        step(self.world, np.zeros((1, 3)), params, self.flight, self.senses.air(self.world))
+        self.senses = Disturbances(conditions, self.world)  # and start the wind afresh
         self.frame = ros.param("frame_id", "world")
         self.lockstep = bool(ros.param("lockstep", True))
         self.timeout = float(ros.param("command_timeout", 1.0))
@@ -110,7 +123,7 @@ class SimNode:
 
     # --- the loop
     def _publish(self, stamp: float) -> None:
-        w = self.world
+        w = self.senses.seen(self.world)  # the odometry as measured (the truth if exact)
         for i, pub in enumerate(self.people_pubs):
             pos = (*w.people_pos[0, i], 0.0)
             vel = (*w.people_vel[0, i], 0.0)
@@ -158,21 +171,26 @@ class SimNode:
             wait = self.timeout if self.lockstep else period
             accel = self._command(t0 + t * self.params.dt, time.monotonic() + wait)
             accel = np.where(np.isfinite(accel), accel, 0.0)
+            command = self.senses.command(accel[None, :])
             with self.cond:
-                self.world = step(w, accel[None, :], self.params)
+                self.world = step(w, command, self.params, self.flight, self.senses.air(w))
             dacc[t] = self.world.drone_acc[0]
             t += 1
         outcome = Outcome(int(self.world.outcome[0])) if self.world.done[0] else Outcome.TIMEOUT
         n = t + 1
         return Episode(self.env, controller_name, outcome, dpos[:n], dvel[:n], dacc[:n],
-                       ppos[:n], pvel[:n], contact[:n])  # fmt: skip
+                       ppos[:n], pvel[:n], contact[:n], dt=self.world.dt)  # fmt: skip
 
 
-def main(env_file: Path, out: Path | None, args: list[str]) -> None:
-    """Start the node, fly the episode, save it (``out``) and print its summary (JSON)."""
+def main(env_file: Path, out: Path | None, args: list[str], conditions: Conditions = IDEAL) -> None:
+    """Start the node, fly the episode, save it (``out``) and print its summary (JSON).
+
+    ``conditions``: the command line's (realistic ones win over the file's ``flight:`` block).
+    """
     env = load_env(env_file)
+    conditions = env_conditions(env, conditions)
     rospy.init_node("nasfm_sim", argv=["nasfm", *args], disable_signals=False)
-    node = SimNode(env)
+    node = SimNode(env, conditions=conditions)
     node.wait_for_controller(float(ros.param("start_timeout", 60.0)))
     rospy.sleep(float(ros.param("start_delay", 0.5)))  # let the last connections settle
     episode = node.run(str(ros.param("controller_name", "ros")))
@@ -180,6 +198,8 @@ def main(env_file: Path, out: Path | None, args: list[str]) -> None:
         save_episode(episode, out)
     summary = episode_summary(episode)
     summary["missed_commands"] = node.missed
+    if not conditions.is_ideal:
+        summary["conditions"] = conditions.label
     if out is not None:
         summary["episode_file"] = str(out)
     print(json.dumps(summary), flush=True)

@@ -14,10 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from ..control import CONTROLLERS, make_controller
-from ..learn.models import model_stem
-from ..learn.modelset import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
+from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
 from ..sim.rollout import Controller
-from ..stages import ModelKind, policy_stage
+from ..stages import ModelKind, model_stem, policy_stage
 
 __all__ = [
     "BASELINES",

@@ -24,7 +24,7 @@ from typing import Any
 
 from ..evaluation.controllers import is_learned
 from ..evaluation.evaluate import evaluate, summarise
-from ..learn.modelset import LearnedSpec
+from ..learn.learned import LearnedSpec
 from ..people.importers import find_sdd_files, read_sdd
 from ..people.predictors import CV
 from ..people.real import real_envs

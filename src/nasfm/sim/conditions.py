@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from ..config import Frozen
-from ..world.spec import FlightBlock
+from ..world.spec import EnvSpec, FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
 from .sensing import (
     SENSING_MODES,
@@ -42,6 +42,7 @@ __all__ = [
     "Conditions",
     "Disturbances",
     "block_conditions",
+    "env_conditions",
     "parse_conditions",
 ]
 
@@ -127,6 +128,14 @@ PRESETS: dict[str, Conditions] = {
 def block_conditions(block: FlightBlock) -> Conditions:
     """The conditions an environment file's ``flight:`` block names (:class:`FlightBlock`)."""
     return parse_conditions(block.model.value, block.sensing.value, block.wind.value, block.latency)
+
+
+def env_conditions(env: EnvSpec, conditions: Conditions) -> Conditions:
+    """What one environment is flown under: ``conditions`` (the command line's) when they are
+    realistic, else the file's ``flight:`` block when it has one, else the ideal ones."""
+    if conditions.is_ideal and env.flight is not None:
+        return block_conditions(env.flight)
+    return conditions
 
 
 def parse_conditions(

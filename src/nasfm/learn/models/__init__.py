@@ -40,6 +40,7 @@ and a caller states what it needs (``load_model(path, kind="collision")``, ``sta
 not finite are refused too.
 """
 
+from ...stages import model_filename, model_stem
 from .architectures import (
     ARCHITECTURES,
     FORMAT,
@@ -53,7 +54,7 @@ from .architectures import (
     ModelName,
 )
 from .files import load_model, save_model
-from .model import Model, check_layout, make_model, model_filename, model_stem
+from .model import Model, check_layout, make_model
 
 __all__ = [
     "ARCHITECTURES",

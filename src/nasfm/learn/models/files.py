@@ -12,6 +12,7 @@ import torch
 
 from ...io_utils import atomic_path
 from ...loaders import read_npz
+from ...stages import model_filename
 from ..datasets import Kind, Standardisation
 from .architectures import (
     FORMAT,
@@ -23,7 +24,7 @@ from .architectures import (
     ModelMismatchError,
     ModelName,
 )
-from .model import Model, model_filename
+from .model import Model
 
 # ----------------------------------------------------------------------------- files
 

@@ -149,16 +149,6 @@ class Model:
         return float(self.metadata.get("threshold", 0.5))
 
 
-def model_stem(kind: str, stage: str, name: str) -> str:
-    """``"<kind>-<stage>-<model>"``: how a model file is named (without its suffix)."""
-    return f"{kind}-{stage}-{name}"
-
-
-def model_filename(kind: str, stage: str, name: str) -> str:
-    """``"<kind>-<stage>-<model>.npz"``."""
-    return model_stem(kind, stage, name) + ".npz"
-
-
 def make_model(kind: str, name: str, dataset: Dataset, seed: int = 0) -> Model:
     """An untrained model of ``kind`` for ``dataset`` (its layout and standardisation).
 

@@ -1,0 +1,14 @@
+"""The learned controller's option values and the error of a model folder that cannot make it
+(no torch here: :mod:`nasfm.learn.learned` names controllers without the learning stack)."""
+
+from __future__ import annotations
+
+__all__ = ["CONSTANT_VELOCITY", "OFF", "ModelSetError"]
+
+#: Option values that switch a module off: constant velocity, no collision override.
+CONSTANT_VELOCITY = "cv"
+OFF = "off"
+
+
+class ModelSetError(ValueError):
+    """A model folder that cannot make the asked-for controller (one line: folder and reason)."""
