@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import numpy as np
@@ -188,9 +189,30 @@ def _documented_columns(people: int) -> list[str]:
     return names
 
 
-def test_docstring_lists_every_column(saved):
+def test_docstring_lists_every_column(saved, ep, tmp_path):
     written = read_episode_table(saved).column_names
-    assert sorted(_documented_columns(3)) == sorted(written)
+    assert sorted(_documented_columns(3)) == sorted([*written, "braking"])  # braking: optional
+    braked = dataclasses.replace(ep, braking=np.linspace(0.0, 2.0, ep.frames))
+    path = tmp_path / "braked.parquet"
+    save_episode(braked, path)
+    assert sorted(_documented_columns(3)) == sorted(read_episode_table(path).column_names)
+
+
+def test_a_safety_filters_braking_round_trips_and_is_summarised(ep, tmp_path):
+    braking = np.zeros(ep.frames)
+    braking[[2, 3, 7]] = [0.5, 1.25, 2.0]
+    braked = dataclasses.replace(ep, braking=braking)
+    save_episode(braked, tmp_path / "b.parquet")
+    back = load_episode(tmp_path / "b.parquet")
+    np.testing.assert_array_equal(back.braking, braking)
+    summary = episode_summary(back)
+    assert summary["braked_frames"] == 3 and summary["braking_sum"] == 3.75
+    assert "braked_frames" not in episode_summary(ep) and ep.braking is None
+    bad = dataclasses.replace(ep, braking=-braking)
+    path = tmp_path / "bad.parquet"
+    save_episode(bad, path)
+    with pytest.raises(StoreError, match=r"column 'braking' row 2: -0.5 is not within 0–"):
+        load_episode(path)
 
 
 # ----------------------------------------------------------------------------- atomic writes

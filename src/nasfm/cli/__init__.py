@@ -46,7 +46,7 @@ app.command("teleop")(teleop)
 
 
 #: The optional parts of the install: a module missing at run time -> the extra that brings it.
-EXTRAS = {"torch": "learn", "sklearn": "learn", "onnxruntime": "deploy", "onnx": "dev",
+EXTRAS = {"torch": "learn", "sklearn": "learn", "onnxruntime": "deploy", "onnx": "learn",
           "rosbags": "bag", "pygame": "teleop", "optuna": "tune", "ray": "ray"}  # fmt: skip
 
 

@@ -140,10 +140,12 @@ class SafetyFilter:
         self.sim = sim or SimParams()
         self.name = f"{inner.name}+safety"
         self.interventions = 0
+        self.braking: np.ndarray | None = None  # (B,) m/s², the last step's raise
 
     def reset(self, world: WorldBatch) -> None:
         self.inner.reset(world)
         self.interventions = 0
+        self.braking = None
 
     def act(self, world: WorldBatch) -> np.ndarray:
         accel = np.asarray(self.inner.act(world), dtype=np.float64)
@@ -159,4 +161,5 @@ class SafetyFilter:
         need = np.minimum(need, np.sqrt(3.0) * sim.a_max)
         raise_by = np.where(active, np.maximum(need - a_n, 0.0), 0.0)
         self.interventions += int(np.count_nonzero(raise_by > 0))
+        self.braking = raise_by  # the rollout records it per frame (Episode.braking)
         return accel + raise_by[:, None] * n

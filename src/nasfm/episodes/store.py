@@ -19,6 +19,8 @@ column                 type      unit  meaning
                                        drone touched on arriving in this frame
 ``person{i}_x/y``      float64   m     bot ``i`` position on the ground, ``i = 1 .. P-1``
 ``person{i}_vx/vy``    float64   m/s   bot ``i`` velocity
+``braking``            float64   m/s²  optional (flown over a safety filter): how far the
+                                       filter raised the frame's command (0: untouched)
 =====================  ========  ====  ==================================================
 
 Bots are flat columns, one group of four per bot (``person1_x, person1_y,
@@ -118,6 +120,9 @@ _BASE_COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (
     ("contact", pa.int8(), ""),
 )
 
+#: The optional column of an episode flown over a safety filter (Episode.braking).
+_BRAKING = ("braking", _F64, "m/s^2")
+
 _DRONE_POS = ("drone_x", "drone_y", "drone_z")
 _DRONE_VEL = ("drone_vx", "drone_vy", "drone_vz")
 _DRONE_ACC = ("drone_ax", "drone_ay", "drone_az")
@@ -191,6 +196,9 @@ def _episode_table(ep: Episode) -> pa.Table:
         parts += (ep.people_vel[:, i, 0], ep.people_vel[:, i, 1])
         for (name, _, _), part in zip(cols, parts, strict=True):
             values[name] = np.asarray(part, dtype=f64)
+    if ep.braking is not None:
+        columns.append(_BRAKING)
+        values["braking"] = np.asarray(ep.braking, dtype=f64).reshape(T)
 
     fields = [
         pa.field(name, typ, nullable=False, metadata={"unit": unit} if unit else None)
@@ -404,7 +412,26 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         contact=_column(table, "contact", np.int8),
         seed=seed,
         dt=dt,
+        braking=_braking(path, table),
     )
+
+
+def _braking(path: Path, table: pa.Table) -> np.ndarray | None:
+    """The optional ``braking`` column (finite, ≥ 0 and within the episode's accelerations)."""
+    if "braking" not in table.column_names:
+        return None
+    col = table.column("braking")
+    if col.null_count:
+        raise StoreError(f"{path}: column 'braking' has {col.null_count} missing values")
+    braking = np.asarray(col.to_numpy(), dtype=np.float64)
+    bad = ~((braking >= 0.0) & (braking <= MAX_EPISODE_ACCEL))
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise StoreError(
+            f"{path}: column 'braking' row {row}: {float(braking[row])!r} is not within "
+            f"0–{MAX_EPISODE_ACCEL:g} m/s^2"
+        )
+    return braking
 
 
 # ----------------------------------------------------------------------------- summary
@@ -429,7 +456,9 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
         ``seed``; ``people`` (companion included); ``mean_distance_m`` and
         ``min_distance_m`` (drone to the companion's centre point, m);
         ``time_in_personal_space_s`` (time with that distance below
-        ``personal_space_m``, s).
+        ``personal_space_m``, s). Flown over a safety filter (``ep.braking``):
+        ``braked_frames`` (frames whose command it raised) and ``braking_sum`` (the raises
+        summed, m/s² · frames).
     """
     if personal_space_m is None:
         personal_space_m = MetricParams().d_c
@@ -453,4 +482,14 @@ def episode_summary(ep: Episode, personal_space_m: float | None = None) -> dict[
         "mean_distance_m": float(dist.mean()) if T else nan,
         "min_distance_m": float(dist.min()) if T else nan,
         "time_in_personal_space_s": float(np.count_nonzero(dist < personal_space_m) * ep.dt),
+        **_braking_summary(ep),
+    }
+
+
+def _braking_summary(ep: Episode) -> dict[str, Any]:
+    if ep.braking is None:
+        return {}
+    return {
+        "braked_frames": int(np.count_nonzero(ep.braking > 0)),
+        "braking_sum": float(np.sum(ep.braking)),
     }

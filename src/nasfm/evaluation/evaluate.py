@@ -126,7 +126,8 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         ``frac_in_personal_space``, ``mean_distance_m``, ``mean_jerk``, ``frac_behind``,
         ``frac_beside``; where the episode rows have them, ``success_rate`` and the mean
         over episodes of every other key of :data:`~nasfm.evaluation.social.SOCIAL_KEYS`
-        (contact counts summed instead).
+        (contact counts summed instead); for a controller over a safety filter,
+        ``frac_braked`` and ``mean_braking`` (how often and how hard it overrode).
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
@@ -154,9 +155,22 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
                 "frac_behind": float(np.mean([r["frac_behind"] for r in rs])),
                 "frac_beside": float(np.mean([r["frac_beside"] for r in rs])),
                 **_social_summary(rs),
+                **_braking_summary(rs),
             }
         )
     return out
+
+
+def _braking_summary(rs: list[dict[str, Any]]) -> dict[str, float]:
+    """Over a safety filter: ``frac_braked`` (share of frames whose command it raised) and
+    ``mean_braking`` (m/s², its raise averaged over every frame)."""
+    if not rs or not all("braked_frames" in r for r in rs):
+        return {}
+    frames = max(sum(r["frames"] for r in rs), 1)
+    return {
+        "frac_braked": sum(r["braked_frames"] for r in rs) / frames,
+        "mean_braking": sum(r["braking_sum"] for r in rs) / frames,
+    }
 
 
 def _social_summary(rs: list[dict[str, Any]]) -> dict[str, float]:

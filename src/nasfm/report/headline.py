@@ -300,6 +300,12 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "*episodes w/ contact* count episodes with at least one.",
     ),
     (
+        "braked",
+        "for a controller over the braking safety filter: the share of its frames in which "
+        "the filter raised the policy's command (how often the learned part alone would not "
+        "have been safe).",
+    ),
+    (
         "success",
         "the companion reached its last goal, the drone touched nothing in any frame, "
         "and it ended within the social zone (< 3.6 m) of the companion. `outcome`/*reached* in a "

@@ -56,7 +56,10 @@ def _cell(s: dict[str, Any] | None) -> str:
     if s is None:
         return "–"
     ci = f"[{fmt(s.get('ci_low'), 2)}, {fmt(s.get('ci_high'), 2)}]"
-    return f"{s['mean_metric']:.3f} {ci} · {s['episodes_with_contact']}/{s['episodes']} w/ contact"
+    cell = f"{s['mean_metric']:.3f} {ci} · {s['episodes_with_contact']}/{s['episodes']} w/ contact"
+    if "frac_braked" in s:  # over the safety filter: how often it overrode the policy
+        cell += f" · braked {100 * s['frac_braked']:.1f} %"
+    return cell
 
 
 def closed_loop_table(

@@ -37,6 +37,9 @@ class Episode:
     contact: np.ndarray  # (T,) int8 Contact bits: what the drone touched on arriving in frame t
     seed: int | None = None  # seed of the controller's randomness, if any
     dt: float = SimParams().dt  # s, the time between frames
+    # (T,) m/s², how far a safety filter raised the command of frame t along the surface's
+    # normal (0: the controller's own command went through); None: flown without one
+    braking: np.ndarray | None = None
 
     @property
     def frames(self) -> int:

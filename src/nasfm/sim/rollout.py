@@ -76,6 +76,10 @@ def rollout_world(
             break
         accel = np.asarray(controller.act(senses.seen(world)), dtype=np.float64)
         running = ~world.done
+        braking = getattr(controller, "braking", None)  # a safety filter's raise, if any
+        if braking is not None:
+            tape.braking[t] = np.where(running, braking, 0.0)
+            tape.braked = True
         command = senses.command(np.where(running[:, None], accel, 0.0))
         world = step(world, command, params, flight, senses.air(world))
         tape.acc[t] = np.where(running[:, None], world.drone_acc, 0.0)
@@ -111,6 +115,8 @@ class Tape:
         self.ppos = np.zeros((frames, B, P, 2))
         self.pvel = np.zeros((frames, B, P, 2))
         self.contact = np.zeros((frames, B), dtype=np.int8)
+        self.braking = np.zeros((frames, B))
+        self.braked = False  # the controller reported a safety filter's braking
 
     def record(self, t: int, world: WorldBatch) -> None:
         """Store frame ``t`` (the command of frame t is stored by the caller, once known)."""
@@ -131,6 +137,7 @@ class Tape:
             people_vel=self.pvel[:n, b][:, mask].copy(),
             contact=self.contact[:n, b].copy(),
             dt=dt,
+            braking=self.braking[:n, b].copy() if self.braked else None,
         )
 
 
