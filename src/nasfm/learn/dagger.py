@@ -13,6 +13,12 @@ each DAgger iteration:
 3. trains the policy again on the demonstrations plus every labelled state so far
    (train split only; validation and test stay the expert's demonstrations).
 
+With ``noise`` > 0 the command flown also carries Gaussian noise of that standard deviation
+(m/s², per axis) while the labels stay the expert's clean commands: noise injection into the
+supervisor's rollouts (DART, Laskey et al. 2017). With ``beta = 1`` that is DART alone: the
+expert flies, perturbed, and the demonstrations show how it recovers from the states the
+perturbations lead to.
+
 This goes beyond the thesis, whose expert was a person with a game pad.
 """
 
@@ -37,21 +43,45 @@ __all__ = ["DAggerLabeller", "aggregate", "dagger"]
 
 
 class DAggerLabeller:
-    """Flies ``beta * expert + (1 - beta) * learner`` and records (features, expert command)."""
+    """Flies ``beta * expert + (1 - beta) * learner (+ noise)`` and records (features, expert
+    command).
+
+    Args:
+        learner: the learned controller (its policy's features are recorded).
+        expert: the labelling expert.
+        beta: the expert's share of the command flown.
+        noise: standard deviation of the Gaussian noise added to the command flown, m/s² per
+            axis (0: none); drawn from ``seed``, so a labeller flies the same twice.
+        seed: the noise's seed.
+    """
 
     name = "dagger"
 
-    def __init__(self, learner: NASFMController, expert: ExpertController, beta: float) -> None:
+    def __init__(
+        self,
+        learner: NASFMController,
+        expert: ExpertController,
+        beta: float,
+        noise: float = 0.0,
+        seed: int | Sequence[int] = 0,
+    ) -> None:
+        if not noise >= 0.0:
+            raise ValueError(f"noise: {noise!r} m/s² is not a standard deviation >= 0")
         self.learner = learner
         self.expert = expert
         self.beta = beta
+        self.noise = float(noise)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
         self.X: list[np.ndarray] = []
         self.Y: list[np.ndarray] = []
         self.env: list[np.ndarray] = []
+        self.kicks: list[np.ndarray] = []  # the noise added per frame (running entries)
 
     def reset(self, world: WorldBatch) -> None:
         self.learner.reset(world)
         self.expert.reset(world)
+        self.rng = np.random.default_rng(self.seed)
 
     def act(self, world: WorldBatch) -> np.ndarray:
         label = self.expert.act(world)
@@ -62,7 +92,12 @@ class DAggerLabeller:
         self.X.append(x[running])
         self.Y.append(label[running])
         self.env.append(np.flatnonzero(running))
-        return self.beta * label + (1.0 - self.beta) * own
+        command = self.beta * label + (1.0 - self.beta) * own
+        if self.noise > 0.0:
+            kick = self.rng.normal(0.0, self.noise, size=command.shape)
+            self.kicks.append(kick[running])
+            command = command + kick
+        return command
 
 
 def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Source]) -> Dataset:
@@ -93,6 +128,8 @@ def dagger(
     iterations: int = 2,
     beta: Callable[[int], float] = lambda i: 0.5**i,
     log: Callable[[str], None] = print,
+    noise: float = 0.0,
+    seed: int = 0,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -103,6 +140,8 @@ def dagger(
         predictor: a factory of the path predictor the learner flies with (fresh per rollout).
         iterations: DAgger iterations (each: fly, label, retrain).
         beta: the expert's share of the command in iteration ``i`` (1-based).
+        noise: the command noise flown, m/s² per axis (DART; labels stay clean).
+        seed: the noise's seed (iteration ``i``, batch ``k``: ``(seed, i, k)``).
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
@@ -113,14 +152,14 @@ def dagger(
     for i in range(1, iterations + 1):
         b = float(beta(i))
 
-        def make(policy: Any = policy, b: float = b) -> DAggerLabeller:
+        def make(k: int, policy: Any = policy, b: float = b, i: int = i) -> DAggerLabeller:
             learner = NASFMController(FastModel(policy), predictor())
-            return DAggerLabeller(learner, ExpertController(), b)
+            return DAggerLabeller(learner, ExpertController(), b, noise, (seed, i, k))
 
         labellers: list[DAggerLabeller] = []
 
         def factory(labellers: list[DAggerLabeller] = labellers) -> DAggerLabeller:
-            labellers.append(make())
+            labellers.append(make(len(labellers)))
             return labellers[-1]
 
         batch = 64
@@ -142,7 +181,7 @@ def dagger(
         data = aggregate(data, X, Y, sources)
         contacts = sum(ep.contacts for ep in episodes)
         metric = float(np.mean([ep.metric.mean() for ep in episodes]))
-        history.append({"iteration": i, "beta": b, "labelled": int(len(X)),
+        history.append({"iteration": i, "beta": b, "noise": noise, "labelled": int(len(X)),
                         "contacts": int(contacts), "mean_metric": metric})  # fmt: skip
         log(f"dagger {base.stage} {i}: beta {b:.2f}, {len(X)} labelled states, "
             f"metric {metric:.3f}, {contacts} contacts while flying")  # fmt: skip
