@@ -27,6 +27,12 @@ def reproduce(
     dagger: int | None = typer.Option(
         None, min=0, help="DAgger iterations per stage (default: 1; 0: none)"
     ),
+    dart: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="noise injected into DAgger's flown commands, m/s² per axis (DART); "
+        "> 0 trains the variant mlp3-dagger-dart",
+    ),
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"
     ),
@@ -75,6 +81,7 @@ def reproduce(
         workers=workers,
         executor=executor,
         dagger=dagger,
+        dart=dart,
         robust_count=robust_count,
         people=people,
         real_count=real_count,

@@ -31,8 +31,9 @@ __all__ = [
     "stage_controllers",
 ]
 
-#: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours).
-POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger")
+#: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours; ``-dart``: its
+#: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``).
+POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger", "mlp3-dagger-dart")
 
 
 @dataclass(frozen=True)
@@ -90,8 +91,9 @@ BASELINES = ("expert", "asfm", "follow")
 
 
 def best_policy(present: list[str]) -> str:
-    """The policy that gets the variants: the DAgger one, else the 5-layer one, else the first."""
-    return next(m for m in ("mlp3-dagger", "mlp5", *present) if m in present)
+    """The policy that gets the variants: the DAgger one (with noise injection before without),
+    else the 5-layer one, else the first."""
+    return next(m for m in ("mlp3-dagger-dart", "mlp3-dagger", "mlp5", *present) if m in present)
 
 
 def is_learned(row: str) -> bool:

@@ -55,6 +55,8 @@ class ReproduceSettings:
         executor: ``local`` or ``ray``.
         replays: replay pages written per stage.
         dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
+        dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
+            per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
         robust_count: test environments per type of the robustness study (Table 8.5;
             default 1 with ``quick``, else 8; 0: no study).
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
@@ -72,6 +74,7 @@ class ReproduceSettings:
     executor: str = "local"
     replays: int = 2
     dagger: int | None = None
+    dart: float = 0.0
     robust_count: int | None = None
     people: Path | None = None
     real_count: int | None = None
@@ -84,6 +87,11 @@ class ReproduceSettings:
     @property
     def dagger_iterations(self) -> int:
         return self.dagger if self.dagger is not None else 1
+
+    @property
+    def dagger_variant(self) -> str:
+        """The DAgger policy's model name: ``mlp3-dagger``, or ``mlp3-dagger-dart``."""
+        return "mlp3-dagger-dart" if self.dart > 0 else "mlp3-dagger"
 
     @property
     def robustness_count(self) -> int:
@@ -267,9 +275,11 @@ def _dagger(
 
         t0 = time.perf_counter()
         policy, data, history = dagger(
-            base, specs, train, predictor, settings.dagger_iterations, log=log
-        )
-        path = save_model(policy, models_dir / model_filename("policy", stage, "mlp3-dagger"))
+            base, specs, train, predictor, settings.dagger_iterations, log=log,
+            noise=settings.dart, seed=settings.seed,
+        )  # fmt: skip
+        name = settings.dagger_variant
+        path = save_model(policy, models_dir / model_filename("policy", stage, name))
         return {"file": str(path), "history": history, "metrics": policy.metadata["metrics"],
                 "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
 
@@ -348,7 +358,7 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         if settings.dagger_iterations == 0:
             break
         key = {**learn_key, "files": files_key(types), "stage": stage,
-               "dagger": settings.dagger_iterations}  # fmt: skip
+               "dagger": settings.dagger_iterations, "dart": settings.dart}  # fmt: skip
         learned[("policy", stage)]["dagger"] = _dagger(
             stage, types, pred_path, models_dir, cache, key, settings, log
         )

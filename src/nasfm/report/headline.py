@@ -349,7 +349,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
     (
         "mlp3-dagger",
         "the 3-layer policy trained again on the states it visits itself, labelled "
-        "by the expert (DAgger, beyond the thesis).",
+        "by the expert (DAgger, beyond the thesis); `mlp3-dagger-dart`: the same with noise "
+        "injected into the commands flown while labelling (`nasfm reproduce --dart SIGMA`).",
     ),
     (
         "expert, asfm, follow",

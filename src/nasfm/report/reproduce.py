@@ -286,6 +286,7 @@ def _learning_section(out: Path, learned: dict[str, Any]) -> list[str]:
             k.split("-", 1)[1],
             h["iteration"],
             h["beta"],
+            h.get("noise", 0.0),
             h["labelled"],
             h["mean_metric"],
             h["contacts"],
@@ -300,13 +301,16 @@ def _learning_section(out: Path, learned: dict[str, Any]) -> list[str]:
             "The 3-layer policy flies the stage's train environments (the expert's share of "
             "the command is beta); the automatic expert labels every state it visits, and the "
             "policy is trained again on the demonstrations plus those states. The row "
-            "`mlp3-dagger` of the closed-loop tables is the result.",
+            "`mlp3-dagger` of the closed-loop tables is the result (`mlp3-dagger-dart` when "
+            "noise of the standard deviation shown, m/s² per axis, was added to the command "
+            "flown; the labels stay the expert's).",
             "",
             markdown_table(
                 [
                     "stage",
                     "iteration",
                     "beta",
+                    "noise m/s²",
                     "labelled states",
                     "metric while flying",
                     "contacts while flying",

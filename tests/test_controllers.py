@@ -1,0 +1,37 @@
+"""Controllers by name: the rows a stage's table compares, from the files of a model folder."""
+
+from __future__ import annotations
+
+from nasfm.evaluation.controllers import best_policy, is_learned, stage_controllers
+from nasfm.learn.learned import LearnedSpec
+from nasfm.pipeline.reproduce import ReproduceSettings
+
+
+def _folder(tmp_path, models):
+    for m in models:
+        (tmp_path / f"policy-KL-{m}.npz").write_bytes(b"")
+    (tmp_path / "policy-AB-mlp5.npz").write_bytes(b"")  # another stage's: not a row
+    return tmp_path
+
+
+def test_every_policy_of_the_stage_is_a_row_and_the_best_gets_the_variants(tmp_path):
+    rows = stage_controllers("KL", str(_folder(tmp_path, ("mlp3", "mlp5", "mlp3-dagger"))))
+    assert list(rows)[:3] == ["expert", "asfm", "follow"]
+    assert [r for r in rows if r in ("mlp3", "mlp5", "mlp3-dagger")] == [
+        "mlp3", "mlp5", "mlp3-dagger"
+    ]  # fmt: skip
+    assert "mlp3-dagger + safety filter" in rows and "mlp5 + safety filter" not in rows
+    spec = rows["mlp3-dagger w/o collision override + safety filter"]
+    assert isinstance(spec, LearnedSpec) and spec.safety and spec.collision == "off"
+    assert spec.policy == "policy-KL-mlp3-dagger"
+    assert all(is_learned(r) for r in rows if r not in ("expert", "asfm", "follow"))
+
+
+def test_the_noise_injected_dagger_variant_is_preferred_and_named_so(tmp_path):
+    folder = _folder(tmp_path, ("mlp3", "mlp3-dagger", "mlp3-dagger-dart"))
+    rows = stage_controllers("KL", str(folder))
+    assert "mlp3-dagger-dart + safety filter" in rows and "mlp3-dagger + safety filter" not in rows
+    assert best_policy(["mlp3", "mlp5"]) == "mlp5"
+    assert best_policy(["mlp3-dagger", "mlp3-dagger-dart"]) == "mlp3-dagger-dart"
+    assert ReproduceSettings().dagger_variant == "mlp3-dagger"
+    assert ReproduceSettings(dart=0.5).dagger_variant == "mlp3-dagger-dart"
