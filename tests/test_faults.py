@@ -227,8 +227,10 @@ def test_one_episode_intervals_print_a_dash():
 
 
 def test_readme_install_line_mentions_teleop():
+    import re
+
     readme = (Path(__file__).parents[1] / "README.md").read_text()
-    assert "[teleop]" in readme
+    assert re.search(r'pip install -e "\.\[(?:[a-z]+,)*teleop(?:,[a-z]+)*\]"', readme)
 
 
 def test_gymnasium_ids_are_registered_and_the_default_env_plays():

@@ -345,6 +345,7 @@ class RayExecutor:
             ray.init(address=self.address, **kwargs)
             started = True
         refs: dict[Any, int] = {}
+        pending: list[Any] = []
         try:
             # the variables must be there before numba is imported: a worker's environment
             env = {"env_vars": _thread_env(1)}
@@ -357,9 +358,13 @@ class RayExecutor:
                     i = refs[ref]
                     yield Completed(i, tasks[i], ray.get(ref))
         finally:
-            for ref in refs:
-                with contextlib.suppress(Exception):  # a task that ended cannot be cancelled
-                    ray.cancel(ref)
+            # Cancel only what has not finished: cancelling a task as it completes races
+            # inside Ray (a RAY_CHECK in its task manager ends the driver).
+            if pending:
+                _, unfinished = ray.wait(pending, num_returns=len(pending), timeout=0)
+                for ref in unfinished:
+                    with contextlib.suppress(Exception):  # it may have ended meanwhile
+                        ray.cancel(ref)
             if started:
                 ray.shutdown()
 
