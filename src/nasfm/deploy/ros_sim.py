@@ -58,10 +58,11 @@ class SimNode:
         self.conditions = conditions
         self.flight = conditions.flight_model()
         self.world = from_specs([env], params=params, flight=self.flight)
+        # load the kernels now, not in frame 0 (with throwaway disturbances: the episode's
+        # wind and sensor noise start at its first frame)
+        warm = Disturbances(conditions, self.world).air(self.world)
+        step(self.world, np.zeros((1, 3)), params, self.flight, warm)
         self.senses = Disturbances(conditions, self.world)
-        # load the kernels now, not in frame 0
-        step(self.world, np.zeros((1, 3)), params, self.flight, self.senses.air(self.world))
-        self.senses = Disturbances(conditions, self.world)  # and start the wind afresh
         self.frame = ros.param("frame_id", "world")
         self.lockstep = bool(ros.param("lockstep", True))
         self.timeout = float(ros.param("command_timeout", 1.0))

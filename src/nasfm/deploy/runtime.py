@@ -23,10 +23,6 @@ from ..stages import find_model_file
 
 __all__ = ["ModelFiles", "OnnxModel", "load_models"]
 
-#: The model of each kind used when a folder holds several and none is named (the thesis's
-#: choices, as :data:`nasfm.control.nasfm.PREFERRED`).
-PREFERRED = {"predictor": "mlp5", "collision": "mlp2", "policy": "mlp5"}
-
 
 class OnnxModel:
     """One exported model (``<kind>-<stage>-<model>.onnx``) run by onnxruntime on the CPU.

@@ -24,13 +24,12 @@ from ..control.safety import SafetyFilter
 from ..perception.collision import CollisionDetector
 from ..perception.predictor import LearnedPathPredictor, PathModel
 from ..sim.rollout import Controller
-from ..stages import PREFERRED, STAGES, ModelKind, find_model_file, policy_stage
+from ..stages import STAGES, ModelKind, find_model_file, policy_stage
 from .fastmlp import FastModel
 from .models import load_model
 from .options import CONSTANT_VELOCITY, OFF, ModelSetError
 
 __all__ = [
-    "PREFERRED",
     "ModelSet",
     "ModelSetError",
     "find_model",
