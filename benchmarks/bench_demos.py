@@ -6,8 +6,8 @@ python benchmarks/bench_demos.py --json out.json # also write the figures as JSO
 """
 
 import argparse
-import json
 
+from nasfm.bench.common import print_load_and_save
 from nasfm.bench.demos import bench_demos
 from nasfm.episodes.record import DEFAULT_CHUNK
 from nasfm.world.generate import ENV_TYPE_NAMES
@@ -27,10 +27,7 @@ def main() -> None:
         f"estimated whole set on one core: {result['estimated_set_min_per_core']:.1f} min "
         f"(by CPU time: {result['estimated_set_cpu_min']:.1f} min)"
     )
-    print(f"load average before/after: {result['load_before']:.2f} / {result['load_after']:.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+    print_load_and_save(result, args.json)
 
 
 if __name__ == "__main__":

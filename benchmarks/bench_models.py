@@ -6,8 +6,8 @@ controller for one drone (µs; torch and numpy paths) and the batched policy thr
 """
 
 import argparse
-import json
 
+from nasfm.bench.common import print_load_and_save
 from nasfm.bench.models import bench_models
 
 
@@ -23,10 +23,7 @@ def main() -> None:
     print(f"controller step (torch): {result['controller_step_us_torch']:8.1f} µs")
     print(f"batched policy (torch) : {result['batched_samples_per_s']:,.0f} samples/s")
     print(f"batched policy (numpy) : {result['batched_samples_per_s_numpy']:,.0f} samples/s")
-    print(f"load average before/after: {result['load_before']:.2f} / {result['load_after']:.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+    print_load_and_save(result, args.json)
 
 
 if __name__ == "__main__":

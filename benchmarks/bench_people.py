@@ -8,12 +8,11 @@ says so and measures nothing.
 """
 
 import argparse
-import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
+from nasfm.bench.common import load_average, print_load_and_save
 from nasfm.people.importers import find_sdd_files, read_sdd
 from nasfm.people.tracks import save_recording
 
@@ -29,7 +28,7 @@ def main() -> None:
     if not args.sdd.is_dir():
         print(f"no SDD data at {args.sdd}: nothing measured (give --sdd DIR)")
         return
-    load_before = os.getloadavg()[0]
+    load_before = load_average()
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         t0 = time.perf_counter()
@@ -48,16 +47,13 @@ def main() -> None:
         "read_s": t_read,
         "import_s": t_all,
         "load_before": load_before,
-        "load_after": os.getloadavg()[0],
+        "load_after": load_average(),
     }
     print(f"SDD at {args.sdd}: {result['videos']} videos, {result['scenes']} scenes")
     print(f"rows read {result['rows_read']:,}; kept {result['ticks']:,} ticks in "
           f"{result['pieces']} pieces")  # fmt: skip
     print(f"import (read + resample + write): {t_all:.2f} s (read + resample {t_read:.2f} s)")
-    print(f"load average before/after: {result['load_before']:.2f} / {result['load_after']:.2f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=2)
+    print_load_and_save(result, args.json)
 
 
 if __name__ == "__main__":

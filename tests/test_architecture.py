@@ -1,4 +1,5 @@
-"""The house rules of ARCHITECTURE.md, checked on the source: one-way imports, no cycles."""
+"""The house rules of ARCHITECTURE.md, checked on the source: one-way imports, no cycles,
+no import inside a function without its reason."""
 
 from __future__ import annotations
 
@@ -133,6 +134,40 @@ def test_no_import_cycles():
     for m in sorted(graph):
         if m not in state:
             visit(m)
+
+
+def _unexplained_imports(path: Path) -> list[str]:
+    """Imports inside functions with no comment on their line or the three lines above."""
+    lines = path.read_text().splitlines()
+    tree = ast.parse("\n".join(lines), str(path))
+    bad = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Import | ast.ImportFrom):
+                near = lines[max(0, node.lineno - 4) : node.end_lineno]
+                if not any("#" in line for line in near):
+                    bad.append(f"{path.relative_to(SRC)}:{node.lineno}: {ast.unparse(node)}")
+    return bad
+
+
+def test_imports_inside_functions_say_why():
+    """An import is hidden in a function only to keep an optional dependency optional (or, in
+    cli/, to keep ``nasfm --help`` fast and a command whose extra is missing failing alone):
+    a comment beside it says which."""
+    bad = []
+    for path in _files():
+        if path.relative_to(SRC).parts[0] != "cli":
+            bad += _unexplained_imports(path)
+    assert not bad, "imports inside functions without a reason:\n" + "\n".join(bad)
+
+
+def test_the_import_checker_sees_a_hidden_import(tmp_path, monkeypatch):
+    (tmp_path / "m.py").write_text("def f():\n    import json\n\n\ndef g():\n"
+                                   "    import yaml  # pyyaml: optional\n")  # fmt: skip
+    monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path)
+    assert _unexplained_imports(tmp_path / "m.py") == ["m.py:2: import json"]
 
 
 def test_the_checker_sees_a_cycle(tmp_path, monkeypatch):

@@ -9,12 +9,9 @@ import pytest
 import torch
 from torch import nn
 
-from nasfm.bench.models import (
-    _synthetic_dataset,
-    batched_throughput,
-    bench_models,
-    synthetic_models,
-)
+from nasfm.bench.models import bench_models
+from nasfm.bench.throughput import batched_throughput
+from nasfm.bench.timed_models import _synthetic_dataset, synthetic_models
 from nasfm.control.nasfm import NASFMController
 from nasfm.learn.datasets import Kind
 from nasfm.learn.fastmlp import FastMLP, FastModel

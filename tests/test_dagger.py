@@ -8,7 +8,7 @@ from nasfm.control.expert import ExpertController
 from nasfm.learn.dagger import DAggerLabeller, dagger
 from nasfm.learn.datasets import build_policy_dataset
 from nasfm.learn.train import train_all
-from nasfm.perception.features import ConstantVelocityPredictor
+from nasfm.perception.predictor import ConstantVelocityPredictor
 from nasfm.sim.rollout import rollout
 from nasfm.world.generate import generate
 from nasfm.world.splits import split_indices

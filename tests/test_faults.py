@@ -130,7 +130,7 @@ def test_disjoint_ranges_at_once_keep_every_manifest_entry(tmp_path):
 
 
 def test_a_damaged_cached_file_rebuilds_its_stage(tmp_path):
-    from nasfm.pipeline.reproduce import _cached_files
+    from nasfm.pipeline.cache import cached_files
 
     model = tmp_path / "policy-AB-mlp3.npz"
     calls = []
@@ -143,14 +143,14 @@ def test_a_damaged_cached_file_rebuilds_its_stage(tmp_path):
     def files(out):
         return [out["file"]]
 
-    assert _cached_files(tmp_path, "train", "k", compute, files)[1] is False
-    assert _cached_files(tmp_path, "train", "k", compute, files)[1] is True
+    assert cached_files(tmp_path, "train", "k", compute, files)[1] is False
+    assert cached_files(tmp_path, "train", "k", compute, files)[1] is True
     model.write_bytes(model.read_bytes()[:50])  # truncated
-    assert _cached_files(tmp_path, "train", "k", compute, files)[1] is False
+    assert cached_files(tmp_path, "train", "k", compute, files)[1] is False
     assert model.read_bytes() == b"weights" * 100
-    assert _cached_files(tmp_path, "train", "k", compute, files)[1] is True
+    assert cached_files(tmp_path, "train", "k", compute, files)[1] is True
     model.unlink()
-    assert _cached_files(tmp_path, "train", "k", compute, files)[1] is False
+    assert cached_files(tmp_path, "train", "k", compute, files)[1] is False
     assert len(calls) == 3
 
 

@@ -12,8 +12,6 @@ from nasfm.control.simple import FollowController
 from nasfm.perception.features import (
     GROUPS,
     LAYOUTS,
-    ConstantVelocityPredictor,
-    PathPredictor,
     companion_force,
     episode_features,
     feature_vector,
@@ -22,6 +20,7 @@ from nasfm.perception.features import (
     obstacle_force,
     person_force,
 )
+from nasfm.perception.predictor import ConstantVelocityPredictor, PathPredictor
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import from_specs
 from nasfm.stages import POLICY_STAGES, STAGES

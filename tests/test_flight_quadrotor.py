@@ -240,7 +240,7 @@ def test_vehicle_yaml(tmp_path):
     f.write_text("tilt_max: [\n")
     with pytest.raises(VehicleFileError, match="not valid YAML"):
         QuadrotorParams.from_yaml(f)
-    with pytest.raises(VehicleFileError, match="cannot read"):
+    with pytest.raises(VehicleFileError, match=r"missing\.yaml: no such file"):
         ARDroneParams.from_yaml(tmp_path / "missing.yaml")
     f.write_text(CRAZYFLIE.to_yaml())
     assert QuadrotorParams.from_yaml(f) == CRAZYFLIE

@@ -11,7 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from nasfm.gym import CompanionEnv
-from nasfm.perception.features import ConstantVelocityPredictor, feature_vector
+from nasfm.perception.features import feature_vector
+from nasfm.perception.predictor import ConstantVelocityPredictor
 from nasfm.sim.state import Contact, Outcome, from_specs
 from nasfm.world.metric import proxemic_score
 from nasfm.world.spec import parse_env, save_env

@@ -11,7 +11,10 @@ from typer.testing import CliRunner
 
 from nasfm.cli.replay import replay
 from nasfm.episodes.store import save_episode
+from nasfm.report import meshes
 from nasfm.report import replay as rp
+from nasfm.report import replay_3d as r3d
+from nasfm.report import replay_top_down as td
 from test_store import make_episode  # the hand-built episode of the store tests
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -32,7 +35,7 @@ def _only(tmp_path, name: str) -> None:
 
 def test_html_is_self_contained(tmp_path, ep):
     path = tmp_path / "page.html"
-    rp.replay_html(ep, path)
+    r3d.replay_html(ep, path)
     _only(tmp_path, "page.html")
     text = path.read_text(encoding="utf-8")
     assert '<script src="http' not in text
@@ -47,7 +50,7 @@ def test_html_is_self_contained(tmp_path, ep):
 
 
 def test_figure_traces_and_animation(ep):
-    fig = rp.replay_figure(ep)
+    fig = r3d.replay_figure(ep)
     by_name = {tr.name: tr for tr in fig.data}
     assert by_name["walls"].type == "mesh3d"
     assert len(by_name["walls"].x) == 8 and len(by_name["walls"].i) == 12
@@ -58,17 +61,17 @@ def test_figure_traces_and_animation(ep):
 
 def test_animation_is_subsampled():
     long = make_episode(frames=1000)
-    fig = rp.replay_figure(long)
+    fig = r3d.replay_figure(long)
     names = [int(f.name) for f in fig.frames]
-    assert len(names) <= rp.MAX_ANIMATION_FRAMES
+    assert len(names) <= r3d.MAX_ANIMATION_FRAMES
     assert names[0] == 0 and names[-1] == 999
     assert names == sorted(set(names))
 
 
 def test_box_mesh_matches_footprint():
     center, size, yaw = (3.0, -3.5, 1.0), (3.0, 0.3, 2.0), 0.4
-    verts, tris = rp._box_mesh(center, size, yaw)
-    foot = rp._footprint(center, size, yaw)
+    verts, tris = meshes.box_mesh(center, size, yaw)
+    foot = meshes.footprint(center, size, yaw)
     top = verts[verts[:, 2] > center[2]]
     assert sorted(map(tuple, np.round(top[:, :2], 12))) == sorted(map(tuple, np.round(foot, 12)))
     assert set(np.unique(verts[:, 2])) == {0.0, 2.0}
@@ -80,11 +83,11 @@ def test_box_mesh_matches_footprint():
 
 
 def test_cylinder_and_sphere_meshes():
-    v, t = rp._cylinder_mesh((4.5, 2.5), 0.25, 3.0)
+    v, t = meshes.cylinder_mesh((4.5, 2.5), 0.25, 3.0)
     ring = v[v[:, 2] == 0.0]
     assert np.allclose(np.hypot(ring[:, 0] - 4.5, ring[:, 1] - 2.5), 0.25)
     assert v[:, 2].max() == 3.0 and t.max() == len(v) - 1
-    v, t = rp._sphere_mesh((4.5, 2.5, 3.8), 1.2)
+    v, t = meshes.sphere_mesh((4.5, 2.5, 3.8), 1.2)
     assert np.allclose(np.linalg.norm(v - (4.5, 2.5, 3.8), axis=1), 1.2)
     assert t.max() == len(v) - 1
 
@@ -94,7 +97,7 @@ def test_cylinder_and_sphere_meshes():
 
 def test_png_is_valid(tmp_path, ep):
     path = tmp_path / "top.png"
-    rp.top_down_png(ep, path)
+    td.top_down_png(ep, path)
     _only(tmp_path, "top.png")
     data = path.read_bytes()
     assert data.startswith(PNG_MAGIC)
@@ -133,9 +136,9 @@ def test_bounds_and_no_bots(tmp_path):
     ep = type(full)(
         **{**fields, "people_pos": full.people_pos[:, :1], "people_vel": full.people_vel[:, :1]}
     )
-    names = {tr.name for tr in rp.replay_figure(ep).data}
+    names = {tr.name for tr in r3d.replay_figure(ep).data}
     assert "bounds" in names and "bot paths" not in names and "walls" not in names
-    rp.top_down_png(ep, tmp_path / "lab.png")
+    td.top_down_png(ep, tmp_path / "lab.png")
     assert (tmp_path / "lab.png").read_bytes().startswith(PNG_MAGIC)
 
 

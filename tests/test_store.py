@@ -229,7 +229,7 @@ def test_failure_mid_write_leaves_no_file(tmp_path, ep, monkeypatch):
             f.write(b"PAR1 half a file")
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(store.pq, "write_table", broken)
+    monkeypatch.setattr(store.writer.pq, "write_table", broken)
     with pytest.raises(RuntimeError, match="disk on fire"):
         save_episode(ep, tmp_path / "ep.parquet")
     assert list(tmp_path.iterdir()) == []
@@ -239,7 +239,7 @@ def test_failed_overwrite_keeps_the_old_file(saved, ep, monkeypatch):
     def broken(table, where, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(store.pq, "write_table", broken)
+    monkeypatch.setattr(store.writer.pq, "write_table", broken)
     with pytest.raises(KeyboardInterrupt):
         save_episode(make_episode(frames=3), saved)
     assert [p.name for p in saved.parent.iterdir()] == [saved.name]

@@ -26,13 +26,8 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import FeatureParams, SimParams
-from .perception.features import (
-    ConstantVelocityPredictor,
-    Layout,
-    PathPredictor,
-    feature_vector,
-    feature_width,
-)
+from .perception.features import Layout, feature_vector, feature_width
+from .perception.predictor import ConstantVelocityPredictor, PathPredictor
 from .sim.engine import step
 from .sim.state import Contact, Outcome, WorldBatch, from_specs
 from .world.metric import proxemic_score

@@ -11,6 +11,9 @@ build on these checks, which run before anything large is allocated:
 - :func:`read_npz`: a NumPy ``.npz`` archive (datasets, model files) without pickle,
   its size and the unpacked size of its members checked before anything is
   decompressed (a zip bomb is refused from the archive's directory);
+  :func:`read_tagged_npz` also checks the format and version in its JSON metadata;
+- :func:`validate`: a parsed mapping as a pydantic model, the first error as one line
+  (``field.sub[2]: reason, got VALUE``);
 - :func:`load_yaml`: YAML with libyaml's C parser (when present), refusing
   aliases (``*name``: billion-laughs bombs expand through them), duplicate keys
   (YAML lets the last one win silently), tags of other types and nesting deeper
@@ -22,14 +25,16 @@ layer prints its message as one line and exits with status 1.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
+from pydantic import BaseModel, ValidationError
 
 __all__ = [
     "MAX_YAML_DEPTH",
@@ -37,7 +42,10 @@ __all__ = [
     "check_file",
     "load_yaml",
     "read_npz",
+    "read_tagged_npz",
     "read_text",
+    "validate",
+    "validation_message",
 ]
 
 #: Deepest nesting of YAML collections accepted (an environment file needs 4).
@@ -231,3 +239,123 @@ def load_yaml(text: str, source: str, error: type[InputError] = InputError) -> A
         raise error(f"{source}: {where}: not valid YAML{detail}") from None
     except RecursionError:
         raise error(f"{source}: nested too deeply") from None
+
+
+def read_tagged_npz(
+    path: str | os.PathLike[str],
+    max_bytes: int,
+    what: str,
+    fmt: str,
+    version: int,
+    error: type[InputError] = InputError,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """An ``.npz`` file of ours: its arrays and its JSON ``metadata`` of the right format.
+
+    Args:
+        path: the archive (read with :func:`read_npz`, at most ``max_bytes`` each way).
+        max_bytes: largest file and unpacked size accepted, bytes.
+        what: the kind of file, for messages (``"model"``: "not a NASFM model file").
+        fmt: the ``format`` the metadata must name.
+        version: the ``version`` the metadata must have.
+        error: the exception raised.
+
+    Raises:
+        InputError (or ``error``): ``"<path>: <reason>"``.
+    """
+    arrays = read_npz(path, max_bytes, max_bytes, f"NASFM {what} file", error)
+    if "metadata" not in arrays:
+        raise error(f"{path}: not a NASFM {what} file (no metadata)")
+    try:
+        meta = json.loads(str(arrays["metadata"]))
+    except json.JSONDecodeError:
+        raise error(f"{path}: metadata is not valid JSON") from None
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
+        raise error(f"{path}: not a NASFM {what} file (format is not {fmt!r})")
+    if meta.get("version") != version:
+        raise error(
+            f"{path}: {what} version {meta.get('version')!r} is not supported "
+            f"(this nasfm reads version {version})"
+        )
+    return arrays, meta
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+#: pydantic error types whose message gains the value given (``radius: ... number, got True``).
+_SHOW_INPUT = {
+    "float_type", "int_type", "bool_type", "string_type", "tuple_type", "list_type",
+    "dict_type", "model_type", "greater_than", "greater_than_equal", "less_than",
+    "less_than_equal", "too_short", "too_long",
+}  # fmt: skip
+
+
+def _short(value: Any) -> str:
+    """A short repr of a value for a one-line message (lists by their length)."""
+    if isinstance(value, list | tuple) and len(value) > 4:
+        return f"{len(value)} items"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def validation_message(exc: ValidationError) -> str:
+    """The first error of a pydantic validation as ``field.sub[2]: reason`` (one line)."""
+    err = exc.errors()[0]
+    loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif err["type"] == "missing":
+        msg = "missing field"
+    elif err["type"] in _SHOW_INPUT:
+        msg += f", got {_short(err.get('input'))}"
+    path = _field_path(loc)
+    if not loc:
+        return msg
+    head, sep, _ = msg.partition(":")
+    if sep and head.replace("_", "").replace(".", "").isalnum() and " " not in head:
+        # a model-level check names its own field first: join it to the path
+        return f"{path}.{msg}"
+    return f"{path}: {msg}"
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def validate(
+    model: type[M],
+    data: Any,
+    source: str,
+    error: type[InputError] = InputError,
+    empty_ok: bool = False,
+) -> M:
+    """Validate a parsed mapping (YAML) as ``model``.
+
+    Args:
+        model: the pydantic model.
+        data: the parsed document.
+        source: the file name for the message.
+        error: the error class raised.
+        empty_ok: an empty document is the model's defaults.
+
+    Raises:
+        InputError (or ``error``): ``"<source>: <field>: <reason>"``.
+    """
+    if data is None and empty_ok:
+        data = {}
+    if not isinstance(data, dict):
+        raise error(f"{source}: (top level): expected a mapping, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise error(f"{source}: {validation_message(exc)}") from None

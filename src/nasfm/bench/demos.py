@@ -34,6 +34,7 @@ from ..episodes.record import (
     thesis_jobs,
 )
 from ..world.generate import DEFAULT_COUNTS, ENV_TYPE_NAMES
+from .common import load_average
 
 __all__ = ["bench_demos", "demos_per_minute"]
 
@@ -42,10 +43,6 @@ def _children_cpu() -> float:
     """CPU time of this process's ended children (the pool's workers), s."""
     t = os.times()
     return t.children_user + t.children_system
-
-
-def _load() -> float:
-    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
 
 def demos_per_minute(
@@ -131,7 +128,7 @@ def bench_demos(
     """
     say = say or (lambda msg: None)
     workers = workers or default_workers()
-    out: dict[str, Any] = {"cores": default_workers(), "load_before": _load(), "rates": []}
+    out: dict[str, Any] = {"cores": default_workers(), "load_before": load_average(), "rates": []}
     measures = [(t, FALLBACK_CONTROLLER, count, chunk) for t in types]
     measures += [
         (t, default_controller(t), count, chunk)
@@ -177,5 +174,5 @@ def bench_demos(
             f"whole thesis set: {out['whole_set']['episodes']} episodes in {wall / 60:.1f} min "
             f"(workers' CPU time {cpu / 60:.1f} min)"
         )
-    out["load_after"] = _load()
+    out["load_after"] = load_average()
     return out

@@ -16,6 +16,7 @@ import numpy as np
 from ..sim.engine import step
 from ..sim.flight import ARDroneFlight, FlightModel, QuadrotorFlight
 from ..sim.state import WorldBatch, from_specs
+from ..world.generate import generate
 from ..world.spec import EnvSpec
 
 __all__ = ["bench_sim", "steps_per_second"]
@@ -97,7 +98,6 @@ def bench_sim(
         of :data:`FLIGHT_MODELS`, and its ratio to the ideal point mass) and ``scaling``
         (bots/columns -> env-steps/s).
     """
-    from ..world.generate import generate
 
     say = progress or (lambda msg: None)
     say("one C environment alone")

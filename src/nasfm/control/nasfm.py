@@ -25,11 +25,10 @@ import numpy as np
 from ..config import FeatureParams, SimParams
 from ..perception.collision import CollisionDetector
 from ..perception.features import (
-    ConstantVelocityPredictor,
-    PathPredictor,
     feature_vector,
     obstacle_force,
 )
+from ..perception.predictor import ConstantVelocityPredictor, PathPredictor
 from ..sim.state import WorldBatch
 
 __all__ = ["NASFMController", "avoidance"]

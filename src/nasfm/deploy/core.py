@@ -36,7 +36,7 @@ from ..config import FeatureParams, SimParams
 from ..control.nasfm import NASFMController
 from ..control.safety import SafetyFilter, SafetyParams
 from ..perception.collision import CollisionDetector
-from ..perception.features import ConstantVelocityPredictor
+from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.state import WorldBatch, from_specs
 from ..world.spec import EnvSpec
 from .runtime import ModelFiles
@@ -119,7 +119,7 @@ def observed_world(
 class ResampledPathPredictor:
     """The learned path predictor on the companion's track resampled at 30 Hz.
 
-    A :class:`~nasfm.perception.features.PathPredictor` for B = 1 whose history is fed by
+    A :class:`~nasfm.perception.predictor.PathPredictor` for B = 1 whose history is fed by
     :meth:`add` (stamped positions at any rate) instead of the frames it is called in. Until the
     track spans ``window`` frames it predicts constant velocity, as the simulator's
     :class:`~nasfm.perception.predictor.LearnedPathPredictor` does.

@@ -145,21 +145,8 @@ def social_metrics(
         ]
         zone_b = [bys < params.intimate_m, (bys >= params.intimate_m) & (bys < params.personal_m)]
 
-    step = np.linalg.norm(np.diff(drone, axis=1), axis=2)  # (E, T-1), NaN past the end
-    path = np.nansum(step, axis=1)
-    # the last frame's acceleration is 0 by convention (nothing was commanded): left out
-    dt = np.array([ep.dt for ep in episodes])[:, None]  # (E, 1) s
-    jerk = np.linalg.norm(np.diff(acc, axis=1), axis=2) / dt  # (E, T-1)
-    jerk_ok = valid[:, 1:] & (np.arange(1, T)[None, :] < frames[:, None] - 1)
-    mean_jerk = np.where(jerk_ok, np.nan_to_num(jerk), 0.0).sum(1) / np.maximum(jerk_ok.sum(1), 1)
-
-    rel = drone[:, :, None, :2] - ppos  # (E, T, P, 2)
-    ttc = _time_to_collision(
-        rel, dvel[:, :, None, :2] - pvel, _SIM.collision_radius + _PEOPLE.radius
-    )
-    low = drone[:, :, 2] < _PEOPLE.height + _SIM.collision_radius  # (E, T)
-    ttc = np.where(low[:, :, None] & ~np.isnan(ttc), ttc, np.inf)
-    min_ttc = np.minimum(ttc.min(axis=(1, 2)), params.ttc_horizon_s)
+    path, mean_jerk = _path_and_jerk(episodes, drone, acc, valid, frames)
+    min_ttc = _min_ttc(drone, dvel, ppos, pvel, params)
 
     kinds = {k.name.lower(): k.value for k in Contact if k.value}
     onsets = {}
@@ -195,3 +182,27 @@ def social_metrics(
         {k: (int(v[e]) if v.dtype.kind in "iub" else float(v[e])) for k, v in cols.items()}
         for e in range(E)
     ]
+
+
+def _path_and_jerk(episodes, drone, acc, valid, frames):
+    """Per episode: the path length, m, and the mean jerk, m/s³ (padded frames left out)."""
+    T = drone.shape[1]
+    step = np.linalg.norm(np.diff(drone, axis=1), axis=2)  # (E, T-1), NaN past the end
+    path = np.nansum(step, axis=1)
+    # the last frame's acceleration is 0 by convention (nothing was commanded): left out
+    dt = np.array([ep.dt for ep in episodes])[:, None]  # (E, 1) s
+    jerk = np.linalg.norm(np.diff(acc, axis=1), axis=2) / dt  # (E, T-1)
+    jerk_ok = valid[:, 1:] & (np.arange(1, T)[None, :] < frames[:, None] - 1)
+    mean_jerk = np.where(jerk_ok, np.nan_to_num(jerk), 0.0).sum(1) / np.maximum(jerk_ok.sum(1), 1)
+    return path, mean_jerk
+
+
+def _min_ttc(drone, dvel, ppos, pvel, params: SocialParams) -> np.ndarray:
+    """Per episode: the least time to collision with any person, s, capped at the horizon."""
+    rel = drone[:, :, None, :2] - ppos  # (E, T, P, 2)
+    ttc = _time_to_collision(
+        rel, dvel[:, :, None, :2] - pvel, _SIM.collision_radius + _PEOPLE.radius
+    )
+    low = drone[:, :, 2] < _PEOPLE.height + _SIM.collision_radius  # (E, T)
+    ttc = np.where(low[:, :, None] & ~np.isnan(ttc), ttc, np.inf)
+    return np.minimum(ttc.min(axis=(1, 2)), params.ttc_horizon_s)

@@ -81,7 +81,7 @@ def score_params(
 
 def _import_optuna():
     try:
-        import optuna
+        import optuna  # the tune extra: only `nasfm tune` needs it
     except ImportError:  # pragma: no cover - depends on the installation
         raise ImportError(
             "tuning needs optuna: install it with `pip install nasfm[tune]`"
@@ -171,11 +171,19 @@ def tune_asfm(
     study.enqueue_trial(start)
     study.optimize(objective, n_trials=trials)
 
-    default = history[0]
     best_row = max(history, key=lambda r: (r["objective"], -r["trial"]))
     best = base if best_row["trial"] == 0 else base.model_copy(update=best_row["values"])
     best = ASFMParams.model_validate(best.model_dump())
-    report = {
+    report = _report(env_type, count, env_seed, trials, seed, contact_penalty, space, history,
+                     best_row)  # fmt: skip
+    return best, report
+
+
+def _report(env_type, count, env_seed, trials, seed, contact_penalty, space, history, best_row):
+    """The tuning report of :func:`tune_asfm` (see its Returns)."""
+    default = history[0]
+    keys = ("objective", "mean_metric", "contacts", "episodes")
+    return {
         "env_type": env_type,
         "val_indices": split_indices(env_type, "val", count),
         "env_seed": env_seed,
@@ -183,10 +191,9 @@ def tune_asfm(
         "seed": seed,
         "contact_penalty": contact_penalty,
         "searched": {k: list(v) for k, v in space.items()},
-        "default": {k: default[k] for k in ("objective", "mean_metric", "contacts", "episodes")},
-        "best": {k: best_row[k] for k in ("objective", "mean_metric", "contacts", "episodes")},
+        "default": {k: default[k] for k in keys},
+        "best": {k: best_row[k] for k in keys},
         "best_trial": best_row["trial"],
         "best_values": best_row["values"],
         "history": history,
     }
-    return best, report

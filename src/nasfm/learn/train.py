@@ -30,9 +30,15 @@ from collections.abc import Iterator, Sequence
 from typing import Any, Literal
 
 import numpy as np
+import sklearn
 import torch
 from pydantic import Field
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from sklearn.linear_model import LinearRegression, LogisticRegression
+from sklearn.metrics import roc_auc_score
 
+from .. import __version__ as nasfm_version
 from ..config import Frozen
 from .datasets import PARTS, Dataset, Kind
 from .models import MODELS, Model, ModelName, make_model
@@ -197,14 +203,10 @@ def _fit_sklearn(model: Model, dataset: Dataset, config: TrainConfig) -> dict[st
     X, Y = dataset.part("train")
     Xs = std.x(X)
     if model.name == ModelName.LINEAR:
-        from sklearn.linear_model import LinearRegression
-
         reg = LinearRegression().fit(Xs, std.y(Y))
         coef, intercept = np.atleast_2d(reg.coef_), np.atleast_1d(reg.intercept_)
         info: dict[str, Any] = {"solver": "least squares (sklearn LinearRegression)"}
     else:
-        from sklearn.linear_model import LogisticRegression
-
         y = (Y[:, 0] > 0.5).astype(np.int64)
         weight = None if config.class_weight == "none" else "balanced"
         if np.unique(y).size < 2:
@@ -246,8 +248,6 @@ def evaluate(model: Model, dataset: Dataset) -> dict[str, dict[str, float]]:
 
 
 def _classification_metrics(p: np.ndarray, y: np.ndarray, model: Model) -> dict[str, float]:
-    from sklearn.metrics import roc_auc_score
-
     pred = p > model.threshold
     tp = int(np.count_nonzero(pred & y))
     fp = int(np.count_nonzero(pred & ~y))
@@ -294,10 +294,6 @@ def fit(
 
 
 def _versions() -> dict[str, str]:
-    import sklearn
-
-    from .. import __version__ as nasfm_version
-
     return {
         "nasfm": str(nasfm_version),
         "torch": torch.__version__,
@@ -363,8 +359,6 @@ def _progress(enabled: bool) -> Iterator[Any]:
     if not enabled:
         yield None
         return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     columns = (
         TextColumn("{task.description}"),

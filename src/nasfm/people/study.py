@@ -22,10 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from ..control import make_controller
 from ..episodes.store import load_episode
 from ..io_utils import atomic_write_text
 from ..learn.models import save_model
 from ..learn.train import TrainConfig
+from ..sim.rollout import rollout
+from ..world.generate import generate
 from ..world.splits import split_indices
 from .paths import (
     Samples,
@@ -65,10 +68,6 @@ def simulated_tracks(
             raise FileNotFoundError(f"{sim_dir}: no Paths-*.parquet episodes")
         episodes = [load_episode(f) for f in files]
     else:
-        from ..control import make_controller  # only when flying: keeps the loading path light
-        from ..sim.rollout import rollout
-        from ..world.generate import generate
-
         idx = [*split_indices("Paths", "train")[:train], *split_indices("Paths", "val")[:val]]
         episodes = rollout([generate("Paths", i, seed) for i in idx], make_controller("follow"))
     out = []

@@ -7,7 +7,7 @@ one row per environment, float64, world frame, SI units. The five groups:
   point, its ground position plus ``centre_height`` (1.2 m, chest height; the metric of SPEC §8
   uses the same point).
 - ``f_g = P_g - P_R`` (eq. 4.2): goal attractive force, m. ``P_g`` is the companion's centre point
-  predicted ``horizon`` (1 s) ahead by a :class:`PathPredictor`.
+  predicted ``horizon`` (1 s) ahead by a :class:`~nasfm.perception.predictor.PathPredictor`.
 - ``F_h = sum_h A_h exp((d_h - |r_h|) / B_h) r_h / |r_h|`` (eq. 4.5-4.6): pedestrian repulsive
   force over the companion and the bots, ``r_h`` from the person's centre point to the drone.
 - ``F_o = sum_o A_o exp((d_o - |r_o|) / B_o) r_o / |r_o|`` (eq. 4.3-4.4): static object repulsive
@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit, prange
@@ -56,9 +55,7 @@ from ..world.geometry import floor_nearest, solid_gradient, solid_nearest, surfa
 __all__ = [
     "GROUPS",
     "LAYOUTS",
-    "ConstantVelocityPredictor",
     "Layout",
-    "PathPredictor",
     "companion_force",
     "episode_features",
     "episode_world",
@@ -141,7 +138,7 @@ def goal_force(
     Args:
         world: the batch.
         predicted_xy: (B, 2) m, world frame, the companion's ground position predicted
-            ``horizon`` s ahead (from a :class:`PathPredictor`).
+            ``horizon`` s ahead (from a :class:`~nasfm.perception.predictor.PathPredictor`).
         params: ``centre_height`` lifts the prediction to a centre point.
 
     Returns:
@@ -331,42 +328,6 @@ def feature_vector(
     out[:, groups["fo"]] = fo if layout is Layout.FULL else fo[:, 2:3]
     out[:, groups["v"]] = world.drone_vel
     return out
-
-
-# ----------------------------------------------------------------------------- path predictors
-
-
-@runtime_checkable
-class PathPredictor(Protocol):
-    """Predicts where the companion will be ``horizon`` s ahead (SPEC §6).
-
-    ``reset`` is called once with the initial batch; ``predict`` is called once per frame, in
-    order, so an implementation may keep a history of the companion's positions.
-    """
-
-    def reset(self, world: WorldBatch) -> None: ...
-
-    def predict(self, world: WorldBatch) -> np.ndarray:
-        """(B, 2) m, world frame: the companion's predicted ground position."""
-        ...
-
-
-class ConstantVelocityPredictor:
-    """``P_c + v_c * horizon``: the companion keeps its current ground velocity.
-
-    Args:
-        horizon: s, how far ahead to predict (default: ``FeatureParams().horizon``, 1 s).
-    """
-
-    def __init__(self, horizon: float = _DEFAULT.horizon) -> None:
-        self.horizon = float(horizon)
-
-    def reset(self, world: WorldBatch) -> None:
-        pass
-
-    def predict(self, world: WorldBatch) -> np.ndarray:
-        """(B, 2) m, world frame."""
-        return world.companion_pos + world.companion_vel * self.horizon
 
 
 # ----------------------------------------------------------------------------- recorded episodes

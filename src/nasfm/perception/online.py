@@ -186,7 +186,7 @@ class OnlinePathPredictor:
         self.eg2 = np.zeros((B, pp.p + 1))
 
     def reset(self, world: WorldBatch) -> None:
-        """:class:`~nasfm.features.PathPredictor` protocol: start a batch."""
+        """:class:`~nasfm.perception.predictor.PathPredictor` protocol: start a batch."""
         self.dt = world.dt
         self.start(world.batch_size)
 
@@ -230,7 +230,7 @@ class OnlinePathPredictor:
         return out
 
     def predict(self, world: WorldBatch) -> np.ndarray:
-        """:class:`~nasfm.features.PathPredictor` protocol: (B, 2) m, the predicted position.
+        """The :class:`~nasfm.perception.predictor.PathPredictor` protocol: (B, 2) m, predicted.
 
         Call once per frame, in order (each call observes the frame).
         """

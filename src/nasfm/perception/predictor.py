@@ -4,7 +4,7 @@ A trained ``predictor`` model maps the last ``window`` (10) per-frame (30 Hz) po
 increments of the companion along ONE horizontal axis, m, to its displacement along that axis
 over the next ``horizon_frames`` (30) frames, m. The x and y axes share the model.
 
-:class:`LearnedPathPredictor` implements the :class:`~nasfm.perception.features.PathPredictor`
+:class:`LearnedPathPredictor` implements the :class:`PathPredictor`
 protocol for a batch of ``B`` environments: it keeps the last ``window + 1`` companion positions of
 each environment; once they exist it returns ``position + (model(x increments), model(y
 increments))``, and before that (the first ``window`` frames of an episode) the constant-velocity
@@ -14,16 +14,57 @@ with the learned predictor)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ..config import SimParams
+from ..config import FeatureParams, SimParams
 from ..io_utils import file_sha256
 from ..sim.state import WorldBatch
 from ..stages import ModelKind
 
-__all__ = ["LearnedPathPredictor", "PathModel", "increment_windows"]
+__all__ = [
+    "ConstantVelocityPredictor",
+    "LearnedPathPredictor",
+    "PathModel",
+    "PathPredictor",
+    "increment_windows",
+]
+
+_DEFAULT = FeatureParams()
+
+
+@runtime_checkable
+class PathPredictor(Protocol):
+    """Predicts where the companion will be ``horizon`` s ahead (SPEC §6).
+
+    ``reset`` is called once with the initial batch; ``predict`` is called once per frame, in
+    order, so an implementation may keep a history of the companion's positions.
+    """
+
+    def reset(self, world: WorldBatch) -> None: ...
+
+    def predict(self, world: WorldBatch) -> np.ndarray:
+        """(B, 2) m, world frame: the companion's predicted ground position."""
+        ...
+
+
+class ConstantVelocityPredictor:
+    """``P_c + v_c * horizon``: the companion keeps its current ground velocity.
+
+    Args:
+        horizon: s, how far ahead to predict (default: ``FeatureParams().horizon``, 1 s).
+    """
+
+    def __init__(self, horizon: float = _DEFAULT.horizon) -> None:
+        self.horizon = float(horizon)
+
+    def reset(self, world: WorldBatch) -> None:
+        pass
+
+    def predict(self, world: WorldBatch) -> np.ndarray:
+        """(B, 2) m, world frame."""
+        return world.companion_pos + world.companion_vel * self.horizon
 
 
 def increment_windows(pos: np.ndarray, window: int) -> np.ndarray:
@@ -79,7 +120,7 @@ class PathModel:
 
 
 class LearnedPathPredictor:
-    """A :class:`~nasfm.perception.features.PathPredictor` backed by a trained path model.
+    """A :class:`~nasfm.perception.predictor.PathPredictor` backed by a trained path model.
 
     Args:
         model: a :class:`PathModel`.

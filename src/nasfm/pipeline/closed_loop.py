@@ -17,7 +17,7 @@ Per policy stage (AB, D, KL, Lab) and each environment type it is scored on:
    top-down figures and replay pages — the report only reads them.
 
 Every step is cached through the ``cached`` function it is given
-(:func:`nasfm.pipeline.reproduce.cached_json`, keyed by the step's inputs).
+(:func:`nasfm.pipeline.cache.cached_json`, keyed by the step's inputs).
 """
 
 from __future__ import annotations

@@ -17,396 +17,148 @@ so a second run reuses them and an interrupted run resumes where it stopped):
 6. ``report``    ``OUT/results.json``, then ``OUT/REPORT.md`` and ``OUT/index.html``
                  written from it (:func:`nasfm.report.reproduce.write_report`).
 
-Models are kept under ``OUT/models/`` with the names ``<kind>-<stage>-<model>``.
+Models are kept under ``OUT/models/`` with the names ``<kind>-<stage>-<model>``. The settings
+are in :mod:`.settings`, the cache in :mod:`.cache`, the learning stages in :mod:`.learning`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import asdict
 from typing import Any
 
+from ..episodes.record import record_many
+from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
-from ..stages import POLICY_STAGES, STAGES
+from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
+from ..learn.modelset import load_path_predictor
+from ..report.reproduce import write_report
+from ..stages import POLICY_STAGES
+from .cache import cached_json
+from .closed_loop import closed_loop
+from .learning import Place, dagger_stage, episode_files, record_jobs, train_stage
+from .real import real_people
+from .robustness import robustness_by_stage, robustness_rows
+from .settings import STAGE_TYPES, ReproduceSettings
 
-__all__ = ["ReproduceSettings", "cached_json", "reproduce"]
+__all__ = ["ReproduceSettings", "reproduce", "summarise_by_stage"]
 
-#: Policy stages and the environment types their demonstrations come from.
-STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
-PARTS = ("train", "val", "test")
-
-
-@dataclass(frozen=True)
-class ReproduceSettings:
-    """What ``nasfm reproduce`` runs.
-
-    Attributes:
-        out: the report folder (also holds the cache, the demonstrations and the models).
-        quick: small counts and few epochs (minutes instead of the full run).
-        seed: seed of the environment generators and the training.
-        per_split: with ``quick``, environments per split (train, val, test) of each type.
-        epochs: training epochs (default 400, or 30 with ``quick``).
-        eval_count: test environments per type in the evaluation (default: the thesis's).
-        workers: parallel workers for recording (default: every core).
-        executor: ``local`` or ``ray``.
-        replays: replay pages written per stage.
-        dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
-        dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
-            per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
-        robust_count: test environments per type of the robustness study (Table 8.5;
-            default 1 with ``quick``, else 8; 0: no study).
-        people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
-            the predictor on real walkers); None skips them.
-        real_count: Real environments flown (default 8 with ``quick``, else all).
-    """
-
-    out: Path = Path("report")
-    quick: bool = False
-    seed: int = 0
-    per_split: tuple[int, int, int] = (8, 3, 3)
-    epochs: int | None = None
-    eval_count: int | None = None
-    workers: int | None = None
-    executor: str = "local"
-    replays: int = 2
-    dagger: int | None = None
-    dart: float = 0.0
-    robust_count: int | None = None
-    people: Path | None = None
-    real_count: int | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def train_epochs(self) -> int:
-        return self.epochs if self.epochs is not None else (30 if self.quick else 400)
-
-    @property
-    def dagger_iterations(self) -> int:
-        return self.dagger if self.dagger is not None else 1
-
-    @property
-    def dagger_variant(self) -> str:
-        """The DAgger policy's model name: ``mlp3-dagger``, or ``mlp3-dagger-dart``."""
-        return "mlp3-dagger-dart" if self.dart > 0 else "mlp3-dagger"
-
-    @property
-    def robustness_count(self) -> int:
-        if self.robust_count is not None:
-            return self.robust_count
-        return 1 if self.quick else 8
-
-    def test_count(self) -> int | None:
-        if self.eval_count is not None:
-            return self.eval_count
-        return self.per_split[2] if self.quick else None
-
-    def val_count(self) -> int | None:
-        """Validation environments per type for the choice of our variant (None: all)."""
-        return self.per_split[1] if self.quick else None
+Log = Callable[[str], None]
 
 
-def _key(payload: Any) -> str:
-    from .. import __version__
+class _Run:
+    """One ``reproduce`` run: its folders, keys and timings, shared by the stages."""
 
-    text = json.dumps({"version": __version__, "payload": payload}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    def __init__(self, settings: ReproduceSettings, log: Log):
+        self.settings = settings
+        self.log = log
+        out = settings.out
+        self.cache, self.demos, self.models = out / "cache", out / "demos", out / "models"
+        self.timings: dict[str, float] = {}
+        base_key = {"seed": settings.seed, "quick": settings.quick,
+                    "per_split": settings.per_split}  # fmt: skip
+        self.learn_key = {**base_key, "epochs": settings.train_epochs}
+        self.learned: dict[tuple[str, str], dict[str, Any]] = {}
+        self.place = Place(settings, self.cache, self.models, log)
 
-
-def cached_json(cache: Path, stage: str, key: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
-    """Load the stage's JSON output if one with this key exists, else compute and store it.
-
-    Returns:
-        (the output, whether it came from the cache).
-    """
-    path = cache / f"{stage}-{_key(key)}.json"
-    if path.exists():
-        return json.loads(path.read_text()), True
-    value = compute()
-    atomic_write_text(path, json.dumps(value, default=float))
-    return value, False
-
-
-def file_digest(path: str | Path) -> str:
-    """sha256 of a file's bytes (hex)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _cached_files(
-    cache: Path, stage: str, key: Any, compute: Callable[[], Any], files: Callable[[Any], Any]
-) -> tuple[Any, bool]:
-    """:func:`cached_json` for a stage that also writes files, validated by content.
-
-    When the stage is computed, the sha256 of each of its files is recorded beside its
-    JSON (``<stage>-<key>.sha256.json``); on reuse every file must still have that digest.
-    A missing, truncated or altered file (or a missing record) rebuilds the stage.
-    """
-    base = cache / f"{stage}-{_key(key)}"
-    record = base.with_name(base.name + ".sha256.json")
-    out, hit = cached_json(cache, stage, key, compute)
-    if hit:
-        try:
-            digests = json.loads(record.read_text())
-            intact = all(digests.get(str(f)) == file_digest(f) for f in files(out))
-        except (OSError, ValueError, AttributeError):
-            intact = False
-        if intact:
-            return out, True
-        base.with_name(base.name + ".json").unlink(missing_ok=True)
-        out, hit = cached_json(cache, stage, key, compute)
-    atomic_write_text(record, json.dumps({str(f): file_digest(f) for f in files(out)}))
-    return out, hit
-
-
-# ----------------------------------------------------------------------------- stages
-
-
-def _record_jobs(settings: ReproduceSettings, demos: Path) -> list[Any]:
-    """Record jobs: every split of every type (quick: the first few of each split)."""
-    from ..episodes.record import RecordJob
-    from ..world.splits import SPLITS
-
-    types = ("A", "B", "D", "K", "L", "Lab", "Paths", "Collision")
-    jobs = []
-    for t in types:
-        split = SPLITS[t]
-        for part, n in zip(PARTS, settings.per_split, strict=True):
-            lo, hi = getattr(split, part)
-            if hi <= lo:
-                continue
-            count = hi - lo
-            if settings.quick:
-                count = min(count, n * (6 if t == "Collision" else 1))
-            jobs.append(RecordJob(t, count, settings.seed, demos / t / part, start=lo))
-    return jobs
-
-
-def _episode_files(demos: Path, types: tuple[str, ...]) -> list[Path]:
-    files: list[Path] = []
-    for t in types:
-        files += sorted((demos / t).glob("*/*.parquet"))
-    return files
-
-
-def _train(
-    kind: str,
-    stage: str,
-    dataset_fn: Callable[[], Any],
-    models_dir: Path,
-    cache: Path,
-    key: Any,
-    settings: ReproduceSettings,
-    log: Callable[[str], None],
-) -> dict[str, Any]:
-    """Build a dataset and train every model of a kind on it (cached)."""
-    from ..learn.datasets import save_dataset
-    from ..learn.models import model_filename, save_model
-    from ..learn.train import train_all
-
-    def compute() -> dict[str, Any]:
+    def timed(self, name: str, stage: Callable[[], Any]) -> Any:
+        """Run a stage and keep its wall time under ``name``."""
         t0 = time.perf_counter()
-        dataset = dataset_fn()
-        save_dataset(dataset, cache.parent / "datasets" / f"{kind}-{stage}.npz")
-        built = time.perf_counter() - t0
-        result = train_all(kind, dataset, epochs=settings.train_epochs, seed=settings.seed)
-        files = {}
-        for name, model in result.models.items():
-            path = save_model(model, models_dir / model_filename(kind, stage, name))
-            files[name] = str(path)
-        seconds = {
-            name: float(m.metadata.get("training", {}).get("wall_time_s", float("nan")))
-            for name, m in result.models.items()
-        }
-        return {
-            "metrics": result.metrics,
-            "files": files,
-            "samples": dataset.counts(),
-            "dataset_seconds": built,
-            "train_seconds": seconds,
-        }
+        value = stage()
+        self.timings[name] = time.perf_counter() - t0
+        return value
 
-    out, hit = _cached_files(
-        cache, f"train-{kind}-{stage}", key, compute, lambda o: o["files"].values()
-    )
-    log(f"{kind} {stage}: {len(out['files'])} models ({'cached' if hit else 'trained'})")
-    return out
+    def cached(self, stage: str, key: Any, compute: Callable[[], Any]) -> Any:
+        return cached_json(self.cache, stage, key, compute)
+
+    def files_key(self, types: tuple[str, ...]) -> list[str]:
+        return [f.name for f in episode_files(self.demos, types)]
+
+    def model_keys(self) -> dict[str, dict[str, Any]]:
+        """Per policy stage, the files of every model it flies with (the evaluation's key)."""
+        keys = {}
+        for stage in POLICY_STAGES:
+            key = {k: v["files"] for k, v in self.learned.items() if k[0] != "policy"}
+            key["policy"] = self.learned[("policy", stage)]["files"]
+            key["dagger"] = self.learned[("policy", stage)].get("dagger", {}).get("file")
+            keys[stage] = key
+        return keys
 
 
-def _dagger(
-    stage: str,
-    types: tuple[str, ...],
-    pred_path: str | None,
-    models_dir: Path,
-    cache: Path,
-    key: Any,
-    settings: ReproduceSettings,
-    log: Callable[[str], None],
-) -> dict[str, Any]:
-    """DAgger for the 3-layer policy of a stage on its train environments (cached)."""
-    from ..learn.dagger import dagger
-    from ..learn.datasets import load_dataset
-    from ..learn.models import model_filename, save_model
-    from ..learn.modelset import load_path_predictor
-    from ..learn.train import train_all
-    from ..perception.features import ConstantVelocityPredictor
-    from ..world.generate import generate
-
-    def compute() -> dict[str, Any]:
-        base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
-        train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
-        specs = [generate(t, i, settings.seed) for t, i in train_envs]
-
-        def predictor() -> Any:
-            if pred_path is None:
-                return ConstantVelocityPredictor()
-            return load_path_predictor(pred_path, numpy=False)
-
-        def train(data: Any) -> Any:
-            result = train_all("policy", data, epochs=settings.train_epochs, seed=settings.seed,
-                               models=["mlp3"])  # fmt: skip
-            return result.models["mlp3"]
-
-        t0 = time.perf_counter()
-        policy, data, history = dagger(
-            base, specs, train, predictor, settings.dagger_iterations, log=log,
-            noise=settings.dart, seed=settings.seed,
-        )  # fmt: skip
-        name = settings.dagger_variant
-        path = save_model(policy, models_dir / model_filename("policy", stage, name))
-        return {"file": str(path), "history": history, "metrics": policy.metadata["metrics"],
-                "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
-
-    out, hit = _cached_files(cache, f"dagger-{stage}", key, compute, lambda o: [o["file"]])
-    log(f"dagger {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
-    return out
-
-
-def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run the pipeline and write the report. Returns what was done, with timings."""
-    from ..episodes.record import record_many
-    from ..evaluation.evaluate import summarise
-    from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
-    from ..learn.modelset import load_path_predictor
-    from ..report.reproduce import write_report
-    from .closed_loop import closed_loop
-    from .real import real_people
-    from .robustness import robustness_by_stage, robustness_rows
-
-    out = settings.out
-    cache, demos, models_dir = out / "cache", out / "demos", out / "models"
-    timings: dict[str, float] = {}
-    base_key = {"seed": settings.seed, "quick": settings.quick, "per_split": settings.per_split}
-
-    # 1. demonstrations (episode files resume one by one)
-    t0 = time.perf_counter()
-    jobs = _record_jobs(settings, demos)
-    summaries = record_many(jobs, workers=settings.workers, executor=settings.executor)
+def _demonstrations(run: _Run) -> list[dict[str, Any]]:
+    """Stage 1: record the demonstration sets (episode files resume one by one)."""
+    jobs = record_jobs(run.settings, run.demos)
+    summaries = record_many(jobs, workers=run.settings.workers, executor=run.settings.executor)
     recorded = sum(s.recorded for s in summaries)
-    log(f"demos: {sum(s.episodes for s in summaries)} episodes ({recorded} recorded now)")
-    timings["demos"] = time.perf_counter() - t0
-    demo_stats = [s.as_dict() for s in summaries]
+    run.log(f"demos: {sum(s.episodes for s in summaries)} episodes ({recorded} recorded now)")
+    return [s.as_dict() for s in summaries]
 
-    def files_key(types: tuple[str, ...]) -> list[str]:
-        return [f.name for f in _episode_files(demos, types)]
 
-    learn_key = {**base_key, "epochs": settings.train_epochs}
-    learned: dict[tuple[str, str], dict[str, Any]] = {}
-
-    # 2. human path predictor
-    t0 = time.perf_counter()
-    learned[("predictor", "paths")] = _train(
-        "predictor", "paths",
-        lambda: build_path_dataset(_episode_files(demos, ("Paths",))),
-        models_dir, cache, {**learn_key, "files": files_key(("Paths",))}, settings, log,
+def _detector_stage(run: _Run, kind: str, stage: str, types: tuple[str, ...],
+                    build: Callable) -> None:  # fmt: skip
+    """Stages 2-3: the path predictors or the collision detectors from their demonstrations."""
+    run.learned[(kind, stage)] = train_stage(
+        run.place, kind, stage, lambda: build(episode_files(run.demos, types)),
+        {**run.learn_key, "files": run.files_key(types)},
     )  # fmt: skip
-    timings["predictor"] = time.perf_counter() - t0
 
-    # 3. collision detector
-    t0 = time.perf_counter()
-    learned[("collision", "collision")] = _train(
-        "collision", "collision",
-        lambda: build_collision_dataset(_episode_files(demos, ("Collision",))),
-        models_dir, cache, {**learn_key, "files": files_key(("Collision",))}, settings, log,
-    )  # fmt: skip
-    timings["collision"] = time.perf_counter() - t0
 
-    # 4. policies, with the goal feature from the learned 5-layer predictor
-    t0 = time.perf_counter()
-    pred_path = learned[("predictor", "paths")]["files"].get("mlp5")
+def _policies(run: _Run, pred_path: str | None) -> None:
+    """Stage 4: per stage, the policies, with the goal feature from the learned predictor."""
     for stage, types in STAGE_TYPES.items():
-        learned[("policy", stage)] = _train(
-            "policy", stage,
+        run.learned[("policy", stage)] = train_stage(
+            run.place, "policy", stage,
             lambda types=types, stage=stage: build_policy_dataset(
-                stage, _episode_files(demos, types),
+                stage, episode_files(run.demos, types),
                 predictor=load_path_predictor(pred_path, numpy=False) if pred_path else None,
             ),
-            models_dir, cache, {**learn_key, "files": files_key(types), "stage": stage},
-            settings, log,
+            {**run.learn_key, "files": run.files_key(types), "stage": stage},
         )  # fmt: skip
-    timings["policies"] = time.perf_counter() - t0
 
-    # 4b. DAgger (beyond the thesis): the 3-layer policy flies, the expert labels its states
-    t0 = time.perf_counter()
+
+def _dagger(run: _Run, pred_path: str | None) -> None:
+    """Stage 4b (beyond the thesis): the 3-layer policy flies, the expert labels its states."""
+    settings = run.settings
+    if settings.dagger_iterations == 0:
+        return
     for stage, types in STAGE_TYPES.items():
-        if settings.dagger_iterations == 0:
-            break
-        key = {**learn_key, "files": files_key(types), "stage": stage,
+        key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
                "dagger": settings.dagger_iterations, "dart": settings.dart}  # fmt: skip
-        learned[("policy", stage)]["dagger"] = _dagger(
-            stage, types, pred_path, models_dir, cache, key, settings, log
-        )
-    timings["dagger"] = time.perf_counter() - t0
+        run.learned[("policy", stage)]["dagger"] = dagger_stage(run.place, stage, pred_path, key)
 
-    # 5. closed-loop evaluation: validation, choice of our variant, test, showcase episodes
-    t0 = time.perf_counter()
-    model_keys = {}
-    for stage in POLICY_STAGES:
-        model_key = {k: v["files"] for k, v in learned.items() if k[0] != "policy"}
-        model_key["policy"] = learned[("policy", stage)]["files"]
-        model_key["dagger"] = learned[("policy", stage)].get("dagger", {}).get("file")
-        model_keys[stage] = model_key
-    loop = closed_loop(
-        settings.seed, models_dir, out / "episodes", (settings.val_count(), settings.test_count()),
-        {**learn_key, "models": model_keys},
-        lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
-    )  # fmt: skip
-    timings["evaluate"] = time.perf_counter() - t0
 
-    # 5b. robustness study (beyond the thesis): every controller under realistic flight
-    t0 = time.perf_counter()
-    robust: list[dict[str, Any]] = []
-    if settings.robustness_count > 0:
-        robust = robustness_by_stage(robustness_rows(
-            settings.seed, models_dir, settings.robustness_count, settings.quick,
-            {**learn_key, "models": model_keys},
-            lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
-        ))  # fmt: skip
-    timings["robustness"] = time.perf_counter() - t0
+def _robustness(run: _Run, model_keys: dict[str, Any]) -> list[dict[str, Any]]:
+    """Stage 5b (beyond the thesis): every controller under realistic flight (Table 8.5)."""
+    settings = run.settings
+    if settings.robustness_count == 0:
+        return []
+    rows = robustness_rows(settings.seed, run.models, settings.robustness_count, settings.quick,
+                           {**run.learn_key, "models": model_keys}, run.cached,
+                           run.log)  # fmt: skip
+    return robustness_by_stage(rows)
 
-    # 5c. real people (beyond the thesis): the predictor on real walkers, Table 8.6
-    t0 = time.perf_counter()
-    real: dict[str, Any] | None = None
+
+def _real(run: _Run, model_keys: dict[str, Any]) -> dict[str, Any] | None:
+    """Stage 5c (beyond the thesis): the predictor on real walkers, Table 8.6."""
+    settings = run.settings
     if settings.people is None:
-        log("people: no --people PATH given: the real-people stages are skipped")
-    else:
-        real = real_people(
-            settings.people, out, models_dir,
-            settings.real_count if settings.real_count is not None else (8 if settings.quick
-                                                                          else None),
-            settings.quick, settings.seed, {**learn_key, "models": str(model_keys.get("KL"))},
-            lambda stage, key, compute: cached_json(cache, stage, key, compute), log,
-        )  # fmt: skip
-        timings["people"] = time.perf_counter() - t0
+        run.log("people: no --people PATH given: the real-people stages are skipped")
+        return None
+    count = settings.real_count
+    if count is None:
+        count = 8 if settings.quick else None
+    key = {**run.learn_key, "models": str(model_keys.get("KL"))}
+    return run.timed("people", lambda: real_people(
+        settings.people, settings.out, run.models, count, settings.quick, settings.seed, key,
+        run.cached, run.log,
+    ))  # fmt: skip
 
-    # 6. report: written from the results file alone
-    t0 = time.perf_counter()
+
+def _write(run: _Run, demo_stats, loop, robust, real) -> None:
+    """Stage 6: ``results.json``, then the report written from it alone."""
+    settings, out = run.settings, run.settings.out
     results = {
         "settings": {"quick": settings.quick, "seed": settings.seed,
                      "epochs": settings.train_epochs, "replays": settings.replays},
@@ -414,15 +166,36 @@ def reproduce(settings: ReproduceSettings, log: Callable[[str], None] = print) -
         "validation": summarise_by_stage(loop["validation"], summarise),
         "chosen": loop["chosen"], "showcase": loop["showcase"], "test_envs": loop["specs"],
         "episodes": loop["test"], "demos": demo_stats, "robustness": robust, "real": real,
-        "learning": {f"{k[0]}-{k[1]}": v for k, v in learned.items()},
-        "timings_s": timings,
+        "learning": {f"{k[0]}-{k[1]}": v for k, v in run.learned.items()},
+        "timings_s": run.timings,
     }  # fmt: skip
     atomic_write_text(out / "results.json", json.dumps(results, default=float, indent=1))
     write_report(out)
-    timings["report"] = time.perf_counter() - t0
-    atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
-    log(f"report: {out / 'REPORT.md'} and {out / 'index.html'}")
-    return {"episodes": len(loop["test"]), "timings_s": timings, "settings": asdict(settings)}
+
+
+def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
+    """Run the pipeline and write the report. Returns what was done, with timings."""
+    run = _Run(settings, log)
+    demo_stats = run.timed("demos", lambda: _demonstrations(run))
+    paths = ("predictor", "paths", ("Paths",), build_path_dataset)
+    run.timed("predictor", lambda: _detector_stage(run, *paths))
+    collision = ("collision", "collision", ("Collision",), build_collision_dataset)
+    run.timed("collision", lambda: _detector_stage(run, *collision))
+    pred_path = run.learned[("predictor", "paths")]["files"].get("mlp5")
+    run.timed("policies", lambda: _policies(run, pred_path))
+    run.timed("dagger", lambda: _dagger(run, pred_path))
+    model_keys = run.model_keys()
+    loop = run.timed("evaluate", lambda: closed_loop(
+        settings.seed, run.models, settings.out / "episodes",
+        (settings.val_count(), settings.test_count()),
+        {**run.learn_key, "models": model_keys}, run.cached, log,
+    ))  # fmt: skip
+    robust = run.timed("robustness", lambda: _robustness(run, model_keys))
+    real = _real(run, model_keys)
+    run.timed("report", lambda: _write(run, demo_stats, loop, robust, real))
+    atomic_write_text(settings.out / "timings.json", json.dumps(run.timings, indent=1))
+    log(f"report: {settings.out / 'REPORT.md'} and {settings.out / 'index.html'}")
+    return {"episodes": len(loop["test"]), "timings_s": run.timings, "settings": asdict(settings)}
 
 
 def summarise_by_stage(rows: list[dict[str, Any]], summarise: Callable) -> list[dict[str, Any]]:

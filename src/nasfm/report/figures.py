@@ -21,7 +21,8 @@ Fig. 6.9   stage Lab policies: a_x
 
 Inputs follow ``nasfm reproduce``'s layout: models ``<models_dir>/<kind>-<stage>-<model>.npz``,
 datasets ``<datasets_dir>/<kind>-<stage>.npz``, episodes ``<demos_dir>/<TYPE>/<split>/*.parquet``.
-PNGs are drawn on an Agg canvas (no global pyplot state) and written atomically.
+Which test samples a curve shows is chosen in :mod:`.segments`. PNGs are drawn on an Agg
+canvas (no global pyplot state) and written atomically.
 """
 
 from __future__ import annotations
@@ -37,8 +38,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..config import FeatureParams
+from ..episodes.store import StoreError, read_episode_table
 from ..io_utils import atomic_path
+from ..learn.datasets import DatasetError, load_dataset
+from ..learn.models import MODELS, check_layout, load_model, model_filename
 from ..world.metric import MetricParams
+from .segments import collision_segment, path_segment, policy_segment
 
 __all__ = [
     "DISTANCE_TYPES",
@@ -82,7 +87,6 @@ _DPI = 110
 
 def _load_models(models_dir: PathLike | None, kind: str, stage: str, dataset: Any) -> dict:
     """``{model name: Model}`` of one kind and stage, in the thesis's order; bad files skipped."""
-    from ..learn.models import MODELS, check_layout, load_model, model_filename
 
     if models_dir is None or not Path(models_dir).is_dir():
         return {}
@@ -102,8 +106,6 @@ def _load_models(models_dir: PathLike | None, kind: str, stage: str, dataset: An
 
 
 def _load_dataset(datasets_dir: PathLike | None, kind: str, stage: str) -> Any:
-    from ..learn.datasets import DatasetError, load_dataset
-
     if datasets_dir is None:
         return None
     path = Path(datasets_dir) / f"{kind}-{stage}.npz"
@@ -114,63 +116,6 @@ def _load_dataset(datasets_dir: PathLike | None, kind: str, stage: str) -> Any:
     except DatasetError as exc:
         log.warning("figures: skipping %s", exc)
         return None
-
-
-# ----------------------------------------------------------------------------- segments
-
-
-def _runs(dataset: Any, part: str = "test") -> list[tuple[int, np.ndarray]]:
-    """``(source, sample indices in frame order)`` of each episode of a split, in file order."""
-    idx = np.flatnonzero(dataset.mask(part))
-    if idx.size == 0:
-        return []
-    src = dataset.source[idx]
-    _, first = np.unique(src, return_index=True)
-    return [(int(src[i]), idx[src == src[i]]) for i in np.sort(first)]
-
-
-def _concat(runs: Sequence[np.ndarray], length: int) -> tuple[np.ndarray, list[int]]:
-    """The first ``length`` samples of the runs one after another, and where each run starts."""
-    parts, starts, n = [], [], 0
-    for run in runs:
-        if n >= length:
-            break
-        if n:
-            starts.append(n)
-        parts.append(run[: length - n])
-        n += parts[-1].size
-    return (np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)), starts
-
-
-def _policy_segment(dataset: Any, env_type: str | None, length: int) -> tuple[np.ndarray, list]:
-    """Test samples of the longest test trajectories (of ``env_type`` where there are some)."""
-    runs = _runs(dataset)
-    typed = [r for r in runs if env_type and dataset.sources[r[0]].env_type == env_type]
-    chosen = sorted(typed or runs, key=lambda r: -r[1].size)
-    return _concat([r[1] for r in chosen], length)
-
-
-def _path_segment(dataset: Any, length: int) -> tuple[np.ndarray, list]:
-    """x-axis samples of the longest test trajectories (each holds x samples, then y samples)."""
-    x_runs = [r[1][: r[1].size // 2] for r in _runs(dataset)]
-    return _concat(sorted(x_runs, key=lambda r: -r.size), length)
-
-
-def _collision_segment(dataset: Any, length: int) -> tuple[np.ndarray, list]:
-    """``length`` consecutive test frames from a trajectory start, holding the most collisions."""
-    runs = [r[1] for r in _runs(dataset)]
-    positive = [bool(np.any(dataset.Y[r, 0] > 0.5)) for r in runs]
-    best, best_k = -1, 0
-    for k in range(len(runs)):
-        n, hits = 0, 0
-        for run, pos in zip(runs[k:], positive[k:], strict=True):
-            if n + run.size > length:
-                break
-            n += run.size
-            hits += pos
-        if hits > best:
-            best, best_k = hits, k
-    return _concat(runs[best_k:], length)
 
 
 # ----------------------------------------------------------------------------- drawing
@@ -237,7 +182,7 @@ def path_prediction_figure(
         dataset: the ``predictor-paths`` dataset (its test split).
         length: consecutive samples shown.
     """
-    idx, starts = _path_segment(dataset, length)
+    idx, starts = path_segment(dataset, length)
     if idx.size == 0:
         raise ValueError("the path dataset has no test samples")
     horizon = dataset.info.get("horizon_frames", 30) / 30
@@ -263,7 +208,7 @@ def policy_figure(
     """
     number, target, env_type, note = POLICY_FIGURES[stage]
     column = list(dataset.target_names).index(target)
-    idx, starts = _policy_segment(dataset, env_type, length)
+    idx, starts = policy_segment(dataset, env_type, length)
     if idx.size == 0:
         raise ValueError(f"the {stage} policy dataset has no test samples")
     types = sorted({dataset.sources[s].env_type for s in np.unique(dataset.source[idx])})
@@ -282,7 +227,7 @@ def collision_figure(
 
     The naive model (always 0) is drawn only when it is the only one.
     """
-    idx, starts = _collision_segment(dataset, length)
+    idx, starts = collision_segment(dataset, length)
     if idx.size == 0:
         raise ValueError("the collision dataset has no test samples")
     shown = {k: m for k, m in models.items() if k != "naive"} or models
@@ -313,7 +258,6 @@ def collision_figure(
 
 def _expert_distances(demos_dir: Path, types: Sequence[str]) -> tuple[np.ndarray, dict]:
     """Drone-companion centre distances (m) of every expert frame, and episodes per type."""
-    from ..episodes.store import StoreError, read_episode_table
 
     out, counts = [], {}
     for env_type in types:

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..episodes.store import StoreError, load_episode
 from ..evaluation.social import SOCIAL_KEYS
 from ..io_utils import atomic_write_text
 from ..learn.models import load_model
@@ -23,8 +24,11 @@ from ..stages import POLICY_STAGES, STAGES
 from .charts import metric_chart, summary_chart
 from .document import fmt, markdown_table, render_html
 from .figures import learning_figures
-from .headline import GLOSSARY, headline
+from .glossary import GLOSSARY
+from .headline import headline
 from .real import real_section
+from .replay_3d import replay_html
+from .replay_top_down import top_down_png
 from .robustness import robustness_section
 from .tables import learning_tables
 from .thesis import thesis_closed_loop, thesis_figures
@@ -323,9 +327,6 @@ def _learning_section(out: Path, learned: dict[str, Any]) -> list[str]:
 
 
 def _trajectory_section(out: Path, showcase: list[dict[str, Any]], replays: int) -> list[str]:
-    from ..episodes.store import StoreError, load_episode
-    from .replay import replay_html, top_down_png
-
     md = [
         "## Trajectories",
         "",

@@ -47,36 +47,25 @@ _DEFAULT = SimParams()
 
 @njit(cache=True, inline="always")
 def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
-    """Start env b's outputs as copies of its inputs (a done environment keeps them)."""
-    people_pos = st[1]
-    people_vel = st[2]
-    people_target = st[3]
-    goal_index = st[4]
-    wait_left = st[5]
-    o_ppos = o_people[0]
-    o_pvel = o_people[1]
-    o_ptarget = o_people[2]
-    o_goal_index = o_people[3]
-    o_wait_left = o_people[4]
-    o_step = o_bk[0]
-    o_done = o_bk[1]
-    o_outcome = o_bk[2]
-    o_contact = o_bk[3]
-    o_n_contacts = o_bk[4]
-    o_contact_frames = o_bk[5]
-    o_step[b] = bk[0][b]
-    o_goal_index[b] = goal_index[b]
-    o_wait_left[b] = wait_left[b]
-    o_done[b] = done[b]
-    o_outcome[b] = outcome[b]
-    o_contact[b] = bk[1][b]
-    o_n_contacts[b] = bk[2][b]
-    o_contact_frames[b] = bk[3][b]
-    for p in range(people_pos.shape[1]):
+    """Start env b's outputs as copies of its inputs (a done environment keeps them).
+
+    ``o_bk`` = (step, done, outcome, contact, n_contacts, contact_frames); ``bk`` = (step,
+    contact, n_contacts, contact_frames, ...); ``st[1:6]`` and ``o_people`` = (people's
+    position, velocity, target, goal index, wait left).
+    """
+    o_bk[0][b] = bk[0][b]
+    o_bk[1][b] = done[b]
+    o_bk[2][b] = outcome[b]
+    o_bk[3][b] = bk[1][b]
+    o_bk[4][b] = bk[2][b]
+    o_bk[5][b] = bk[3][b]
+    o_people[3][b] = st[4][b]
+    o_people[4][b] = st[5][b]
+    for p in range(st[1].shape[1]):
         for i in range(2):
-            o_ppos[b, p, i] = people_pos[b, p, i]
-            o_pvel[b, p, i] = people_vel[b, p, i]
-            o_ptarget[b, p, i] = people_target[b, p, i]
+            o_people[0][b, p, i] = st[1][b, p, i]
+            o_people[1][b, p, i] = st[2][b, p, i]
+            o_people[2][b, p, i] = st[3][b, p, i]
 
 
 @njit(cache=True, parallel=True)

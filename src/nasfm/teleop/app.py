@@ -69,18 +69,7 @@ def run_teleop(
     params = params or SimParams()
     world = from_specs([spec], params=params)
     limit = int(world.max_steps[0]) if max_steps is None else int(max_steps)
-    tape = Tape(limit + 1, 1, world.people_pos.shape[1])
-    centre = np.array([0.0, 0.0, FeatureParams().centre_height])
-    score_sum = 0.0
-
-    def record(t: int, w: WorldBatch) -> float:
-        """Store frame ``t`` of ``w``; return its proxemic score."""
-        tape.record(t, w)
-        centre[:2] = w.companion_pos[0]
-        return float(proxemic_score(centre, w.drone_pos[0]))
-
-    stopped = False
-    last = 0  # the last recorded frame
+    rec = _Recorder(Tape(limit + 1, 1, world.people_pos.shape[1]))
     # One environment has nothing to share out between threads, and waking numba's thread
     # pool costs milliseconds per step on a busy machine; restored afterwards.
     threads = numba.get_num_threads()
@@ -92,34 +81,11 @@ def run_teleop(
             view.hint = "left stick move · right stick up, down · button 0 / space brake · Esc end"
         controller = TeleopController(dev, params)
         controller.reset(world)
-        clock = pygame.time.Clock()
         pygame.event.clear()
-        score_sum = record(0, world)
-        view.draw(world, mean_metric=score_sum)
-        try:
-            while last < limit and not world.done[0]:
-                t = last
-                if event_source is not None:
-                    for event in event_source(t):
-                        pygame.event.post(event)
-                for event in pygame.event.get():
-                    dev.handle(event)
-                if dev.quit_requested:
-                    stopped = True
-                    break
-                accel = np.asarray(controller.act(world), dtype=np.float64)
-                nxt = step(world, accel, params)
-                tape.acc[t] = nxt.drone_acc
-                score_sum += record(t + 1, nxt)
-                world, last = nxt, t + 1
-                view.draw(
-                    world, mean_metric=score_sum / (last + 1), command=controller.last_command
-                )
-                if realtime:
-                    clock.tick(round(1.0 / params.dt))
-        except KeyboardInterrupt:
-            stopped = True
-            tape.acc[last] = 0.0  # the last frame commands nothing
+        rec.record(0, world)
+        view.draw(world, mean_metric=rec.score_sum)
+        world, stopped = _fly(world, limit, dev, controller, view, rec, params, realtime,
+                              event_source)  # fmt: skip
     finally:
         numba.set_num_threads(threads)
         pygame.quit()
@@ -127,8 +93,53 @@ def run_teleop(
     outcome = Outcome(int(world.outcome[0]))
     if outcome == Outcome.RUNNING and not stopped and max_steps is None:
         outcome = Outcome.TIMEOUT
-    episode = tape.episode(0, last + 1, world.people_mask[0], spec, TeleopController.name,
-                           outcome, params.dt)  # fmt: skip
+    episode = rec.tape.episode(0, rec.last + 1, world.people_mask[0], spec,
+                               TeleopController.name, outcome, params.dt)  # fmt: skip
     if out_path is not None:
         save_episode(episode, Path(out_path))
     return episode
+
+
+class _Recorder:
+    """The episode's frames as they are flown, and the running proxemic score."""
+
+    def __init__(self, tape: Tape) -> None:
+        self.tape = tape
+        self.centre = np.array([0.0, 0.0, FeatureParams().centre_height])
+        self.score_sum = 0.0
+        self.last = 0  # the last recorded frame
+
+    def record(self, t: int, w: WorldBatch) -> None:
+        """Store frame ``t`` of ``w`` and add its proxemic score."""
+        self.tape.record(t, w)
+        self.centre[:2] = w.companion_pos[0]
+        self.score_sum += float(proxemic_score(self.centre, w.drone_pos[0]))
+        self.last = t
+
+
+def _fly(world, limit, dev, controller, view, rec, params, realtime, event_source):
+    """The frame loop: events, command, step, record, draw. Returns (world, stopped by pilot)."""
+    clock = pygame.time.Clock()
+    try:
+        while rec.last < limit and not world.done[0]:
+            t = rec.last
+            if event_source is not None:
+                for event in event_source(t):
+                    pygame.event.post(event)
+            for event in pygame.event.get():
+                dev.handle(event)
+            if dev.quit_requested:
+                return world, True
+            accel = np.asarray(controller.act(world), dtype=np.float64)
+            nxt = step(world, accel, params)
+            rec.tape.acc[t] = nxt.drone_acc
+            rec.record(t + 1, nxt)
+            world = nxt
+            view.draw(world, mean_metric=rec.score_sum / (rec.last + 1),
+                      command=controller.last_command)  # fmt: skip
+            if realtime:
+                clock.tick(round(1.0 / params.dt))
+    except KeyboardInterrupt:
+        rec.tape.acc[rec.last] = 0.0  # the last frame commands nothing
+        return world, True
+    return world, False

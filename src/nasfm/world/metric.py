@@ -308,6 +308,7 @@ def asfm_score(
         raise ValueError("give both others_centre and others_heading, or neither")
     batch_shapes = [c.shape[:-1], x.shape[:-1], e.shape[:-1]]
     k = 0  # number of other people
+    oc = oe = None
     if others_centre is not None:
         oc = _check_points("others_centre", others_centre)
         oe = _unit_heading(_check_points("others_heading", others_heading, (2, 3)))
@@ -316,15 +317,29 @@ def asfm_score(
         k = np.broadcast_shapes(oc.shape[-2:-1], oe.shape[-2:-1])[0]
         batch_shapes += [oc.shape[:-2], oe.shape[:-2]]
     batch = np.broadcast_shapes(*batch_shapes)
-    n_frames = int(np.prod(batch, dtype=np.int64))
-
     c = np.broadcast_to(c, batch + (3,)).reshape(-1, 3)
     x = np.broadcast_to(x, batch + (3,)).reshape(-1, 3)
     e = np.broadcast_to(e, batch + (3,)).reshape(-1, 3)
-    if others_centre is not None:
+    if oc is not None:
         oc = np.broadcast_to(oc, batch + (k, 3)).reshape(-1, k, 3)
         oe = np.broadcast_to(oe, batch + (k, 3)).reshape(-1, k, 3)
 
+    return _zone_scores(c, x, e, oc, oe, ap).reshape(batch)
+
+
+def _zone_scores(c, x, e, oc, oe, ap: AsfmMetricParams) -> np.ndarray:
+    """The score of each frame: the mean zone value over the nodes of the drone's ball R.
+
+    Args:
+        c, x, e: (n, 3) the companion's centre, the drone, the companion's unit heading.
+        oc, oe: (n, K, 3) the other people's centres and headings, or None.
+        ap: the zone parameters.
+
+    Returns:
+        (n,) in [0, 1]. Frames are processed in chunks to bound the memory.
+    """
+    k = 0 if oc is None else oc.shape[1]
+    n_frames = c.shape[0]
     nodes = ap.d_r * _unit_ball_nodes(ap.n_grid)  # (m, 3) m, offsets inside R
     chunk = max(1, 2**20 // (nodes.shape[0] * (1 + k)))
     out = np.empty(n_frames, dtype=np.float64)
@@ -336,10 +351,10 @@ def asfm_score(
         in_b = ~in_c & (dist < ap.b_factor * psi)
         in_a = ~in_c & ~in_b & (dist < ap.d_a)
         value = np.where(in_b, 1.0, np.where(in_a, 0.5, 0.0))
-        if others_centre is not None:
+        if oc is not None:
             dist_j, psi_j = _zone_radius(
                 pts[:, :, None, :] - oc[sl, None, :, :], oe[sl, None, :, :], ap
             )
             value = np.where(np.any(dist_j < psi_j, axis=-1), 0.0, value)
         out[sl] = value.mean(axis=-1)
-    return out.reshape(batch)
+    return out

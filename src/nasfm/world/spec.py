@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
-from pydantic import AfterValidator, Field, ValidationError, model_validator
+from pydantic import AfterValidator, Field, model_validator
 
 from ..config import FlightName, Frozen, PeopleParams, SensingMode, WindMode
 from ..io_utils import atomic_write_text
-from ..loaders import InputError, load_yaml, read_text
+from ..loaders import InputError, load_yaml, read_text, validate
 from .geometry import point_clearance
 
 __all__ = [
@@ -360,64 +360,13 @@ class EnvFileError(InputError):
     """A malformed environment file: the message names the file, the field and the reason."""
 
 
-def _field_path(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
-
-
-#: pydantic error types whose message gains the value given (``radius: ... number, got True``).
-_SHOW_INPUT = {
-    "float_type", "int_type", "bool_type", "string_type", "tuple_type", "list_type",
-    "dict_type", "model_type", "greater_than", "greater_than_equal", "less_than",
-    "less_than_equal", "too_short", "too_long",
-}  # fmt: skip
-
-
-def _short(value: Any) -> str:
-    """A short repr of a value for a one-line message (lists by their length)."""
-    if isinstance(value, list | tuple) and len(value) > 4:
-        return f"{len(value)} items"
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
-
-
-def _first_error(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "extra_forbidden":
-        msg = "unknown key"
-    elif err["type"] == "missing":
-        msg = "missing field"
-    elif err["type"] in _SHOW_INPUT:
-        msg += f", got {_short(err.get('input'))}"
-    path = _field_path(loc)
-    if not loc:
-        return msg
-    head, sep, _ = msg.partition(":")
-    if sep and head.replace("_", "").replace(".", "").isalnum() and " " not in head:
-        # a model-level check names its own field first: join it to the path
-        return f"{path}.{msg}"
-    return f"{path}: {msg}"
-
-
 def parse_env(data: Any, source: str = "<memory>") -> EnvSpec:
     """Validate a mapping (parsed YAML) as an :class:`EnvSpec`.
 
     Raises:
         EnvFileError: ``"<source>: <field>: <reason>"``.
     """
-    if not isinstance(data, dict):
-        raise EnvFileError(f"{source}: (top level): expected a mapping, got {type(data).__name__}")
-    try:
-        return EnvSpec.model_validate(data)
-    except ValidationError as exc:
-        raise EnvFileError(f"{source}: {_first_error(exc)}") from None
+    return validate(EnvSpec, data, source, EnvFileError)
 
 
 def load_env(path: str | os.PathLike[str]) -> EnvSpec:

@@ -90,6 +90,30 @@ def object_repulsion(world: WorldBatch, params: ASFMParams) -> np.ndarray:
     return obstacle_force(world, params.object_features)
 
 
+@njit(cache=True, inline="always")
+def _body_normal(x, y, z, cx, cy, radius, height):
+    """Signed distance from ``(x, y, z)`` to a person's body cylinder and the outward normal.
+
+    Returns:
+        (d, nx, ny, nz, ok): on the surface the normal points horizontally away from the axis;
+        ``ok`` is False on the axis itself, where no direction is defined.
+    """
+    qx, qy, qz, d = trunk_nearest(x, y, z, cx, cy, radius, height)
+    nx = x - qx
+    ny = y - qy
+    nz = z - qz
+    n = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if n > 1e-9:
+        s = 1.0 if d >= 0.0 else -1.0
+        return d, s * nx / n, s * ny / n, s * nz / n, True
+    nx = x - cx
+    ny = y - cy
+    n = math.sqrt(nx * nx + ny * ny)
+    if n < 1e-12:
+        return d, 0.0, 0.0, 0.0, False
+    return d, nx / n, ny / n, 0.0, True
+
+
 @njit(cache=True)
 def _body_kernel(drone_pos, people_pos, people_mask, radius, height, strength, c, out):
     for b in range(drone_pos.shape[0]):
@@ -102,24 +126,10 @@ def _body_kernel(drone_pos, people_pos, people_mask, radius, height, strength, c
         for p in range(people_pos.shape[1]):
             if not people_mask[b, p]:
                 continue
-            qx, qy, qz, d = trunk_nearest(x, y, z, people_pos[b, p, 0], people_pos[b, p, 1],
-                                          radius, height)  # fmt: skip
-            nx = x - qx
-            ny = y - qy
-            nz = z - qz
-            n = math.sqrt(nx * nx + ny * ny + nz * nz)
-            if n > 1e-9:
-                s = 1.0 if d >= 0.0 else -1.0
-                nx, ny, nz = s * nx / n, s * ny / n, s * nz / n
-            else:  # on the surface: push out horizontally
-                nx = x - people_pos[b, p, 0]
-                ny = y - people_pos[b, p, 1]
-                nz = 0.0
-                n = math.sqrt(nx * nx + ny * ny)
-                if n < 1e-12:
-                    continue
-                nx /= n
-                ny /= n
+            d, nx, ny, nz, ok = _body_normal(x, y, z, people_pos[b, p, 0], people_pos[b, p, 1],
+                                             radius, height)  # fmt: skip
+            if not ok:
+                continue
             mag = strength * math.exp(-max(d, -50.0 * c) / c)
             fx += mag * nx
             fy += mag * ny
@@ -140,21 +150,10 @@ def _brake_bodies_kernel(v_next, drone_pos, people_pos, people_vel, people_mask,
         for p in range(people_pos.shape[1]):
             if not people_mask[b, p]:
                 continue
-            qx, qy, qz, d = trunk_nearest(x, y, z, people_pos[b, p, 0], people_pos[b, p, 1],
-                                          radius, height)  # fmt: skip
-            nx = x - qx
-            ny = y - qy
-            nz = z - qz
-            n = math.sqrt(nx * nx + ny * ny + nz * nz)
-            if n < 1e-9:
-                nx = x - people_pos[b, p, 0]
-                ny = y - people_pos[b, p, 1]
-                nz = 0.0
-                n = math.sqrt(nx * nx + ny * ny)
-                if n < 1e-12:
-                    continue
-            s = 1.0 if d >= 0.0 else -1.0
-            nx, ny, nz = s * nx / n, s * ny / n, s * nz / n
+            d, nx, ny, nz, ok = _body_normal(x, y, z, people_pos[b, p, 0], people_pos[b, p, 1],
+                                             radius, height)  # fmt: skip
+            if not ok:
+                continue
             approach = -(
                 (v_next[b, 0] - people_vel[b, p, 0]) * nx
                 + (v_next[b, 1] - people_vel[b, p, 1]) * ny

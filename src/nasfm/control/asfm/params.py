@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
 from ...config import FeatureParams, Frozen
 from ...io_utils import atomic_write_text
-from ...loaders import InputError, load_yaml, read_text
+from ...loaders import InputError, load_yaml, read_text, validate
 from ...perception.online import PredictorParams
 
 # ----------------------------------------------------------------------------- parameters
@@ -156,40 +156,13 @@ class ASFMParamsError(InputError):
     """A malformed ASFM parameter file: ``"<file>: <field>: <reason>"`` on one line."""
 
 
-def _field(loc: tuple[Any, ...]) -> str:
-    return ".".join(str(p) for p in loc) or "(top level)"
-
-
-def _first_error(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "extra_forbidden":
-        msg = "unknown key"
-    loc = tuple(err["loc"])
-    head, sep, rest = msg.partition(": ")
-    if not loc and sep and head.isidentifier():
-        return f"{head}: {rest}"  # a model-level check names its field first
-    if loc and sep and head.isidentifier() and err["type"] == "value_error":
-        return f"{_field(loc)}.{head}: {rest}"
-    return f"{_field(loc)}: {msg}"
-
-
 def parse_params(data: Any, source: str = "<memory>") -> ASFMParams:
-    """Validate a mapping (parsed YAML) as :class:`ASFMParams`.
+    """Validate a mapping (parsed YAML) as :class:`ASFMParams` (empty: the defaults).
 
     Raises:
         ASFMParamsError: ``"<source>: <field>: <reason>"``.
     """
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ASFMParamsError(
-            f"{source}: (top level): expected a mapping, got {type(data).__name__}"
-        )
-    try:
-        return ASFMParams.model_validate(data)
-    except ValidationError as exc:
-        raise ASFMParamsError(f"{source}: {_first_error(exc)}") from None
+    return validate(ASFMParams, data, source, ASFMParamsError, empty_ok=True)
 
 
 def load_params(path: str | os.PathLike[str]) -> ASFMParams:

@@ -8,6 +8,18 @@ from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from ...control import make_controller
 from ..executor import Executor, make_executor
 from ..lock import Claim, folder_lock
 from .jobs import RecordJob, RecordSummary
@@ -16,16 +28,6 @@ from .worker import DEFAULT_CHUNK, ChunkTask, record_chunk
 
 
 def _progress(enabled: bool):
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -94,7 +96,6 @@ def record_many(
             folder that holds another set (see :func:`record`), or a folder another live
             run records the same episodes into (:class:`~nasfm.episodes.lock.FolderBusyError`).
     """
-    from ...control import make_controller
 
     t0 = time.perf_counter()
     if chunk < 1:
@@ -133,19 +134,46 @@ def _record_claimed(
     out: list[RecordSummary],
 ) -> None:
     """The body of :func:`record_many` once every job holds its claim; fills ``out``."""
+    rows, mine, corrupt = _scan_jobs(jobs, names)
+    tasks, owner = _chunk_tasks(jobs, mine, chunk)
+    if isinstance(executor, str):
+        executor = make_executor(executor, workers)
+    recorded, busy = _fly(jobs, executor, tasks, owner, rows, mine, progress)
+    for k, job in enumerate(jobs):
+        if not recorded[k]:
+            rows[k] = _update_manifest(job, mine[k])  # nothing flown: still list what is there
+    wall = time.perf_counter() - t0
+    out += [
+        _summarise(job, rows[k], recorded[k], corrupt[k], wall, busy[k])
+        for k, job in enumerate(jobs)
+    ]
+
+
+def _scan_jobs(
+    jobs: Sequence[RecordJob], names: list[str]
+) -> tuple[list[dict[int, dict]], list[dict[int, dict]], list[int]]:
+    """Per job, what is on disk: the manifest's rows, the job's own episodes, the corrupt ones."""
     rows: list[dict[int, dict]] = []
     mine: list[dict[int, dict]] = []
     corrupt: list[int] = []
-    tasks: list[ChunkTask] = []
-    owner: list[int] = []
-    for k, (job, name) in enumerate(zip(jobs, names, strict=True)):
+    for job, name in zip(jobs, names, strict=True):
         listed = _read_manifest(job)
         done, bad = _scan(job, name, listed)
         # episodes of other ranges listed before are kept; this range is what is on disk
         rows.append({i: e for i, e in listed.items() if i not in job.indices} | done)
         mine.append(dict(done))
         corrupt.append(bad)
-        todo = [i for i in job.indices if i not in done]
+    return rows, mine, corrupt
+
+
+def _chunk_tasks(
+    jobs: Sequence[RecordJob], mine: list[dict[int, dict]], chunk: int
+) -> tuple[list[ChunkTask], list[int]]:
+    """The worker tasks of the episodes still missing, and the job each one belongs to."""
+    tasks: list[ChunkTask] = []
+    owner: list[int] = []
+    for k, job in enumerate(jobs):
+        todo = [i for i in job.indices if i not in mine[k]]
         for part in _chunks(todo, chunk):
             tasks.append(
                 ChunkTask(
@@ -158,25 +186,28 @@ def _record_claimed(
                 )  # fmt: skip
             )
             owner.append(k)
+    return tasks, owner
 
+
+def _fly(
+    jobs: Sequence[RecordJob],
+    executor: Executor,
+    tasks: list[ChunkTask],
+    owner: list[int],
+    rows: list[dict[int, dict]],
+    mine: list[dict[int, dict]],
+    progress: bool,
+) -> tuple[list[set[int]], list[float]]:
+    """Run the tasks, updating ``mine``, ``rows`` and the manifests as results arrive.
+
+    Returns:
+        per job, the indices recorded and the worker seconds spent.
+    """
     recorded: list[set[int]] = [set() for _ in jobs]
     busy = [0.0] * len(jobs)
-    if isinstance(executor, str):
-        executor = make_executor(executor, workers)
-    pending = [0] * len(jobs)
-    for task, k in zip(tasks, owner, strict=True):
-        pending[k] += len(task.indices)
     reported = [0.0] * len(tasks)
     with _progress(progress) as bar:
-        bars = [
-            bar.add_task(
-                f"{j.env_type} {j.start}-{j.start + j.count - 1}",
-                total=j.count,
-                completed=j.count - pending[k],
-            )
-            for k, j in enumerate(jobs)
-        ]
-
+        bars = _job_bars(bar, jobs, tasks, owner)
         closed: set[int] = set()  # tasks whose results arrived: late reports are dropped
 
         def on_progress(index: int, amount: float) -> None:
@@ -195,13 +226,23 @@ def _record_claimed(
             closed.add(done_task.index)
             left = len(result["episodes"]) - reported[done_task.index]
             bar.advance(bars[k], max(left, 0.0))
-    for k, job in enumerate(jobs):
-        if not recorded[k]:
-            rows[k] = _update_manifest(job, mine[k])  # nothing flown: still list what is there
-    wall = time.perf_counter() - t0
-    out += [
-        _summarise(job, rows[k], recorded[k], corrupt[k], wall, busy[k])
-        for k, job in enumerate(jobs)
+    return recorded, busy
+
+
+def _job_bars(
+    bar: Progress, jobs: Sequence[RecordJob], tasks: list[ChunkTask], owner: list[int]
+) -> list[TaskID]:
+    """One progress bar per job, starting at the episodes already on disk."""
+    pending = [0] * len(jobs)
+    for task, k in zip(tasks, owner, strict=True):
+        pending[k] += len(task.indices)
+    return [
+        bar.add_task(
+            f"{j.env_type} {j.start}-{j.start + j.count - 1}",
+            total=j.count,
+            completed=j.count - pending[k],
+        )
+        for k, j in enumerate(jobs)
     ]
 
 

@@ -9,6 +9,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from ...control import make_controller
+from ...sim.conditions import IDEAL, Conditions
+from ...sim.rollout import rollout
 from ...world.generate import env_name, generate
 from ..executor import report_progress
 from ..store import episode_summary, save_episode
@@ -67,9 +70,6 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     ``{"env_type", "out_dir", "seconds", "episodes": [summary, ...]}`` where
     ``seconds`` is the wall time of this chunk in its worker.
     """
-    from ...control import make_controller
-    from ...sim.conditions import IDEAL, Conditions
-    from ...sim.rollout import rollout
 
     t0 = time.perf_counter()
     env_type, indices, seed, controller, out_dir, cond = task

@@ -14,13 +14,11 @@ from ...episodes.store import load_episode
 from ...io_utils import file_sha256
 from ...perception.features import (
     LAYOUTS,
-    ConstantVelocityPredictor,
-    PathPredictor,
     episode_features,
     episode_world,
     obstacle_force,
 )
-from ...perception.predictor import increment_windows
+from ...perception.predictor import ConstantVelocityPredictor, PathPredictor, increment_windows
 from ...sim.episode import Episode
 from ...sim.state import Outcome, take
 from ...stages import ModelKind as Kind
@@ -159,7 +157,7 @@ def build_policy_dataset(
         stage: ``"AB"``, ``"D"``, ``"KL"`` or ``"Lab"``.
         episodes: the expert's episodes (objects or ``.parquet`` files) of the stage's types.
         predictor: feeds ``f_g``: ``None`` (constant velocity, ``params.horizon`` ahead) or a
-            :class:`~nasfm.perception.features.PathPredictor` (a trained one:
+            :class:`~nasfm.perception.predictor.PathPredictor` (a trained one:
             :func:`nasfm.learn.modelset.load_path_predictor`).
         params: the force parameters.
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ...io_utils import atomic_path
-from ...loaders import read_npz
+from ...loaders import read_tagged_npz
 from ...stages import ModelKind as Kind
 from .records import (
     FORMAT,
@@ -44,22 +44,9 @@ def load_dataset(path: str | os.PathLike[str]) -> Dataset:
             foreign file, an unsupported version or inconsistent arrays.
     """
     path = Path(path)
-    arrays = read_npz(
-        path, MAX_DATASET_BYTES, MAX_DATASET_BYTES, "NASFM dataset file", DatasetError
+    arrays, meta = read_tagged_npz(
+        path, MAX_DATASET_BYTES, "dataset", FORMAT, FORMAT_VERSION, DatasetError
     )
-    if "metadata" not in arrays:
-        raise DatasetError(f"{path}: not a NASFM dataset file (no metadata)")
-    try:
-        meta = json.loads(str(arrays["metadata"]))
-    except json.JSONDecodeError:
-        raise DatasetError(f"{path}: metadata is not valid JSON") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise DatasetError(f"{path}: not a NASFM dataset file (format is not {FORMAT!r})")
-    if meta.get("version") != FORMAT_VERSION:
-        raise DatasetError(
-            f"{path}: dataset version {meta.get('version')!r} is not supported "
-            f"(this nasfm reads version {FORMAT_VERSION})"
-        )
     try:
         std = Standardisation.from_arrays(arrays)
         for name in _ARRAYS:

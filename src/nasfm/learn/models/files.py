@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from ...io_utils import atomic_path
-from ...loaders import read_npz
+from ...loaders import read_tagged_npz
 from ...stages import model_filename
 from ..datasets import Kind, Standardisation
 from .architectures import (
@@ -87,20 +87,9 @@ def load_model(
             of another kind, stage or layout than asked, or than its file name says.
     """
     path = _resolve(Path(path))
-    arrays = read_npz(path, MAX_MODEL_BYTES, MAX_MODEL_BYTES, "NASFM model file", ModelFileError)
-    try:
-        meta = json.loads(str(arrays["metadata"]))
-    except KeyError:
-        raise ModelFileError(f"{path}: not a NASFM model file (no metadata)") from None
-    except json.JSONDecodeError:
-        raise ModelFileError(f"{path}: metadata is not valid JSON") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ModelFileError(f"{path}: not a NASFM model file (format is not {FORMAT!r})")
-    if meta.get("version") != FORMAT_VERSION:
-        raise ModelFileError(
-            f"{path}: model version {meta.get('version')!r} is not supported "
-            f"(this nasfm reads version {FORMAT_VERSION})"
-        )
+    arrays, meta = read_tagged_npz(
+        path, MAX_MODEL_BYTES, "model", FORMAT, FORMAT_VERSION, ModelFileError
+    )
     try:
         for k in ("kind", "stage", "model", "layout"):
             if not isinstance(meta[k], str):

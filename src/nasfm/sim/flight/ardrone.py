@@ -34,7 +34,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
-from .base import FlightModel, FlightState, batch_pos_vel, run_kernel, substeps
+from .base import FlightState, SubSteppedFlight, batch_pos_vel
 from .vehicles import ARDRONE, ARDroneParams
 
 __all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
@@ -119,7 +119,7 @@ def _ardrone_kernel(
         o_tilt[b, 0], o_tilt[b, 1] = tx, ty
 
 
-class ARDroneFlight(FlightModel):
+class ARDroneFlight(SubSteppedFlight):
     """AR.Drone 2.0 behind the thesis's velocity-command node (see the module docstring).
 
     Args:
@@ -130,19 +130,13 @@ class ARDroneFlight(FlightModel):
     name: ClassVar[str] = "ardrone"
 
     def __init__(self, params: ARDroneParams = ARDRONE, sub_rate: float = 240.0):
-        if not sub_rate >= 200.0:
-            raise ValueError(f"sub_rate = {sub_rate} Hz: use at least 200 Hz")
+        super().__init__(sub_rate)
         self.params = params
-        self.sub_rate = float(sub_rate)
         p = params
         self._P = np.array(
             [p.a_max, p.v_max, p.vz_max, p.tilt_max, p.tau_velocity, p.tau_tilt, p.tau_vz,
              p.az_max, p.drag, p.gravity]
         )  # fmt: skip
-
-    def substeps(self, dt: float) -> int:
-        """Number of sub-steps in a control step of ``dt`` seconds."""
-        return substeps(dt, self.sub_rate)
 
     def initial(self, pos: np.ndarray, vel: np.ndarray) -> ARDroneState:
         """Trimmed flight: the velocity command equal to the velocity (clipped to the limits).
@@ -166,22 +160,6 @@ class ARDroneFlight(FlightModel):
         )
         return ARDroneState(pos=pos, vel=vel, acc=np.zeros((B, 3)), v_cmd=v_cmd, tilt=tilt)
 
-    def integrate(
-        self,
-        state: ARDroneState,
-        command: np.ndarray,
-        dt: float,
-        active: np.ndarray,
-        wind: np.ndarray | None = None,
-    ) -> ARDroneState:
-        """Fly one control step (see :meth:`FlightModel.integrate`).
-
-        Args:
-            state: the drone at time t.
-            command: (B, 3) m/s², the controller's acceleration, world frame.
-            dt: control step, s.
-            active: (B,) bool.
-            wind: (B, 3) m/s, air velocity at the drone, world frame (None: still air).
-        """
-        return run_kernel(_ardrone_kernel, state, command, dt, active, wind, self.substeps(dt),
-                          (self._P,))  # fmt: skip
+    def kernel(self):
+        """The velocity-loop kernel and its parameter vector."""
+        return _ardrone_kernel, (self._P,)

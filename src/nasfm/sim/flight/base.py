@@ -35,7 +35,14 @@ import numpy as np
 
 from ..._threads import threads_for
 
-__all__ = ["FlightModel", "FlightState", "batch_pos_vel", "run_kernel", "substeps"]
+__all__ = [
+    "FlightModel",
+    "FlightState",
+    "SubSteppedFlight",
+    "batch_pos_vel",
+    "run_kernel",
+    "substeps",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,6 +114,39 @@ class FlightModel(abc.ABC):
 
 
 S = TypeVar("S", bound="FlightState")
+
+
+class SubSteppedFlight(FlightModel):
+    """A flight model whose numba kernel integrates ``substeps(dt)`` physics sub-steps.
+
+    Args:
+        sub_rate: sub-step rate, Hz (>= 200).
+    """
+
+    def __init__(self, sub_rate: float):
+        if not sub_rate >= 200.0:
+            raise ValueError(f"sub_rate = {sub_rate} Hz: use at least 200 Hz")
+        self.sub_rate = float(sub_rate)
+
+    def substeps(self, dt: float) -> int:
+        """Number of sub-steps in a control step of ``dt`` seconds."""
+        return substeps(dt, self.sub_rate)
+
+    @abc.abstractmethod
+    def kernel(self) -> tuple[Callable[..., None], tuple]:
+        """The numba kernel of one control step and its parameters (see :func:`run_kernel`)."""
+
+    def integrate(
+        self,
+        state: S,
+        command: np.ndarray,
+        dt: float,
+        active: np.ndarray,
+        wind: np.ndarray | None = None,
+    ) -> S:
+        """Fly one control step of :meth:`substeps` sub-steps (:meth:`FlightModel.integrate`)."""
+        kernel, params = self.kernel()
+        return run_kernel(kernel, state, command, dt, active, wind, self.substeps(dt), params)
 
 
 def run_kernel(

@@ -26,14 +26,14 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 from typing import Any, Self
 
 import numpy as np
 import yaml  # pyyaml: a core dependency of nasfm (environment files use it too)
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
 from ...config import Frozen
+from ...loaders import InputError, load_yaml, read_text, validate
 
 __all__ = [
     "ARDRONE",
@@ -46,16 +46,12 @@ __all__ = [
 
 GRAVITY = 9.81  # m/s², the value RotorPy uses
 
+#: Largest vehicle file read, bytes.
+MAX_VEHICLE_BYTES = 100_000
 
-class VehicleFileError(ValueError):
+
+class VehicleFileError(InputError):
     """A vehicle file that cannot be read or validated (one line: ``FILE: field: reason``)."""
-
-
-def _first_error(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    where = ".".join(str(p) for p in err.get("loc", ())) or "(file)"
-    msg = err.get("msg", "invalid").removeprefix("Value error, ")
-    return f"{where}: {msg}"
 
 
 class _Vehicle(Frozen):
@@ -69,25 +65,9 @@ class _Vehicle(Frozen):
         Raises:
             VehicleFileError: one line ``FILE: field: reason``.
         """
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise VehicleFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f"line {mark.line + 1}" if mark is not None else "(parse)"
-            raise VehicleFileError(f"{path}: {where}: not valid YAML") from None
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise VehicleFileError(f"{path}: (file): expected a mapping of field: value")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise VehicleFileError(f"{path}: {_first_error(exc)}") from None
+        text = read_text(path, MAX_VEHICLE_BYTES, VehicleFileError)
+        data = load_yaml(text, str(path), VehicleFileError)
+        return validate(cls, data, str(path), VehicleFileError, empty_ok=True)
 
     def to_yaml(self) -> str:
         """The YAML text of every field (round-trips through :meth:`from_yaml`)."""

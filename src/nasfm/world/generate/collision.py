@@ -74,53 +74,8 @@ def gen_collision(rng: np.random.Generator) -> Layout:
     reach in that time.
     """
     free = rng.uniform(2.0, 4.0)
-    area = math.pi * (_FIELD_OUTER**2 - free**2)
-    n_target = int(rng.uniform(0.25, 0.4) * area)
-    cap = 4 * n_target + 600  # every column the loops below can add
-    centers, radii, n = np.empty((cap, 2)), np.empty(cap), 0
-
-    def fits(c: np.ndarray, r: float) -> bool:
-        if math.hypot(c[0], c[1]) - r < free - 1e-9:
-            return False
-        if n == 0:
-            return True
-        gaps = np.hypot(*(centers[:n] - c).T) - radii[:n] - r
-        return bool(gaps.min() >= _FIELD_GAP)
-
-    def add(c: np.ndarray, r: float) -> None:
-        nonlocal n
-        centers[n], radii[n] = c, r
-        n += 1
-
-    r = rng.uniform(0.2, 0.6)  # one column on the edge of the free disc: its radius is exact
-    add((free + r) * _unit(rng.uniform(-math.pi, math.pi)), r)
-    for _ in range(4 * n_target):
-        if n >= n_target:
-            break
-        r = rng.uniform(0.2, 0.6)
-        rho = math.sqrt(rng.uniform((free + r) ** 2, _FIELD_OUTER**2))
-        c = rho * _unit(rng.uniform(-math.pi, math.pi))
-        if fits(c, r):
-            add(c, r)
-
-    for _ in range(500):
-        gaps = _uncovered(centers[:n], radii[:n])
-        if not gaps:
-            break
-        # plug the widest gap with a column near enough to shade all of it, if one fits
-        lo, hi = max(gaps, key=lambda g: g[1] - g[0])
-        direction = _unit((lo + hi) / 2)
-        r = rng.uniform(0.2, 0.6)
-        shade = math.asin(min(1.0, r / (free + r)))  # widest angle a column of radius r shades
-        half = min((hi - lo) / 2 + _FIELD_SHADE_MARGIN, shade)
-        far = min(r / math.sin(half), _FIELD_OUTER - 2.0)
-        for _try in range(30):
-            c = rng.uniform(free + r, max(far, free + r)) * direction
-            if fits(c, r):
-                break
-        add(c, r)  # where it fits, else (rarely) touching a neighbour
-    else:
-        raise _Retry
+    centers, radii = _column_field(rng, free)
+    n = len(radii)
 
     heading = rng.uniform(-math.pi, math.pi)
     direction = _unit(heading)
@@ -145,6 +100,71 @@ def gen_collision(rng: np.random.Generator) -> Layout:
         end_on_contact=True,
         passages=False,
     )
+
+
+class _Field:
+    """Columns placed so far (preallocated arrays), outside a free disc, a gap apart."""
+
+    def __init__(self, free: float, cap: int) -> None:
+        self.free = free
+        self.centers, self.radii, self.n = np.empty((cap, 2)), np.empty(cap), 0
+
+    def fits(self, c: np.ndarray, r: float) -> bool:
+        if math.hypot(c[0], c[1]) - r < self.free - 1e-9:
+            return False
+        if self.n == 0:
+            return True
+        gaps = np.hypot(*(self.centers[: self.n] - c).T) - self.radii[: self.n] - r
+        return bool(gaps.min() >= _FIELD_GAP)
+
+    def add(self, c: np.ndarray, r: float) -> None:
+        self.centers[self.n], self.radii[self.n] = c, r
+        self.n += 1
+
+
+def _column_field(rng: np.random.Generator, free: float) -> tuple[np.ndarray, np.ndarray]:
+    """Columns around a free disc of radius ``free`` that every ray from the centre meets.
+
+    Returns:
+        (centres (n, 2) m, radii (n,) m).
+    """
+    area = math.pi * (_FIELD_OUTER**2 - free**2)
+    n_target = int(rng.uniform(0.25, 0.4) * area)
+    field = _Field(free, 4 * n_target + 600)  # every column the loops below can add
+    r = rng.uniform(0.2, 0.6)  # one column on the edge of the free disc: its radius is exact
+    field.add((free + r) * _unit(rng.uniform(-math.pi, math.pi)), r)
+    for _ in range(4 * n_target):
+        if field.n >= n_target:
+            break
+        r = rng.uniform(0.2, 0.6)
+        rho = math.sqrt(rng.uniform((free + r) ** 2, _FIELD_OUTER**2))
+        c = rho * _unit(rng.uniform(-math.pi, math.pi))
+        if field.fits(c, r):
+            field.add(c, r)
+    _plug_gaps(rng, field)
+    return field.centers[: field.n], field.radii[: field.n]
+
+
+def _plug_gaps(rng: np.random.Generator, field: _Field) -> None:
+    """Add columns where a ray from the centre would pass the field (raises _Retry if stuck)."""
+    free = field.free
+    for _ in range(500):
+        gaps = _uncovered(field.centers[: field.n], field.radii[: field.n])
+        if not gaps:
+            return
+        # plug the widest gap with a column near enough to shade all of it, if one fits
+        lo, hi = max(gaps, key=lambda g: g[1] - g[0])
+        direction = _unit((lo + hi) / 2)
+        r = rng.uniform(0.2, 0.6)
+        shade = math.asin(min(1.0, r / (free + r)))  # widest angle a column of radius r shades
+        half = min((hi - lo) / 2 + _FIELD_SHADE_MARGIN, shade)
+        far = min(r / math.sin(half), _FIELD_OUTER - 2.0)
+        for _try in range(30):
+            c = rng.uniform(free + r, max(far, free + r)) * direction
+            if field.fits(c, r):
+                break
+        field.add(c, r)  # where it fits, else (rarely) touching a neighbour
+    raise _Retry
 
 
 #: One generator per type: ``rng -> Layout`` in the local frame (dispatch table, SPEC §3).

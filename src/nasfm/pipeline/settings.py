@@ -1,0 +1,84 @@
+"""What ``nasfm reproduce`` runs: its settings, with the defaults of the quick and full runs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..stages import POLICY_STAGES, STAGES
+
+__all__ = ["PARTS", "STAGE_TYPES", "ReproduceSettings"]
+
+#: Policy stages and the environment types their demonstrations come from.
+STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
+PARTS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class ReproduceSettings:
+    """What ``nasfm reproduce`` runs.
+
+    Attributes:
+        out: the report folder (also holds the cache, the demonstrations and the models).
+        quick: small counts and few epochs (minutes instead of the full run).
+        seed: seed of the environment generators and the training.
+        per_split: with ``quick``, environments per split (train, val, test) of each type.
+        epochs: training epochs (default 400, or 30 with ``quick``).
+        eval_count: test environments per type in the evaluation (default: the thesis's).
+        workers: parallel workers for recording (default: every core).
+        executor: ``local`` or ``ray``.
+        replays: replay pages written per stage.
+        dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
+        dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
+            per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
+        robust_count: test environments per type of the robustness study (Table 8.5;
+            default 1 with ``quick``, else 8; 0: no study).
+        people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
+            the predictor on real walkers); None skips them.
+        real_count: Real environments flown (default 8 with ``quick``, else all).
+    """
+
+    out: Path = Path("report")
+    quick: bool = False
+    seed: int = 0
+    per_split: tuple[int, int, int] = (8, 3, 3)
+    epochs: int | None = None
+    eval_count: int | None = None
+    workers: int | None = None
+    executor: str = "local"
+    replays: int = 2
+    dagger: int | None = None
+    dart: float = 0.0
+    robust_count: int | None = None
+    people: Path | None = None
+    real_count: int | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def train_epochs(self) -> int:
+        return self.epochs if self.epochs is not None else (30 if self.quick else 400)
+
+    @property
+    def dagger_iterations(self) -> int:
+        return self.dagger if self.dagger is not None else 1
+
+    @property
+    def dagger_variant(self) -> str:
+        """The DAgger policy's model name: ``mlp3-dagger``, or ``mlp3-dagger-dart``."""
+        return "mlp3-dagger-dart" if self.dart > 0 else "mlp3-dagger"
+
+    @property
+    def robustness_count(self) -> int:
+        if self.robust_count is not None:
+            return self.robust_count
+        return 1 if self.quick else 8
+
+    def test_count(self) -> int | None:
+        if self.eval_count is not None:
+            return self.eval_count
+        return self.per_split[2] if self.quick else None
+
+    def val_count(self) -> int | None:
+        """Validation environments per type for the choice of our variant (None: all)."""
+        return self.per_split[1] if self.quick else None
