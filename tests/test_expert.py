@@ -13,6 +13,7 @@ from nasfm.control.expert import ExpertController
 from nasfm.episodes.store import episode_summary
 from nasfm.evaluation.evaluate import behaviour
 from nasfm.report.reproduce import thesis_closed_loop
+from nasfm.sim.flight import FlightModel, FlightState, IdealFlight
 from nasfm.sim.rollout import rollout
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
@@ -82,3 +83,19 @@ def test_expert_episode_does_not_depend_on_its_batch():
     batched = rollout([generate("A", 71, 0), spec, generate("L", 111, 0)], ExpertController())[1]
     assert np.array_equal(alone.drone_pos, batched.drone_pos)
     assert np.array_equal(alone.drone_acc, batched.drone_acc)
+
+
+def test_the_fused_plan_rollout_flies_the_same_numbers_as_integrate():
+    """IdealFlight.fly_plan (one kernel) equals the generic loop over integrate, bit for bit."""
+    rng = np.random.default_rng(3)
+    M, K = 57, 6
+    state = FlightState(pos=rng.normal(size=(M, 3)), vel=rng.normal(size=(M, 3)) * 2,
+                        acc=np.zeros((M, 3)))  # fmt: skip
+    plans = rng.normal(size=(M, K, 3)) * 4.0  # beyond a_max: the clip is exercised
+    hold = rng.normal(size=(M, 3))
+    model = IdealFlight(a_max=3.0, v_max=2.5)
+    fused = model.fly_plan(state, plans, hold, 0.9, 3, 1 / 30)
+    generic = FlightModel.fly_plan(model, state, plans, hold, 0.9, 3, 1 / 30)
+    assert fused.shape == (M, K, 3)
+    np.testing.assert_array_equal(fused, generic)
+    assert np.abs(np.diff(fused, axis=1)).max() > 0.01  # the plans move the drones

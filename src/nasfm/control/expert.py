@@ -220,16 +220,9 @@ class ExpertController:
 
         # the simulator's own flight model, frame by frame, for every sample
         drones = world.state.drone.take(np.repeat(np.arange(B), N))  # (B * N) drones
-        active = np.ones(B * N, dtype=bool)
-        a = np.repeat(self._hold, N, axis=0)  # (B * N, 3)
+        hold = np.repeat(self._hold, N, axis=0)  # (B * N, 3)
         flat = seqs.reshape(B * N, K, 3)
-        sm = p.smoothing
-        pts = np.empty((B, N, K, 3))
-        for k in range(K):
-            for _ in range(R):
-                a = sm * a + (1.0 - sm) * flat[:, k]
-                drones = self.flight.integrate(drones, a, sim.dt, active)
-            pts[:, :, k] = drones.pos.reshape(B, N, 3)
+        pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(B, N, K, 3)
 
         frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
         bidx = np.arange(B)[:, None]

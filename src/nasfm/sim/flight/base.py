@@ -112,6 +112,44 @@ class FlightModel(abc.ABC):
         """The state with the contact stage's corrected position and velocity."""
         return state.replace(pos=pos, vel=vel)
 
+    def fly_plan(
+        self,
+        state: FlightState,
+        plans: np.ndarray,
+        hold: np.ndarray,
+        smoothing: float,
+        frames_per_knot: int,
+        dt: float,
+    ) -> np.ndarray:
+        """Fly ``M`` candidate plans from ``state``: where the drone is after each knot.
+
+        A plan is ``K`` piecewise-constant commands of ``frames_per_knot`` control steps each;
+        every step the flown command is low-passed, ``a = smoothing a + (1 - smoothing) plan_k``
+        from ``hold``, then flown with :meth:`integrate` (what a planner such as the expert
+        samples). A model may override this with a fused kernel that gives the same numbers.
+
+        Args:
+            state: M drones (the state of each plan's start).
+            plans: (M, K, 3) m/s², world frame.
+            hold: (M, 3) m/s², the low-passed command before the first step.
+            smoothing: in [0, 1), the weight of the previous command.
+            frames_per_knot: control steps per knot (>= 1).
+            dt: control step, s.
+
+        Returns:
+            (M, K, 3) m, the positions at the end of each knot.
+        """
+        M, K = plans.shape[:2]
+        active = np.ones(M, dtype=bool)
+        a = np.array(hold, dtype=np.float64)
+        out = np.empty((M, K, 3))
+        for k in range(K):
+            for _ in range(frames_per_knot):
+                a = smoothing * a + (1.0 - smoothing) * plans[:, k]
+                state = self.integrate(state, a, dt, active)
+            out[:, k] = state.pos
+        return out
+
 
 S = TypeVar("S", bound="FlightState")
 

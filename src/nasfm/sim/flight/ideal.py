@@ -5,7 +5,8 @@ Per control step of ``dt``: the command is clipped to ``a_max`` per axis, the ne
 Euler). No sub-steps, no state beyond position and velocity.
 
 :func:`ideal_step` is the scalar kernel of one environment: the engine's fused step inlines
-it, and :meth:`IdealFlight.integrate` runs it over a batch, so both fly the same code.
+it, and :meth:`IdealFlight.integrate` runs it over a batch, so both fly the same code; so does
+:meth:`IdealFlight.fly_plan`, the planner's fused rollout of many candidate plans.
 """
 
 from __future__ import annotations
@@ -70,6 +71,24 @@ def _integrate_kernel(pos, vel, acc, command, active, dt, a_max, v_max, o_pos, o
         o_acc[b, 0], o_acc[b, 1], o_acc[b, 2] = ax, ay, az
 
 
+@njit(cache=True, parallel=True)
+def _plan_kernel(pos, vel, hold, plans, sm, frames, dt, a_max, v_max, out):
+    """:meth:`FlightModel.fly_plan` of the point mass, every plan in one pass."""
+    keep = 1.0 - sm
+    for m in prange(pos.shape[0]):
+        x, y, z = pos[m, 0], pos[m, 1], pos[m, 2]
+        vx, vy, vz = vel[m, 0], vel[m, 1], vel[m, 2]
+        ax, ay, az = hold[m, 0], hold[m, 1], hold[m, 2]
+        for k in range(plans.shape[1]):
+            for _ in range(frames):
+                ax = sm * ax + keep * plans[m, k, 0]
+                ay = sm * ay + keep * plans[m, k, 1]
+                az = sm * az + keep * plans[m, k, 2]
+                x, y, z, vx, vy, vz, _, _, _ = ideal_step(x, y, z, vx, vy, vz, ax, ay, az, dt,
+                                                          a_max, v_max)  # fmt: skip
+            out[m, k, 0], out[m, k, 1], out[m, k, 2] = x, y, z
+
+
 @dataclasses.dataclass(frozen=True)
 class IdealFlight(FlightModel):
     """The ideal point mass (see the module docstring).
@@ -110,3 +129,22 @@ class IdealFlight(FlightModel):
         _integrate_kernel(pos, vel, acc, cmd, np.ascontiguousarray(active, dtype=np.bool_),
                           float(dt), self.a_max, self.v_max, *out)  # fmt: skip
         return FlightState(pos=out[0], vel=out[1], acc=out[2])
+
+    def fly_plan(
+        self,
+        state: FlightState,
+        plans: np.ndarray,
+        hold: np.ndarray,
+        smoothing: float,
+        frames_per_knot: int,
+        dt: float,
+    ) -> np.ndarray:
+        """:meth:`FlightModel.fly_plan` in one fused kernel (the same numbers, ~60x fewer calls)."""
+        f64 = np.float64
+        plans = np.ascontiguousarray(plans, f64)
+        out = np.empty((plans.shape[0], plans.shape[1], 3))
+        threads_for(plans.shape[0])
+        _plan_kernel(np.ascontiguousarray(state.pos, f64), np.ascontiguousarray(state.vel, f64),
+                     np.ascontiguousarray(hold, f64), plans, float(smoothing),
+                     int(frames_per_knot), float(dt), self.a_max, self.v_max, out)  # fmt: skip
+        return out
