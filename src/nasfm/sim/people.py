@@ -42,18 +42,24 @@ def people_args(params: SimParams) -> tuple[float, ...]:
 
 
 @njit(cache=True, inline="always")
+def _footprint_offset(solids, b, k, x, y, ph):
+    """Solid k of env b seen by a person at (x, y): its nearest footprint point, the signed
+    distance, the offset ``(x, y) - q`` with its length, and the side (+1 outside, -1 inside)."""
+    qx, qy, d = solid_footprint(solids, b, k, x, y, ph)
+    nx = x - qx
+    ny = y - qy
+    nn = math.sqrt(nx * nx + ny * ny)
+    s = 1.0 if d >= 0.0 else -1.0
+    return qx, qy, d, nx, ny, nn, s
+
+
+@njit(cache=True, inline="always")
 def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po):
     """``(fx, fy)`` plus the repulsion of env b's footprints and bounds on a person at (x, y)."""
     for k in range(solids[2][b]):
-        qx, qy, d = solid_footprint(solids, b, k, x, y, ph)
-        if d == math.inf:
+        qx, qy, d, nx, ny, nn, s = _footprint_offset(solids, b, k, x, y, ph)
+        if d == math.inf or nn < 1e-12:
             continue
-        nx = x - qx
-        ny = y - qy
-        nn = math.sqrt(nx * nx + ny * ny)
-        if nn < 1e-12:
-            continue
-        s = 1.0 if d >= 0.0 else -1.0
         mag = a_po * math.exp((pr - d) / b_po)
         fx += s * mag * nx / nn
         fy += s * mag * ny / nn
@@ -145,15 +151,9 @@ def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
     for _ in range(3):
         moved = False
         for k in range(solids[2][b]):
-            qx, qy, d = solid_footprint(solids, b, k, x, y, ph)
-            if d >= pr:
+            qx, qy, d, nx, ny, nn, s = _footprint_offset(solids, b, k, x, y, ph)
+            if d >= pr or nn < 1e-12:
                 continue
-            nx = x - qx
-            ny = y - qy
-            nn = math.sqrt(nx * nx + ny * ny)
-            if nn < 1e-12:
-                continue
-            s = 1.0 if d >= 0.0 else -1.0
             nx = s * nx / nn
             ny = s * ny / nn
             x = qx + nx * pr * 1.000001
