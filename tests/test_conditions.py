@@ -281,6 +281,44 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     assert all(s["controller"] == "follow" for s in summary)
 
 
+def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
+    tmp_path, monkeypatch
+):
+    """Rows not yet cached fly in two worker processes: the same rows as in this process."""
+    import nasfm.pipeline.robustness as study
+
+    monkeypatch.setattr(study, "POLICY_STAGES", ("Lab",))
+    monkeypatch.setattr(study, "PRESETS", {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")})
+
+    def run(workers, store):
+        def cached(stage, key, compute):
+            k = stage + json.dumps(key, sort_keys=True, default=str)
+            hit = k in store
+            if not hit:
+                store[k] = compute()
+            return store[k], hit
+
+        def missing(stage, key):
+            return stage + json.dumps(key, sort_keys=True, default=str) not in store
+
+        return study.robustness_rows(0, tmp_path, 1, True, {}, cached, lambda _m: None,
+                                     missing=missing, workers=workers)  # fmt: skip
+
+    def text(rows):  # NaN == NaN as text
+        return json.dumps(rows, sort_keys=True)
+
+    store: dict = {}
+    alone, parallel = run(1, {}), run(2, store)
+    assert len(alone) == 2 * 3  # two conditions x expert, asfm, follow (no models here)
+    assert text(parallel) == text(alone)
+
+    def boom(task):
+        raise AssertionError(f"flown again: {task}")
+
+    monkeypatch.setattr(study, "_fly_row", boom)  # all cached now: nothing may fly again
+    assert text(run(2, store)) == text(alone)
+
+
 def test_record_flies_under_conditions_and_keeps_them_apart(tmp_path):
     from nasfm.episodes.record import episode_path
     from nasfm.episodes.store import load_episode

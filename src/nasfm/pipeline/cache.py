@@ -16,7 +16,7 @@ from typing import Any
 from .. import __version__
 from ..io_utils import atomic_write_text
 
-__all__ = ["cached_files", "cached_json", "file_digest"]
+__all__ = ["cached_files", "cached_json", "file_digest", "is_cached"]
 
 
 def _key(payload: Any) -> str:
@@ -36,6 +36,11 @@ def cached_json(cache: Path, stage: str, key: Any, compute: Callable[[], Any]) -
     value = compute()
     atomic_write_text(path, json.dumps(value, default=float))
     return value, False
+
+
+def is_cached(cache: Path, stage: str, key: Any) -> bool:
+    """Whether :func:`cached_json` holds the stage's output for this key."""
+    return (cache / f"{stage}-{_key(key)}.json").exists()
 
 
 def file_digest(path: str | Path) -> str:

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import asdict
 from typing import Any
 
+from ..episodes.executor import default_workers
 from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
@@ -36,7 +37,7 @@ from ..learn.datasets import build_collision_dataset, build_path_dataset, build_
 from ..learn.modelset import load_path_predictor
 from ..report.reproduce import write_report
 from ..stages import POLICY_STAGES
-from .cache import cached_json
+from .cache import cached_json, is_cached
 from .closed_loop import closed_loop
 from .learning import Place, dagger_stage, episode_files, record_jobs, train_stage
 from .real import real_people
@@ -135,8 +136,9 @@ def _robustness(run: _Run, model_keys: dict[str, Any]) -> list[dict[str, Any]]:
     if settings.robustness_count == 0:
         return []
     rows = robustness_rows(settings.seed, run.models, settings.robustness_count, settings.quick,
-                           {**run.learn_key, "models": model_keys}, run.cached,
-                           run.log)  # fmt: skip
+                           {**run.learn_key, "models": model_keys}, run.cached, run.log,
+                           missing=lambda stage, key: not is_cached(run.cache, stage, key),
+                           workers=settings.workers or default_workers())  # fmt: skip
     return robustness_by_stage(rows)
 
 

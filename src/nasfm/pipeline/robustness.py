@@ -6,7 +6,9 @@ type the stage is scored on, under every conditions of
 :data:`~nasfm.sim.conditions.PRESETS` — the thesis's simulator (``ideal``), a quadrotor
 with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry.
 With ``quick``, only the thesis's method (``mlp3``) and the stage's best policy stand
-for the learned ones. Every (stage, conditions, controller) is cached on its own.
+for the learned ones. Every (stage, conditions, controller) is cached on its own; the rows
+not yet cached fly in parallel worker processes when more than one worker is given (each
+row is a small batch, so its time is mostly per-step Python work on one core).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..episodes.executor import LocalExecutor
 from ..evaluation.controllers import VARIANTS, best_policy, is_learned, stage_controllers
 from ..evaluation.robustness import robustness, robustness_summary
 from ..sim.conditions import PRESETS
@@ -44,6 +47,20 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
     return out
 
 
+def _study_specs(stage: str, seed: int, count: int) -> list:
+    """The first ``count`` test environments of each type the stage is scored on."""
+    types = STAGES[stage].eval_types
+    return [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
+
+
+def _fly_row(task: tuple) -> list[dict[str, Any]]:
+    """One row of the study, from plain data (a worker function: top level, picklable)."""
+    stage, label, name, models_dir, seed, count, quick = task
+    spec = study_controllers(stage, Path(models_dir), quick)[name]
+    specs = _study_specs(stage, seed, count)
+    return robustness(specs, {name: spec.build}, {label: PRESETS[label]})
+
+
 def robustness_rows(
     seed: int,
     models_dir: Path,
@@ -52,26 +69,39 @@ def robustness_rows(
     key: dict[str, Any],
     cached: Cached,
     log: Callable[[str], None] = print,
+    missing: Callable[[str, Any], bool] | None = None,
+    workers: int = 1,
 ) -> list[dict[str, Any]]:
-    """Episode rows of the study, with ``stage`` and ``conditions``."""
-    out: list[dict[str, Any]] = []
+    """Episode rows of the study, with ``stage`` and ``conditions``.
+
+    Args:
+        missing: ``missing(stage, key)`` is True where ``cached`` does not hold a row yet;
+            with ``workers > 1`` those rows are flown first, in parallel processes.
+        workers: processes for the rows not yet cached (1: each flies in this process).
+    """
+    jobs = []  # (cache stage, cache key, worker task)
     for stage in POLICY_STAGES:
-        types = STAGES[stage].eval_types
-        specs = [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
+        names = [s.meta.name for s in _study_specs(stage, seed, count)]
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
         for label, cond in PRESETS.items():
             for name, spec in study_controllers(stage, models_dir, quick).items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
-                     "controller": name, "spec": spec.key,
-                     "envs": [s.meta.name for s in specs]}  # fmt: skip
-
-                def run(spec: Any = spec, name: str = name, label: str = label,
-                        specs: list = specs) -> list:  # fmt: skip
-                    return robustness(specs, {name: spec.build}, {label: PRESETS[label]})
-
-                rows, hit = cached(f"robustness-{stage}", k, run)
-                out += [r | {"stage": stage} for r in rows]
-                log(f"robustness {stage} {label}: {name} ({'cached' if hit else 'flown'})")
+                     "controller": name, "spec": spec.key, "envs": names}  # fmt: skip
+                task = (stage, label, name, str(models_dir), seed, count, quick)
+                jobs.append((f"robustness-{stage}", k, task))
+    flown: dict[int, list] = {}
+    if missing is not None and workers > 1:
+        todo = [i for i, (st, k, _) in enumerate(jobs) if missing(st, k)]
+        if len(todo) > 1:
+            done = LocalExecutor(workers).map(_fly_row, [jobs[i][2] for i in todo])
+            flown = {todo[d.index]: d.result for d in done}
+    out: list[dict[str, Any]] = []
+    for i, (st, k, task) in enumerate(jobs):
+        compute = (lambda i=i: flown[i]) if i in flown else (lambda task=task: _fly_row(task))
+        rows, hit = cached(st, k, compute)
+        stage, label, name = task[:3]
+        out += [r | {"stage": stage} for r in rows]
+        log(f"robustness {stage} {label}: {name} ({'cached' if hit else 'flown'})")
     return out
 
 
