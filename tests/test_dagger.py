@@ -20,7 +20,7 @@ def test_dagger_aggregates_expert_labels_into_the_train_split():
     specs = [generate(t, i, 0) for t, i in envs]
     base = build_policy_dataset("KL", rollout(specs, ExpertController()))
 
-    def train(data):
+    def train(data, previous):
         return train_all("policy", data, models=["linear"]).models["linear"]
 
     policy, data, history = dagger(
@@ -94,3 +94,81 @@ def test_a_negative_noise_is_refused():
     policy = train_all("policy", base, models=["naive"]).models["naive"]
     with pytest.raises(ValueError, match="noise: -1.0 m/s² is not a standard deviation"):
         DAggerLabeller(NASFMController(policy), ExpertController(), 1.0, noise=-1.0)
+
+
+def _kl_base(steps=90):
+    spec = generate("K", 0, 0)
+    return build_policy_dataset("KL", rollout([spec], ExpertController(), max_steps=steps))
+
+
+def test_a_warm_start_begins_from_the_given_policy_and_refuses_another_network():
+    import pytest
+
+    from nasfm.learn.train import TrainConfig, fit
+
+    base = _kl_base()
+    first = fit("policy", "mlp3", base, TrainConfig(epochs=3))
+    # a learning rate too small to move the weights: the warm start predicts what it started from
+    still = fit("policy", "mlp3", base, TrainConfig(epochs=1, lr=1e-12), init=first)
+    np.testing.assert_allclose(still.predict(base.X[:50]), first.predict(base.X[:50]), atol=1e-5)
+    assert still.standardisation is first.standardisation
+    assert still.metadata["training"]["warm_start"] == first.stem
+    cold = fit("policy", "mlp3", base, TrainConfig(epochs=1, lr=1e-12))
+    assert np.abs(cold.predict(base.X[:50]) - first.predict(base.X[:50])).max() > 1e-3
+    other = fit("policy", "mlp5", base, TrainConfig(epochs=1))
+    with pytest.raises(ValueError, match="warm start: policy-KL-mlp5 is not"):
+        fit("policy", "mlp3", base, TrainConfig(epochs=1), init=other)
+
+
+def test_the_beta_schedule_mixes_first_then_lets_the_learner_fly_alone():
+    import pytest
+
+    base = _kl_base(60)
+    spec = generate("K", 1, 0)
+    seen = []
+
+    def train(data, previous):
+        seen.append(previous)
+        return train_all("policy", data, models=["naive"]).models["naive"]
+
+    quiet = {"log": lambda m: None}
+    _, _, history = dagger(base, [spec], train, ConstantVelocityPredictor, 3, **quiet)
+    assert [h["beta"] for h in history] == [0.5, 0.0, 0.0]
+    assert seen[0] is None and all(p is not None for p in seen[1:])  # later ones warm start
+    _, _, history = dagger(base, [spec], train, ConstantVelocityPredictor, 2,
+                           beta=lambda i: 0.5**i, **quiet)  # fmt: skip
+    assert [h["beta"] for h in history] == [0.5, 0.25]
+    with pytest.raises(ValueError, match="beta 1.5 of iteration 1 is not a share"):
+        dagger(base, [spec], train, ConstantVelocityPredictor, 1, beta=(1.5,), **quiet)
+
+
+def test_each_iteration_can_fly_its_own_environments():
+    base = _kl_base(60)
+    flown = []
+
+    def envs(i):
+        flown.append(i)
+        return [generate("K", 100 + i, 0)]
+
+    def train(data, previous):
+        return train_all("policy", data, models=["naive"]).models["naive"]
+
+    _, data, _ = dagger(base, envs, train, ConstantVelocityPredictor, 2, log=lambda m: None)
+    assert flown == [1, 2]
+    names = [s.name for s in data.sources[len(base.sources) :]]
+    assert names == ["dagger1-K-0101", "dagger2-K-0102"]
+
+
+def test_dagger_environments_are_fresh_per_iteration_and_never_validation_or_test():
+    from nasfm.pipeline.learning import dagger_environments
+    from nasfm.world.splits import SPLITS
+
+    train_envs = [("K", 0), ("K", 1), ("L", 5)]
+    envs = dagger_environments(train_envs, seed=0)
+    first = [(s.env_type, s.meta.index) for s in envs(1)]
+    assert first == train_envs
+    second = [(s.env_type, s.meta.index) for s in envs(2)]
+    third = [(s.env_type, s.meta.index) for s in envs(3)]
+    count = {t: SPLITS[t].count for t in ("K", "L")}
+    assert second == [("K", count["K"]), ("K", count["K"] + 1), ("L", count["L"])]
+    assert third == [("K", count["K"] + 2), ("K", count["K"] + 3), ("L", count["L"] + 1)]

@@ -25,7 +25,7 @@ def reproduce(
         "8,3,3", help="with --quick: environments per split (train,val,test) of each type"
     ),
     dagger: int | None = typer.Option(
-        None, min=0, help="DAgger iterations per stage (default: 1; 0: none)"
+        None, min=0, help="DAgger iterations per stage (default: 4, or 2 with --quick; 0: none)"
     ),
     dart: float = typer.Option(
         0.0,

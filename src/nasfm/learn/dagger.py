@@ -122,11 +122,11 @@ def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Sou
 
 def dagger(
     base: Dataset,
-    specs: Sequence[EnvSpec],
-    train: Callable[[Dataset], Any],
+    specs: Sequence[EnvSpec] | Callable[[int], Sequence[EnvSpec]],
+    train: Callable[[Dataset, Any], Any],
     predictor: Any,
     iterations: int = 2,
-    beta: Callable[[int], float] = lambda i: 0.5**i,
+    beta: Callable[[int], float] | Sequence[float] = (0.5,),
     log: Callable[[str], None] = print,
     noise: float = 0.0,
     seed: int = 0,
@@ -135,11 +135,18 @@ def dagger(
 
     Args:
         base: the policy dataset of the expert's demonstrations.
-        specs: the train environments to fly (their states get labelled).
-        train: trains a policy on a dataset and returns the model (``predict``, ``layout``).
+        specs: the train environments to fly (their states get labelled), or a function of
+            the iteration ``i`` (1-based) giving that iteration's environments (fresh ones
+            each iteration widen the states the policy is taught).
+        train: ``train(dataset, previous)`` trains a policy and returns the model (``predict``,
+            ``layout``); ``previous`` is the last policy (None for the first), to start from.
         predictor: a factory of the path predictor the learner flies with (fresh per rollout).
         iterations: DAgger iterations (each: fly, label, retrain).
-        beta: the expert's share of the command in iteration ``i`` (1-based).
+        beta: the expert's share of the command in iteration ``i`` (1-based): a function of
+            ``i``, or the shares of the first iterations (0 after them). The default (0.5,)
+            mixes once, then lets the learner fly alone, so that its own mistakes, not the
+            expert's corrections of them, are what gets labelled (Ross et al.'s
+            ``beta_i = [i = 1]``, one mixed round first).
         noise: the command noise flown, m/s² per axis (DART; labels stay clean).
         seed: the noise's seed (iteration ``i``, batch ``k``: ``(seed, i, k)``).
 
@@ -147,10 +154,12 @@ def dagger(
         (the final policy, the aggregated dataset, one record per iteration).
     """
     data = base
-    policy = train(data)
+    policy = train(data, None)
     history = []
     for i in range(1, iterations + 1):
-        b = float(beta(i))
+        b = float(beta(i) if callable(beta) else (beta[i - 1] if i <= len(beta) else 0.0))
+        if not 0.0 <= b <= 1.0:
+            raise ValueError(f"dagger: beta {b!r} of iteration {i} is not a share in [0, 1]")
 
         def make(k: int, policy: Any = policy, b: float = b, i: int = i) -> DAggerLabeller:
             learner = NASFMController(FastModel(policy), predictor())
@@ -163,7 +172,8 @@ def dagger(
             return labellers[-1]
 
         batch = 64
-        episodes = rollout(list(specs), factory, batch_size=batch)
+        flown = list(specs(i) if callable(specs) else specs)
+        episodes = rollout(flown, factory, batch_size=batch)
         xs, ys, sources = [], [], []
         for k, lab in enumerate(labellers):
             x = np.concatenate(lab.X)
@@ -185,5 +195,5 @@ def dagger(
                         "contacts": int(contacts), "mean_metric": metric})  # fmt: skip
         log(f"dagger {base.stage} {i}: beta {b:.2f}, {len(X)} labelled states, "
             f"metric {metric:.3f}, {contacts} contacts while flying")  # fmt: skip
-        policy = train(data)
+        policy = train(data, policy)
     return policy, data, history

@@ -271,11 +271,20 @@ def fit(
     dataset: Dataset,
     config: TrainConfig = TrainConfig(),
     on_epoch: Any = None,
+    init: Model | None = None,
 ) -> Model:
-    """Build, train and evaluate one model; its metadata gets training, history and metrics."""
+    """Build, train and evaluate one model; its metadata gets training, history and metrics.
+
+    ``init``: a trained MLP of the same kind, architecture and features to start from (a warm
+    start: its weights and its standardisation are copied, so the inputs mean what they meant
+    to it; DAgger's later iterations fine-tune the last policy this way).
+    """
     model = make_model(kind, name, dataset, seed=config.seed)
     t0 = time.perf_counter()
     training: dict[str, Any] = {"seed": config.seed}
+    if init is not None:
+        _warm_start(model, init)
+        training["warm_start"] = init.stem
     if model.module is not None:
         history = fit_torch(model, dataset, config, on_epoch)
         training.update(config.model_dump(mode="json"))
@@ -291,6 +300,23 @@ def fit(
     model.metadata["training"] = training
     model.metadata["metrics"] = evaluate(model, dataset)
     return model
+
+
+def _warm_start(model: Model, init: Model) -> None:
+    """Copy ``init``'s weights and standardisation into ``model`` (same network and features)."""
+    same = (
+        init.module is not None
+        and model.module is not None
+        and init.metadata.get("architecture") == model.metadata.get("architecture")
+        and init.feature_names == model.feature_names
+    )
+    if not same:
+        raise ValueError(
+            f"warm start: {init.stem} is not a {model.metadata['architecture']} network on "
+            f"{len(model.feature_names)} features like {model.stem}"
+        )
+    model.module.load_state_dict(copy.deepcopy(init.module.state_dict()))
+    model.standardisation = init.standardisation
 
 
 def _versions() -> dict[str, str]:
@@ -310,6 +336,7 @@ def train_all(
     models: Sequence[str] | None = None,
     config: TrainConfig | None = None,
     progress: bool = False,
+    init: dict[str, Model] | None = None,
 ) -> TrainResult:
     """Train every model of a kind (or those named) on a dataset; metrics per split.
 
@@ -321,6 +348,7 @@ def train_all(
         models: names from :data:`~nasfm.learn.models.MODELS` (default: all of the kind).
         config: training settings (default :class:`TrainConfig`).
         progress: draw a rich progress bar with the validation loss per epoch.
+        init: per model name, a trained model to start from (:func:`fit`'s warm start).
     """
     kind = Kind(kind)
     if dataset.kind != kind:
@@ -348,7 +376,8 @@ def train_all(
                 def on_epoch(epoch: int, tr: float, val: float, task: Any = task) -> None:
                     bar.update(task, completed=epoch + 1, loss=f"train {tr:.4g} val {val:.4g}")
 
-            trained[name] = fit(kind, name, dataset, config, on_epoch)
+            start = (init or {}).get(name)
+            trained[name] = fit(kind, name, dataset, config, on_epoch, start)
             if bar is not None:
                 bar.update(task, completed=bar.tasks[task].total)
     return TrainResult(trained, {n: m.metadata["metrics"] for n, m in trained.items()})

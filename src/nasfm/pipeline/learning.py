@@ -27,7 +27,14 @@ from ..world.splits import SPLITS
 from .cache import cached_files
 from .settings import PARTS, ReproduceSettings
 
-__all__ = ["Place", "dagger_stage", "episode_files", "record_jobs", "train_stage"]
+__all__ = [
+    "Place",
+    "dagger_environments",
+    "dagger_stage",
+    "episode_files",
+    "record_jobs",
+    "train_stage",
+]
 
 
 def record_jobs(settings: ReproduceSettings, demos: Path) -> list[Any]:
@@ -106,6 +113,25 @@ def train_stage(
     return out
 
 
+def dagger_environments(
+    train_envs: list[tuple[str, int]], seed: int
+) -> Callable[[int], list[Any]]:
+    """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
+    then as many fresh ones of each type per iteration, numbered past the type's thesis sets
+    (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one."""
+    per: dict[str, int] = {}
+    for t, _ in train_envs:
+        per[t] = per.get(t, 0) + 1
+
+    def envs(i: int) -> list[Any]:
+        if i == 1:
+            return [generate(t, k, seed) for t, k in train_envs]
+        first = {t: SPLITS[t].count + (i - 2) * n for t, n in per.items()}
+        return [generate(t, first[t] + j, seed) for t, n in per.items() for j in range(n)]
+
+    return envs
+
+
 def dagger_stage(at: Place, stage: str, pred_path: str | None, key: Any) -> dict[str, Any]:
     """DAgger for the 3-layer policy of a stage on its train environments (cached)."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
@@ -113,16 +139,18 @@ def dagger_stage(at: Place, stage: str, pred_path: str | None, key: Any) -> dict
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
-        specs = [generate(t, i, settings.seed) for t, i in train_envs]
+        specs = dagger_environments(train_envs, settings.seed)
 
         def predictor() -> Any:
             if pred_path is None:
                 return ConstantVelocityPredictor()
             return load_path_predictor(pred_path, numpy=False)
 
-        def train(data: Any) -> Any:
-            result = train_all("policy", data, epochs=settings.train_epochs, seed=settings.seed,
-                               models=["mlp3"])  # fmt: skip
+        def train(data: Any, previous: Any) -> Any:
+            epochs = settings.train_epochs if previous is None else settings.dagger_epochs
+            init = None if previous is None else {"mlp3": previous}
+            result = train_all("policy", data, epochs=epochs, seed=settings.seed,
+                               models=["mlp3"], init=init)  # fmt: skip
             return result.models["mlp3"]
 
         t0 = time.perf_counter()

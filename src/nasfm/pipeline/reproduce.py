@@ -126,7 +126,9 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         return
     for stage, types in STAGE_TYPES.items():
         key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
-               "dagger": settings.dagger_iterations, "dart": settings.dart}  # fmt: skip
+               "dagger": settings.dagger_iterations, "dart": settings.dart,
+               "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
+               "dagger_epochs": settings.dagger_epochs}  # fmt: skip
         run.learned[("policy", stage)]["dagger"] = dagger_stage(run.place, stage, pred_path, key)
 
 

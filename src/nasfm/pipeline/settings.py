@@ -30,7 +30,11 @@ class ReproduceSettings:
             core).
         executor: ``local`` or ``ray``.
         replays: replay pages written per stage.
-        dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 1).
+        dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 4,
+            or 2 with ``quick``). The first mixes the expert in (beta 0.5), the later ones let
+            the policy fly alone, each on fresh train environments (indices beyond the
+            thesis's sets, so never a validation or test one), and fine-tune the last policy
+            for ``epochs // 4`` epochs.
         dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
             per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
         robust_count: test environments per type of the robustness study (Table 8.5;
@@ -62,7 +66,14 @@ class ReproduceSettings:
 
     @property
     def dagger_iterations(self) -> int:
-        return self.dagger if self.dagger is not None else 1
+        if self.dagger is not None:
+            return self.dagger
+        return 2 if self.quick else 4
+
+    @property
+    def dagger_epochs(self) -> int:
+        """Epochs of each DAgger fine-tuning (the first training runs ``train_epochs``)."""
+        return max(1, self.train_epochs // 4)
 
     @property
     def dagger_variant(self) -> str:
