@@ -68,3 +68,32 @@ def test_coverage_ratio_tells_unvisited_states():
     assert far["ratio"] > 5.0
     with pytest.raises(ValueError, match="empty"):
         coverage(train[:3], train[:3], train[:0], std)
+
+
+def test_episode_rows_carry_their_onsets_and_the_report_counts_them_by_class(tmp_path):
+    from nasfm.evaluation.evaluate import episode_rows, summarise
+    from nasfm.report.contacts import contact_rows, contact_section
+
+    T = 5
+    people = np.tile([[[0.0, 0.0], [5.0, 0.0]]], (T, 1, 1))
+    pvel = np.tile([[[1.0, 0.0], [0.0, 0.0]]], (T, 1, 1))
+    drone = np.tile([0.0, 0.5, 1.0], (T, 1))
+    drone[4] = [5.4, 0.0, 1.0]
+    person, floor = int(Contact.PERSON), int(Contact.PERSON | Contact.FLOOR)
+    touched = _episode([0, person, person, 0, floor], drone, np.zeros((T, 3)), people, pvel)
+    clean = _episode([0] * T, drone, np.zeros((T, 3)), people, pvel)
+    rows = [r | {"stage": "D"} for r in episode_rows([touched, clean], "mlp3")]
+    assert [o["frame"] for o in rows[0]["contact_onsets"]] == [1, 4]
+    assert rows[1]["contact_onsets"] == []
+    (s,) = summarise(rows)
+    assert s["episodes_with_person"] == 1 and s["episodes_with_floor"] == 1
+    assert s["episodes_with_obstacle"] == 0
+    (r,) = contact_rows(rows)
+    # the floor onset was with the bystander: one class per onset
+    counts = (r["episodes"], r["touched"], r["companion"], r["bystander"], r["floor"])
+    assert counts == (2, 1, 1, 1, 0)
+    # the median of the companion onset (beside, 90°) and the bystander one (ahead of it, 0°)
+    assert r["person_bearing_deg"] == pytest.approx(45.0)
+    md = "\n".join(contact_section(tmp_path, rows, {"D": {"D": "mlp3"}}))
+    assert "| D | `mlp3` | 2 | 1 | 1 | 1 | 0 | 0 | 0 |" in md
+    assert (tmp_path / "figures" / "contact-onsets.png").stat().st_size > 10_000

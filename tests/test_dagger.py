@@ -172,3 +172,40 @@ def test_dagger_environments_are_fresh_per_iteration_and_never_validation_or_tes
     count = {t: SPLITS[t].count for t in ("K", "L")}
     assert second == [("K", count["K"]), ("K", count["K"] + 1), ("L", count["L"])]
     assert third == [("K", count["K"] + 2), ("K", count["K"] + 3), ("L", count["L"] + 1)]
+
+
+def test_dagger_iterations_take_the_contacts_away_on_held_out_environments():
+    """Learning that learns: six L demonstrations, the 3-layer policy by behaviour cloning
+    touches people on held-out L environments and keeps a poor metric; five DAgger
+    iterations (mixed once, then alone on fresh environments) fly the same held-out set
+    cleanly, close to the expert. Measured: BC 2-5 episodes with contact of 6, metric 0.37;
+    DAgger 0 of 6, 0.97 (seeds 0 and 1)."""
+    from nasfm.control.nasfm import NASFMController
+    from nasfm.learn.fastmlp import FastModel
+    from nasfm.world.splits import SPLITS
+
+    train_specs = [generate("L", i, 0) for i in range(6)]
+    base = build_policy_dataset("KL", rollout(train_specs, ExpertController()))
+
+    def train(data, previous):
+        init = None if previous is None else {"mlp3": previous}
+        epochs = 40 if previous is None else 10
+        return train_all("policy", data, epochs=epochs, models=["mlp3"], init=init).models["mlp3"]
+
+    def envs(i):
+        first = SPLITS["L"].count + (i - 2) * 6
+        return train_specs if i == 1 else [generate("L", first + j, 0) for j in range(6)]
+
+    clone = train(base, None)
+    policy, _, history = dagger(base, envs, train, ConstantVelocityPredictor, 5, log=print)
+    assert [h["beta"] for h in history] == [0.5, 0.0, 0.0, 0.0, 0.0]
+    held_out = [generate("L", i, 0) for i in split_indices("L", "val", 6)]
+
+    def fly(model):
+        eps = rollout(held_out, NASFMController(FastModel(model), ConstantVelocityPredictor()))
+        touched = sum(ep.contacts > 0 for ep in eps)
+        return touched, float(np.mean([ep.metric.mean() for ep in eps]))
+
+    (bc_touched, bc_metric), (da_touched, da_metric) = fly(clone), fly(policy)
+    assert bc_touched >= 2 and bc_metric < 0.6, (bc_touched, bc_metric)
+    assert da_touched <= 1 and da_metric > 0.9, (da_touched, da_metric)

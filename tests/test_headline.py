@@ -84,3 +84,50 @@ def test_names_and_tables():
     assert "<td>x|y</td>" in page and "<td>–</td>" in page
     assert markdown_table(["a"], []) == "*(none in this run)*"
     assert "&lt;script&gt;" in render_html("<script>alert(1)</script>")  # raw HTML is escaped
+
+
+def _summary_row(t, controller, metric, person, obstacle, braked=None):
+    s = {"stage": "AB", "env_type": t, "controller": controller, "episodes": 2,
+         "mean_metric": metric, "ci_low": metric, "ci_high": metric, "success_rate": 1.0,
+         "episodes_with_contact": max(person, obstacle), "episodes_with_person": person,
+         "episodes_with_obstacle": obstacle, "episodes_with_floor": 0,
+         "episodes_with_bounds": 0}  # fmt: skip
+    if braked is not None:
+        s |= {"frac_braked": braked, "mean_braking": 0.25}
+    return s
+
+
+def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind():
+    from nasfm.report.headline import ALONE_KIND, FILTERED_KIND, headline, headline_rows
+
+    summary = [
+        _summary_row("A", "expert", 0.9, 0, 0),
+        _summary_row("A", "mlp3", 0.6, 2, 1),
+        _summary_row("A", "mlp3-dagger", 0.8, 1, 0),
+        _summary_row("A", "mlp3-dagger + safety filter", 0.85, 0, 0, braked=0.125),
+    ]
+    episodes = [
+        {"stage": "AB", "env_type": "A", "controller": r["controller"], "env_name": f"A-{i}",
+         "mean_metric": r["mean_metric"]}
+        for r in summary for i in range(2)
+    ]  # fmt: skip
+    by = {"alone": {"A": "mlp3-dagger"}, "filtered": {"A": "mlp3-dagger + safety filter"}}
+    results = {"summary": summary, "validation": summary, "episodes": episodes,
+               "chosen": {"AB": {"A": "mlp3-dagger + safety filter"}},
+               "chosen_by": {"AB": by}}  # fmt: skip
+    rows = headline_rows(results)
+    assert [(r["kind"], r["row"]) for r in rows] == [
+        ("thesis's method", "mlp3"),
+        (ALONE_KIND, "mlp3-dagger"),
+        (FILTERED_KIND, "mlp3-dagger + safety filter"),
+    ]
+    answer, section = headline(results)
+    assert "touched something in 2 of its 2 test episodes (a person in 2)" in answer
+    assert "touched something in 1 of 2 test episodes (a person in 1)" in answer
+    line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
+    assert "| 0 / 0 / 0 / 0 |" in line and "12.5 % · 0.250 m/s²" in line
+    line = next(x for x in section.splitlines() if "`mlp3`" in x)
+    assert "| 2 / 1 / 0 / 0 |" in line and "| – |" in line
+    # a results file from before the two were told apart keeps its single "ours" row
+    del results["chosen_by"]
+    assert [r["kind"] for r in headline_rows(results)][1:] == ["ours (best variant)"]

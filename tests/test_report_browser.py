@@ -24,7 +24,7 @@ import pytest
 from playwright.sync_api import sync_playwright
 
 from nasfm.episodes.store import save_episode
-from nasfm.evaluation.controllers import is_learned
+from nasfm.evaluation.controllers import is_filtered, is_learned
 from nasfm.evaluation.evaluate import episode_rows, summarise
 from nasfm.pipeline.closed_loop import choose, row_slug
 from nasfm.pipeline.reproduce import summarise_by_stage
@@ -83,13 +83,20 @@ def build_small_report(out: Path) -> Path:
             showcase.append({"stage": stage, "row": c, "env": env, "file": str(path)})
     summary = summarise_by_stage(rows, summarise)
     chosen: dict[str, dict[str, str]] = {}
+    chosen_by: dict[str, dict[str, dict[str, str]]] = {}
     for stage in {s["stage"] for s in summary}:
-        chosen[stage] = choose([s for s in summary if s["stage"] == stage], is_learned)
+        sub = [s for s in summary if s["stage"] == stage]
+        chosen[stage] = choose(sub, is_learned)
+        chosen_by[stage] = {
+            "alone": choose(sub, lambda r: is_learned(r) and not is_filtered(r)),
+            "filtered": choose(sub, lambda r: is_learned(r) and is_filtered(r)),
+        }
     results = {
         "settings": {"quick": True, "seed": 0, "epochs": 3, "replays": 1},
         "summary": summary,
         "validation": summary,
         "chosen": chosen,
+        "chosen_by": chosen_by,
         "showcase": showcase,
         "test_envs": {"AB": ["A-0000"], "D": ["D-0000"]},
         "episodes": rows,
@@ -213,7 +220,9 @@ def test_headline_and_glossary_are_in_the_report(tmp_path_factory):
     for phrase in (
         "Verdict rule",
         "thesis's method",
-        "ours (best variant)",
+        "ours alone (no safety filter)",
+        "ours + safety filter",
+        "person / obstacle / floor / bounds",
         "## Glossary",
         "ratio to our expert",
         "d_A, d_B, d_C",

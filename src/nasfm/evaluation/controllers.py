@@ -26,6 +26,8 @@ __all__ = [
     "BaselineSpec",
     "ControllerSpec",
     "controller_choices",
+    "SAFETY_SUFFIX",
+    "is_filtered",
     "is_learned",
     "parse_controller",
     "stage_controllers",
@@ -79,12 +81,15 @@ def _present(folder: Path, stage: str) -> list[str]:
     ]
 
 
+#: The row-name suffix of a controller flown over the braking safety filter.
+SAFETY_SUFFIX = " + safety filter"
+
 #: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
 VARIANTS: dict[str, dict[str, Any]] = {
     " w/o predictor": {"predictor": CONSTANT_VELOCITY},
     " w/o collision override": {"collision": OFF},
-    " + safety filter": {"safety": True},
-    " w/o collision override + safety filter": {"collision": OFF, "safety": True},
+    SAFETY_SUFFIX: {"safety": True},
+    " w/o collision override" + SAFETY_SUFFIX: {"collision": OFF, "safety": True},
 }
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
@@ -99,6 +104,11 @@ def best_policy(present: list[str]) -> str:
 def is_learned(row: str) -> bool:
     """Whether a row of :func:`stage_controllers` is a learned policy (any variant)."""
     return row.partition(" ")[0] in POLICY_MODELS
+
+
+def is_filtered(row: str) -> bool:
+    """Whether a row flies over the braking safety filter."""
+    return row.endswith(SAFETY_SUFFIX)
 
 
 def stage_controllers(

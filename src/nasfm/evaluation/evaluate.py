@@ -26,6 +26,7 @@ from ..sim.conditions import IDEAL, Conditions
 from ..sim.episode import Episode
 from ..sim.rollout import Controller, rollout
 from ..world.spec import EnvSpec
+from .contacts import contact_events
 from .social import SOCIAL_KEYS, social_metrics
 
 __all__ = ["behaviour", "episode_rows", "evaluate", "summarise"]
@@ -62,8 +63,15 @@ def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
     }
 
 
+#: The fields of :func:`~nasfm.evaluation.contacts.contact_events` an episode row keeps.
+ONSET_KEYS = ("frame", "kinds", "person", "distance_m", "horizontal_m", "bearing_deg",
+              "height_m", "speed_ms", "closing_ms")  # fmt: skip
+
+
 def episode_rows(episodes: Sequence[Episode], controller: str) -> list[dict[str, Any]]:
-    """One row per episode: summary + behaviour + social metrics, ``env_name``.
+    """One row per episode: summary + behaviour + social metrics, ``env_name``, and
+    ``contact_onsets``: per contact onset, what was touched and the state that led to it
+    (:data:`ONSET_KEYS` of :func:`~nasfm.evaluation.contacts.contact_events`).
 
     ``controller`` is the row name given; ``controller_name`` the flown controller's own.
     """
@@ -73,6 +81,7 @@ def episode_rows(episodes: Sequence[Episode], controller: str) -> list[dict[str,
         row["controller_name"] = row["controller"]
         row["controller"] = controller
         row["env_name"] = ep.env.meta.name
+        row["contact_onsets"] = [{k: e[k] for k in ONSET_KEYS} for e in contact_events([ep])]
         rows.append(row)
     return rows
 
@@ -126,8 +135,9 @@ def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
         ``frac_in_personal_space``, ``mean_distance_m``, ``mean_jerk``, ``frac_behind``,
         ``frac_beside``; where the episode rows have them, ``success_rate`` and the mean
         over episodes of every other key of :data:`~nasfm.evaluation.social.SOCIAL_KEYS`
-        (contact counts summed instead); for a controller over a safety filter,
-        ``frac_braked`` and ``mean_braking`` (how often and how hard it overrode).
+        (contact counts summed instead, and ``episodes_with_person`` / ``_obstacle`` /
+        ``_floor`` / ``_bounds``: the episodes with such a contact); for a controller over a
+        safety filter, ``frac_braked`` and ``mean_braking`` (how often and how hard it overrode).
     """
     groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
@@ -182,6 +192,7 @@ def _social_summary(rs: list[dict[str, Any]]) -> dict[str, float]:
         values = np.array([r[key] for r in rs], dtype=np.float64)
         if key.startswith("contacts_"):
             out[key] = float(values.sum())
+            out["episodes_with_" + key.removeprefix("contacts_")] = int(np.count_nonzero(values))
         else:
             finite = values[~np.isnan(values)]
             out[key] = float(finite.mean()) if finite.size else float("nan")

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from ..episodes.store import save_episode
-from ..evaluation.controllers import ControllerSpec, is_learned, stage_controllers
+from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
 from ..evaluation.evaluate import evaluate, summarise
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
@@ -150,9 +150,12 @@ def closed_loop(
 
     Returns:
         ``{"test": episode rows, "validation": episode rows, "chosen": {stage: {type: row}},
-        "showcase": [{"stage", "row", "env", "file"}], "specs": {stage: [env names]}}``.
+        "chosen_by": {stage: {"alone" | "filtered": {type: row}}},
+        "showcase": [{"stage", "row", "env", "file"}], "specs": {stage: [env names]}}``;
+        ``chosen_by`` holds the best learned row without and with the safety filter.
     """
-    out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "showcase": [], "specs": {}}
+    out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "chosen_by": {},
+                           "showcase": [], "specs": {}}  # fmt: skip
     for stage in POLICY_STAGES:
         types = STAGES[stage].eval_types
         rows = stage_controllers(stage, str(models_dir))
@@ -162,7 +165,12 @@ def closed_loop(
             generate(t, i, seed) for t in types for i in split_indices(t, "val", counts[0])
         ]
         val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log)
-        chosen = choose(summarise(val), is_learned)
+        val_summary = summarise(val)
+        chosen = choose(val_summary, is_learned)
+        out["chosen_by"][stage] = {
+            "alone": choose(val_summary, lambda r: is_learned(r) and not is_filtered(r)),
+            "filtered": choose(val_summary, lambda r: is_learned(r) and is_filtered(r)),
+        }
         test_specs = [
             generate(t, i, seed) for t in types for i in split_indices(t, "test", counts[1])
         ]

@@ -113,9 +113,7 @@ def train_stage(
     return out
 
 
-def dagger_environments(
-    train_envs: list[tuple[str, int]], seed: int
-) -> Callable[[int], list[Any]]:
+def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callable[[int], list[Any]]:
     """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
     then as many fresh ones of each type per iteration, numbered past the type's thesis sets
     (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one."""

@@ -1,11 +1,17 @@
 """The report's headline: does the learned drone work as well as the thesis's?
 
-Per environment type, two rows scored on the *test* episodes:
+Per environment type, three rows scored on the *test* episodes:
 
 - **the thesis's method** — the 3-layer policy with the learned path predictor and
   the collision override, no safety filter (row ``mlp3`` of the closed-loop tables);
-- **ours** — the learned row (any model and variant) with the best score on the
-  type's *validation* episodes (:func:`nasfm.pipeline.closed_loop.choose`).
+- **ours alone** — the learned row (any model and variant) *without* the braking safety
+  filter with the best score on the type's *validation* episodes
+  (:func:`nasfm.pipeline.closed_loop.choose`): what the learned policy does by itself;
+- **ours + safety filter** — the best such row over the filter, with how often and how hard
+  the filter overrode it.
+
+Each row gives its contacts by kind (episodes with a contact with a person, an obstacle,
+the floor, the bounds), so "safe by itself" is read off the second row.
 
 Our expert (a privileged planner) and the thesis's (a person at a joystick) are
 different, so absolute metrics of the two simulators do not compare; the
@@ -98,6 +104,34 @@ def _paired(episodes: Sequence[dict[str, Any]], stage: str, t: str, row: str) ->
     return np.array([ours[k] for k in common]), np.array([expert[k] for k in common])
 
 
+THESIS_KIND = "thesis's method"
+ALONE_KIND = "ours alone (no safety filter)"
+FILTERED_KIND = "ours + safety filter"
+
+
+def _ours(results: dict[str, Any], stage: str, t: str) -> list[tuple[str, str | None]]:
+    """Our rows of a type: the best learned row without and with the safety filter (the
+    single best row of a results file written before the two were told apart)."""
+    by = results.get("chosen_by", {}).get(stage)
+    if by is None:
+        return [("ours (best variant)", results.get("chosen", {}).get(stage, {}).get(t))]
+    return [(ALONE_KIND, by["alone"].get(t)), (FILTERED_KIND, by["filtered"].get(t))]
+
+
+def contacts_by_kind(s: dict[str, Any]) -> str:
+    """``person / obstacle / floor / bounds`` episodes with such a contact (– if unknown)."""
+    kinds = ("person", "obstacle", "floor", "bounds")
+    if not all(f"episodes_with_{k}" in s for k in kinds):
+        return "–"
+    return " / ".join(str(s[f"episodes_with_{k}"]) for k in kinds)
+
+
+def _braked(s: dict[str, Any]) -> str:
+    if "frac_braked" not in s:
+        return "–"
+    return f"{100 * s['frac_braked']:.1f} % · {s['mean_braking']:.3f} m/s²"
+
+
 def _interval(s: dict[str, Any]) -> str:
     return f"{s['mean_metric']:.3f} [{fmt(s.get('ci_low'), 2)}, {fmt(s.get('ci_high'), 2)}]"
 
@@ -113,11 +147,7 @@ def headline_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
         stage = stage_of.get(t)
         if stage is None:
             continue
-        chosen = results.get("chosen", {}).get(stage, {}).get(t)
-        for kind, row in (
-            ("thesis's method", THESIS_METHOD_MODEL),
-            ("ours (best variant)", chosen),
-        ):
+        for kind, row in ((THESIS_KIND, THESIS_METHOD_MODEL), *_ours(results, stage, t)):
             s = summary.get((stage, t, row)) if row else None
             if s is None:
                 continue
@@ -155,6 +185,8 @@ def _table(rows: list[dict[str, Any]]) -> str:
         "thesis ratio to its expert",
         "success rate",
         "episodes w/ contact",
+        "of them: person / obstacle / floor / bounds",
+        "safety filter braked (frames · mean)",
         "validation (success, metric)",
         "verdict",
     ]
@@ -178,6 +210,8 @@ def _table(rows: list[dict[str, Any]]) -> str:
                 fmt(r["thesis_ratio"], 2),
                 fmt(s.get("success_rate"), 2),
                 f"{s['episodes_with_contact']}/{s['episodes']}",
+                contacts_by_kind(s),
+                _braked(s),
                 chosen_on,
                 f"**{r['verdict']}**",
             ]
@@ -185,37 +219,55 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return markdown_table(header, table)
 
 
+def _tally(rows: list[dict[str, Any]], kind: str) -> dict[str, int]:
+    sel = [r for r in rows if r["kind"] == kind]
+    out = {v: sum(r["verdict"] == v for r in sel) for v in ("reached", "not distinguishable",
+                                                              "short")}  # fmt: skip
+    out["types"] = len(sel)
+    out["touched"] = sum(r["s"]["episodes_with_contact"] for r in sel)
+    out["person"] = sum(r["s"].get("episodes_with_person", 0) for r in sel)
+    out["episodes"] = sum(r["s"]["episodes"] for r in sel)
+    return out
+
+
+def _ours_sentence(o: dict[str, int], what: str) -> str:
+    return (
+        f"{what} reaches the thesis's share on {o['reached']} of {o['types']} types, falls short "
+        f"on {o['short']}, cannot be told apart on {o['not distinguishable']}, and touched "
+        f"something in {o['touched']} of {o['episodes']} test episodes (a person in "
+        f"{o['person']})."
+    )
+
+
 def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
     """The plain-language paragraph at the top of the report."""
-
-    def tally(kind: str) -> tuple[dict[str, int], int, int, int]:
-        sel = [r for r in rows if r["kind"] == kind]
-        counts = {
-            v: sum(r["verdict"] == v for r in sel)
-            for v in ("reached", "not distinguishable", "short")
-        }
-        touched = sum(r["s"]["episodes_with_contact"] for r in sel)
-        return counts, len(sel), touched, sum(r["s"]["episodes"] for r in sel)
-
-    (m, n_m, c_m, e_m), (o, n_o, c_o, e_o) = tally("thesis's method"), tally("ours (best variant)")
-    if not n_m and not n_o:
+    m = _tally(rows, THESIS_KIND)
+    ours = [(k, _tally(rows, k)) for k in (ALONE_KIND, FILTERED_KIND, "ours (best variant)")]
+    ours = [(k, o) for k, o in ours if o["types"]]
+    if not m["types"] and not ours:
         return "No learned policy was evaluated, so this run cannot answer the question."
     per_type = max((r["s"]["episodes"] for r in rows), default=0)
     experts = {r["type"]: r for r in rows if r["expert"] is not None}
     better = sum(r["expert"]["mean_metric"] > r["thesis_expert"] for r in experts.values())
+    what = {
+        ALONE_KIND: "Our best learned policy by itself (no safety filter; chosen on validation "
+        "episodes, scored on test)",
+        FILTERED_KIND: "Over the braking safety filter, our best",
+        "ours (best variant)": "Our best variant per type (chosen on validation episodes, "
+        "scored on test)",
+    }
     text = (
         f"**Does the learned drone accompany its person as well as the thesis's did?** Flown as "
         f"the thesis flew it (3-layer policy, learned path predictor, collision override, no "
         f"safety filter), our policy keeps at least the thesis's share of its expert's score on "
-        f"{m['reached']} of {n_m} environment types, falls short on {m['short']} and cannot be "
-        f"told apart on {m['not distinguishable']}; it touched something in {c_m} of its {e_m} "
-        f"test episodes. Our best variant per type (chosen on validation episodes, scored on "
-        f"test) reaches the thesis's share on {o['reached']} of {n_o} types, falls short on "
-        f"{o['short']}, cannot be told apart on {o['not distinguishable']}, and touched "
-        f"something in {c_o} of {e_o} test episodes. Shares of each one's own expert's score "
-        f"are compared, not raw scores: our expert is a privileged planner, not a person at a "
-        f"joystick, and scores higher than the thesis's on {better} of {len(experts)} types, so "
-        f"the raw metrics of the two simulators do not compare."
+        f"{m['reached']} of {m['types']} environment types, falls short on {m['short']} and "
+        f"cannot be told apart on {m['not distinguishable']}; it touched something in "
+        f"{m['touched']} of its {m['episodes']} test episodes (a person in {m['person']}). "
+        + " ".join(_ours_sentence(o, what[k]) for k, o in ours)
+        + f" Shares of each one's own expert's score are compared, not raw scores: our expert "
+        f"is a privileged planner, not a person at a joystick, and scores higher than the "
+        f"thesis's on {better} of {len(experts)} types, so the raw metrics of the two "
+        f"simulators do not compare."
     )
     if quick or per_type < 10:
         text += (
@@ -234,12 +286,16 @@ def headline(results: dict[str, Any]) -> tuple[str, str]:
         for t, r in {r["type"]: r for r in rows}.items()
     ]
     section = [
-        "## The headline: the thesis's method and our best variant, per type",
+        "## The headline: the thesis's method and ours, alone and over the safety filter",
         "",
-        "Each type has two rows scored on its test episodes: the thesis's method (the 3-layer "
-        "policy with the learned path predictor and the collision override, no safety filter) "
-        "and our best variant (any learned model and variant, chosen on the type's validation "
-        "episodes — the column *validation* gives its score there).",
+        "Each type has three rows scored on its test episodes: the thesis's method (the 3-layer "
+        "policy with the learned path predictor and the collision override, no safety filter); "
+        "our best learned row by itself, without the braking safety filter; and our best row "
+        "over the filter, with how often (share of frames) and how hard (mean raise, m/s²) the "
+        "filter overrode the policy. Ours are any learned model and variant, chosen on the "
+        "type's validation episodes (the column *validation* gives their score there). The "
+        "contacts are counted by kind: episodes that touched a person, an obstacle, the floor, "
+        "the bounds.",
         "",
         _table(rows),
         "",

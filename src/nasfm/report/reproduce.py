@@ -22,6 +22,7 @@ from ..io_utils import atomic_write_text
 from ..learn.models import load_model
 from ..stages import POLICY_STAGES, STAGES
 from .charts import metric_chart, summary_chart
+from .contacts import contact_section
 from .document import fmt, markdown_table, render_html
 from .figures import learning_figures
 from .glossary import GLOSSARY
@@ -384,6 +385,8 @@ def write_report(out: Path) -> None:
     ]
     md += _closed_loop_section(out, summary)
     md += _social_section(out, summary)
+    alone = {st: by.get("alone", {}) for st, by in results.get("chosen_by", {}).items()}
+    md += contact_section(out, results.get("episodes", []), alone)
     md += robustness_section(out, results.get("robustness", []))
     md += real_section(results.get("real"), summary)
     md += _learning_section(out, results.get("learning", {}))
