@@ -209,3 +209,45 @@ def test_dagger_iterations_take_the_contacts_away_on_held_out_environments():
     (bc_touched, bc_metric), (da_touched, da_metric) = fly(clone), fly(policy)
     assert bc_touched >= 2 and bc_metric < 0.6, (bc_touched, bc_metric)
     assert da_touched <= 1 and da_metric > 0.9, (da_touched, da_metric)
+
+
+def test_a_robust_dagger_flies_its_iterations_under_the_conditions_in_turn():
+    from nasfm.sim.conditions import PRESETS
+
+    base = _kl_base(60)
+    spec = generate("K", 1, 0)
+
+    def train(data, previous):
+        return train_all("policy", data, models=["linear"]).models["linear"]
+
+    cycle = [PRESETS["quadrotor+mocap+gusts"], PRESETS["ardrone+onboard"]]
+    quiet = {"log": lambda m: None}
+    _, robust, history = dagger(base, [spec], train, ConstantVelocityPredictor, 3,
+                                conditions=cycle, **quiet)  # fmt: skip
+    labels = [c.label for c in cycle]
+    assert [h["conditions"] for h in history] == [labels[0], labels[1], labels[0]]
+    _, ideal, history = dagger(base, [spec], train, ConstantVelocityPredictor, 1, **quiet)
+    assert history[0]["conditions"] == "ideal"
+    # the same policy, expert and environment: the labelled states differ because the flight did
+    n = base.samples
+    first = slice(n, min(ideal.samples, robust.samples))
+    assert np.abs(robust.X[first] - ideal.X[first]).max() > 1e-3
+
+
+def test_a_variant_file_must_keep_its_name(tmp_path):
+    import pytest
+
+    from nasfm.learn.models import ModelMismatchError, load_model, save_model
+
+    model = train_all("policy", _kl_base(30), models=["mlp3"], epochs=1).models["mlp3"]
+    model.metadata["variant"] = "mlp3-dagger-robust"
+    good = save_model(model, tmp_path / "policy-KL-mlp3-dagger-robust.npz")
+    assert load_model(good, kind="policy").metadata["variant"] == "mlp3-dagger-robust"
+    wrong = save_model(model, tmp_path / "policy-KL-mlp3-dagger.npz")
+    with pytest.raises(
+        ModelMismatchError, match="mlp3-dagger-robust, not the policy KL mlp3-dagger"
+    ):
+        load_model(wrong)
+    plain = train_all("policy", _kl_base(30), models=["mlp3"], epochs=1).models["mlp3"]
+    save_model(plain, tmp_path / "policy-KL-mlp3-dagger.npz")  # an unnamed variant: as before
+    assert load_model(tmp_path / "policy-KL-mlp3-dagger.npz").name == "mlp3"

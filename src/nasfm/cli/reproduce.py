@@ -33,6 +33,12 @@ def reproduce(
         help="noise injected into DAgger's flown commands, m/s² per axis (DART); "
         "> 0 trains the variant mlp3-dagger-dart",
     ),
+    robust: bool | None = typer.Option(
+        None,
+        "--robust/--no-robust",
+        help="also train mlp3-dagger-robust, DAgger flown under realistic flight "
+        "(default: on, off with --quick)",
+    ),
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"
     ),
@@ -82,6 +88,7 @@ def reproduce(
         executor=executor,
         dagger=dagger,
         dart=dart,
+        robust=robust,
         robust_count=robust_count,
         people=people,
         real_count=real_count,

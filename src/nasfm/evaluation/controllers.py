@@ -34,8 +34,9 @@ __all__ = [
 ]
 
 #: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours; ``-dart``: its
-#: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``).
-POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger", "mlp3-dagger-dart")
+#: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``; ``-robust``: flown
+#: under realistic flight, sensing and wind).
+POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger", "mlp3-dagger-dart", "mlp3-dagger-robust")
 
 
 @dataclass(frozen=True)

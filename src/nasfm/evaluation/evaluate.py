@@ -29,7 +29,7 @@ from ..world.spec import EnvSpec
 from .contacts import contact_events
 from .social import SOCIAL_KEYS, social_metrics
 
-__all__ = ["behaviour", "episode_rows", "evaluate", "summarise"]
+__all__ = ["ROW_FORMAT", "behaviour", "episode_rows", "evaluate", "summarise"]
 
 
 def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
@@ -62,6 +62,10 @@ def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
         "frac_ahead": float(np.count_nonzero(walking & (cos > math.sqrt(0.5))) / n),
     }
 
+
+#: The version of :func:`episode_rows`' fields: part of every cache key of stored rows, so rows
+#: stored before a field was added are flown again (2: ``contact_onsets``).
+ROW_FORMAT = 2
 
 #: The fields of :func:`~nasfm.evaluation.contacts.contact_events` an episode row keeps.
 ONSET_KEYS = ("frame", "kinds", "person", "distance_m", "horizontal_m", "bearing_deg",

@@ -33,6 +33,7 @@ import numpy as np
 from ..control.expert import ExpertController
 from ..control.nasfm import NASFMController
 from ..perception.features import feature_vector
+from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..sim.state import WorldBatch
 from ..world.spec import EnvSpec
@@ -130,6 +131,8 @@ def dagger(
     log: Callable[[str], None] = print,
     noise: float = 0.0,
     seed: int = 0,
+    conditions: Conditions | Sequence[Conditions] = IDEAL,
+    start: Any = None,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -149,12 +152,18 @@ def dagger(
             ``beta_i = [i = 1]``, one mixed round first).
         noise: the command noise flown, m/s² per axis (DART; labels stay clean).
         seed: the noise's seed (iteration ``i``, batch ``k``: ``(seed, i, k)``).
+        conditions: the flight model, sensing and wind the iterations fly under; a sequence
+            is cycled through, one entry per iteration (a robust variant: its policy is
+            taught in the states that lag, noise, drift and gusts lead to, with the features
+            it sees there and the expert's command for what it sees).
+        start: the policy trained on ``base`` already (behaviour cloning), to begin from
+            instead of ``train(base, None)``.
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
     """
     data = base
-    policy = train(data, None)
+    policy = start if start is not None else train(data, None)
     history = []
     for i in range(1, iterations + 1):
         b = float(beta(i) if callable(beta) else (beta[i - 1] if i <= len(beta) else 0.0))
@@ -173,7 +182,10 @@ def dagger(
 
         batch = 64
         flown = list(specs(i) if callable(specs) else specs)
-        episodes = rollout(flown, factory, batch_size=batch)
+        cond = conditions
+        if not isinstance(conditions, Conditions):
+            cond = conditions[(i - 1) % len(conditions)]
+        episodes = rollout(flown, factory, batch_size=batch, conditions=cond)
         xs, ys, sources = [], [], []
         for k, lab in enumerate(labellers):
             x = np.concatenate(lab.X)
@@ -192,8 +204,9 @@ def dagger(
         contacts = sum(ep.contacts for ep in episodes)
         metric = float(np.mean([ep.metric.mean() for ep in episodes]))
         history.append({"iteration": i, "beta": b, "noise": noise, "labelled": int(len(X)),
-                        "contacts": int(contacts), "mean_metric": metric})  # fmt: skip
-        log(f"dagger {base.stage} {i}: beta {b:.2f}, {len(X)} labelled states, "
+                        "contacts": int(contacts), "mean_metric": metric,
+                        "conditions": cond.label})  # fmt: skip
+        log(f"dagger {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
             f"metric {metric:.3f}, {contacts} contacts while flying")  # fmt: skip
         policy = train(data, policy)
     return policy, data, history

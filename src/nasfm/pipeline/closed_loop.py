@@ -29,7 +29,7 @@ from typing import Any
 
 from ..episodes.store import save_episode
 from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
-from ..evaluation.evaluate import evaluate, summarise
+from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
@@ -86,6 +86,7 @@ def _evaluate_rows(
             "controller": name,
             "spec": spec.key,
             "envs": [s.meta.name for s in specs],
+            "rows": ROW_FORMAT,
         }
 
         def run(factory: Callable = factory, name: str = name) -> list[dict[str, Any]]:

@@ -15,22 +15,30 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..episodes.executor import LocalExecutor
 from ..episodes.record import RecordJob
 from ..learn.dagger import dagger
 from ..learn.datasets import load_dataset, save_dataset
-from ..learn.models import model_filename, save_model
+from ..learn.models import load_model, model_filename, save_model
 from ..learn.modelset import load_path_predictor
 from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
+from ..sim.conditions import IDEAL, PRESETS
 from ..world.generate import generate
 from ..world.splits import SPLITS
-from .cache import cached_files
+from .cache import cached_files, is_cached
 from .settings import PARTS, ReproduceSettings
 
+#: The model name of the robust variant.
+ROBUST_VARIANT = "mlp3-dagger-robust"
+
 __all__ = [
+    "ROBUST_CONDITIONS",
+    "ROBUST_VARIANT",
     "Place",
     "dagger_environments",
     "dagger_stage",
+    "dagger_stages",
     "episode_files",
     "record_jobs",
     "train_stage",
@@ -130,9 +138,55 @@ def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callabl
     return envs
 
 
-def dagger_stage(at: Place, stage: str, pred_path: str | None, key: Any) -> dict[str, Any]:
-    """DAgger for the 3-layer policy of a stage on its train environments (cached)."""
+#: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).
+ROBUST_CONDITIONS = ("quadrotor+mocap+gusts", "ardrone+onboard")
+
+
+def _dagger_cache(stage: str, robust: bool) -> str:
+    return f"dagger-robust-{stage}" if robust else f"dagger-{stage}"
+
+
+#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file).
+DaggerJob = tuple[str, Any, bool, "str | None"]
+
+
+def _dagger_worker(task: tuple) -> None:
+    """A DAgger run in a worker process (top level, picklable): trains and caches it."""
+    settings, cache, models, stage, pred_path, key, robust, start = task
+    place = Place(settings, Path(cache), Path(models), print)
+    dagger_stage(place, stage, pred_path, key, robust, start)
+
+
+def dagger_stages(
+    at: Place, jobs: list[DaggerJob], pred_path: str | None, workers: int
+) -> list[dict[str, Any]]:
+    """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
+    yet cached first in ``workers`` parallel processes (each run is one core's work:
+    one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
+    todo = [j for j in jobs if not is_cached(at.cache, _dagger_cache(j[0], j[2]), j[1])]
+    if workers > 1 and len(todo) > 1:
+        tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust,
+                  start) for stage, key, robust, start in todo]  # fmt: skip
+        for _ in LocalExecutor(workers).map(_dagger_worker, tasks):
+            pass
+    return [dagger_stage(at, stage, pred_path, key, robust, start)
+            for stage, key, robust, start in jobs]  # fmt: skip
+
+
+def dagger_stage(
+    at: Place,
+    stage: str,
+    pred_path: str | None,
+    key: Any,
+    robust: bool = False,
+    start: str | None = None,
+) -> dict[str, Any]:
+    """DAgger for the 3-layer policy of a stage on its train environments (cached); with
+    ``robust``, the variant ``mlp3-dagger-robust`` flown under :data:`ROBUST_CONDITIONS`.
+    ``start``: the stage's behaviour-cloned ``mlp3`` file (trained on the same dataset with
+    the same settings), begun from instead of training it again."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
+    name = ROBUST_VARIANT if robust else settings.dagger_variant
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
@@ -152,15 +206,20 @@ def dagger_stage(at: Place, stage: str, pred_path: str | None, key: Any) -> dict
             return result.models["mlp3"]
 
         t0 = time.perf_counter()
+        conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else IDEAL
+        first = None if start is None else load_model(start, kind="policy", stage=stage)
         policy, data, history = dagger(
             base, specs, train, predictor, settings.dagger_iterations, log=log,
-            noise=settings.dart, seed=settings.seed,
+            noise=settings.dart, seed=settings.seed, conditions=conditions, start=first,
         )  # fmt: skip
-        name = settings.dagger_variant
+        policy.metadata["variant"] = name
+        policy.metadata["dagger"] = history
         path = save_model(policy, models_dir / model_filename("policy", stage, name))
         return {"file": str(path), "history": history, "metrics": policy.metadata["metrics"],
                 "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
 
-    out, hit = cached_files(cache, f"dagger-{stage}", key, compute, lambda o: [o["file"]])
-    log(f"dagger {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
+    out, hit = cached_files(
+        cache, _dagger_cache(stage, robust), key, compute, lambda o: [o["file"]]
+    )
+    log(f"{name} {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
     return out

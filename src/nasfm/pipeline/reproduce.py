@@ -39,7 +39,7 @@ from ..report.reproduce import write_report
 from ..stages import POLICY_STAGES
 from .cache import cached_json, is_cached
 from .closed_loop import closed_loop
-from .learning import Place, dagger_stage, episode_files, record_jobs, train_stage
+from .learning import Place, dagger_stages, episode_files, record_jobs, train_stage
 from .real import real_people
 from .robustness import robustness_by_stage, robustness_rows
 from .settings import STAGE_TYPES, ReproduceSettings
@@ -83,7 +83,8 @@ class _Run:
         for stage in POLICY_STAGES:
             key = {k: v["files"] for k, v in self.learned.items() if k[0] != "policy"}
             key["policy"] = self.learned[("policy", stage)]["files"]
-            key["dagger"] = self.learned[("policy", stage)].get("dagger", {}).get("file")
+            for extra in ("dagger", "dagger_robust"):
+                key[extra] = self.learned[("policy", stage)].get(extra, {}).get("file")
             keys[stage] = key
         return keys
 
@@ -120,16 +121,25 @@ def _policies(run: _Run, pred_path: str | None) -> None:
 
 
 def _dagger(run: _Run, pred_path: str | None) -> None:
-    """Stage 4b (beyond the thesis): the 3-layer policy flies, the expert labels its states."""
+    """Stage 4b (beyond the thesis): the 3-layer policy flies, the expert labels its states;
+    the stages (and the robust variants) train in parallel processes."""
     settings = run.settings
     if settings.dagger_iterations == 0:
         return
+    jobs = []
     for stage, types in STAGE_TYPES.items():
         key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
                "dagger": settings.dagger_iterations, "dart": settings.dart,
                "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
                "dagger_epochs": settings.dagger_epochs}  # fmt: skip
-        run.learned[("policy", stage)]["dagger"] = dagger_stage(run.place, stage, pred_path, key)
+        start = run.learned[("policy", stage)]["files"].get("mlp3")
+        for robust in (False, True) if settings.robust_variant else (False,):
+            jobs.append((stage, key, robust, start))
+    workers = settings.workers or default_workers()
+    for (stage, _, robust, _), out in zip(
+        jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True
+    ):
+        run.learned[("policy", stage)]["dagger_robust" if robust else "dagger"] = out
 
 
 def _robustness(run: _Run, model_keys: dict[str, Any]) -> list[dict[str, Any]]:

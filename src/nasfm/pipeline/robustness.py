@@ -5,10 +5,11 @@ of them over the braking safety filter fly the first ``count`` test environments
 type the stage is scored on, under every conditions of
 :data:`~nasfm.sim.conditions.PRESETS` — the thesis's simulator (``ideal``), a quadrotor
 with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry.
-With ``quick``, only the thesis's method (``mlp3``) and the stage's best policy stand
-for the learned ones. Every (stage, conditions, controller) is cached on its own; the rows
-not yet cached fly in parallel worker processes when more than one worker is given (each
-row is a small batch, so its time is mostly per-step Python work on one core).
+With ``quick``, only the thesis's method (``mlp3``), the stage's best policy and the
+robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. Every
+(stage, conditions, controller) is cached on its own; the rows not yet cached fly in
+parallel worker processes when more than one worker is given (each row is a small batch,
+so its time is mostly per-step Python work on one core).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
 from ..world.splits import split_indices
 from .closed_loop import THESIS_METHOD_ROW, Cached
+from .learning import ROBUST_VARIANT
 
 __all__ = ["SAFETY", "robustness_by_stage", "robustness_rows", "study_controllers"]
 
@@ -39,7 +41,8 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
     policies = [n for n in rows if is_learned(n)]
     if quick and policies:
         best = best_policy(policies)
-        policies = list(dict.fromkeys(p for p in (THESIS_METHOD_ROW, best) if p in policies))
+        kept = (THESIS_METHOD_ROW, best, ROBUST_VARIANT)
+        policies = list(dict.fromkeys(p for p in kept if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
     for p in policies:
         out[p] = rows[p]

@@ -37,6 +37,10 @@ class ReproduceSettings:
             for ``epochs // 4`` epochs.
         dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
             per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
+        robust: also train ``mlp3-dagger-robust`` per stage: the same DAgger, its iterations
+            flown under realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board
+            odometry in turn, one control step of latency; default: on in the full run, off
+            with ``quick``).
         robust_count: test environments per type of the robustness study (Table 8.5;
             default 1 with ``quick``, else 8; 0: no study).
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
@@ -55,6 +59,7 @@ class ReproduceSettings:
     replays: int = 2
     dagger: int | None = None
     dart: float = 0.0
+    robust: bool | None = None
     robust_count: int | None = None
     people: Path | None = None
     real_count: int | None = None
@@ -79,6 +84,10 @@ class ReproduceSettings:
     def dagger_variant(self) -> str:
         """The DAgger policy's model name: ``mlp3-dagger``, or ``mlp3-dagger-dart``."""
         return "mlp3-dagger-dart" if self.dart > 0 else "mlp3-dagger"
+
+    @property
+    def robust_variant(self) -> bool:
+        return self.robust if self.robust is not None else not self.quick
 
     @property
     def robustness_count(self) -> int:

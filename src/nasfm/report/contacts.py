@@ -79,6 +79,7 @@ def onset_figure(path: Path, panels: dict[str, list[dict[str, Any]]]) -> int:
     for i, (title, onsets) in enumerate(panels.items()):
         ax = fig.add_subplot(1, len(panels), i + 1, projection="polar")
         ax.set_theta_zero_location("N")
+        ax.set_theta_direction(-1)  # clockwise: the right side at +90°
         ax.set_thetamin(-180)
         ax.set_thetamax(180)
         for name, colour in CLASSES:

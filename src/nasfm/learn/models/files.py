@@ -143,9 +143,9 @@ def _check_use(
     head, _, rest = stem.partition("-")
     if head in tuple(Kind):
         named_stage, _, named_model = rest.partition("-")
-        model = meta["model"]
+        model = meta.get("variant", meta["model"])  # a trained variant must keep its name
         if (head, named_stage) != (meta["kind"], meta["stage"]) or not (
-            named_model == model or named_model.startswith(f"{model}-")
+            named_model == model or (model == meta["model"] and named_model.startswith(f"{model}-"))
         ):
             raise ModelMismatchError(
                 f"{path}: holds {held}, {model}, not the {head} {named_stage} {named_model} "
