@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from nasfm.control.expert import ExpertController
 from nasfm.learn.dagger import DAggerLabeller, dagger
@@ -174,41 +175,77 @@ def test_dagger_environments_are_fresh_per_iteration_and_never_validation_or_tes
     assert third == [("K", count["K"] + 2), ("K", count["K"] + 3), ("L", count["L"] + 1)]
 
 
-def test_dagger_iterations_take_the_contacts_away_on_held_out_environments():
-    """Learning that learns: six L demonstrations, the 3-layer policy by behaviour cloning
-    touches people on held-out L environments and keeps a poor metric; five DAgger
-    iterations (mixed once, then alone on fresh environments) fly the same held-out set
-    cleanly, close to the expert. Measured: BC 2-5 episodes with contact of 6, metric 0.37;
-    DAgger 0 of 6, 0.97 (seeds 0 and 1)."""
-    from nasfm.control.nasfm import NASFMController
-    from nasfm.learn.fastmlp import FastModel
-    from nasfm.world.splits import SPLITS
-
+@pytest.fixture(scope="module")
+def l_demos():
+    """Six L demonstrations, and the 3-layer policy cloned from them (40 epochs)."""
     train_specs = [generate("L", i, 0) for i in range(6)]
     base = build_policy_dataset("KL", rollout(train_specs, ExpertController()))
+    return train_specs, base, _train_l(base, None)
 
-    def train(data, previous):
-        init = None if previous is None else {"mlp3": previous}
-        epochs = 40 if previous is None else 10
-        return train_all("policy", data, epochs=epochs, models=["mlp3"], init=init).models["mlp3"]
+
+def _train_l(data, previous):
+    init = None if previous is None else {"mlp3": previous}
+    epochs = 40 if previous is None else 10
+    return train_all("policy", data, epochs=epochs, models=["mlp3"], init=init).models["mlp3"]
+
+
+def _fly_l(model, specs):
+    """(episodes with contact, mean metric) of a policy on its own (no detector, no filter)."""
+    from nasfm.control.nasfm import NASFMController
+    from nasfm.learn.fastmlp import FastModel
+
+    eps = rollout(specs, NASFMController(FastModel(model), ConstantVelocityPredictor()))
+    return sum(ep.contacts > 0 for ep in eps), float(np.mean([ep.metric.mean() for ep in eps]))
+
+
+def test_dagger_iterations_take_the_contacts_away_on_held_out_environments(l_demos):
+    """Learning that learns: behaviour cloning on six L demonstrations touches people on
+    held-out L environments and keeps a poor metric; five DAgger iterations (mixed once, then
+    alone on fresh environments) fly the same held-out set cleanly, close to the expert.
+    Measured: BC 2-5 episodes with contact of 6, metric 0.37; DAgger 0 of 6, 0.97 (seeds 0
+    and 1)."""
+    from nasfm.world.splits import SPLITS
+
+    train_specs, base, clone = l_demos
 
     def envs(i):
         first = SPLITS["L"].count + (i - 2) * 6
         return train_specs if i == 1 else [generate("L", first + j, 0) for j in range(6)]
 
-    clone = train(base, None)
-    policy, _, history = dagger(base, envs, train, ConstantVelocityPredictor, 5, log=print)
+    policy, _, history = dagger(base, envs, _train_l, ConstantVelocityPredictor, 5, start=clone,
+                                log=print)  # fmt: skip
     assert [h["beta"] for h in history] == [0.5, 0.0, 0.0, 0.0, 0.0]
     held_out = [generate("L", i, 0) for i in split_indices("L", "val", 6)]
-
-    def fly(model):
-        eps = rollout(held_out, NASFMController(FastModel(model), ConstantVelocityPredictor()))
-        touched = sum(ep.contacts > 0 for ep in eps)
-        return touched, float(np.mean([ep.metric.mean() for ep in eps]))
-
-    (bc_touched, bc_metric), (da_touched, da_metric) = fly(clone), fly(policy)
+    (bc_touched, bc_metric), (da_touched, da_metric) = (
+        _fly_l(clone, held_out),
+        _fly_l(policy, held_out),
+    )
     assert bc_touched >= 2 and bc_metric < 0.6, (bc_touched, bc_metric)
     assert da_touched <= 1 and da_metric > 0.9, (da_touched, da_metric)
+
+
+def test_noise_injection_teaches_the_recovery_from_a_kicked_start(l_demos):
+    """DART: the expert flies with noise (beta 1, 0.5 m/s²) and its clean commands are the
+    labels, so the demonstrations show the way back from off-course states. Started with a
+    1.5 m/s kick on held-out L environments, the plain clone stays lost (metric 0.13) while
+    the noise-trained one finds its companion again (0.38). It does not make it safe: it
+    touched something as often (measured 5 vs 7 of 8) — that takes DAgger, above."""
+    from nasfm.world.spec import Drone
+
+    _, base, clone = l_demos
+
+    def envs(i):
+        return [generate("L", 200 + 6 * i + j, 0) for j in range(6)]
+
+    dart, _, history = dagger(base, envs, _train_l, ConstantVelocityPredictor, 3, start=clone,
+                              beta=(1.0, 1.0, 1.0), noise=0.5, log=print)  # fmt: skip
+    assert all(h["beta"] == 1.0 and h["noise"] == 0.5 for h in history)
+    held_out = [generate("L", i, 0) for i in range(90, 98)]
+    kicked = [s.model_copy(update={"drone": Drone(position=s.drone.position,
+                                                  velocity=(1.5, 1.5, -0.75))})
+              for s in held_out]  # fmt: skip
+    (_, plain_metric), (_, dart_metric) = _fly_l(clone, kicked), _fly_l(dart, kicked)
+    assert plain_metric < 0.25 and dart_metric > plain_metric + 0.15, (plain_metric, dart_metric)
 
 
 def test_a_robust_dagger_flies_its_iterations_under_the_conditions_in_turn():

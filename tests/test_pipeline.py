@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from nasfm.cli import app
@@ -112,3 +114,33 @@ def test_reproduce_refuses_bad_settings(tmp_path):
                                       str(tmp_path)])  # fmt: skip
     assert result.exit_code == 1
     assert "--per-split" in result.stderr
+
+
+def test_policy_stages_in_parallel_processes_train_the_same_models_as_one_by_one(tmp_path):
+    """Two stages' policies in two worker processes are bit for bit the ones trained here."""
+    from nasfm.episodes.record import RecordJob, record_many
+    from nasfm.learn.models import load_model
+    from nasfm.pipeline.learning import Place, policy_stages
+    from nasfm.pipeline.settings import ReproduceSettings
+
+    demos = tmp_path / "demos"
+    jobs = [RecordJob(t, 1, 0, demos / t / "train") for t in ("A", "D")]  # AB: A alone
+    record_many(jobs, workers=1)
+    weights = {}
+    for workers in (1, 2):
+        out = tmp_path / f"run{workers}"
+        settings = ReproduceSettings(out=out, quick=True, epochs=2)
+        place = Place(settings, out / "cache", out / "models", lambda m: None)
+        keys = {st: {"stage": st} for st in ("AB", "D")}
+        result = policy_stages(place, demos, None, keys, workers)
+        assert sorted(result) == ["AB", "D"]
+        weights[workers] = {
+            Path(f).name: load_model(f).module.state_dict()
+            for r in result.values()
+            for name, f in r["files"].items()
+            if name.startswith("mlp")
+        }
+    assert sorted(weights[1]) == sorted(weights[2]) and len(weights[1]) == 4
+    for name, state in weights[1].items():
+        for k, v in state.items():
+            assert torch.equal(v, weights[2][name][k]), (name, k)

@@ -18,7 +18,7 @@ from typing import Any
 from ..episodes.executor import LocalExecutor
 from ..episodes.record import RecordJob
 from ..learn.dagger import dagger
-from ..learn.datasets import load_dataset, save_dataset
+from ..learn.datasets import build_policy_dataset, load_dataset, save_dataset
 from ..learn.models import load_model, model_filename, save_model
 from ..learn.modelset import load_path_predictor
 from ..learn.train import train_all
@@ -27,7 +27,7 @@ from ..sim.conditions import IDEAL, PRESETS
 from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
-from .settings import PARTS, ReproduceSettings
+from .settings import PARTS, STAGE_TYPES, ReproduceSettings
 
 #: The model name of the robust variant.
 ROBUST_VARIANT = "mlp3-dagger-robust"
@@ -39,6 +39,7 @@ __all__ = [
     "dagger_environments",
     "dagger_stage",
     "dagger_stages",
+    "policy_stages",
     "episode_files",
     "record_jobs",
     "train_stage",
@@ -140,6 +141,37 @@ def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callabl
 
 #: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).
 ROBUST_CONDITIONS = ("quadrotor+mocap+gusts", "ardrone+onboard")
+
+
+def _policy_dataset(demos: Path, stage: str, pred_path: str | None) -> Any:
+    """A stage's policy dataset, the goal feature from the learned predictor (if any)."""
+    predictor = load_path_predictor(pred_path, numpy=False) if pred_path else None
+    return build_policy_dataset(stage, episode_files(demos, STAGE_TYPES[stage]), predictor)
+
+
+def _policy_worker(task: tuple) -> None:
+    """One stage's policies in a worker process (top level, picklable): trains and caches."""
+    settings, cache, models, demos, stage, pred_path, key = task
+    place = Place(settings, Path(cache), Path(models), print)
+    train_stage(place, "policy", stage, lambda: _policy_dataset(Path(demos), stage, pred_path),
+                key)  # fmt: skip
+
+
+def policy_stages(
+    at: Place, demos: Path, pred_path: str | None, keys: dict[str, Any], workers: int
+) -> dict[str, dict[str, Any]]:
+    """Every stage's policies (:func:`train_stage`), the stages not yet cached first in
+    ``workers`` parallel processes (a stage's training is one core's work)."""
+    todo = [st for st, k in keys.items() if not is_cached(at.cache, f"train-policy-{st}", k)]
+    if workers > 1 and len(todo) > 1:
+        tasks = [(at.settings, str(at.cache), str(at.models), str(demos), st, pred_path,
+                  keys[st]) for st in todo]  # fmt: skip
+        for _ in LocalExecutor(workers).map(_policy_worker, tasks):
+            pass
+    return {
+        st: train_stage(at, "policy", st, lambda st=st: _policy_dataset(demos, st, pred_path), k)
+        for st, k in keys.items()
+    }
 
 
 def _dagger_cache(stage: str, robust: bool) -> str:

@@ -33,13 +33,19 @@ from ..episodes.executor import default_workers
 from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
-from ..learn.datasets import build_collision_dataset, build_path_dataset, build_policy_dataset
-from ..learn.modelset import load_path_predictor
+from ..learn.datasets import build_collision_dataset, build_path_dataset
 from ..report.reproduce import write_report
 from ..stages import POLICY_STAGES
 from .cache import cached_json, is_cached
 from .closed_loop import closed_loop
-from .learning import Place, dagger_stages, episode_files, record_jobs, train_stage
+from .learning import (
+    Place,
+    dagger_stages,
+    episode_files,
+    policy_stages,
+    record_jobs,
+    train_stage,
+)
 from .real import real_people
 from .robustness import robustness_by_stage, robustness_rows
 from .settings import STAGE_TYPES, ReproduceSettings
@@ -108,16 +114,13 @@ def _detector_stage(run: _Run, kind: str, stage: str, types: tuple[str, ...],
 
 
 def _policies(run: _Run, pred_path: str | None) -> None:
-    """Stage 4: per stage, the policies, with the goal feature from the learned predictor."""
-    for stage, types in STAGE_TYPES.items():
-        run.learned[("policy", stage)] = train_stage(
-            run.place, "policy", stage,
-            lambda types=types, stage=stage: build_policy_dataset(
-                stage, episode_files(run.demos, types),
-                predictor=load_path_predictor(pred_path, numpy=False) if pred_path else None,
-            ),
-            {**run.learn_key, "files": run.files_key(types), "stage": stage},
-        )  # fmt: skip
+    """Stage 4: per stage, the policies, with the goal feature from the learned predictor;
+    the stages train in parallel processes."""
+    keys = {stage: {**run.learn_key, "files": run.files_key(types), "stage": stage}
+            for stage, types in STAGE_TYPES.items()}  # fmt: skip
+    workers = run.settings.workers or default_workers()
+    for stage, out in policy_stages(run.place, run.demos, pred_path, keys, workers).items():
+        run.learned[("policy", stage)] = out
 
 
 def _dagger(run: _Run, pred_path: str | None) -> None:
