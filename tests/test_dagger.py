@@ -288,3 +288,31 @@ def test_a_variant_file_must_keep_its_name(tmp_path):
     plain = train_all("policy", _kl_base(30), models=["mlp3"], epochs=1).models["mlp3"]
     save_model(plain, tmp_path / "policy-KL-mlp3-dagger.npz")  # an unnamed variant: as before
     assert load_model(tmp_path / "policy-KL-mlp3-dagger.npz").name == "mlp3"
+
+
+def test_near_weights_grow_with_the_repulsive_forces_and_are_capped():
+    from nasfm.learn.train import near_weights
+
+    names = ("fc_x", "fh_x", "fh_y", "fh_z", "fo_z", "v_x")
+    X = np.zeros((4, 6))
+    X[1, 1] = 2.0  # |F_h| = A_h (2): the drone at a person's offset d_h
+    X[2, 4] = -0.5  # |F_o| = A_o / 2
+    X[3, 1:5] = [30.0, 0.0, 0.0, 5.0]  # deep inside both: capped at 2
+    np.testing.assert_allclose(near_weights(names, X, 3.0), [1.0, 4.0, 2.5, 7.0])
+
+
+def test_loss_weighting_fits_the_states_near_people_and_surfaces_better():
+    """Weight 8 on the near states lowers their error (measured 0.0186 against 0.0198 m²/s⁴
+    unweighted, 15 epochs). In closed loop it did not help (module notes of ``train``)."""
+    from nasfm.learn.train import TrainConfig, fit, near_weights
+
+    base = _kl_base(400)
+    X, Y = base.part("train")
+    near = near_weights(base.feature_names, X, 1.0) > 1.5
+    assert 20 < near.sum() < len(X) - 20
+
+    def near_error(weight):
+        model = fit("policy", "mlp3", base, TrainConfig(epochs=15, near_weight=weight))
+        return float(np.mean((model.predict(X[near]) - Y[near]) ** 2))
+
+    assert near_error(8.0) < 0.97 * near_error(0.0)

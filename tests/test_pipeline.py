@@ -144,3 +144,41 @@ def test_policy_stages_in_parallel_processes_train_the_same_models_as_one_by_one
     for name, state in weights[1].items():
         for k, v in state.items():
             assert torch.equal(v, weights[2][name][k]), (name, k)
+
+
+def test_the_closed_loop_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
+    tmp_path, monkeypatch
+):
+    """Rows not yet cached fly in two worker processes first: the same rows as one by one."""
+    import nasfm.pipeline.closed_loop as loop
+    from nasfm.evaluation.controllers import parse_controller
+
+    monkeypatch.setattr(loop, "POLICY_STAGES", ("Lab",))
+    cheap = {n: parse_controller(n) for n in ("asfm", "follow")}  # the expert takes longer
+    monkeypatch.setattr(loop, "stage_controllers", lambda stage, folder: cheap)
+
+    def run(workers, store):
+        def cached(stage, key, compute):
+            k = stage + json.dumps(key, sort_keys=True, default=str)
+            hit = k in store
+            if not hit:
+                store[k] = compute()
+            return store[k], hit
+
+        def missing(stage, key):
+            return stage + json.dumps(key, sort_keys=True, default=str) not in store
+
+        out = loop.closed_loop(0, tmp_path, tmp_path / f"ep{workers}", (1, 1), {}, cached,
+                               lambda _m: None, missing=missing, workers=workers)  # fmt: skip
+        return json.dumps(out["test"], sort_keys=True)  # NaN == NaN as text
+
+    store: dict = {}
+    alone, parallel = run(1, {}), run(2, store)
+    assert len(json.loads(alone)) == 2  # asfm and follow on one Lab environment
+    assert parallel == alone
+
+    def boom(task):
+        raise AssertionError(f"flown again: {task}")
+
+    monkeypatch.setattr(loop, "_fly_row", boom)  # all cached now: nothing may fly again
+    assert run(2, store) == alone

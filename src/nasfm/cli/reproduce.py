@@ -66,6 +66,20 @@ def reproduce(
     from ..pipeline.reproduce import ReproduceSettings
     from ..pipeline.reproduce import reproduce as run
 
+    split = _checked(people, executor, per_split)
+    console = Console(stderr=True)
+    settings = ReproduceSettings(
+        out=out, quick=quick, seed=seed, per_split=split, epochs=epochs, eval_count=eval_count,
+        workers=workers, executor=executor, dagger=dagger, dart=dart, robust=robust,
+        robust_count=robust_count, people=people, real_count=real_count,
+    )  # fmt: skip
+    result = run(settings, log=lambda m: console.log(m))
+    total = sum(result["timings_s"].values())
+    print(f"report: {out / 'REPORT.md'} ({result['episodes']} evaluation episodes, {total:.0f} s)")
+
+
+def _checked(people: Path | None, executor: str, per_split: str) -> tuple[int, int, int]:
+    """The options checked together: one line naming the option that is wrong."""
     if people is not None and not people.is_dir():
         raise ValueError(f"--people: {people}: no such folder")
     if executor not in ("local", "ray"):
@@ -76,23 +90,4 @@ def reproduce(
         split = ()
     if len(split) != 3 or min(split) < 1:
         raise ValueError(f"--per-split: {per_split!r} is not three positive counts like 8,3,3")
-    console = Console(stderr=True)
-    settings = ReproduceSettings(
-        out=out,
-        quick=quick,
-        seed=seed,
-        per_split=split,  # type: ignore[arg-type]
-        epochs=epochs,
-        eval_count=eval_count,
-        workers=workers,
-        executor=executor,
-        dagger=dagger,
-        dart=dart,
-        robust=robust,
-        robust_count=robust_count,
-        people=people,
-        real_count=real_count,
-    )
-    result = run(settings, log=lambda m: console.log(m))
-    total = sum(result["timings_s"].values())
-    print(f"report: {out / 'REPORT.md'} ({result['episodes']} evaluation episodes, {total:.0f} s)")
+    return split  # type: ignore[return-value]

@@ -101,6 +101,33 @@ class DAggerLabeller:
         return command
 
 
+def _labelled(
+    labellers: list[DAggerLabeller], episodes: list, batch: int, i: int
+) -> tuple[np.ndarray, np.ndarray, list[Source]]:
+    """The states and labels of iteration ``i``, one source per episode (in batch order)."""
+    xs, ys, sources = [], [], []
+    for k, lab in enumerate(labellers):
+        x = np.concatenate(lab.X)
+        y = np.concatenate(lab.Y)
+        env = np.concatenate(lab.env)
+        for j, ep in enumerate(episodes[k * batch : (k + 1) * batch]):
+            sel = env == j
+            meta = ep.env.meta
+            sources.append(Source(f"dagger{i}-{meta.name}", "", meta.type, int(meta.index),
+                                  "train", ep.frames, int(sel.sum())))  # fmt: skip
+            xs.append(x[sel])
+            ys.append(y[sel])
+    return np.concatenate(xs), np.concatenate(ys), sources
+
+
+def _share(beta: Callable[[int], float] | Sequence[float], i: int) -> float:
+    """The expert's share of iteration ``i``, checked."""
+    b = float(beta(i) if callable(beta) else (beta[i - 1] if i <= len(beta) else 0.0))
+    if not 0.0 <= b <= 1.0:
+        raise ValueError(f"dagger: beta {b!r} of iteration {i} is not a share in [0, 1]")
+    return b
+
+
 def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Source]) -> Dataset:
     """``base`` plus labelled states as extra *train* samples; standardisation refitted on train."""
     per = np.array([s.samples for s in sources], dtype=np.int64)
@@ -166,9 +193,7 @@ def dagger(
     policy = start if start is not None else train(data, None)
     history = []
     for i in range(1, iterations + 1):
-        b = float(beta(i) if callable(beta) else (beta[i - 1] if i <= len(beta) else 0.0))
-        if not 0.0 <= b <= 1.0:
-            raise ValueError(f"dagger: beta {b!r} of iteration {i} is not a share in [0, 1]")
+        b = _share(beta, i)
 
         def make(k: int, policy: Any = policy, b: float = b, i: int = i) -> DAggerLabeller:
             learner = NASFMController(FastModel(policy), predictor())
@@ -186,20 +211,7 @@ def dagger(
         if not isinstance(conditions, Conditions):
             cond = conditions[(i - 1) % len(conditions)]
         episodes = rollout(flown, factory, batch_size=batch, conditions=cond)
-        xs, ys, sources = [], [], []
-        for k, lab in enumerate(labellers):
-            x = np.concatenate(lab.X)
-            y = np.concatenate(lab.Y)
-            env = np.concatenate(lab.env)
-            chunk = episodes[k * batch : (k + 1) * batch]
-            for j, ep in enumerate(chunk):
-                sel = env == j
-                meta = ep.env.meta
-                sources.append(Source(f"dagger{i}-{meta.name}", "", meta.type, int(meta.index),
-                                      "train", ep.frames, int(sel.sum())))  # fmt: skip
-                xs.append(x[sel])
-                ys.append(y[sel])
-        X, Y = np.concatenate(xs), np.concatenate(ys)
+        X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
         contacts = sum(ep.contacts for ep in episodes)
         metric = float(np.mean([ep.metric.mean() for ep in episodes]))

@@ -15,7 +15,9 @@ batch 512, 400 epochs (SPEC §6, §9; thesis 5.1.3). Top to bottom it:
 The class imbalance of the collision set (≈ 85/15 %) makes an unweighted classifier say "no
 collision" too often at the run-time threshold P > 0.5; by default the positive class is weighted
 by ``n_neg / n_pos`` of the train split (``class_weight="balanced"``, also for the logistic
-regression). Metrics (:func:`evaluate`) are in the targets' units: MSE and skill
+regression). ``near_weight`` > 0 weights a policy's squared error by how close the state lies to
+a person or a surface (:func:`near_weights`); it is off by default: on the KL stage of a quick
+run (DAgger, 25 validation episodes) weight 2 gave 5 episodes with contact against 1 without. Metrics (:func:`evaluate`) are in the targets' units: MSE and skill
 ``1 - MSE / MSE_naive`` for the regressors; accuracy, precision, recall and ROC-AUC at the
 model's threshold for the classifiers.
 """
@@ -39,7 +41,7 @@ from sklearn.linear_model import LinearRegression, LogisticRegression
 from sklearn.metrics import roc_auc_score
 
 from .. import __version__ as nasfm_version
-from ..config import Frozen
+from ..config import FeatureParams, Frozen
 from .datasets import PARTS, Dataset, Kind
 from .models import MODELS, Model, ModelName, make_model
 
@@ -49,6 +51,7 @@ __all__ = [
     "evaluate",
     "fit",
     "fit_torch",
+    "near_weights",
     "train_all",
 ]
 
@@ -66,6 +69,12 @@ class TrainConfig(Frozen):
     threads: int = Field(1, ge=1, description="torch CPU threads (small models: 1-2)")
     class_weight: Literal["balanced", "none"] = Field(
         "balanced", description="classifiers: weight the positive class by n_neg / n_pos"
+    )
+    near_weight: float = Field(
+        0.0,
+        ge=0,
+        description="policies: extra loss weight of the states near a person or a surface "
+        "(sample weight 1 + near_weight * min(|F_h| / A_h + |F_o| / A_o, 2); 0: none)",
     )
 
 
@@ -104,14 +113,31 @@ def _pos_weight(y: np.ndarray, config: TrainConfig) -> float:
 # ----------------------------------------------------------------------------- the torch loop
 
 
-def _epoch(module, optim, loss_fn, x, y, order, batch_size: int) -> float:
+def near_weights(feature_names: Sequence[str], X: np.ndarray, near_weight: float) -> np.ndarray:
+    """(N,) sample weights ``1 + near_weight * min(|F_h| / A_h + |F_o| / A_o, 2)``: the closer a
+    state lies to a person or a surface (the larger its repulsive forces), the more its error
+    costs, up to ``1 + 2 * near_weight`` (at a person's offset ``d_h``, ``|F_h| = A_h``)."""
+    params = FeatureParams()
+    fh = [i for i, n in enumerate(feature_names) if n.startswith("fh_")]
+    fo = [i for i, n in enumerate(feature_names) if n.startswith("fo_")]
+    near = np.linalg.norm(X[:, fh], axis=1) / params.a_person
+    near = near + np.linalg.norm(X[:, fo], axis=1) / params.a_obstacle
+    return 1.0 + near_weight * np.minimum(near, 2.0)
+
+
+def _weighted_mse(out: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    return (w * ((out - y) ** 2).mean(dim=1)).sum() / w.sum()
+
+
+def _epoch(module, optim, loss_fn, x, y, order, batch_size: int, w=None) -> float:
     """One pass over the train split in the given order; the summed loss (× samples)."""
     module.train()
     total = 0.0
     for start in range(0, x.shape[0], batch_size):
         idx = order[start : start + batch_size]
         optim.zero_grad(set_to_none=True)
-        loss = loss_fn(module(x[idx]), y[idx])
+        out = module(x[idx])
+        loss = loss_fn(out, y[idx]) if w is None else _weighted_mse(out, y[idx], w[idx])
         loss.backward()
         optim.step()
         total += loss.item() * idx.numel()
@@ -164,6 +190,10 @@ def fit_torch(
         )
     else:
         loss_fn = torch.nn.MSELoss()
+    w_train = None
+    if config.near_weight > 0 and not model.is_classifier:
+        w = near_weights(model.feature_names, dataset.part("train")[0], config.near_weight)
+        w_train = torch.from_numpy(w.astype(np.float32))
 
     history: dict[str, Any] = {"train_loss": [], "val_loss": []}
     with _torch_session(config.threads):
@@ -173,7 +203,8 @@ def fit_torch(
         best = (float("inf"), -1, None)  # (val loss, epoch, state)
         for epoch in range(config.epochs):
             order = torch.from_numpy(shuffle.permutation(n))
-            total = _epoch(module, optim, loss_fn, x_train, y_train, order, config.batch_size)
+            total = _epoch(module, optim, loss_fn, x_train, y_train, order, config.batch_size,
+                           w_train)  # fmt: skip
             module.eval()
             with torch.no_grad():
                 val = float(loss_fn(module(x_val), y_val)) if x_val.shape[0] else float("nan")

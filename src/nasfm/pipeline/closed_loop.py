@@ -22,11 +22,13 @@ Every step is cached through the ``cached`` function it is given
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..episodes.executor import LocalExecutor
 from ..episodes.store import save_episode
 from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
@@ -67,6 +69,24 @@ def choose(val_summary: Sequence[dict[str, Any]], learned: Callable[[str], bool]
     return {t: k[2] for t, k in best.items()}
 
 
+def _row_key(key: dict, stage: str, part: str, name: str, spec: ControllerSpec,
+             specs: list) -> dict[str, Any]:  # fmt: skip
+    """The cache key of one row's episodes."""
+    return {**key, "stage": stage, "part": part, "controller": name, "spec": spec.key,
+            "envs": [s.meta.name for s in specs], "rows": ROW_FORMAT}  # fmt: skip
+
+
+def _cache_stage(stage: str, part: str) -> str:
+    return f"evaluate-{stage}-{part}" if part != "test" else f"evaluate-{stage}"
+
+
+def _fly_row(task: tuple) -> list[dict[str, Any]]:
+    """One row's episodes from plain data (a worker function: top level, picklable)."""
+    name, spec, envs, seed = task
+    rows, _ = evaluate([generate(t, i, seed) for t, i in envs], {name: spec.build})
+    return rows
+
+
 def _evaluate_rows(
     stage: str,
     part: str,
@@ -75,33 +95,46 @@ def _evaluate_rows(
     key: dict,
     cached: Cached,
     log,
+    flown: dict[str, list] | None = None,
 ) -> list[dict[str, Any]]:
+    """Every row's episodes, cached; ``flown``: rows flown already (by their key's JSON)."""
     out: list[dict[str, Any]] = []
     for name, spec in rows.items():
-        factory = spec.build
-        k = {
-            **key,
-            "stage": stage,
-            "part": part,
-            "controller": name,
-            "spec": spec.key,
-            "envs": [s.meta.name for s in specs],
-            "rows": ROW_FORMAT,
-        }
+        k = _row_key(key, stage, part, name, spec, specs)
+        done = (flown or {}).get(_key_text(_cache_stage(stage, part), k))
 
-        def run(factory: Callable = factory, name: str = name) -> list[dict[str, Any]]:
-            r, _ = evaluate(specs, {name: factory})
-            return r
+        def run(spec: ControllerSpec = spec, name: str = name, done: Any = done) -> list:
+            return done if done is not None else evaluate(specs, {name: spec.build})[0]
 
-        r, hit = cached(
-            f"evaluate-{stage}-{part}" if part != "test" else f"evaluate-{stage}", k, run
-        )
+        r, hit = cached(_cache_stage(stage, part), k, run)
         for row in r:
             row["stage"] = stage
             row["part"] = part
         out += r
         log(f"evaluate {stage} {part}: {name} ({'cached' if hit else 'flown'})")
     return out
+
+
+def _key_text(stage: str, key: dict) -> str:
+    return json.dumps([stage, key], sort_keys=True, default=str)
+
+
+def _prefly(seed: int, plan: list[tuple], missing: Callable[[str, Any], bool],
+            workers: int) -> dict[str, list]:  # fmt: skip
+    """Fly the rows of ``plan`` not yet cached in ``workers`` processes, before the stages
+    run in order (validation, choice, test): every row is a small batch whose time is mostly
+    per-step Python work on one core. ``plan``: (stage, part, env specs, rows, key)."""
+    todo = []
+    for stage, part, specs, rows, key in plan:
+        envs = [(s.env_type, s.meta.index) for s in specs]
+        for name, spec in rows.items():
+            k = _row_key(key, stage, part, name, spec, specs)
+            if missing(_cache_stage(stage, part), k):
+                todo.append((_key_text(_cache_stage(stage, part), k), (name, spec, envs, seed)))
+    if workers < 2 or len(todo) < 2:
+        return {}
+    done = LocalExecutor(workers).map(_fly_row, [t for _, t in todo])
+    return {todo[d.index][0]: d.result for d in done}
 
 
 def _showcase(
@@ -129,6 +162,24 @@ def _showcase(
     return shown
 
 
+def _stage_plan(seed: int, models_dir: Path, counts: tuple, key: dict) -> list[tuple]:
+    """Per stage: (stage, rows, learned rows, its key, validation specs, test specs)."""
+    plan = []
+    for stage in POLICY_STAGES:
+        types = STAGES[stage].eval_types
+        rows = stage_controllers(stage, str(models_dir))
+        learned = {n: s for n, s in rows.items() if is_learned(n)}
+        stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
+        val_specs = [
+            generate(t, i, seed) for t in types for i in split_indices(t, "val", counts[0])
+        ]
+        test_specs = [
+            generate(t, i, seed) for t in types for i in split_indices(t, "test", counts[1])
+        ]
+        plan.append((stage, rows, learned, stage_key, val_specs, test_specs))
+    return plan
+
+
 def closed_loop(
     seed: int,
     models_dir: Path,
@@ -137,6 +188,8 @@ def closed_loop(
     key: dict[str, Any],
     cached: Cached,
     log: Callable[[str], None] = print,
+    missing: Callable[[str, Any], bool] | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Validation, choice, test and showcase of every stage (see the module docstring).
 
@@ -148,6 +201,9 @@ def closed_loop(
         key: what the results depend on besides the stage (settings, model files).
         cached: ``cached(stage_name, key, compute) -> (value, hit)``.
         log: one line per step.
+        missing: ``missing(stage_name, key)`` is True where ``cached`` holds no row yet;
+            with ``workers > 1`` those rows fly first, in parallel processes.
+        workers: processes for the rows not yet cached (1: each flies in this process).
 
     Returns:
         ``{"test": episode rows, "validation": episode rows, "chosen": {stage: {type: row}},
@@ -157,25 +213,21 @@ def closed_loop(
     """
     out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "chosen_by": {},
                            "showcase": [], "specs": {}}  # fmt: skip
-    for stage in POLICY_STAGES:
-        types = STAGES[stage].eval_types
-        rows = stage_controllers(stage, str(models_dir))
-        learned = {n: s for n, s in rows.items() if is_learned(n)}
-        stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
-        val_specs = [
-            generate(t, i, seed) for t in types for i in split_indices(t, "val", counts[0])
-        ]
-        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log)
+    plan = _stage_plan(seed, models_dir, counts, key)
+    flown: dict[str, list] = {}
+    if missing is not None:
+        rows_plan = [(st, "val", v, learned, k) for st, _, learned, k, v, _ in plan]
+        rows_plan += [(st, "test", t, rows, k) for st, rows, _, k, _, t in plan]
+        flown = _prefly(seed, rows_plan, missing, workers)
+    for stage, rows, learned, stage_key, val_specs, test_specs in plan:
+        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log, flown)
         val_summary = summarise(val)
         chosen = choose(val_summary, is_learned)
         out["chosen_by"][stage] = {
             "alone": choose(val_summary, lambda r: is_learned(r) and not is_filtered(r)),
             "filtered": choose(val_summary, lambda r: is_learned(r) and is_filtered(r)),
         }
-        test_specs = [
-            generate(t, i, seed) for t in types for i in split_indices(t, "test", counts[1])
-        ]
-        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log)
+        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log, flown)
         out["validation"] += val
         out["test"] += test
         out["chosen"][stage] = chosen

@@ -207,6 +207,8 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
         settings.seed, run.models, settings.out / "episodes",
         (settings.val_count(), settings.test_count()),
         {**run.learn_key, "models": model_keys}, run.cached, log,
+        missing=lambda stage, key: not is_cached(run.cache, stage, key),
+        workers=settings.workers or default_workers(),
     ))  # fmt: skip
     robust = run.timed("robustness", lambda: _robustness(run, model_keys))
     real = _real(run, model_keys)
