@@ -17,8 +17,9 @@ collision" too often at the run-time threshold P > 0.5; by default the positive 
 by ``n_neg / n_pos`` of the train split (``class_weight="balanced"``, also for the logistic
 regression). ``near_weight`` > 0 weights a policy's squared error by how close the state lies to
 a person or a surface (:func:`near_weights`); it is off by default: on the KL stage of a quick
-run (DAgger, 25 validation episodes) weight 2 gave 5 episodes with contact against 1 without. Metrics (:func:`evaluate`) are in the targets' units: MSE and skill
-``1 - MSE / MSE_naive`` for the regressors; accuracy, precision, recall and ROC-AUC at the
+run (DAgger, 25 validation episodes) weight 2 gave 5 episodes with contact against 1 without.
+Metrics (:func:`evaluate`) are in the targets' units: MSE and skill ``1 - MSE / MSE_naive`` for
+the regressors; accuracy, precision, recall and ROC-AUC at the
 model's threshold for the classifiers.
 """
 

@@ -98,6 +98,17 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "safety filter — how the thesis flew every learned policy.",
     ),
     (
+        "ours alone, ours + safety filter",
+        "the headline's two rows of ours: the learned row (any model and variant) with the "
+        "best validation score among those without the braking safety filter — what the "
+        "learned policy does by itself — and among those over it.",
+    ),
+    (
+        "contact onset",
+        "a frame where the drone touches something it did not touch the frame before; the "
+        "contact analysis classes each as companion, bystander, obstacle, floor or bounds.",
+    ),
+    (
         "w/o predictor, w/o collision override, + safety filter",
         "variants of the stage's best "
         "policy: constant-velocity prediction instead of the learned predictor; no collision "
@@ -106,8 +117,11 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
     (
         "mlp3-dagger",
         "the 3-layer policy trained again on the states it visits itself, labelled "
-        "by the expert (DAgger, beyond the thesis); `mlp3-dagger-dart`: the same with noise "
-        "injected into the commands flown while labelling (`nasfm reproduce --dart SIGMA`).",
+        "by the expert (DAgger, beyond the thesis: one round mixed with the expert, then the "
+        "policy flies alone on fresh train environments, 4 iterations, 2 in a quick run); "
+        "`mlp3-dagger-dart`: the same with noise injected into the commands flown while "
+        "labelling (`nasfm reproduce --dart SIGMA`); `mlp3-dagger-robust`: the same flown under "
+        "realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board odometry in turn).",
     ),
     (
         "expert, asfm, follow",
