@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from memory_cache import memory_cache
 from nasfm.cli import app
 from nasfm.cli._common import FLIGHT_NAMES, SENSING_NAMES, WIND_NAMES
 from nasfm.control import make_controller
@@ -291,16 +292,7 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
     monkeypatch.setattr(study, "PRESETS", {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")})
 
     def run(workers, store):
-        def cached(stage, key, compute):
-            k = stage + json.dumps(key, sort_keys=True, default=str)
-            hit = k in store
-            if not hit:
-                store[k] = compute()
-            return store[k], hit
-
-        def missing(stage, key):
-            return stage + json.dumps(key, sort_keys=True, default=str) not in store
-
+        cached, missing = memory_cache(store)
         return study.robustness_rows(0, tmp_path, 1, True, {}, cached, lambda _m: None,
                                      missing=missing, workers=workers)  # fmt: skip
 

@@ -10,6 +10,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from memory_cache import memory_cache
 from nasfm.cli import app
 from nasfm.evaluation.evaluate import behaviour, summarise
 from nasfm.sim.episode import Episode
@@ -158,16 +159,7 @@ def test_the_closed_loop_flies_its_uncached_rows_in_parallel_and_gets_the_same_r
     monkeypatch.setattr(loop, "stage_controllers", lambda stage, folder: cheap)
 
     def run(workers, store):
-        def cached(stage, key, compute):
-            k = stage + json.dumps(key, sort_keys=True, default=str)
-            hit = k in store
-            if not hit:
-                store[k] = compute()
-            return store[k], hit
-
-        def missing(stage, key):
-            return stage + json.dumps(key, sort_keys=True, default=str) not in store
-
+        cached, missing = memory_cache(store)
         out = loop.closed_loop(0, tmp_path, tmp_path / f"ep{workers}", (1, 1), {}, cached,
                                lambda _m: None, missing=missing, workers=workers)  # fmt: skip
         return json.dumps(out["test"], sort_keys=True)  # NaN == NaN as text
