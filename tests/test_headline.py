@@ -131,3 +131,21 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
     # a results file from before the two were told apart keeps its single "ours" row
     del results["chosen_by"]
     assert [r["kind"] for r in headline_rows(results)][1:] == ["ours (best variant)"]
+
+
+def test_the_dagger_section_lists_every_variant_and_iteration_with_its_conditions():
+    from nasfm.report.tables import dagger_section
+
+    def h(i, cond):
+        return {"iteration": i, "beta": 0.5 if i == 1 else 0.0, "noise": 0.0, "labelled": 10,
+                "mean_metric": 0.9, "contacts": 2 - i, "conditions": cond}  # fmt: skip
+
+    learned = {
+        "policy-KL": {"dagger": {"history": [h(1, "ideal"), h(2, "ideal")]},
+                      "dagger_robust": {"history": [h(1, "quadrotor + mocap + gusts")]}},
+        "predictor-paths": {"files": {}},
+    }  # fmt: skip
+    md = "\n".join(dagger_section(learned))
+    assert "| KL | mlp3-dagger | 2 | ideal | 0.000 |" in md
+    assert "| KL | mlp3-dagger-robust | 1 | quadrotor + mocap + gusts | 0.500 |" in md
+    assert dagger_section({"policy-KL": {"files": {}}}) == []

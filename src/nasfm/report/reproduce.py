@@ -31,7 +31,7 @@ from .real import real_section
 from .replay_3d import replay_html
 from .replay_top_down import top_down_png
 from .robustness import robustness_section
-from .tables import learning_tables
+from .tables import dagger_section, learning_tables
 from .thesis import thesis_closed_loop, thesis_figures
 
 __all__ = [
@@ -286,44 +286,7 @@ def _learning_section(out: Path, learned: dict[str, Any]) -> list[str]:
         out / "figures", models_dir, out / "cache" / "datasets", out / "demos"
     ):
         md += [f"**{caption}**", "", f"![{caption}](figures/{png.name})", ""]
-    dagger_rows = [
-        [
-            k.split("-", 1)[1],
-            h["iteration"],
-            h["beta"],
-            h.get("noise", 0.0),
-            h["labelled"],
-            h["mean_metric"],
-            h["contacts"],
-        ]
-        for k, v in learned.items()
-        for h in v.get("dagger", {}).get("history", [])
-    ]
-    if dagger_rows:
-        md += [
-            "## DAgger (beyond the thesis)",
-            "",
-            "The 3-layer policy flies the stage's train environments (the expert's share of "
-            "the command is beta); the automatic expert labels every state it visits, and the "
-            "policy is trained again on the demonstrations plus those states. The row "
-            "`mlp3-dagger` of the closed-loop tables is the result (`mlp3-dagger-dart` when "
-            "noise of the standard deviation shown, m/s² per axis, was added to the command "
-            "flown; the labels stay the expert's).",
-            "",
-            markdown_table(
-                [
-                    "stage",
-                    "iteration",
-                    "beta",
-                    "noise m/s²",
-                    "labelled states",
-                    "metric while flying",
-                    "contacts while flying",
-                ],
-                dagger_rows,
-            ),
-            "",
-        ]
+    md += dagger_section(learned)
     return md
 
 

@@ -15,7 +15,7 @@ from typing import Any
 from .document import markdown_table
 from .thesis import thesis_figures
 
-__all__ = ["LEARNING_TABLES", "learning_table", "learning_tables"]
+__all__ = ["LEARNING_TABLES", "dagger_section", "learning_table", "learning_tables"]
 
 PARTS = ("train", "val", "test")
 
@@ -108,4 +108,34 @@ def learning_tables(
         learning_table(kind, stage, all_metrics[(kind, stage)])
         for kind, stage in LEARNING_TABLES
         if (kind, stage) in all_metrics
+    ]
+
+
+def dagger_section(learned: dict[str, Any]) -> list[str]:
+    """The DAgger section: one row per stage, variant and iteration (none without DAgger)."""
+    rows = [
+        [k.split("-", 1)[1], variant, h["iteration"], h.get("conditions", "ideal"), h["beta"],
+         h.get("noise", 0.0), h["labelled"], h["mean_metric"], h["contacts"]]
+        for k, v in learned.items()
+        for entry, variant in (("dagger", "mlp3-dagger"), ("dagger_robust", "mlp3-dagger-robust"))
+        for h in v.get(entry, {}).get("history", [])
+    ]  # fmt: skip
+    if not rows:
+        return []
+    header = ["stage", "variant", "iteration", "flown under", "beta", "noise m/s²",
+              "labelled states", "metric while flying", "contacts while flying"]  # fmt: skip
+    return [
+        "## DAgger (beyond the thesis)",
+        "",
+        "The 3-layer policy flies train environments (the expert's share of the command is "
+        "beta: one round mixed with the expert, then the policy alone, each later round on "
+        "fresh environments); the automatic expert labels every state it visits, and the "
+        "policy is fine-tuned on the demonstrations plus every state labelled so far. The row "
+        "`mlp3-dagger` of the closed-loop tables is the result (`mlp3-dagger-dart` when noise "
+        "of the standard deviation shown, m/s² per axis, was added to the command flown; the "
+        "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
+        "conditions shown (Table 8.5 flies it).",
+        "",
+        markdown_table(header, rows),
+        "",
     ]
