@@ -24,13 +24,18 @@ def _key(payload: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _entry(cache: Path, stage: str, key: Any, suffix: str = "") -> Path:
+    """A stage's cache entry for this key: ``CACHE/<stage>-<key digest><suffix>``."""
+    return cache / f"{stage}-{_key(key)}{suffix}"
+
+
 def cached_json(cache: Path, stage: str, key: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
     """Load the stage's JSON output if one with this key exists, else compute and store it.
 
     Returns:
         (the output, whether it came from the cache).
     """
-    path = cache / f"{stage}-{_key(key)}.json"
+    path = _entry(cache, stage, key, ".json")
     if path.exists():
         return json.loads(path.read_text()), True
     value = compute()
@@ -40,7 +45,7 @@ def cached_json(cache: Path, stage: str, key: Any, compute: Callable[[], Any]) -
 
 def is_cached(cache: Path, stage: str, key: Any) -> bool:
     """Whether :func:`cached_json` holds the stage's output for this key."""
-    return (cache / f"{stage}-{_key(key)}.json").exists()
+    return _entry(cache, stage, key, ".json").exists()
 
 
 def file_digest(path: str | Path) -> str:
@@ -61,8 +66,7 @@ def cached_files(
     JSON (``<stage>-<key>.sha256.json``); on reuse every file must still have that digest.
     A missing, truncated or altered file (or a missing record) rebuilds the stage.
     """
-    base = cache / f"{stage}-{_key(key)}"
-    record = base.with_name(base.name + ".sha256.json")
+    record = _entry(cache, stage, key, ".sha256.json")
     out, hit = cached_json(cache, stage, key, compute)
     if hit:
         try:
@@ -72,7 +76,7 @@ def cached_files(
             intact = False
         if intact:
             return out, True
-        base.with_name(base.name + ".json").unlink(missing_ok=True)
+        _entry(cache, stage, key, ".json").unlink(missing_ok=True)
         out, hit = cached_json(cache, stage, key, compute)
     atomic_write_text(record, json.dumps({str(f): file_digest(f) for f in files(out)}))
     return out, hit

@@ -27,6 +27,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 from ..episodes.executor import default_workers
@@ -59,16 +60,30 @@ class _Run:
     """One ``reproduce`` run: its folders, keys and timings, shared by the stages."""
 
     def __init__(self, settings: ReproduceSettings, log: Log):
-        self.settings = settings
-        self.log = log
         out = settings.out
-        self.cache, self.demos, self.models = out / "cache", out / "demos", out / "models"
+        self.place = Place(settings, out / "cache", out / "models", log)
+        self.demos = out / "demos"
         self.timings: dict[str, float] = {}
         base_key = {"seed": settings.seed, "quick": settings.quick,
                     "per_split": settings.per_split}  # fmt: skip
         self.learn_key = {**base_key, "epochs": settings.train_epochs}
         self.learned: dict[tuple[str, str], dict[str, Any]] = {}
-        self.place = Place(settings, self.cache, self.models, log)
+
+    @property
+    def settings(self) -> ReproduceSettings:
+        return self.place.settings
+
+    @property
+    def cache(self) -> Path:
+        return self.place.cache
+
+    @property
+    def models(self) -> Path:
+        return self.place.models
+
+    @property
+    def log(self) -> Log:
+        return self.place.log
 
     def timed(self, name: str, stage: Callable[[], Any]) -> Any:
         """Run a stage and keep its wall time under ``name``."""

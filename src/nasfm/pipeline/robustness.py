@@ -82,26 +82,31 @@ def robustness_rows(
             with ``workers > 1`` those rows are flown first, in parallel processes.
         workers: processes for the rows not yet cached (1: each flies in this process).
     """
-    jobs = []  # (cache stage, cache key, worker task)
+    jobs = []  # (cache stage, cache key, worker task, what this process flies it with)
     for stage in POLICY_STAGES:
-        names = [s.meta.name for s in _study_specs(stage, seed, count)]
+        specs = _study_specs(stage, seed, count)
+        names = [s.meta.name for s in specs]
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
+        controllers = study_controllers(stage, models_dir, quick)
         for label, cond in PRESETS.items():
-            for name, spec in study_controllers(stage, models_dir, quick).items():
+            for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": spec.key, "envs": names}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick)
-                jobs.append((f"robustness-{stage}", k, task))
+                jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}
     if missing is not None and workers > 1:
-        todo = [i for i, (st, k, _) in enumerate(jobs) if missing(st, k)]
+        todo = [i for i, (st, k, _, _) in enumerate(jobs) if missing(st, k)]
         if len(todo) > 1:
             done = LocalExecutor(workers).map(_fly_row, [jobs[i][2] for i in todo])
             flown = {todo[d.index]: d.result for d in done}
     out: list[dict[str, Any]] = []
-    for i, (st, k, task) in enumerate(jobs):
-        compute = (lambda i=i: flown[i]) if i in flown else (lambda task=task: _fly_row(task))
-        rows, hit = cached(st, k, compute)
+    for i, (st, k, task, (specs, spec, cond)) in enumerate(jobs):
+
+        def here(task: tuple = task, specs: list = specs, spec: Any = spec, cond: Any = cond):
+            return robustness(specs, {task[2]: spec.build}, {task[1]: cond})
+
+        rows, hit = cached(st, k, (lambda i=i: flown[i]) if i in flown else here)
         stage, label, name = task[:3]
         out += [r | {"stage": stage} for r in rows]
         log(f"robustness {stage} {label}: {name} ({'cached' if hit else 'flown'})")
