@@ -16,8 +16,9 @@ The class imbalance of the collision set (≈ 85/15 %) makes an unweighted class
 collision" too often at the run-time threshold P > 0.5; by default the positive class is weighted
 by ``n_neg / n_pos`` of the train split (``class_weight="balanced"``, also for the logistic
 regression). ``near_weight`` > 0 weights a policy's squared error by how close the state lies to
-a person or a surface (:func:`near_weights`); it is off by default: on the KL stage of a quick
-run (DAgger, 25 validation episodes) weight 2 gave 5 episodes with contact against 1 without.
+a person or a surface (:func:`~nasfm.learn.loss.near_weights`); it is off by default: on the KL
+stage of a quick run (DAgger, 25 validation episodes) weight 2 gave 5 episodes with contact
+against 1 without.
 Metrics (:func:`evaluate`) are in the targets' units: MSE and skill ``1 - MSE / MSE_naive`` for
 the regressors; accuracy, precision, recall and ROC-AUC at the
 model's threshold for the classifiers.
@@ -42,8 +43,9 @@ from sklearn.linear_model import LinearRegression, LogisticRegression
 from sklearn.metrics import roc_auc_score
 
 from .. import __version__ as nasfm_version
-from ..config import FeatureParams, Frozen
+from ..config import Frozen
 from .datasets import PARTS, Dataset, Kind
+from .loss import near_weights, warm_start, weighted_mse
 from .models import MODELS, Model, ModelName, make_model
 
 __all__ = [
@@ -114,22 +116,6 @@ def _pos_weight(y: np.ndarray, config: TrainConfig) -> float:
 # ----------------------------------------------------------------------------- the torch loop
 
 
-def near_weights(feature_names: Sequence[str], X: np.ndarray, near_weight: float) -> np.ndarray:
-    """(N,) sample weights ``1 + near_weight * min(|F_h| / A_h + |F_o| / A_o, 2)``: the closer a
-    state lies to a person or a surface (the larger its repulsive forces), the more its error
-    costs, up to ``1 + 2 * near_weight`` (at a person's offset ``d_h``, ``|F_h| = A_h``)."""
-    params = FeatureParams()
-    fh = [i for i, n in enumerate(feature_names) if n.startswith("fh_")]
-    fo = [i for i, n in enumerate(feature_names) if n.startswith("fo_")]
-    near = np.linalg.norm(X[:, fh], axis=1) / params.a_person
-    near = near + np.linalg.norm(X[:, fo], axis=1) / params.a_obstacle
-    return 1.0 + near_weight * np.minimum(near, 2.0)
-
-
-def _weighted_mse(out: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    return (w * ((out - y) ** 2).mean(dim=1)).sum() / w.sum()
-
-
 def _epoch(module, optim, loss_fn, x, y, order, batch_size: int, w=None) -> float:
     """One pass over the train split in the given order; the summed loss (× samples)."""
     module.train()
@@ -138,7 +124,7 @@ def _epoch(module, optim, loss_fn, x, y, order, batch_size: int, w=None) -> floa
         idx = order[start : start + batch_size]
         optim.zero_grad(set_to_none=True)
         out = module(x[idx])
-        loss = loss_fn(out, y[idx]) if w is None else _weighted_mse(out, y[idx], w[idx])
+        loss = loss_fn(out, y[idx]) if w is None else weighted_mse(out, y[idx], w[idx])
         loss.backward()
         optim.step()
         total += loss.item() * idx.numel()
@@ -315,7 +301,7 @@ def fit(
     t0 = time.perf_counter()
     training: dict[str, Any] = {"seed": config.seed}
     if init is not None:
-        _warm_start(model, init)
+        warm_start(model, init)
         training["warm_start"] = init.stem
     if model.module is not None:
         history = fit_torch(model, dataset, config, on_epoch)
@@ -332,23 +318,6 @@ def fit(
     model.metadata["training"] = training
     model.metadata["metrics"] = evaluate(model, dataset)
     return model
-
-
-def _warm_start(model: Model, init: Model) -> None:
-    """Copy ``init``'s weights and standardisation into ``model`` (same network and features)."""
-    same = (
-        init.module is not None
-        and model.module is not None
-        and init.metadata.get("architecture") == model.metadata.get("architecture")
-        and init.feature_names == model.feature_names
-    )
-    if not same:
-        raise ValueError(
-            f"warm start: {init.stem} is not a {model.metadata['architecture']} network on "
-            f"{len(model.feature_names)} features like {model.stem}"
-        )
-    model.module.load_state_dict(copy.deepcopy(init.module.state_dict()))
-    model.standardisation = init.standardisation
 
 
 def _versions() -> dict[str, str]:
