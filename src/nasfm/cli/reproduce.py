@@ -15,7 +15,10 @@ def reproduce(
     out: Path = typer.Option(Path("report"), "--out", "-o", help="report folder"),
     seed: int = typer.Option(0, min=0, help="seed of the generators and the training"),
     workers: int | None = typer.Option(
-        None, min=1, help="parallel workers: demonstrations, robustness study (default: every core)"
+        None,
+        min=1,
+        help="parallel workers: demonstrations, policies, DAgger, evaluation, robustness study "
+        "(default: every core)",
     ),
     executor: str = typer.Option("local", help="where the demonstrations run: local or ray"),
     epochs: int | None = typer.Option(

@@ -26,7 +26,7 @@ from ..config import FeatureParams, PeopleParams
 from ..sim.episode import Episode
 from ..sim.state import Contact
 
-__all__ = ["contact_events", "contact_summary", "coverage"]
+__all__ = ["KIND_NAMES", "contact_events", "contact_summary", "coverage"]
 
 _KINDS = (
     (Contact.PERSON, "person"),
@@ -34,6 +34,8 @@ _KINDS = (
     (Contact.FLOOR, "floor"),
     (Contact.BOUNDS, "bounds"),
 )
+#: What the drone can touch, by name, in the order the tables give them.
+KIND_NAMES: tuple[str, ...] = tuple(name for _, name in _KINDS)
 
 
 def _onsets(contact: np.ndarray) -> np.ndarray:

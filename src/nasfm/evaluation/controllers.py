@@ -15,6 +15,7 @@ from typing import Any
 
 from ..control import CONTROLLERS, make_controller
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
+from ..learn.options import SAFETY_SUFFIX
 from ..sim.rollout import Controller
 from ..stages import ModelKind, model_stem, policy_stage
 
@@ -81,9 +82,6 @@ def _present(folder: Path, stage: str) -> list[str]:
         m for m in POLICY_MODELS if any(folder.glob(model_stem(ModelKind.POLICY, stage, m) + ".*"))
     ]
 
-
-#: The row-name suffix of a controller flown over the braking safety filter.
-SAFETY_SUFFIX = " + safety filter"
 
 #: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
 VARIANTS: dict[str, dict[str, Any]] = {

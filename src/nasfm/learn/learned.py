@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .options import CONSTANT_VELOCITY, OFF, ModelSetError
+from .options import CONSTANT_VELOCITY, OFF, SAFETY_SUFFIX, ModelSetError
 
 if TYPE_CHECKING:
     from ..sim.rollout import Controller
@@ -75,7 +75,7 @@ def _default_name(spec: LearnedSpec, models: Any) -> str:
     if spec.collision == OFF:
         name += " w/o collision override"
     if spec.safety:
-        name += " + safety filter"
+        name += SAFETY_SUFFIX
     return name
 
 

@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
-__all__ = ["CONSTANT_VELOCITY", "OFF", "ModelSetError"]
+__all__ = ["CONSTANT_VELOCITY", "OFF", "SAFETY_SUFFIX", "ModelSetError"]
 
 #: Option values that switch a module off: constant velocity, no collision override.
 CONSTANT_VELOCITY = "cv"
 OFF = "off"
+#: The name suffix of a learned controller flown over the braking safety filter.
+SAFETY_SUFFIX = " + safety filter"
 
 
 class ModelSetError(ValueError):

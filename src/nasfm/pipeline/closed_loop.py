@@ -28,7 +28,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..episodes.executor import LocalExecutor
 from ..episodes.store import save_episode
 from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
@@ -36,6 +35,7 @@ from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
 from ..world.splits import split_indices
+from .workers import in_workers
 
 __all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "row_slug"]
 
@@ -131,10 +131,8 @@ def _prefly(seed: int, plan: list[tuple], missing: Callable[[str, Any], bool],
             k = _row_key(key, stage, part, name, spec, specs)
             if missing(_cache_stage(stage, part), k):
                 todo.append((_key_text(_cache_stage(stage, part), k), (name, spec, envs, seed)))
-    if workers < 2 or len(todo) < 2:
-        return {}
-    done = LocalExecutor(workers).map(_fly_row, [t for _, t in todo])
-    return {todo[d.index][0]: d.result for d in done}
+    done = in_workers(_fly_row, [task for _, task in todo], workers)
+    return {todo[i][0]: rows for i, rows in done.items()}
 
 
 def _showcase(

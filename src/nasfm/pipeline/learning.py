@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..episodes.executor import LocalExecutor
 from ..episodes.record import RecordJob
 from ..learn.dagger import dagger
 from ..learn.datasets import build_policy_dataset, load_dataset, save_dataset
@@ -28,6 +27,7 @@ from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
 from .settings import PARTS, STAGE_TYPES, ReproduceSettings
+from .workers import in_workers
 
 #: The model name of the robust variant.
 ROBUST_VARIANT = "mlp3-dagger-robust"
@@ -163,11 +163,9 @@ def policy_stages(
     """Every stage's policies (:func:`train_stage`), the stages not yet cached first in
     ``workers`` parallel processes (a stage's training is one core's work)."""
     todo = [st for st, k in keys.items() if not is_cached(at.cache, f"train-policy-{st}", k)]
-    if workers > 1 and len(todo) > 1:
-        tasks = [(at.settings, str(at.cache), str(at.models), str(demos), st, pred_path,
-                  keys[st]) for st in todo]  # fmt: skip
-        for _ in LocalExecutor(workers).map(_policy_worker, tasks):
-            pass
+    tasks = [(at.settings, str(at.cache), str(at.models), str(demos), st, pred_path, keys[st])
+             for st in todo]  # fmt: skip
+    in_workers(_policy_worker, tasks, workers)
     return {
         st: train_stage(at, "policy", st, lambda st=st: _policy_dataset(demos, st, pred_path), k)
         for st, k in keys.items()
@@ -196,11 +194,9 @@ def dagger_stages(
     yet cached first in ``workers`` parallel processes (each run is one core's work:
     one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
     todo = [j for j in jobs if not is_cached(at.cache, _dagger_cache(j[0], j[2]), j[1])]
-    if workers > 1 and len(todo) > 1:
-        tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust,
-                  start) for stage, key, robust, start in todo]  # fmt: skip
-        for _ in LocalExecutor(workers).map(_dagger_worker, tasks):
-            pass
+    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust, start)
+             for stage, key, robust, start in todo]  # fmt: skip
+    in_workers(_dagger_worker, tasks, workers)
     return [dagger_stage(at, stage, pred_path, key, robust, start)
             for stage, key, robust, start in jobs]  # fmt: skip
 

@@ -19,8 +19,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..episodes.executor import LocalExecutor
-from ..evaluation.controllers import VARIANTS, best_policy, is_learned, stage_controllers
+from ..evaluation.controllers import (
+    SAFETY_SUFFIX,
+    VARIANTS,
+    best_policy,
+    is_learned,
+    stage_controllers,
+)
 from ..evaluation.robustness import robustness, robustness_summary
 from ..sim.conditions import PRESETS
 from ..stages import POLICY_STAGES, STAGES
@@ -28,11 +33,9 @@ from ..world.generate import generate
 from ..world.splits import split_indices
 from .closed_loop import THESIS_METHOD_ROW, Cached
 from .learning import ROBUST_VARIANT
+from .workers import in_workers
 
-__all__ = ["SAFETY", "robustness_by_stage", "robustness_rows", "study_controllers"]
-
-#: the row suffix of a policy over the braking safety filter (one of the variants)
-SAFETY = " + safety filter"
+__all__ = ["robustness_by_stage", "robustness_rows", "study_controllers"]
 
 
 def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, Any]:
@@ -46,7 +49,8 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
     out = {n: s for n, s in rows.items() if not is_learned(n)}
     for p in policies:
         out[p] = rows[p]
-        out[p + SAFETY] = dataclasses.replace(rows[p], name=p + SAFETY, **VARIANTS[SAFETY])
+        name = p + SAFETY_SUFFIX
+        out[name] = dataclasses.replace(rows[p], name=name, **VARIANTS[SAFETY_SUFFIX])
     return out
 
 
@@ -95,11 +99,10 @@ def robustness_rows(
                 task = (stage, label, name, str(models_dir), seed, count, quick)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}
-    if missing is not None and workers > 1:
+    if missing is not None:
         todo = [i for i, (st, k, _, _) in enumerate(jobs) if missing(st, k)]
-        if len(todo) > 1:
-            done = LocalExecutor(workers).map(_fly_row, [jobs[i][2] for i in todo])
-            flown = {todo[d.index]: d.result for d in done}
+        done = in_workers(_fly_row, [jobs[i][2] for i in todo], workers)
+        flown = {todo[i]: rows for i, rows in done.items()}
     out: list[dict[str, Any]] = []
     for i, (st, k, task, (specs, spec, cond)) in enumerate(jobs):
 

@@ -26,8 +26,8 @@ class ReproduceSettings:
         per_split: with ``quick``, environments per split (train, val, test) of each type.
         epochs: training epochs (default 400, or 30 with ``quick``).
         eval_count: test environments per type in the evaluation (default: the thesis's).
-        workers: parallel workers for recording and for the robustness study (default: every
-            core).
+        workers: parallel workers for recording and for the pieces not yet cached of the
+            policies, DAgger, the closed loop and the robustness study (default: every core).
         executor: ``local`` or ``ray``.
         replays: replay pages written per stage.
         dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 4,

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ..evaluation.contacts import KIND_NAMES
 from .document import fmt, markdown_table
 from .thesis import THESIS_METHOD_MODEL, thesis_closed_loop, thesis_ratio_to_expert
 
@@ -120,10 +121,9 @@ def _ours(results: dict[str, Any], stage: str, t: str) -> list[tuple[str, str | 
 
 def contacts_by_kind(s: dict[str, Any]) -> str:
     """``person / obstacle / floor / bounds`` episodes with such a contact (– if unknown)."""
-    kinds = ("person", "obstacle", "floor", "bounds")
-    if not all(f"episodes_with_{k}" in s for k in kinds):
+    if not all(f"episodes_with_{k}" in s for k in KIND_NAMES):
         return "–"
-    return " / ".join(str(s[f"episodes_with_{k}"]) for k in kinds)
+    return " / ".join(str(s[f"episodes_with_{k}"]) for k in KIND_NAMES)
 
 
 def _braked(s: dict[str, Any]) -> str:
