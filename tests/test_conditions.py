@@ -113,6 +113,43 @@ def test_the_controller_sees_the_sensed_drone_and_the_episode_keeps_the_truth():
     assert drift[-1] > 0.05 and drift[0] < drift[-1]  # a random walk away from the truth
 
 
+class Planner:
+    """Hovers and keeps the models the rollout asks it to plan with."""
+
+    name = "planner"
+
+    def __init__(self) -> None:
+        self.models: list = []
+
+    def plan_with(self, model) -> None:
+        self.models.append(model)
+
+    def reset(self, world) -> None:
+        pass
+
+    def act(self, world):
+        return np.zeros((world.batch_size, 3))
+
+
+def test_a_planner_is_told_the_model_it_flies():
+    """The expert plans through the flight model flown: the AR.Drone's own (its lag), the point
+    mass for the ideal drone and for the quadrotor (with the vehicle's limits)."""
+    specs = _specs("K", 1, 0.5)
+    seen = {}
+    for name in ("ideal", "quadrotor+mocap", "ardrone+onboard"):
+        planner = Planner()
+        rollout(specs, planner, conditions=PRESETS[name])
+        (seen[name],) = planner.models
+    assert type(seen["ideal"]).__name__ == "IdealFlight"
+    assert type(seen["quadrotor+mocap"]).__name__ == "IdealFlight"
+    assert type(seen["ardrone+onboard"]).__name__ == "ARDroneFlight"
+    expert = make_controller("expert")
+    rollout(specs, expert, conditions=PRESETS["ardrone+onboard"])
+    assert type(expert.flight).__name__ == "ARDroneFlight"
+    rollout(specs, expert)  # the same expert, back in the ideal simulator
+    assert type(expert.flight).__name__ == "IdealFlight"
+
+
 def test_the_command_arrives_latency_steps_late():
     specs = _specs("K", 1, 1.0)
     c = Conditions(sensing=SensingParams(command_latency=2))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nasfm.sim.flight import FLIGHT_MODELS, ARDroneFlight, ARDroneParams, ARDroneState
+from nasfm.sim.flight import FLIGHT_MODELS, ARDroneFlight, ARDroneParams, ARDroneState, FlightModel
 from nasfm.sim.flight.ardrone import RISE_TIME_ARDRONE
 from nasfm.sim.flight.bench import bench_model
 from nasfm.sim.flight.vehicles import ARDRONE
@@ -111,3 +111,18 @@ def test_benchmark_runs():
     """The benchmark function returns figures (timings are printed, never asserted)."""
     wall, cpu = bench_model(ARDroneFlight(), 4, seconds=0.01)
     assert wall > 0 and cpu > 0
+
+
+def test_the_fused_plan_flies_the_same_numbers_as_integrate():
+    """ARDroneFlight.fly_plan (one kernel, still air) equals the generic loop over integrate."""
+    rng = np.random.default_rng(5)
+    M, K = 41, 5
+    model = ARDroneFlight()
+    state = model.initial(rng.normal(size=(M, 3)) + [0, 0, 2], rng.normal(size=(M, 3)))
+    plans = rng.normal(size=(M, K, 3)) * 4.0  # beyond a_max: the clip is exercised
+    hold = rng.normal(size=(M, 3))
+    fused = model.fly_plan(state, plans, hold, 0.9, 3, 1 / 30)
+    generic = FlightModel.fly_plan(model, state, plans, hold, 0.9, 3, 1 / 30)
+    assert fused.shape == (M, K, 3)
+    np.testing.assert_allclose(fused, generic, rtol=0, atol=1e-12)
+    assert np.abs(np.diff(fused, axis=1)).max() > 0.01  # the plans move the drones

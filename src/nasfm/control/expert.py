@@ -4,10 +4,13 @@ The people do not react to the drone (SPEC §4), so at ``reset`` the expert roll
 the people of every environment forward to the end of the episode and knows
 the companion's (and every bot's) exact future. Every ``replan_every`` frames
 it samples ``samples`` acceleration sequences over a horizon of ``knots``
-piecewise-constant knots, flies each through the drone's exact dynamics
-(the simulator's own flight model, :meth:`~nasfm.sim.flight.FlightModel.integrate`),
-scores them and takes the softmin-weighted mean (model predictive path integral
-control; Williams et al. 2017). Everything is batched over environments and
+piecewise-constant knots, flies each through the drone's dynamics, scores them
+and takes the softmin-weighted mean (model predictive path integral control;
+Williams et al. 2017). The dynamics are those of the flight model the rollout
+flies (:meth:`~nasfm.sim.flight.FlightModel.fly_plan` of its
+:meth:`~nasfm.sim.flight.FlightModel.planner`, passed in by :meth:`plan_with`):
+the point mass itself, the AR.Drone itself with its velocity-command lag, the
+point mass for the quadrotor. Everything is batched over environments and
 samples; the cost of every sampled point is one fused numba kernel.
 
 Cost per sampled point (drone position p at knot time t_k):
@@ -39,7 +42,11 @@ from ..sim.state import WorldBatch
 from ..world.geometry import static_nearest, trunk_nearest
 from ..world.metric import MetricParams, proxemic_score
 
-__all__ = ["ExpertController", "ExpertParams"]
+__all__ = ["PLANNING", "ExpertController", "ExpertParams"]
+
+#: How the expert plans, for cache keys of results it flies under realistic flight
+#: (2: through the planner of the flight model flown, :meth:`ExpertController.plan_with`).
+PLANNING = 2
 
 
 class ExpertParams(Frozen):
@@ -123,6 +130,10 @@ class ExpertController:
         self.metric = MetricParams()
         #: m, height of the companion's centre point (the metric's point)
         self.centre_height = FeatureParams().centre_height
+
+    def plan_with(self, flight: FlightModel) -> None:
+        """Plan through ``flight`` (the rollout passes the planner of the model it flies)."""
+        self.flight = flight
 
     # ------------------------------------------------------------------ episode start
     def reset(self, world: WorldBatch) -> None:

@@ -34,6 +34,7 @@ from ..control.expert import ExpertController
 from ..control.nasfm import NASFMController
 from ..perception.features import feature_vector
 from ..sim.conditions import IDEAL, Conditions
+from ..sim.flight import FlightModel
 from ..sim.rollout import rollout
 from ..sim.state import WorldBatch
 from ..world.spec import EnvSpec
@@ -78,6 +79,10 @@ class DAggerLabeller:
         self.Y: list[np.ndarray] = []
         self.env: list[np.ndarray] = []
         self.kicks: list[np.ndarray] = []  # the noise added per frame (running entries)
+
+    def plan_with(self, flight: FlightModel) -> None:
+        """The expert plans through the flight model flown (see the rollout's ``Controller``)."""
+        self.expert.plan_with(flight)
 
     def reset(self, world: WorldBatch) -> None:
         self.learner.reset(world)

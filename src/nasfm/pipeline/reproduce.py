@@ -30,6 +30,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from ..control.expert import PLANNING
 from ..episodes.executor import default_workers
 from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
@@ -152,7 +153,8 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
                "dagger_epochs": settings.dagger_epochs}  # fmt: skip
         start = run.learned[("policy", stage)]["files"].get("mlp3")
         for robust in (False, True) if settings.robust_variant else (False,):
-            jobs.append((stage, key, robust, start))
+            # the robust variant's labels come from the expert planning through each model
+            jobs.append((stage, {**key, "planning": PLANNING} if robust else key, robust, start))
     workers = settings.workers or default_workers()
     for (stage, _, robust, _), out in zip(
         jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True

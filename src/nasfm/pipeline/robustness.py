@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..control.expert import PLANNING
 from ..evaluation.controllers import (
     SAFETY_SUFFIX,
     VARIANTS,
@@ -95,7 +96,8 @@ def robustness_rows(
         for label, cond in PRESETS.items():
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
-                     "controller": name, "spec": spec.key, "envs": names}  # fmt: skip
+                     "controller": name, "spec": spec.key, "envs": names,
+                     "planning": PLANNING}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}

@@ -12,7 +12,7 @@ from ..world.spec import EnvSpec
 from .conditions import IDEAL, Conditions, Disturbances
 from .engine import step
 from .episode import Episode
-from .flight import FlightModel
+from .flight import FlightModel, IdealFlight
 from .state import Outcome, WorldBatch, from_specs
 
 __all__ = ["Controller", "Tape", "rollout", "rollout_world"]
@@ -25,6 +25,11 @@ class Controller(Protocol):
     ``reset`` is called once with the initial batch (a privileged planner may
     look at the environments there); ``act`` is called every frame and returns
     ``(B, 3)`` m/s². The world passed in is read-only.
+
+    Optional: a controller that plans through a model of the drone (the expert) has
+    ``plan_with(model)``; the rollout calls it before ``reset`` with the flight model it
+    flies (its :meth:`~nasfm.sim.flight.FlightModel.planner`), so the planner knows the lag
+    of the drone it commands.
     """
 
     name: str
@@ -68,6 +73,9 @@ def rollout_world(
     tape = Tape(limit + 1, B, world.people_pos.shape[1])
     last = np.full(B, limit, dtype=np.int64)
     last[world.done] = 0
+    plan_with = getattr(controller, "plan_with", None)  # a planner learns what it flies
+    if plan_with is not None:
+        plan_with(flight.planner() if flight is not None else IdealFlight.of(params))
     controller.reset(world)
     t = 0
     for t in range(limit):

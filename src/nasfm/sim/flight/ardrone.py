@@ -34,6 +34,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
+from ..._threads import threads_for
 from .base import FlightState, SubSteppedFlight, batch_pos_vel
 from .vehicles import ARDRONE, ARDroneParams
 
@@ -59,18 +60,52 @@ class ARDroneState(FlightState):
     tilt: np.ndarray
 
 
+@njit(cache=True, inline="always")
+def _control_step(x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax_c, ay_c, az_c, wx, wy, dt, n_sub,
+                  P):  # fmt: skip
+    """One control step of one drone: the ROS node's integration, then ``n_sub`` sub-steps of
+    the on-board loop. Returns the position, velocity, velocity command and tilt after it."""
+    a_max, v_max, vz_max, tilt_max, tau_v, tau_t, tau_vz, az_max, drag, g = (
+        P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9]
+    )  # fmt: skip
+    h = dt / n_sub
+    lag = 1.0 - math.exp(-h / tau_t)
+    # the ROS node: integrate the acceleration into the velocity command, clip
+    cx = cx + min(max(ax_c, -a_max), a_max) * dt
+    cy = cy + min(max(ay_c, -a_max), a_max) * dt
+    cz = cz + min(max(az_c, -a_max), a_max) * dt
+    ch = math.sqrt(cx * cx + cy * cy)
+    if ch > v_max:
+        cx *= v_max / ch
+        cy *= v_max / ch
+    cz = min(max(cz, -vz_max), vz_max)
+    # the on-board loop, at sub-steps
+    for _ in range(n_sub):
+        dx = min(max(math.atan((cx - vx) / (tau_v * g)), -tilt_max), tilt_max)
+        dy = min(max(math.atan((cy - vy) / (tau_v * g)), -tilt_max), tilt_max)
+        tx += lag * (dx - tx)
+        ty += lag * (dy - ty)
+        ax = g * math.tan(tx) - drag * (vx - wx)
+        ay = g * math.tan(ty) - drag * (vy - wy)
+        az = min(max((cz - vz) / tau_vz, -az_max), az_max)
+        vx += ax * h
+        vy += ay * h
+        vz += az * h
+        x += vx * h
+        y += vy * h
+        z += vz * h
+        if z < 0.0:
+            z = 0.0
+            vz = max(vz, 0.0)
+    return x, y, z, vx, vy, vz, cx, cy, cz, tx, ty
+
+
 @njit(cache=True, parallel=True)
 def _ardrone_kernel(
     pos, vel, acc, v_cmd, tilt, cmd, wind, active, dt, n_sub, P,
     o_pos, o_vel, o_acc, o_vcmd, o_tilt,
 ):  # fmt: skip
-    a_max, v_max, vz_max, tilt_max, tau_v, tau_t, tau_vz, az_max, drag, g = (
-        P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9]
-    )  # fmt: skip
-    B = pos.shape[0]
-    h = dt / n_sub
-    lag = 1.0 - math.exp(-h / tau_t)
-    for b in prange(B):
+    for b in prange(pos.shape[0]):
         if not active[b]:
             for i in range(3):
                 o_pos[b, i] = pos[b, i]
@@ -80,36 +115,11 @@ def _ardrone_kernel(
             o_tilt[b, 0] = tilt[b, 0]
             o_tilt[b, 1] = tilt[b, 1]
             continue
-        # the ROS node: integrate the acceleration into the velocity command, clip
-        cx = v_cmd[b, 0] + min(max(cmd[b, 0], -a_max), a_max) * dt
-        cy = v_cmd[b, 1] + min(max(cmd[b, 1], -a_max), a_max) * dt
-        cz = v_cmd[b, 2] + min(max(cmd[b, 2], -a_max), a_max) * dt
-        ch = math.sqrt(cx * cx + cy * cy)
-        if ch > v_max:
-            cx *= v_max / ch
-            cy *= v_max / ch
-        cz = min(max(cz, -vz_max), vz_max)
-        # the on-board loop, at sub-steps
-        x, y, z = pos[b, 0], pos[b, 1], pos[b, 2]
-        vx, vy, vz = vel[b, 0], vel[b, 1], vel[b, 2]
-        tx, ty = tilt[b, 0], tilt[b, 1]
-        for _ in range(n_sub):
-            dx = min(max(math.atan((cx - vx) / (tau_v * g)), -tilt_max), tilt_max)
-            dy = min(max(math.atan((cy - vy) / (tau_v * g)), -tilt_max), tilt_max)
-            tx += lag * (dx - tx)
-            ty += lag * (dy - ty)
-            ax = g * math.tan(tx) - drag * (vx - wind[b, 0])
-            ay = g * math.tan(ty) - drag * (vy - wind[b, 1])
-            az = min(max((cz - vz) / tau_vz, -az_max), az_max)
-            vx += ax * h
-            vy += ay * h
-            vz += az * h
-            x += vx * h
-            y += vy * h
-            z += vz * h
-            if z < 0.0:
-                z = 0.0
-                vz = max(vz, 0.0)
+        x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = _control_step(
+            pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
+            v_cmd[b, 0], v_cmd[b, 1], v_cmd[b, 2], tilt[b, 0], tilt[b, 1],
+            cmd[b, 0], cmd[b, 1], cmd[b, 2], wind[b, 0], wind[b, 1], dt, n_sub, P,
+        )  # fmt: skip
         o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
         o_vel[b, 0], o_vel[b, 1], o_vel[b, 2] = vx, vy, vz
         o_acc[b, 0] = (vx - vel[b, 0]) / dt
@@ -117,6 +127,27 @@ def _ardrone_kernel(
         o_acc[b, 2] = (vz - vel[b, 2]) / dt
         o_vcmd[b, 0], o_vcmd[b, 1], o_vcmd[b, 2] = cx, cy, cz
         o_tilt[b, 0], o_tilt[b, 1] = tx, ty
+
+
+@njit(cache=True, parallel=True)
+def _plan_kernel(pos, vel, v_cmd, tilt, hold, plans, sm, frames, dt, n_sub, P, out):
+    """:meth:`FlightModel.fly_plan` of the AR.Drone (still air), every plan in one pass."""
+    keep = 1.0 - sm
+    for m in prange(pos.shape[0]):
+        x, y, z = pos[m, 0], pos[m, 1], pos[m, 2]
+        vx, vy, vz = vel[m, 0], vel[m, 1], vel[m, 2]
+        cx, cy, cz = v_cmd[m, 0], v_cmd[m, 1], v_cmd[m, 2]
+        tx, ty = tilt[m, 0], tilt[m, 1]
+        ax, ay, az = hold[m, 0], hold[m, 1], hold[m, 2]
+        for k in range(plans.shape[1]):
+            for _ in range(frames):
+                ax = sm * ax + keep * plans[m, k, 0]
+                ay = sm * ay + keep * plans[m, k, 1]
+                az = sm * az + keep * plans[m, k, 2]
+                x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = _control_step(
+                    x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax, ay, az, 0.0, 0.0, dt, n_sub, P
+                )
+            out[m, k, 0], out[m, k, 1], out[m, k, 2] = x, y, z
 
 
 class ARDroneFlight(SubSteppedFlight):
@@ -163,3 +194,24 @@ class ARDroneFlight(SubSteppedFlight):
     def kernel(self):
         """The velocity-loop kernel and its parameter vector."""
         return _ardrone_kernel, (self._P,)
+
+    def fly_plan(
+        self,
+        state: ARDroneState,
+        plans: np.ndarray,
+        hold: np.ndarray,
+        smoothing: float,
+        frames_per_knot: int,
+        dt: float,
+    ) -> np.ndarray:
+        """:meth:`FlightModel.fly_plan` in one fused kernel, in still air (a planner does not
+        know the wind): the same numbers as the generic loop without wind."""
+        f64 = np.float64
+        plans = np.ascontiguousarray(plans, f64)
+        out = np.empty((plans.shape[0], plans.shape[1], 3))
+        threads_for(plans.shape[0])
+        _plan_kernel(*(np.ascontiguousarray(a, f64) for a in (state.pos, state.vel, state.v_cmd,
+                                                              state.tilt, hold)),
+                     plans, float(smoothing), int(frames_per_knot), float(dt), self.substeps(dt),
+                     self._P, out)  # fmt: skip
+        return out

@@ -108,6 +108,11 @@ class FlightModel(abc.ABC):
             The drone at time t + dt, before contacts are resolved.
         """
 
+    def planner(self) -> FlightModel:
+        """The model a planner (the expert) flies its sampled plans through: this one, unless a
+        model says that a cheaper one plans as well (see :meth:`fly_plan`)."""
+        return self
+
     def after_contact(self, state: FlightState, pos: np.ndarray, vel: np.ndarray) -> FlightState:
         """The state with the contact stage's corrected position and velocity."""
         return state.replace(pos=pos, vel=vel)

@@ -55,6 +55,7 @@ import numpy as np
 from numba import njit, prange
 
 from .base import FlightState, SubSteppedFlight, batch_pos_vel
+from .ideal import IdealFlight
 from .quadrotor_dynamics import autopilot, axpy, derivative, param_vector, rk4_step
 from .vehicles import CRAZYFLIE, QuadrotorParams
 
@@ -202,6 +203,13 @@ class QuadrotorFlight(SubSteppedFlight):
             rate=np.zeros((B, 3)),
             rotor=np.full((B, 4), self.params.hover_rotor_speed),
         )
+
+    def planner(self) -> IdealFlight:
+        """The ideal point mass with this vehicle's command limits: the autopilot follows an
+        acceleration setpoint within 0.14 s, and the expert planning through the rigid body
+        itself (the generic :meth:`fly_plan` loop) flew 8x slower for a mean metric higher by
+        under 0.01 (L, Lab, C under quadrotor + mocap + gusts, 4 validation environments each)."""
+        return IdealFlight(a_max=self.params.a_max, v_max=self.params.v_max)
 
     def kernel(self):
         """The rigid-body kernel and its parameters (integrator, vehicle, mixer, rotors)."""
