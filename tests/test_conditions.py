@@ -409,3 +409,45 @@ def test_no_flight_model_leaves_the_drone_inside_an_obstacle(preset):
                     for ep in episodes])  # fmt: skip
     gap = clearance(solids_of(specs), pts, vertical=True)
     assert gap.min() >= SimParams().collision_radius - 1e-6
+
+
+def test_vehicle_overrides_are_flown_named_and_checked():
+    from nasfm.sim.flight.vehicles import ARDRONE
+
+    cond = Conditions(flight="ardrone", vehicle=(("tau_velocity", 0.6), ("drag", 0.2)))
+    model = cond.flight_model()
+    assert model.params.tau_velocity == 0.6 and model.params.drag == 0.2
+    assert model.params.tilt_max == ARDRONE.tilt_max  # the others keep the documented values
+    assert cond.label == "ardrone + vehicle tau_velocity 0.6, drag 0.2"
+    assert Conditions.model_validate(json.loads(json.dumps(cond.model_dump(mode="json")))) == cond
+    # a slower velocity loop: the same command, a drone that lags further behind it
+    specs = _specs("K", 1, 1.0)
+    (fast,) = rollout(specs, Seeing((1.0, 0.0, 0.0)), conditions=Conditions(flight="ardrone"))
+    (slow,) = rollout(specs, Seeing((1.0, 0.0, 0.0)), conditions=cond)
+    assert fast.drone_vel[-1, 0] > slow.drone_vel[-1, 0] + 0.05
+    with pytest.raises(ValueError, match="tau_x"):
+        Conditions(flight="ardrone", vehicle=(("tau_x", 1.0),))
+    with pytest.raises(ValueError, match="greater than 0"):
+        Conditions(flight="quadrotor", vehicle=(("mass", -1.0),))
+    with pytest.raises(ValueError, match="need a flight model with a vehicle"):
+        Conditions(vehicle=(("mass", 1.0),))
+
+
+def test_randomised_conditions_draw_within_the_documented_ranges_and_are_seeded():
+    from nasfm.sim.randomise import LATENCIES, RANGES, randomised
+
+    for name in ("quadrotor+mocap+gusts", "ardrone+onboard"):
+        cond = PRESETS[name]
+        base = cond.vehicle_params()
+        draws = [randomised(cond, np.random.default_rng(s)) for s in range(20)]
+        assert randomised(cond, np.random.default_rng(0)) == draws[0]
+        assert len({d.vehicle for d in draws}) == 20
+        for d in draws:
+            assert (d.flight, d.sensing.mode, d.wind) == (cond.flight, cond.sensing.mode, cond.wind)
+            assert d.sensing.command_latency in LATENCIES
+            for field, value in d.vehicle:
+                lo, hi = RANGES[cond.flight][field]
+                assert lo <= value / getattr(base, field) <= hi
+        assert {d.sensing.command_latency for d in draws} == set(LATENCIES)
+    with pytest.raises(ValueError, match="no vehicle to randomise"):
+        randomised(IDEAL, np.random.default_rng(0))

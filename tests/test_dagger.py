@@ -316,3 +316,27 @@ def test_loss_weighting_fits_the_states_near_people_and_surfaces_better():
         return float(np.mean((model.predict(X[near]) - Y[near]) ** 2))
 
     assert near_error(8.0) < 0.97 * near_error(0.0)
+
+
+def test_a_randomised_dagger_flies_a_vehicle_drawn_per_batch_and_refuses_the_ideal_drone():
+    from nasfm.sim.conditions import PRESETS
+
+    base = _kl_base(60)
+    specs = [generate("K", 1, 0)]
+
+    def train(data, previous):
+        return train_all("policy", data, models=["linear"]).models["linear"]
+
+    quiet = {"log": lambda m: None}
+    cond = PRESETS["ardrone+onboard"]
+    _, _, history = dagger(base, specs, train, ConstantVelocityPredictor, 2, conditions=cond,
+                           randomise=True, seed=3, **quiet)  # fmt: skip
+    assert [h["conditions"] for h in history] == [cond.label + ", randomised"] * 2
+    draws = [h["draws"] for h in history]
+    assert all(len(d) == 1 and "vehicle tau_velocity" in d[0] for d in draws)
+    assert draws[0] != draws[1]  # each iteration (and each batch) draws its own vehicle
+    _, _, again = dagger(base, specs, train, ConstantVelocityPredictor, 2, conditions=cond,
+                         randomise=True, seed=3, **quiet)  # fmt: skip
+    assert [h["draws"] for h in again] == draws  # seeded
+    with pytest.raises(ValueError, match="no vehicle to randomise"):
+        dagger(base, specs, train, ConstantVelocityPredictor, 1, randomise=True, **quiet)

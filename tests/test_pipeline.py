@@ -174,3 +174,31 @@ def test_the_closed_loop_flies_its_uncached_rows_in_parallel_and_gets_the_same_r
 
     monkeypatch.setattr(loop, "_fly_row", boom)  # all cached now: nothing may fly again
     assert run(2, store) == alone
+
+
+def test_a_run_under_realistic_flight_records_and_evaluates_under_it(tmp_path, monkeypatch):
+    """``reproduce --flight``: the demonstrations and the closed-loop rows fly its conditions,
+    and every cache key of the run names them (an ideal run keeps its keys)."""
+    import nasfm.pipeline.closed_loop as loop
+    from nasfm.evaluation.controllers import parse_controller
+    from nasfm.pipeline.learning import record_jobs
+    from nasfm.pipeline.reproduce import _Run
+    from nasfm.pipeline.settings import ReproduceSettings
+    from nasfm.sim.conditions import IDEAL, PRESETS
+
+    cond = PRESETS["quadrotor+mocap"]
+    settings = ReproduceSettings(out=tmp_path, quick=True, conditions=cond)
+    assert {j.conditions for j in record_jobs(settings, tmp_path / "demos")} == {cond}
+    assert _Run(settings, print).learn_key["conditions"] == cond.model_dump(mode="json")
+    assert "conditions" not in _Run(ReproduceSettings(out=tmp_path), print).learn_key
+
+    monkeypatch.setattr(loop, "POLICY_STAGES", ("Lab",))
+    cheap = {"follow": parse_controller("follow")}
+    monkeypatch.setattr(loop, "stage_controllers", lambda stage, folder: cheap)
+    rows = {}
+    for c in (IDEAL, cond):
+        cached, _ = memory_cache({})
+        out = loop.closed_loop(0, tmp_path, tmp_path / c.flight, (1, 1), {}, cached,
+                               lambda _m: None, conditions=c)  # fmt: skip
+        (rows[c.flight],) = out["test"]
+    assert rows["quadrotor"]["mean_distance_m"] != rows["ideal"]["mean_distance_m"]

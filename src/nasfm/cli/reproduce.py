@@ -6,7 +6,14 @@ from pathlib import Path
 
 import typer
 
-from ._common import user_errors
+from ._common import (
+    conditions_of,
+    flight_option,
+    latency_option,
+    sensing_option,
+    user_errors,
+    wind_option,
+)
 
 
 @user_errors
@@ -62,6 +69,10 @@ def reproduce(
         help="test environments per type of the robustness study (Table 8.5; "
         "default: 8, or 1 with --quick; 0: none)",
     ),
+    flight: str = flight_option(),
+    sensing: str = sensing_option(),
+    wind: str = wind_option(),
+    latency: int | None = latency_option(),
 ) -> None:
     """Regenerate the thesis end to end: demonstrations, datasets, models, evaluation, report."""
     from rich.console import Console
@@ -70,11 +81,12 @@ def reproduce(
     from ..pipeline.reproduce import reproduce as run
 
     split = _checked(people, executor, per_split)
+    conditions = conditions_of(flight, sensing, wind, latency)
     console = Console(stderr=True)
     settings = ReproduceSettings(
         out=out, quick=quick, seed=seed, per_split=split, epochs=epochs, eval_count=eval_count,
         workers=workers, executor=executor, dagger=dagger, dart=dart, robust=robust,
-        robust_count=robust_count, people=people, real_count=real_count,
+        robust_count=robust_count, people=people, real_count=real_count, conditions=conditions,
     )  # fmt: skip
     result = run(settings, log=lambda m: console.log(m))
     total = sum(result["timings_s"].values())

@@ -35,6 +35,7 @@ from ..control.nasfm import NASFMController
 from ..perception.features import feature_vector
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.flight import FlightModel
+from ..sim.randomise import randomised
 from ..sim.rollout import rollout
 from ..sim.state import WorldBatch
 from ..world.spec import EnvSpec
@@ -165,6 +166,7 @@ def dagger(
     seed: int = 0,
     conditions: Conditions | Sequence[Conditions] = IDEAL,
     start: Any = None,
+    randomise: bool = False,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -190,10 +192,17 @@ def dagger(
             it sees there and the expert's command for what it sees).
         start: the policy trained on ``base`` already (behaviour cloning), to begin from
             instead of ``train(base, None)``.
+        randomise: every batch of ``batch`` environments flies its own draw of the
+            iteration's conditions (:func:`~nasfm.sim.randomise.randomised`: the vehicle's
+            parameters and the command latency; seeded by ``(seed, i, k)``): domain
+            randomisation, so that the policy is taught on many vehicles instead of one.
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
     """
+    every = [conditions] if isinstance(conditions, Conditions) else list(conditions)
+    if randomise and any(c.flight_model() is None for c in every):
+        raise ValueError("randomise: the ideal point mass has no vehicle to randomise")
     data = base
     policy = start if start is not None else train(data, None)
     history = []
@@ -215,14 +224,20 @@ def dagger(
         cond = conditions
         if not isinstance(conditions, Conditions):
             cond = conditions[(i - 1) % len(conditions)]
-        episodes = rollout(flown, factory, batch_size=batch, conditions=cond)
+        episodes, draws = [], []
+        for k in range(0, len(flown), batch):  # one labeller (and one draw) per batch
+            drawn = randomised(cond, np.random.default_rng((seed, i, k))) if randomise else cond
+            draws.append(drawn.label)
+            episodes += rollout(flown[k : k + batch], factory, batch_size=batch,
+                                conditions=drawn)  # fmt: skip
         X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
         contacts = sum(ep.contacts for ep in episodes)
         metric = float(np.mean([ep.metric.mean() for ep in episodes]))
         history.append({"iteration": i, "beta": b, "noise": noise, "labelled": int(len(X)),
                         "contacts": int(contacts), "mean_metric": metric,
-                        "conditions": cond.label})  # fmt: skip
+                        "conditions": cond.label + (", randomised" if randomise else ""),
+                        **({"draws": draws} if randomise else {})})  # fmt: skip
         log(f"dagger {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
             f"metric {metric:.3f}, {contacts} contacts while flying")  # fmt: skip
         policy = train(data, policy)

@@ -31,6 +31,7 @@ from typing import Any
 from ..episodes.store import save_episode
 from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
+from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
@@ -82,9 +83,9 @@ def _cache_stage(stage: str, part: str) -> str:
 
 def _fly_row(task: tuple) -> list[dict[str, Any]]:
     """One row's episodes from plain data (a worker function: top level, picklable)."""
-    name, spec, envs, seed = task
-    rows, _ = evaluate([generate(t, i, seed) for t, i in envs], {name: spec.build})
-    return rows
+    name, spec, envs, seed, conditions = task
+    specs = [generate(t, i, seed) for t, i in envs]
+    return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
 
 
 def _evaluate_rows(
@@ -96,6 +97,7 @@ def _evaluate_rows(
     cached: Cached,
     log,
     flown: dict[str, list] | None = None,
+    conditions: Conditions = IDEAL,
 ) -> list[dict[str, Any]]:
     """Every row's episodes, cached; ``flown``: rows flown already (by their key's JSON)."""
     out: list[dict[str, Any]] = []
@@ -104,7 +106,9 @@ def _evaluate_rows(
         done = (flown or {}).get(_key_text(_cache_stage(stage, part), k))
 
         def run(spec: ControllerSpec = spec, name: str = name, done: Any = done) -> list:
-            return done if done is not None else evaluate(specs, {name: spec.build})[0]
+            if done is not None:
+                return done
+            return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
 
         r, hit = cached(_cache_stage(stage, part), k, run)
         for row in r:
@@ -120,7 +124,7 @@ def _key_text(stage: str, key: dict) -> str:
 
 
 def _prefly(seed: int, plan: list[tuple], missing: Callable[[str, Any], bool],
-            workers: int) -> dict[str, list]:  # fmt: skip
+            workers: int, conditions: Conditions) -> dict[str, list]:  # fmt: skip
     """Fly the rows of ``plan`` not yet cached in ``workers`` processes, before the stages
     run in order (validation, choice, test): every row is a small batch whose time is mostly
     per-step Python work on one core. ``plan``: (stage, part, env specs, rows, key)."""
@@ -130,7 +134,8 @@ def _prefly(seed: int, plan: list[tuple], missing: Callable[[str, Any], bool],
         for name, spec in rows.items():
             k = _row_key(key, stage, part, name, spec, specs)
             if missing(_cache_stage(stage, part), k):
-                todo.append((_key_text(_cache_stage(stage, part), k), (name, spec, envs, seed)))
+                task = (name, spec, envs, seed, conditions)
+                todo.append((_key_text(_cache_stage(stage, part), k), task))
     done = in_workers(_fly_row, [task for _, task in todo], workers)
     return {todo[i][0]: rows for i, rows in done.items()}
 
@@ -142,13 +147,14 @@ def _showcase(
     episodes_dir: Path,
     key: dict,
     cached: Cached,
+    conditions: Conditions,
 ) -> list[dict[str, Any]]:
     shown = []
     for row, controller in rows.items():
         path = episodes_dir / f"{spec.meta.name}-{row_slug(row)}.parquet"
 
         def fly(controller: ControllerSpec = controller, path: Path = path) -> str:
-            (ep,) = rollout([spec], controller.build())
+            (ep,) = rollout([spec], controller.build(), conditions=conditions)
             save_episode(ep, path)
             return str(path)
 
@@ -188,6 +194,7 @@ def closed_loop(
     log: Callable[[str], None] = print,
     missing: Callable[[str, Any], bool] | None = None,
     workers: int = 1,
+    conditions: Conditions = IDEAL,
 ) -> dict[str, Any]:
     """Validation, choice, test and showcase of every stage (see the module docstring).
 
@@ -202,6 +209,8 @@ def closed_loop(
         missing: ``missing(stage_name, key)`` is True where ``cached`` holds no row yet;
             with ``workers > 1`` those rows fly first, in parallel processes.
         workers: processes for the rows not yet cached (1: each flies in this process).
+        conditions: the flight model, sensing and wind every row flies under (part of
+            ``key`` where not ideal: the caller's).
 
     Returns:
         ``{"test": episode rows, "validation": episode rows, "chosen": {stage: {type: row}},
@@ -216,16 +225,18 @@ def closed_loop(
     if missing is not None:
         rows_plan = [(st, "val", v, learned, k) for st, _, learned, k, v, _ in plan]
         rows_plan += [(st, "test", t, rows, k) for st, rows, _, k, _, t in plan]
-        flown = _prefly(seed, rows_plan, missing, workers)
+        flown = _prefly(seed, rows_plan, missing, workers, conditions)
     for stage, rows, learned, stage_key, val_specs, test_specs in plan:
-        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log, flown)
+        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log, flown,
+                             conditions)  # fmt: skip
         val_summary = summarise(val)
         chosen = choose(val_summary, is_learned)
         out["chosen_by"][stage] = {
             "alone": choose(val_summary, lambda r: is_learned(r) and not is_filtered(r)),
             "filtered": choose(val_summary, lambda r: is_learned(r) and is_filtered(r)),
         }
-        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log, flown)
+        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log, flown,
+                              conditions)  # fmt: skip
         out["validation"] += val
         out["test"] += test
         out["chosen"][stage] = chosen
@@ -235,6 +246,6 @@ def closed_loop(
             names = [n for n in ("expert", THESIS_METHOD_ROW, first) if n in rows]
             show = {n: rows[n] for n in dict.fromkeys(names)}
             out["showcase"] += _showcase(
-                stage, test_specs[0], show, episodes_dir, stage_key, cached
+                stage, test_specs[0], show, episodes_dir, stage_key, cached, conditions
             )
     return out

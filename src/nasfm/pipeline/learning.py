@@ -22,7 +22,7 @@ from ..learn.models import load_model, model_filename, save_model
 from ..learn.modelset import load_path_predictor
 from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
-from ..sim.conditions import IDEAL, PRESETS
+from ..sim.conditions import PRESETS
 from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
@@ -59,7 +59,8 @@ def record_jobs(settings: ReproduceSettings, demos: Path) -> list[Any]:
             count = hi - lo
             if settings.quick:
                 count = min(count, n * (6 if t == "Collision" else 1))
-            jobs.append(RecordJob(t, count, settings.seed, demos / t / part, start=lo))
+            jobs.append(RecordJob(t, count, settings.seed, demos / t / part, start=lo,
+                                  conditions=settings.conditions))  # fmt: skip
     return jobs
 
 
@@ -234,7 +235,7 @@ def dagger_stage(
             return result.models["mlp3"]
 
         t0 = time.perf_counter()
-        conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else IDEAL
+        conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
         first = None if start is None else load_model(start, kind="policy", stage=stage)
         policy, data, history = dagger(
             base, specs, train, predictor, settings.dagger_iterations, log=log,

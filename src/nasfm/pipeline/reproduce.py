@@ -67,6 +67,8 @@ class _Run:
         self.timings: dict[str, float] = {}
         base_key = {"seed": settings.seed, "quick": settings.quick,
                     "per_split": settings.per_split}  # fmt: skip
+        if not settings.conditions.is_ideal:  # (ideal runs keep their keys)
+            base_key["conditions"] = settings.conditions.model_dump(mode="json")
         self.learn_key = {**base_key, "epochs": settings.train_epochs}
         self.learned: dict[tuple[str, str], dict[str, Any]] = {}
 
@@ -195,7 +197,8 @@ def _write(run: _Run, demo_stats, loop, robust, real) -> None:
     settings, out = run.settings, run.settings.out
     results = {
         "settings": {"quick": settings.quick, "seed": settings.seed,
-                     "epochs": settings.train_epochs, "replays": settings.replays},
+                     "epochs": settings.train_epochs, "replays": settings.replays,
+                     "conditions": settings.conditions.label},
         "summary": summarise_by_stage(loop["test"], summarise),
         "validation": summarise_by_stage(loop["validation"], summarise),
         "chosen": loop["chosen"], "chosen_by": loop["chosen_by"], "showcase": loop["showcase"],
@@ -225,14 +228,18 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
         (settings.val_count(), settings.test_count()),
         {**run.learn_key, "models": model_keys}, run.cached, log,
         missing=lambda stage, key: not is_cached(run.cache, stage, key),
-        workers=settings.workers or default_workers(),
+        workers=settings.workers or default_workers(), conditions=settings.conditions,
     ))  # fmt: skip
     robust = run.timed("robustness", lambda: _robustness(run, model_keys))
     real = _real(run, model_keys)
     run.timed("report", lambda: _write(run, demo_stats, loop, robust, real))
     atomic_write_text(settings.out / "timings.json", json.dumps(run.timings, indent=1))
     log(f"report: {settings.out / 'REPORT.md'} and {settings.out / 'index.html'}")
-    return {"episodes": len(loop["test"]), "timings_s": run.timings, "settings": asdict(settings)}
+    return {
+        "episodes": len(loop["test"]),
+        "timings_s": run.timings,
+        "settings": asdict(settings) | {"conditions": settings.conditions.label},
+    }
 
 
 def summarise_by_stage(rows: list[dict[str, Any]], summarise: Callable) -> list[dict[str, Any]]:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..sim.conditions import IDEAL, Conditions
 from ..stages import POLICY_STAGES, STAGES
 
 __all__ = ["PARTS", "STAGE_TYPES", "ReproduceSettings"]
@@ -46,6 +47,9 @@ class ReproduceSettings:
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
             the predictor on real walkers); None skips them.
         real_count: Real environments flown (default 8 with ``quick``, else all).
+        conditions: the flight model, sensing and wind of the whole run — the
+            demonstrations, DAgger and the closed-loop tables (``--flight``; default: the
+            thesis's ideal simulator). The robustness study flies its own four.
     """
 
     out: Path = Path("report")
@@ -63,6 +67,7 @@ class ReproduceSettings:
     robust_count: int | None = None
     people: Path | None = None
     real_count: int | None = None
+    conditions: Conditions = IDEAL
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

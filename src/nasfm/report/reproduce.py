@@ -332,6 +332,9 @@ def write_report(out: Path) -> None:
     timings = results.get("timings_s", {})
     answer, headline_md = headline(results)
     mode = "quick (small counts, few epochs)" if settings.get("quick") else "full (thesis counts)"
+    flown = settings.get("conditions", "ideal")
+    if flown != "ideal":  # the demonstrations, DAgger and Tables 8.1-8.4 flew under these
+        mode += f"; flown under {flown} (demonstrations, DAgger and the closed-loop tables)"
     n_test = sum(len(v) for v in results.get("test_envs", {}).values())
     md = [
         "# NASFM reproduction report",

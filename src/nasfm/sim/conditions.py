@@ -53,6 +53,11 @@ class Conditions(Frozen):
     flight: str = Field("ideal", description="flight model: ideal, quadrotor or ardrone")
     sensing: SensingParams = Field(SensingParams(), description="what the controller sees")
     wind: WindParams = Field(WindParams(), description="the air the drone flies in")
+    vehicle: tuple[tuple[str, float], ...] = Field(
+        (),
+        description="overrides of the flight model's vehicle parameters, (field, value) pairs "
+        "(e.g. a domain-randomised draw, nasfm.sim.randomise); empty: the documented vehicle",
+    )
 
     @field_validator("flight")
     @classmethod
@@ -71,6 +76,25 @@ class Conditions(Frozen):
             )
         return self
 
+    @model_validator(mode="after")
+    def _vehicle_needs_a_body(self) -> Conditions:
+        if self.vehicle:
+            if self.flight == "ideal":
+                raise ValueError("vehicle parameters need a flight model with a vehicle "
+                                 "(flight quadrotor or ardrone)")  # fmt: skip
+            self.vehicle_params()  # an unknown field or a bad value is refused here
+        return self
+
+    def vehicle_params(self) -> Frozen | None:
+        """The vehicle flown: the flight model's default with :attr:`vehicle` applied (None
+        for ``ideal``)."""
+        base = FLIGHT_MODELS[self.flight].default_vehicle
+        if base is None:
+            return None
+        if not self.vehicle:
+            return base
+        return type(base).model_validate({**base.model_dump(), **dict(self.vehicle)})
+
     @property
     def is_ideal(self) -> bool:
         """True when nothing differs from the thesis's simulator (exact state, no delay)."""
@@ -88,13 +112,16 @@ class Conditions(Frozen):
             parts.append(f"{self.sensing.command_latency}-step latency")
         if self.sensing.people_sigma:
             parts.append(f"people ± {self.sensing.people_sigma:g} m")
+        if self.vehicle:
+            parts.append("vehicle " + ", ".join(f"{k} {v:.3g}" for k, v in self.vehicle))
         return " + ".join(parts)
 
     def flight_model(self) -> FlightModel | None:
         """The flight model to fly (None for ``ideal``: the simulator's fused point mass)."""
         if self.flight == "ideal":
             return None
-        return FLIGHT_MODELS[self.flight]()
+        model = FLIGHT_MODELS[self.flight]
+        return model(params=self.vehicle_params()) if self.vehicle else model()
 
 
 #: the thesis's simulator: the ideal point mass, exact state, still air

@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..._threads import threads_for
+from ...config import Frozen
 from .base import FlightState, SubSteppedFlight, batch_pos_vel
 from .vehicles import ARDRONE, ARDroneParams
 
@@ -159,6 +160,8 @@ class ARDroneFlight(SubSteppedFlight):
     """
 
     name: ClassVar[str] = "ardrone"
+    #: the vehicle flown when none is given
+    default_vehicle: ClassVar[Frozen | None] = ARDRONE
 
     def __init__(self, params: ARDroneParams = ARDRONE, sub_rate: float = 240.0):
         super().__init__(sub_rate)

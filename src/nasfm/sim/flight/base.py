@@ -34,6 +34,7 @@ from typing import ClassVar, TypeVar
 import numpy as np
 
 from ..._threads import threads_for
+from ...config import Frozen
 
 __all__ = [
     "FlightModel",
@@ -76,6 +77,8 @@ class FlightModel(abc.ABC):
 
     #: name used on the command line (``--flight NAME``) and in environment files
     name: ClassVar[str]
+    #: the parameter set a model's ``params`` default to (None: a model without a vehicle)
+    default_vehicle: ClassVar[Frozen | None] = None
 
     @abc.abstractmethod
     def initial(self, pos: np.ndarray, vel: np.ndarray) -> FlightState:

@@ -54,6 +54,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit, prange
 
+from ...config import Frozen
 from .base import FlightState, SubSteppedFlight, batch_pos_vel
 from .ideal import IdealFlight
 from .quadrotor_dynamics import autopilot, axpy, derivative, param_vector, rk4_step
@@ -167,6 +168,8 @@ class QuadrotorFlight(SubSteppedFlight):
     """
 
     name: ClassVar[str] = "quadrotor"
+    #: the vehicle flown when none is given
+    default_vehicle: ClassVar[Frozen | None] = CRAZYFLIE
 
     def __init__(
         self,
