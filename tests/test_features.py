@@ -239,6 +239,33 @@ def test_layouts():
     assert abs(full[0, g["fo"]][0]) > 0.0  # the trunk is felt horizontally
 
 
+def test_the_layouts_without_velocity_drop_only_v_and_a_dataset_follows():
+    from nasfm.learn.datasets import build_policy_dataset, with_layout
+    from nasfm.perception.features import WITHOUT_VELOCITY
+
+    spec = env(trunks=[{"center": [1.5, 1.0], "radius": 0.3, "height": 4.0}])
+    w = world_at(spec, [0.3, 0.2, 1.4]).replace(drone_vel=np.array([[0.1, -0.2, 0.3]]))
+    pred = np.array([[2.0, 1.0]])
+    for thesis, ablation in WITHOUT_VELOCITY.items():
+        assert [c for c in LAYOUTS[thesis] if c not in LAYOUTS[ablation]] == ["v_x", "v_y", "v_z"]
+        assert feature_width(ablation) == feature_width(thesis) - 3
+        keep = [LAYOUTS[thesis].index(c) for c in LAYOUTS[ablation]]
+        np.testing.assert_array_equal(feature_vector(w, pred, ablation),
+                                      feature_vector(w, pred, thesis)[:, keep])  # fmt: skip
+    from nasfm.world.generate import generate
+
+    (ep,) = rollout([generate("K", 0, 0)], FollowController(), max_steps=40)
+    data = build_policy_dataset("KL", [ep])
+    nov = with_layout(data, WITHOUT_VELOCITY[data.layout])
+    assert nov.layout == "full-no-velocity" and nov.X.shape == (data.samples, 12)
+    keep = [data.feature_names.index(c) for c in nov.feature_names]
+    np.testing.assert_array_equal(nov.X, data.X[:, keep])
+    np.testing.assert_array_equal(nov.standardisation.x_std, data.standardisation.x_std[keep])
+    np.testing.assert_array_equal(nov.Y, data.Y)
+    with pytest.raises(ValueError, match="needs v_x, v_y, v_z"):
+        with_layout(nov, "full")
+
+
 def test_padding_invariance():
     small = env(trunks=[{"center": [2.0, 1.0], "radius": 0.4, "height": 3.0}])
     big = env(

@@ -35,7 +35,9 @@ the floor is already an obstacle there.
 
 Feature layouts (SPEC §5, thesis 6.4): ``"full"`` = ``[f_c, f_g, F_h, F_o, v_R]`` (15 values,
 stages KL and Lab); ``"vertical"`` = the same with ``F_o`` reduced to ``fo_z`` (13 values, stages AB
-and D). The column names and slices are defined once, in :data:`LAYOUTS` and :data:`GROUPS`.
+and D); ``"full-no-velocity"`` and ``"vertical-no-velocity"``: either without ``v_R`` (12 and 10
+values, an ablation beyond the thesis: :data:`WITHOUT_VELOCITY`). The column names and slices
+are defined once, in :data:`LAYOUTS` and :data:`GROUPS`.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ from ..world.geometry import floor_nearest, solid_gradient, solid_nearest, surfa
 __all__ = [
     "GROUPS",
     "LAYOUTS",
+    "WITHOUT_VELOCITY",
     "Layout",
     "companion_force",
     "episode_features",
@@ -77,6 +80,8 @@ class Layout(enum.StrEnum):
 
     FULL = "full"  # [f_c, f_g, F_h, F_o, v_R]: 15 values (KL, Lab)
     VERTICAL = "vertical"  # [f_c, f_g, F_h, fo_z, v_R]: 13 values (AB, D)
+    FULL_NO_VELOCITY = "full-no-velocity"  # [f_c, f_g, F_h, F_o]: 12 values (an ablation)
+    VERTICAL_NO_VELOCITY = "vertical-no-velocity"  # [f_c, f_g, F_h, fo_z]: 10 values
 
 
 def _xyz(group: str) -> tuple[str, str, str]:
@@ -87,6 +92,15 @@ def _xyz(group: str) -> tuple[str, str, str]:
 LAYOUTS: dict[str, tuple[str, ...]] = {
     Layout.FULL: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), *_xyz("fo"), *_xyz("v")),
     Layout.VERTICAL: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), "fo_z", *_xyz("v")),
+    Layout.FULL_NO_VELOCITY: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), *_xyz("fo")),
+    Layout.VERTICAL_NO_VELOCITY: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), "fo_z"),
+}
+
+#: Each thesis layout without the drone's velocity ``v_R`` (the velocity-feature ablation of
+#: the realistic-flight study: on a real drone the velocity is the noisiest input).
+WITHOUT_VELOCITY: dict[str, Layout] = {
+    Layout.FULL: Layout.FULL_NO_VELOCITY,
+    Layout.VERTICAL: Layout.VERTICAL_NO_VELOCITY,
 }
 
 
@@ -325,8 +339,9 @@ def feature_vector(
     out[:, groups["fg"]] = goal_force(world, predicted_xy, params)
     out[:, groups["fh"]] = person_force(world, params)
     fo = obstacle_force(world, params)
-    out[:, groups["fo"]] = fo if layout is Layout.FULL else fo[:, 2:3]
-    out[:, groups["v"]] = world.drone_vel
+    out[:, groups["fo"]] = fo if groups["fo"].stop - groups["fo"].start == 3 else fo[:, 2:3]
+    if "v" in groups:
+        out[:, groups["v"]] = world.drone_vel
     return out
 
 

@@ -28,7 +28,13 @@ cannot be read raises :class:`DatasetError` with the one-line message ``"<path>:
 """
 
 from ...stages import ModelKind as Kind
-from .build import build_collision_dataset, build_dataset, build_path_dataset, build_policy_dataset
+from .build import (
+    build_collision_dataset,
+    build_dataset,
+    build_path_dataset,
+    build_policy_dataset,
+    with_layout,
+)
 from .files import load_dataset, save_dataset
 from .records import (
     COLLISION_FEATURES,
@@ -67,4 +73,5 @@ __all__ = [
     "load_dataset",
     "path_feature_names",
     "save_dataset",
+    "with_layout",
 ]

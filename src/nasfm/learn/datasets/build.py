@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -296,3 +297,29 @@ def build_dataset(
     if kind is Kind.COLLISION:
         return build_collision_dataset(episodes)
     return build_policy_dataset(stage, episodes, predictor)
+
+
+# ----------------------------------------------------------------------------- other layouts
+
+
+def with_layout(dataset: Dataset, layout: str) -> Dataset:
+    """A policy dataset's samples in another feature layout whose columns it holds (e.g.
+    :data:`~nasfm.perception.features.WITHOUT_VELOCITY`: the same states without ``v_R``).
+
+    Raises:
+        ValueError: not a policy dataset, or ``layout`` needs a column the dataset lacks.
+    """
+    if dataset.kind != Kind.POLICY:
+        raise ValueError(f"{dataset.name}: a {dataset.kind} dataset has no policy layout")
+    names = LAYOUTS[layout]
+    missing = [n for n in names if n not in dataset.feature_names]
+    if missing:
+        raise ValueError(f"{dataset.name}: layout {layout!r} needs {', '.join(missing)}, which "
+                         f"the {dataset.layout!r} dataset lacks")  # fmt: skip
+    cols = [dataset.feature_names.index(n) for n in names]
+    s = dataset.standardisation  # per-column statistics: the kept columns keep theirs
+    return dataclasses.replace(
+        dataset, layout=str(layout), feature_names=tuple(names), X=dataset.X[:, cols].copy(),
+        standardisation=Standardisation(s.x_mean[cols], s.x_std[cols], s.y_mean, s.y_std),
+        info={**dataset.info, "layout_of": str(dataset.layout)},
+    )  # fmt: skip
