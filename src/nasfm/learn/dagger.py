@@ -154,6 +154,31 @@ def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Sou
     )
 
 
+def _fly(flown: list, factory: Callable[[], DAggerLabeller], batch: int, cond: Conditions,
+         randomise: tuple[int, int] | None) -> tuple[list, list[str]]:  # fmt: skip
+    """One iteration's episodes, ``batch`` environments (one labeller) at a time; with
+    ``randomise`` = (seed, i), each batch ``k`` flies its own draw of ``cond`` (seed, i, k).
+    Returns the episodes and the label of what each batch flew."""
+    episodes, draws = [], []
+    for k in range(0, len(flown), batch):
+        drawn = (
+            cond if randomise is None else randomised(cond, np.random.default_rng((*randomise, k)))
+        )
+        draws.append(drawn.label)
+        episodes += rollout(flown[k : k + batch], factory, batch_size=batch, conditions=drawn)
+    return episodes, draws
+
+
+def _record(i: int, beta: float, noise: float, labelled: int, episodes: list, cond: Conditions,
+            draws: list[str] | None) -> dict[str, Any]:  # fmt: skip
+    """What iteration ``i`` did, for the model's metadata and the report."""
+    return {"iteration": i, "beta": beta, "noise": noise, "labelled": int(labelled),
+            "contacts": int(sum(ep.contacts for ep in episodes)),
+            "mean_metric": float(np.mean([ep.metric.mean() for ep in episodes])),
+            "conditions": cond.label + (", randomised" if draws is not None else ""),
+            **({"draws": draws} if draws is not None else {})}  # fmt: skip
+
+
 def dagger(
     base: Dataset,
     specs: Sequence[EnvSpec] | Callable[[int], Sequence[EnvSpec]],
@@ -224,21 +249,13 @@ def dagger(
         cond = conditions
         if not isinstance(conditions, Conditions):
             cond = conditions[(i - 1) % len(conditions)]
-        episodes, draws = [], []
-        for k in range(0, len(flown), batch):  # one labeller (and one draw) per batch
-            drawn = randomised(cond, np.random.default_rng((seed, i, k))) if randomise else cond
-            draws.append(drawn.label)
-            episodes += rollout(flown[k : k + batch], factory, batch_size=batch,
-                                conditions=drawn)  # fmt: skip
+        rng = (seed, i) if randomise else None
+        episodes, draws = _fly(flown, factory, batch, cond, rng)
         X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
-        contacts = sum(ep.contacts for ep in episodes)
-        metric = float(np.mean([ep.metric.mean() for ep in episodes]))
-        history.append({"iteration": i, "beta": b, "noise": noise, "labelled": int(len(X)),
-                        "contacts": int(contacts), "mean_metric": metric,
-                        "conditions": cond.label + (", randomised" if randomise else ""),
-                        **({"draws": draws} if randomise else {})})  # fmt: skip
+        history.append(_record(i, b, noise, len(X), episodes, cond, draws if randomise else None))
         log(f"dagger {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
-            f"metric {metric:.3f}, {contacts} contacts while flying")  # fmt: skip
+            f"metric {history[-1]['mean_metric']:.3f}, {history[-1]['contacts']} contacts "
+            "while flying")  # fmt: skip
         policy = train(data, policy)
     return policy, data, history
