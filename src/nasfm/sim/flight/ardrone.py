@@ -37,6 +37,7 @@ from numba import njit, prange
 from ..._threads import threads_for
 from ...config import Frozen
 from .base import FlightState, SubSteppedFlight, batch_pos_vel
+from .ideal import low_pass
 from .vehicles import ARDRONE, ARDroneParams
 
 __all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
@@ -133,7 +134,6 @@ def _ardrone_kernel(
 @njit(cache=True, parallel=True)
 def _plan_kernel(pos, vel, v_cmd, tilt, hold, plans, sm, frames, dt, n_sub, P, out):
     """:meth:`FlightModel.fly_plan` of the AR.Drone (still air), every plan in one pass."""
-    keep = 1.0 - sm
     for m in prange(pos.shape[0]):
         x, y, z = pos[m, 0], pos[m, 1], pos[m, 2]
         vx, vy, vz = vel[m, 0], vel[m, 1], vel[m, 2]
@@ -142,9 +142,7 @@ def _plan_kernel(pos, vel, v_cmd, tilt, hold, plans, sm, frames, dt, n_sub, P, o
         ax, ay, az = hold[m, 0], hold[m, 1], hold[m, 2]
         for k in range(plans.shape[1]):
             for _ in range(frames):
-                ax = sm * ax + keep * plans[m, k, 0]
-                ay = sm * ay + keep * plans[m, k, 1]
-                az = sm * az + keep * plans[m, k, 2]
+                ax, ay, az = low_pass(sm, ax, ay, az, plans, m, k)
                 x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = _control_step(
                     x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax, ay, az, 0.0, 0.0, dt, n_sub, P
                 )

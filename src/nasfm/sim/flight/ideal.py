@@ -71,19 +71,24 @@ def _integrate_kernel(pos, vel, acc, command, active, dt, a_max, v_max, o_pos, o
         o_acc[b, 0], o_acc[b, 1], o_acc[b, 2] = ax, ay, az
 
 
+@njit(cache=True, inline="always")
+def low_pass(sm, ax, ay, az, plans, m, k):
+    """One frame of a planner's command low-pass toward knot ``k`` of plan ``m``."""
+    keep = 1.0 - sm
+    return (sm * ax + keep * plans[m, k, 0], sm * ay + keep * plans[m, k, 1],
+            sm * az + keep * plans[m, k, 2])  # fmt: skip
+
+
 @njit(cache=True, parallel=True)
 def _plan_kernel(pos, vel, hold, plans, sm, frames, dt, a_max, v_max, out):
     """:meth:`FlightModel.fly_plan` of the point mass, every plan in one pass."""
-    keep = 1.0 - sm
     for m in prange(pos.shape[0]):
         x, y, z = pos[m, 0], pos[m, 1], pos[m, 2]
         vx, vy, vz = vel[m, 0], vel[m, 1], vel[m, 2]
         ax, ay, az = hold[m, 0], hold[m, 1], hold[m, 2]
         for k in range(plans.shape[1]):
             for _ in range(frames):
-                ax = sm * ax + keep * plans[m, k, 0]
-                ay = sm * ay + keep * plans[m, k, 1]
-                az = sm * az + keep * plans[m, k, 2]
+                ax, ay, az = low_pass(sm, ax, ay, az, plans, m, k)
                 x, y, z, vx, vy, vz, _, _, _ = ideal_step(x, y, z, vx, vy, vz, ax, ay, az, dt,
                                                           a_max, v_max)  # fmt: skip
             out[m, k, 0], out[m, k, 1], out[m, k, 2] = x, y, z
