@@ -46,8 +46,8 @@ def reproduce(
     robust: bool | None = typer.Option(
         None,
         "--robust/--no-robust",
-        help="also train mlp3-dagger-robust, DAgger flown under realistic flight "
-        "(default: on, off with --quick)",
+        help="also train mlp3-dagger-robust, DAgger flown under realistic flight on randomised "
+        "vehicles (default: on, off with --quick)",
     ),
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"

@@ -211,7 +211,8 @@ def dagger_stage(
     start: str | None = None,
 ) -> dict[str, Any]:
     """DAgger for the 3-layer policy of a stage on its train environments (cached); with
-    ``robust``, the variant ``mlp3-dagger-robust`` flown under :data:`ROBUST_CONDITIONS`.
+    ``robust``, the variant ``mlp3-dagger-robust`` flown under :data:`ROBUST_CONDITIONS`,
+    each batch on its own randomised vehicle and latency (:mod:`nasfm.sim.randomise`).
     ``start``: the stage's behaviour-cloned ``mlp3`` file (trained on the same dataset with
     the same settings), begun from instead of training it again."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
@@ -240,6 +241,7 @@ def dagger_stage(
         policy, data, history = dagger(
             base, specs, train, predictor, settings.dagger_iterations, log=log,
             noise=settings.dart, seed=settings.seed, conditions=conditions, start=first,
+            randomise=robust,
         )  # fmt: skip
         policy.metadata["variant"] = name
         policy.metadata["dagger"] = history

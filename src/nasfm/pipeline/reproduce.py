@@ -156,7 +156,8 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         start = run.learned[("policy", stage)]["files"].get("mlp3")
         for robust in (False, True) if settings.robust_variant else (False,):
             # the robust variant's labels come from the expert planning through each model
-            jobs.append((stage, {**key, "planning": PLANNING} if robust else key, robust, start))
+            robust_key = {**key, "planning": PLANNING, "randomised": True}
+            jobs.append((stage, robust_key if robust else key, robust, start))
     workers = settings.workers or default_workers()
     for (stage, _, robust, _), out in zip(
         jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True

@@ -40,8 +40,9 @@ class ReproduceSettings:
             per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
         robust: also train ``mlp3-dagger-robust`` per stage: the same DAgger, its iterations
             flown under realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board
-            odometry in turn, one control step of latency; default: on in the full run, off
-            with ``quick``).
+            odometry in turn), each batch of environments on its own randomised vehicle and
+            command latency (domain randomisation), labelled by the expert planning through
+            the vehicle flown (default: on in the full run, off with ``quick``).
         robust_count: test environments per type of the robustness study (Table 8.5;
             default 1 with ``quick``, else 8; 0: no study).
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and

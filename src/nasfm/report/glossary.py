@@ -121,7 +121,9 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "policy flies alone on fresh train environments, 4 iterations, 2 in a quick run); "
         "`mlp3-dagger-dart`: the same with noise injected into the commands flown while "
         "labelling (`nasfm reproduce --dart SIGMA`); `mlp3-dagger-robust`: the same flown under "
-        "realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board odometry in turn).",
+        "realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board odometry in turn, "
+        "each batch on a randomised vehicle and command latency, labelled by the expert "
+        "planning through the vehicle flown).",
     ),
     (
         "expert, asfm, follow",
