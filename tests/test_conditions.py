@@ -132,8 +132,9 @@ class Planner:
 
 
 def test_a_planner_is_told_the_model_it_flies():
-    """The expert plans through the flight model flown: the AR.Drone's own (its lag), the point
-    mass for the ideal drone and for the quadrotor (with the vehicle's limits)."""
+    """The rollout tells a planning controller the flight model flown; the expert plans through
+    its planner: the AR.Drone's own (its lag), the point mass for the ideal drone and for the
+    quadrotor (with the vehicle's limits)."""
     specs = _specs("K", 1, 0.5)
     seen = {}
     for name in ("ideal", "quadrotor+mocap", "ardrone+onboard"):
@@ -141,11 +142,14 @@ def test_a_planner_is_told_the_model_it_flies():
         rollout(specs, planner, conditions=PRESETS[name])
         (seen[name],) = planner.models
     assert type(seen["ideal"]).__name__ == "IdealFlight"
-    assert type(seen["quadrotor+mocap"]).__name__ == "IdealFlight"
+    assert type(seen["quadrotor+mocap"]).__name__ == "QuadrotorFlight"
     assert type(seen["ardrone+onboard"]).__name__ == "ARDroneFlight"
+    assert type(seen["quadrotor+mocap"].planner()).__name__ == "IdealFlight"
     expert = make_controller("expert")
     rollout(specs, expert, conditions=PRESETS["ardrone+onboard"])
     assert type(expert.flight).__name__ == "ARDroneFlight"
+    rollout(specs, expert, conditions=PRESETS["quadrotor+mocap"])
+    assert type(expert.flight).__name__ == "IdealFlight"
     rollout(specs, expert)  # the same expert, back in the ideal simulator
     assert type(expert.flight).__name__ == "IdealFlight"
 

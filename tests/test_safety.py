@@ -46,6 +46,32 @@ def test_the_most_demanding_surface_is_the_one_approached():
     assert need[0] == pytest.approx(params.push + 0.5 * 30.0)
 
 
+def test_a_lagging_vehicle_is_braked_for_earlier():
+    """With a response time the filter counts the travel before its deceleration acts: the
+    rollout tells it the flight model's (0 ideal, the AR.Drone's velocity loop, the
+    quadrotor's rise time); ``lag`` set in the parameters wins."""
+    from nasfm.sim.conditions import PRESETS
+    from nasfm.sim.flight import ARDroneFlight, IdealFlight, QuadrotorFlight
+    from nasfm.sim.flight.ardrone import RISE_TIME_ARDRONE
+    from nasfm.sim.flight.quadrotor import RISE_TIME_CRAZYFLIE
+
+    world = from_specs([spec((1.0, 0.0, 0.0), [COLUMN], position=(2.5, 0.0, 3.0))])
+    clear = 1.0 - 0.25 - SafetyParams().margin
+    _, need, _ = most_demanding_surface(world, SafetyParams(), lag=0.3)
+    np.testing.assert_allclose(need, [1.0 / (2.0 * (clear - 1.0 * (1.0 / 30.0 + 0.3)))])
+    _, fixed, _ = most_demanding_surface(world, SafetyParams(lag=0.1), lag=0.3)
+    np.testing.assert_allclose(fixed, [1.0 / (2.0 * (clear - 1.0 * (1.0 / 30.0 + 0.1)))])
+    told = {}
+    for name in ("ideal", "quadrotor+mocap", "ardrone+onboard"):
+        f = SafetyFilter(StraightController())
+        rollout([spec((0.0, 0.0, 0.0))], f, max_steps=2, conditions=PRESETS[name])
+        told[name] = f.lag
+    assert told == {"ideal": 0.0, "quadrotor+mocap": RISE_TIME_CRAZYFLIE,
+                    "ardrone+onboard": pytest.approx(RISE_TIME_ARDRONE)}  # fmt: skip
+    assert IdealFlight().response_time == 0.0 < QuadrotorFlight().response_time
+    assert ARDroneFlight().response_time == pytest.approx(RISE_TIME_ARDRONE)
+
+
 @pytest.mark.parametrize("speed", [0.5, 1.5, 3.0])
 def test_a_straight_flight_into_a_column_stops_before_it(speed):
     s = spec((speed, 0.0, 0.0), [COLUMN])

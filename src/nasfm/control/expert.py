@@ -132,8 +132,8 @@ class ExpertController:
         self.centre_height = FeatureParams().centre_height
 
     def plan_with(self, flight: FlightModel) -> None:
-        """Plan through ``flight`` (the rollout passes the planner of the model it flies)."""
-        self.flight = flight
+        """Plan through the planner of ``flight`` (the rollout passes the model it flies)."""
+        self.flight = flight.planner()
 
     # ------------------------------------------------------------------ episode start
     def reset(self, world: WorldBatch) -> None:

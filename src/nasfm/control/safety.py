@@ -18,6 +18,7 @@ from pydantic import Field
 
 from .._threads import threads_for
 from ..config import Frozen, SimParams
+from ..sim.flight import FlightModel
 from ..sim.state import WorldBatch
 from ..world.geometry import (
     env_bounds_nearest,
@@ -36,6 +37,13 @@ class SafetyParams(Frozen):
     margin: float = Field(0.2, ge=0, description="clearance kept beyond the contact radius, m")
     decel: float = Field(2.0, gt=0, description="deceleration the filter plans with, m/s²")
     push: float = Field(1.5, ge=0, description="outward acceleration inside the margin, m/s²")
+    lag: float | None = Field(
+        None,
+        ge=0,
+        description="time before a commanded deceleration acts, s (the vehicle's response): "
+        "the filter brakes as much earlier; None: the response time of the flight model the "
+        "rollout flies (0 for the ideal point mass)",
+    )
 
 
 @njit(cache=True, inline="always")
@@ -48,20 +56,21 @@ def _surface(x, y, z, q):
 
 
 @njit(cache=True, inline="always")
-def _need(nx, ny, nz, vx, vy, vz, d, rc, margin, push, dt):
-    """Acceleration along the normal needed to stop at the margin (push out inside it)."""
+def _need(nx, ny, nz, vx, vy, vz, d, rc, margin, push, dt, ahead):
+    """Acceleration along the normal needed to stop at the margin (push out inside it), after
+    ``ahead`` s of travel at the current speed (one step plus the vehicle's lag)."""
     v_n = -(vx * nx + vy * ny + vz * nz)
     clear = d - rc - margin
     if clear <= 1e-3:
         return push + max(v_n, 0.0) / dt
     if v_n <= 0.0:
         return 0.0
-    return v_n * v_n / (2.0 * max(clear - v_n * dt, 1e-3))
+    return v_n * v_n / (2.0 * max(clear - v_n * ahead, 1e-3))
 
 
 @njit(cache=True, parallel=True)
 def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr, ph, rc, margin,
-                       push, dt, out):  # fmt: skip
+                       push, dt, ahead, out):  # fmt: skip
     """Per drone, the most demanding surface: (normal (3), needed accel, its distance)."""
     P = people_pos.shape[1]
     for b in prange(pos.shape[0]):
@@ -96,7 +105,7 @@ def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr
             nx, ny, nz, d = _surface(x, y, z, q)
             vx = vel[b, 0] - ux
             vy = vel[b, 1] - uy
-            need = _need(nx, ny, nz, vx, vy, vel[b, 2], d, rc, margin, push, dt)
+            need = _need(nx, ny, nz, vx, vy, vel[b, 2], d, rc, margin, push, dt, ahead)
             if need > best_need:
                 best_need = need
                 bx = nx
@@ -111,11 +120,12 @@ def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr
 
 
 def most_demanding_surface(
-    world: WorldBatch, params: SafetyParams, sim: SimParams = SimParams()
+    world: WorldBatch, params: SafetyParams, sim: SimParams = SimParams(), lag: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per drone, the surface that asks for the hardest braking.
 
-    Surfaces: floor, bounds, walls, trunks, canopies and the people's bodies.
+    Surfaces: floor, bounds, walls, trunks, canopies and the people's bodies. ``lag``: s
+    before a deceleration acts (``params.lag`` where that is set).
 
     Returns:
         (outward normal (B, 3), acceleration needed along it (B,) m/s², its distance (B,) m).
@@ -126,7 +136,8 @@ def most_demanding_surface(
     _constraint_kernel(
         w.drone_pos, w.drone_vel, w.people_pos, w.people_vel, w.people_mask, w.solids.arrays,
         sim.people.radius, sim.people.height, sim.collision_radius,
-        params.margin, params.push, sim.dt, out,
+        params.margin, params.push, sim.dt, sim.dt + (lag if params.lag is None else params.lag),
+        out,
     )  # fmt: skip
     return out[:, :3], out[:, 3], out[:, 4]
 
@@ -141,6 +152,15 @@ class SafetyFilter:
         self.name = f"{inner.name}+safety"
         self.interventions = 0
         self.braking: np.ndarray | None = None  # (B,) m/s², the last step's raise
+        self.lag = 0.0  # s, the response time of the flight model flown (params.lag if set)
+
+    def plan_with(self, flight: FlightModel) -> None:
+        """The rollout's flight model: its response time is the lag braked ahead of (unless
+        ``params.lag`` is set); the wrapped controller is told too, if it plans."""
+        self.lag = flight.response_time
+        inner = getattr(self.inner, "plan_with", None)
+        if inner is not None:
+            inner(flight)
 
     def reset(self, world: WorldBatch) -> None:
         self.inner.reset(world)
@@ -154,7 +174,7 @@ class SafetyFilter:
     def filter(self, world: WorldBatch, accel: np.ndarray) -> np.ndarray:
         """The command ``accel (B, 3)`` m/s² made safe for the world's drones."""
         p, sim = self.params, self.sim
-        n, need, d = most_demanding_surface(world, p, sim)
+        n, need, d = most_demanding_surface(world, p, sim, self.lag)
         a_n = np.einsum("ij,ij->i", accel, n)
         inside = d - sim.collision_radius - p.margin <= 1e-3
         active = (need > 0.5 * p.decel) | inside

@@ -26,10 +26,9 @@ class Controller(Protocol):
     look at the environments there); ``act`` is called every frame and returns
     ``(B, 3)`` m/s². The world passed in is read-only.
 
-    Optional: a controller that plans through a model of the drone (the expert) has
-    ``plan_with(model)``; the rollout calls it before ``reset`` with the flight model it
-    flies (its :meth:`~nasfm.sim.flight.FlightModel.planner`), so the planner knows the lag
-    of the drone it commands.
+    Optional: a controller that plans through a model of the drone (the expert) or brakes
+    ahead of its lag (the safety filter) has ``plan_with(model)``; the rollout calls it
+    before ``reset`` with the flight model it flies, so that it knows the drone it commands.
     """
 
     name: str
@@ -75,7 +74,7 @@ def rollout_world(
     last[world.done] = 0
     plan_with = getattr(controller, "plan_with", None)  # a planner learns what it flies
     if plan_with is not None:
-        plan_with(flight.planner() if flight is not None else IdealFlight.of(params))
+        plan_with(flight if flight is not None else IdealFlight.of(params))
     controller.reset(world)
     t = 0
     for t in range(limit):

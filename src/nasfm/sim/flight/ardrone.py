@@ -196,6 +196,17 @@ class ARDroneFlight(SubSteppedFlight):
         """The velocity-loop kernel and its parameter vector."""
         return _ardrone_kernel, (self._P,)
 
+    @property
+    def response_time(self) -> float:
+        """The velocity loop's rise time (:data:`RISE_TIME_ARDRONE` for the documented
+        vehicle; about ``tau_velocity + tau_tilt`` for another)."""
+        p = self.params
+        return (
+            RISE_TIME_ARDRONE
+            * (p.tau_velocity + p.tau_tilt)
+            / (ARDRONE.tau_velocity + ARDRONE.tau_tilt)
+        )
+
     def fly_plan(
         self,
         state: ARDroneState,

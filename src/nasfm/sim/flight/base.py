@@ -111,6 +111,12 @@ class FlightModel(abc.ABC):
             The drone at time t + dt, before contacts are resolved.
         """
 
+    @property
+    def response_time(self) -> float:
+        """s, about how long the drone takes to follow a step of the command (63 %; 0: at
+        once). A braking filter brakes that much earlier."""
+        return 0.0
+
     def planner(self) -> FlightModel:
         """The model a planner (the expert) flies its sampled plans through: this one, unless a
         model says that a cheaper one plans as well (see :meth:`fly_plan`)."""

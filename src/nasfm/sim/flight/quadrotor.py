@@ -207,6 +207,11 @@ class QuadrotorFlight(SubSteppedFlight):
             rotor=np.full((B, 4), self.params.hover_rotor_speed),
         )
 
+    @property
+    def response_time(self) -> float:
+        """The documented vehicle's rise time (:data:`RISE_TIME_CRAZYFLIE`; the step test)."""
+        return RISE_TIME_CRAZYFLIE
+
     def planner(self) -> IdealFlight:
         """The ideal point mass with this vehicle's command limits: the autopilot follows an
         acceleration setpoint within 0.14 s, and the expert planning through the rigid body
