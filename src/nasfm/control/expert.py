@@ -42,11 +42,7 @@ from ..sim.state import WorldBatch
 from ..world.geometry import static_nearest, trunk_nearest
 from ..world.metric import MetricParams, proxemic_score
 
-__all__ = ["PLANNING", "ExpertController", "ExpertParams"]
-
-#: How the expert plans, for cache keys of results it flies under realistic flight
-#: (2: through the planner of the flight model flown, :meth:`ExpertController.plan_with`).
-PLANNING = 2
+__all__ = ["ExpertController", "ExpertParams"]
 
 
 class ExpertParams(Frozen):

@@ -30,13 +30,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from ..control.expert import PLANNING
 from ..episodes.executor import default_workers
 from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
 from ..learn.datasets import build_collision_dataset, build_path_dataset
 from ..report.reproduce import write_report
+from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES
 from .cache import cached_json, is_cached
 from .closed_loop import closed_loop
@@ -156,7 +156,7 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         start = run.learned[("policy", stage)]["files"].get("mlp3")
         for robust in (False, True) if settings.robust_variant else (False,):
             # the robust variant's labels come from the expert planning through each model
-            robust_key = {**key, "planning": PLANNING, "randomised": True}
+            robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
             jobs.append((stage, robust_key if robust else key, robust, start))
     workers = settings.workers or default_workers()
     for (stage, _, robust, _), out in zip(

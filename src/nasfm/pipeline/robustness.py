@@ -19,7 +19,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..control.expert import PLANNING
 from ..evaluation.controllers import (
     SAFETY_SUFFIX,
     VARIANTS,
@@ -29,6 +28,7 @@ from ..evaluation.controllers import (
 )
 from ..evaluation.robustness import robustness, robustness_summary
 from ..sim.conditions import PRESETS
+from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
 from ..world.splits import split_indices
@@ -97,7 +97,7 @@ def robustness_rows(
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": spec.key, "envs": names,
-                     "planning": PLANNING}  # fmt: skip
+                     "planning": PLAN_WITH}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}

@@ -15,7 +15,12 @@ from .episode import Episode
 from .flight import FlightModel, IdealFlight
 from .state import Outcome, WorldBatch, from_specs
 
-__all__ = ["Controller", "Tape", "rollout", "rollout_world"]
+__all__ = ["PLAN_WITH", "Controller", "Tape", "rollout", "rollout_world"]
+
+#: What controllers are told of the vehicle they fly, for the cache keys of results flown under
+#: realistic flight (1: nothing; 2: the expert plans through the flight model's planner and
+#: the safety filter brakes ahead of its response time, ``plan_with``).
+PLAN_WITH = 2
 
 
 @runtime_checkable
