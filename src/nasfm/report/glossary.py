@@ -112,7 +112,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "w/o predictor, w/o collision override, + safety filter",
         "variants of the stage's best "
         "policy: constant-velocity prediction instead of the learned predictor; no collision "
-        "override; the braking safety filter of `nasfm.control.safety` under it (ours).",
+        "override; the braking safety filter of `nasfm.control.safety` under it (ours; it "
+        "brakes ahead of the response time of the vehicle flown).",
     ),
     (
         "mlp3-dagger",
