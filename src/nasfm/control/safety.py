@@ -4,9 +4,11 @@ hybrid low-level controller).
 For every drone, the nearest surface — obstacles, floor, bounds, and the bodies of
 people — gives a clearance ``d`` (beyond the contact radius) and an outward normal
 ``n``. If the drone approaches at ``v_n = -v·n > 0``, stopping needs ``v_n² / (2 a)``;
-when that (plus one step of travel and a margin) reaches the clearance, the
-filter raises the command's normal component to the deceleration that stops the
-drone at the margin. Inside the margin it pushes out. Otherwise the command
+when that (plus the travel over one step and over the vehicle's lag — its
+response time, which the rollout passes in with ``plan_with`` or
+:attr:`SafetyParams.lag` sets — and a margin) reaches the clearance, the filter
+raises the command's normal component to the deceleration that stops the drone
+at the margin. Inside the margin it pushes out. Otherwise the command
 passes unchanged, so a good policy is never disturbed.
 """
 
