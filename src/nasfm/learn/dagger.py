@@ -35,7 +35,7 @@ from ..control.nasfm import NASFMController
 from ..perception.features import feature_vector
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.flight import FlightModel
-from ..sim.randomise import randomised
+from ..sim.randomise import can_randomise, randomised
 from ..sim.rollout import rollout
 from ..sim.state import WorldBatch
 from ..world.spec import EnvSpec
@@ -155,15 +155,15 @@ def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Sou
 
 
 def _fly(flown: list, factory: Callable[[], DAggerLabeller], batch: int, cond: Conditions,
-         randomise: tuple[int, int] | None) -> tuple[list, list[str]]:  # fmt: skip
+         draw_seed: tuple[int, int] | None) -> tuple[list, list[str]]:  # fmt: skip
     """One iteration's episodes, ``batch`` environments (one labeller) at a time; with
-    ``randomise`` = (seed, i), each batch ``k`` flies its own draw of ``cond`` (seed, i, k).
+    ``draw_seed`` = (seed, i), each batch ``k`` flies its own draw of ``cond`` (seed, i, k).
     Returns the episodes and the label of what each batch flew."""
     episodes, draws = [], []
     for k in range(0, len(flown), batch):
-        drawn = (
-            cond if randomise is None else randomised(cond, np.random.default_rng((*randomise, k)))
-        )
+        drawn = cond
+        if draw_seed is not None:
+            drawn = randomised(cond, np.random.default_rng((*draw_seed, k)))
         draws.append(drawn.label)
         episodes += rollout(flown[k : k + batch], factory, batch_size=batch, conditions=drawn)
     return episodes, draws
@@ -226,7 +226,7 @@ def dagger(
         (the final policy, the aggregated dataset, one record per iteration).
     """
     every = [conditions] if isinstance(conditions, Conditions) else list(conditions)
-    if randomise and any(c.flight_model() is None for c in every):
+    if randomise and not all(can_randomise(c) for c in every):
         raise ValueError("randomise: the ideal point mass has no vehicle to randomise")
     data = base
     policy = start if start is not None else train(data, None)
@@ -249,8 +249,7 @@ def dagger(
         cond = conditions
         if not isinstance(conditions, Conditions):
             cond = conditions[(i - 1) % len(conditions)]
-        rng = (seed, i) if randomise else None
-        episodes, draws = _fly(flown, factory, batch, cond, rng)
+        episodes, draws = _fly(flown, factory, batch, cond, (seed, i) if randomise else None)
         X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
         history.append(_record(i, b, noise, len(X), episodes, cond, draws if randomise else None))

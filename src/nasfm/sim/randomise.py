@@ -16,7 +16,7 @@ import numpy as np
 
 from .conditions import Conditions
 
-__all__ = ["LATENCIES", "RANGES", "randomised"]
+__all__ = ["LATENCIES", "RANGES", "can_randomise", "randomised"]
 
 #: Per flight model: vehicle field -> (low, high) factor on its documented value. The
 #: quadrotor: mass (payload, battery), motor lag, the autopilot's attitude gains (tuning),
@@ -42,15 +42,20 @@ RANGES: dict[str, dict[str, tuple[float, float]]] = {
 LATENCIES = (1, 2)
 
 
+def can_randomise(conditions: Conditions) -> bool:
+    """Whether :func:`randomised` has a vehicle of ``conditions`` to vary (not the ideal drone)."""
+    return conditions.flight in RANGES
+
+
 def randomised(conditions: Conditions, rng: np.random.Generator) -> Conditions:
     """A draw of ``conditions`` with its vehicle and command latency randomised.
 
     Raises:
         ValueError: ``conditions`` fly the ideal point mass (it has no vehicle to vary).
     """
-    ranges = RANGES.get(conditions.flight)
-    if ranges is None:
+    if not can_randomise(conditions):
         raise ValueError(f"flight {conditions.flight!r} has no vehicle to randomise")
+    ranges = RANGES[conditions.flight]
     base = conditions.vehicle_params()
     vehicle = tuple(
         (name, float(getattr(base, name) * rng.uniform(lo, hi)))
