@@ -35,3 +35,14 @@ def test_the_noise_injected_dagger_variant_is_preferred_and_named_so(tmp_path):
     assert best_policy(["mlp3-dagger", "mlp3-dagger-dart"]) == "mlp3-dagger-dart"
     assert ReproduceSettings().dagger_variant == "mlp3-dagger"
     assert ReproduceSettings(dart=0.5).dagger_variant == "mlp3-dagger-dart"
+
+
+def test_each_dagger_fine_tuning_takes_the_same_gradient_steps():
+    """400 epochs: fine-tunings of 100 epochs of the demonstrations, however large the
+    aggregate; never below one epoch."""
+    s = ReproduceSettings()
+    assert s.dagger_epochs == 100
+    assert [s.finetune_epochs(1000, n) for n in (1000, 2000, 3000, 4000, 5000)] == [
+        100, 50, 33, 25, 20]  # fmt: skip
+    assert s.finetune_epochs(10, 10**6) == 1
+    assert ReproduceSettings(quick=True).finetune_epochs(500, 1500) == 2  # 30 // 4 = 7 -> 2.33

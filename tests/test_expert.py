@@ -9,13 +9,15 @@ import pytest
 from typer.testing import CliRunner
 
 from nasfm.cli import app
-from nasfm.control.expert import ExpertController
+from nasfm.control.expert import ExpertController, _sample_costs
 from nasfm.episodes.store import episode_summary
 from nasfm.evaluation.evaluate import behaviour
 from nasfm.report.reproduce import thesis_closed_loop
 from nasfm.sim.flight import FlightModel, FlightState, IdealFlight
 from nasfm.sim.rollout import rollout
+from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
+from nasfm.world.metric import MetricParams, proxemic_score
 from nasfm.world.spec import save_env
 from nasfm.world.splits import split_indices
 
@@ -99,3 +101,52 @@ def test_the_fused_plan_rollout_flies_the_same_numbers_as_integrate():
     assert fused.shape == (M, K, 3)
     np.testing.assert_array_equal(fused, generic)
     assert np.abs(np.diff(fused, axis=1)).max() > 0.01  # the plans move the drones
+
+
+def _reference_costs(expert, world, pts, frames, heading, walking):
+    """The per-point terms of the expert's docstring in plain numpy, the barrier excluded."""
+    p, m = expert.params, MetricParams()
+    comp = expert._future[frames, np.arange(world.batch_size)[:, None], 0]  # (B, K, 2)
+    centre = np.concatenate([comp, np.full(comp.shape[:2] + (1,), expert.centre_height)], -1)
+    cost = p.w_metric * (1.0 - proxemic_score(centre[:, None], pts, m))
+    dist = np.linalg.norm(pts - centre[:, None], axis=-1)
+    cost += p.w_distance * np.maximum(0.0, dist - m.d_b)
+    rel = pts[..., :2] - comp[:, None]
+    cosb = np.einsum("bnkd,bkd->bnk", rel, heading) / np.maximum(np.linalg.norm(rel, axis=-1),
+                                                                 1e-9)  # fmt: skip
+    cost += p.w_behind * walking[:, None] * np.maximum(0.0, -cosb - 0.35) ** 2
+    cost += p.w_height * (pts[..., 2] - p.cruise_height) ** 2
+    return cost.sum(axis=2)
+
+
+def test_the_fused_sample_cost_equals_its_terms_in_numpy():
+    """_sample_costs (one kernel for every term) against the terms written out in numpy, on
+    points far from every surface and person (no barrier) and near them (barrier > 0)."""
+    expert = ExpertController()
+    world = from_specs([generate("B", 2, 0), generate("L", 5, 0)])
+    expert.reset(world)
+    rng = np.random.default_rng(2)
+    B, N, K = world.batch_size, 9, 5
+    frames = expert._frame(world, (np.arange(K) + 1) * 3)
+    heading, speed = expert._heading(world, frames)
+    comp = expert._future[frames, np.arange(B)[:, None], 0]
+    pts = np.concatenate([comp[:, None] + rng.uniform(-3, 3, (B, N, K, 2)),
+                          rng.uniform(1.9, 2.6, (B, N, K, 1))], axis=-1)  # fmt: skip
+    p, sim, m = expert.params, expert.sim, MetricParams()
+    zones = np.array([m.d_c, m.d_b, m.d_a, m.d_r, expert.centre_height])
+
+    def fused(points, w_obstacle, w_contact):
+        terms = np.array([p.w_metric, p.w_distance, p.w_behind, p.w_height, p.cruise_height,
+                          w_obstacle, w_contact, sim.collision_radius, p.margin,
+                          sim.people.radius, sim.people.height])  # fmt: skip
+        out = np.empty((B, N))
+        _sample_costs(points, frames, expert._future, world.people_mask, heading, speed > 0.2,
+                      world.solids.arrays, zones, terms, out)  # fmt: skip
+        return out
+
+    reference = _reference_costs(expert, world, pts, frames, heading, speed > 0.2)
+    np.testing.assert_allclose(fused(pts, 0.0, 0.0), reference, rtol=1e-12)
+    low = pts.copy()
+    low[..., 2] = 0.05  # at the floor: every point pays the barrier and the contact
+    barrier = fused(low, p.w_obstacle, p.w_contact) - fused(low, 0.0, 0.0)
+    assert np.all(barrier >= K * p.w_contact)

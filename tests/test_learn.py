@@ -366,8 +366,16 @@ def test_learned_path_predictor_batched_matches_the_recording(datasets, data, tm
 
     pred.reset(frame(0))
     stepped = np.stack([pred.predict(frame(t)) for t in range(T)], axis=1)  # (3, T, 2)
+    calls = []
+    real_predict = pred.model.predict
+    pred.model.predict = lambda x: calls.append(len(x)) or real_predict(x)
     again = pred.predict(frame(T - 1))  # a second call in the same frame changes nothing
     np.testing.assert_array_equal(again, stepped[:, -1])
+    assert calls == []  # ... and does not run the model again
+    moved = frame(T - 1)
+    moved = moved.replace(people_pos=moved.people_pos + 0.5)  # another world, same frame
+    assert not np.array_equal(pred.predict(moved), again) and calls == [6]
+    pred.model.predict = real_predict
     for b, ep in enumerate(eps):
         track = pred.predict_track(ep.companion_pos[:T], ep.companion_vel[:T])
         np.testing.assert_allclose(stepped[b], track, atol=1e-6)  # float32 batches

@@ -15,6 +15,8 @@ from nasfm.world.metric import (
     ball_intersection_volume,
     ball_volume,
     episode_score,
+    lens_volume,
+    proxemic_at,
     proxemic_score,
 )
 
@@ -43,6 +45,22 @@ def _random_offsets(rng: np.random.Generator, n: int, r_max: float) -> np.ndarra
 
 
 # ---------------------------------------------------------------- ball_intersection_volume
+
+
+def test_the_scalar_kernels_equal_the_array_functions():
+    """lens_volume / proxemic_at (numba, one value) against the checked array versions, over
+    every case: disjoint, tangent, contained, lens, and distances on the zone radii."""
+    rng = np.random.default_rng(5)
+    p = MetricParams()
+    d = np.concatenate([rng.uniform(0, 4, 400), [0.0, p.d_c, p.d_b, p.d_a, p.d_c + p.d_r,
+                                                p.d_b - p.d_r, p.d_a + p.d_r, 1e-12]])  # fmt: skip
+    r1, r2 = rng.uniform(0, 2, d.size), rng.uniform(0, 2, d.size)
+    lens = np.array([lens_volume(a, b, c) for a, b, c in zip(d, r1, r2, strict=True)])
+    np.testing.assert_allclose(lens, ball_intersection_volume(d, r1, r2), rtol=1e-12, atol=1e-15)
+    score = np.array([proxemic_at(x, p.d_c, p.d_b, p.d_a, p.d_r) for x in d])
+    np.testing.assert_allclose(score, proxemic_score(ORIGIN, d[:, None] * [[1, 0, 0]], p),
+                               rtol=1e-12, atol=1e-15)  # fmt: skip
+    assert {0.0, 1.0} <= set(np.round(score, 12)) and 0.5 in np.round(score, 12)
 
 
 def test_identical_balls_give_the_ball_volume():

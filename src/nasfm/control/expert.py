@@ -40,7 +40,7 @@ from ..sim.engine import step_people
 from ..sim.flight import FlightModel, IdealFlight
 from ..sim.state import WorldBatch
 from ..world.geometry import static_nearest, trunk_nearest
-from ..world.metric import MetricParams, proxemic_score
+from ..world.metric import MetricParams, proxemic_at
 
 __all__ = ["ExpertController", "ExpertParams"]
 
@@ -76,25 +76,40 @@ class ExpertParams(Frozen):
 
 
 @njit(cache=True, parallel=True)
-def _point_costs(
-    pts, times, people_future, people_mask, solids, rc, margin, pr, ph, w_obstacle, w_contact, out,
-):  # fmt: skip
-    """Barrier cost of every sampled point: obstacles, floor, bounds and people.
+def _sample_costs(pts, times, people_future, people_mask, heading, walking, solids, zones, w, out):
+    """Every sampled plan's cost summed over its knots, one fused pass (the terms of the module
+    docstring, per point; the effort and smoothness terms are added by the caller).
 
-    pts (B, N, K, 3) m; times (B, K) frame index into people_future (Tf, B, P, 2).
+    pts (B, N, K, 3) m; times (B, K) frame index into people_future (Tf, B, P, 2) (person 0
+    is the companion); heading (B, K, 2) its walking direction and walking (B, K) whether it
+    walks; zones = (d_c, d_b, d_a, d_r, centre height) m; w = (w_metric, w_distance,
+    w_behind, w_height, cruise height, w_obstacle, w_contact, contact radius, margin,
+    person radius, person height). Writes out (B, N).
     """
     B, N, K, _ = pts.shape
     P = people_mask.shape[1]
+    rc, margin, pr, ph = w[7], w[8], w[9], w[10]
     reach = rc + margin
     for b in prange(B):
         for n in range(N):
+            total = 0.0
             for k in range(K):
                 x = pts[b, n, k, 0]
                 y = pts[b, n, k, 1]
                 z = pts[b, n, k, 2]
-                c = 0.0
-                best = static_nearest(solids, b, x, y, z)[3]
                 t = times[b, k]
+                dx = x - people_future[t, b, 0, 0]
+                dy = y - people_future[t, b, 0, 1]
+                dz = z - zones[4]
+                rn = np.sqrt(dx * dx + dy * dy)
+                dist = np.sqrt(rn * rn + dz * dz)
+                c = w[0] * (1.0 - proxemic_at(dist, zones[0], zones[1], zones[2], zones[3]))
+                c += w[1] * max(0.0, dist - zones[1])
+                if walking[b, k]:
+                    cosb = (dx * heading[b, k, 0] + dy * heading[b, k, 1]) / max(rn, 1e-9)
+                    c += w[2] * max(0.0, -cosb - 0.35) ** 2
+                c += w[3] * (z - w[4]) ** 2
+                best = static_nearest(solids, b, x, y, z)[3]
                 for p in range(P):
                     if people_mask[b, p]:
                         d = trunk_nearest(x, y, z, people_future[t, b, p, 0],
@@ -102,10 +117,11 @@ def _point_costs(
                         best = min(best, d)
                 if best < reach:
                     gap = reach - best
-                    c += w_obstacle * gap * gap
+                    c += w[5] * gap * gap
                     if best < rc + 0.02:
-                        c += w_contact
-                out[b, n, k] = c
+                        c += w[6]
+                total += c
+            out[b, n] = total
 
 
 class ExpertController:
@@ -232,28 +248,16 @@ class ExpertController:
         pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(B, N, K, 3)
 
         frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
-        bidx = np.arange(B)[:, None]
-        comp = self._future[frames, bidx, 0]  # (B, K, 2)
-        centre = np.concatenate([comp, np.full((B, K, 1), self.centre_height)], axis=-1)
-        cost = p.w_metric * (1.0 - proxemic_score(centre[:, None], pts, self.metric))
-        dist = np.linalg.norm(pts - centre[:, None], axis=-1)
-        cost += p.w_distance * np.maximum(0.0, dist - self.metric.d_b)
         heading, speed = self._heading(world, frames)
-        rel = pts[..., :2] - comp[:, None]
-        rn = np.linalg.norm(rel, axis=-1)
-        cosb = np.einsum("bnkd,bkd->bnk", rel, heading) / np.maximum(rn, 1e-9)
-        walking = (speed > 0.2)[:, None, :]
-        cost += p.w_behind * walking * np.maximum(0.0, -cosb - 0.35) ** 2
-        cost += p.w_height * (pts[..., 2] - p.cruise_height) ** 2
-        barrier = np.empty((B, N, K))
-        w = world
+        m = self.metric
+        zones = np.array([m.d_c, m.d_b, m.d_a, m.d_r, self.centre_height])
+        terms = np.array([p.w_metric, p.w_distance, p.w_behind, p.w_height, p.cruise_height,
+                            p.w_obstacle, p.w_contact, sim.collision_radius, p.margin,
+                            sim.people.radius, sim.people.height])  # fmt: skip
+        total = np.empty((B, N))
         threads_for(B * N)
-        _point_costs(
-            pts, frames, self._future, w.people_mask, w.solids.arrays, sim.collision_radius,
-            p.margin, sim.people.radius, sim.people.height, p.w_obstacle, p.w_contact, barrier,
-        )  # fmt: skip
-        cost += barrier
-        total = cost.sum(axis=2)
+        _sample_costs(pts, frames, self._future, world.people_mask, heading, speed > 0.2,
+                      world.solids.arrays, zones, terms, total)  # fmt: skip
         total += p.w_accel * (seqs**2).sum(axis=(2, 3))
         total += p.w_smooth * (np.diff(seqs, axis=2) ** 2).sum(axis=(2, 3))
         total += p.w_smooth * ((seqs[:, :, 0] - self._hold[:, None]) ** 2).sum(axis=2)

@@ -131,6 +131,8 @@ class LearnedPathPredictor:
         self._hist: np.ndarray | None = None  # (B, window + 1, 2) m, oldest first
         self._count: np.ndarray | None = None  # (B,) positions held
         self._last_step: np.ndarray | None = None  # (B,) world.step of the newest position
+        self._out: np.ndarray | None = None  # the last answer, and the positions it was for
+        self._out_pos: np.ndarray | None = None
 
     @property
     def horizon(self) -> float:
@@ -150,6 +152,7 @@ class LearnedPathPredictor:
         self._hist = np.zeros((B, W + 1, 2))
         self._count = np.zeros(B, dtype=np.int64)
         self._last_step = np.full(B, -1, dtype=np.int64)
+        self._out = self._out_pos = None
 
     def predict(self, world: WorldBatch) -> np.ndarray:
         """(B, 2) m, world frame: the companion's ground position ``horizon`` s ahead.
@@ -164,6 +167,8 @@ class LearnedPathPredictor:
         pos = np.asarray(world.companion_pos, dtype=np.float64)
         step = np.asarray(world.step, dtype=np.int64)
         new = step != self._last_step
+        if not new.any() and self._out is not None and np.array_equal(pos, self._out_pos):
+            return self._out.copy()  # a second call in the same frame: the same answer
         if new.any():
             self._hist[new, :-1] = self._hist[new, 1:]
             self._hist[new, -1] = pos[new]
@@ -177,6 +182,7 @@ class LearnedPathPredictor:
             stacked = np.concatenate([inc[:, :, 0], inc[:, :, 1]])  # (2n, W): x rows, y rows
             disp = self.model.predict(stacked).reshape(2, n).T
             out[ready] = pos[ready] + disp
+        self._out, self._out_pos = out.copy(), pos.copy()
         return out
 
     def predict_track(self, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:

@@ -226,10 +226,14 @@ def dagger_stage(
         def predictor() -> Any:
             if pred_path is None:
                 return ConstantVelocityPredictor()
-            return load_path_predictor(pred_path, numpy=False)
+            return load_path_predictor(pred_path)
+
+        base_train = base.counts()["train"]
 
         def train(data: Any, previous: Any) -> Any:
-            epochs = settings.train_epochs if previous is None else settings.dagger_epochs
+            epochs = settings.train_epochs
+            if previous is not None:  # the same gradient steps each time, however large the data
+                epochs = settings.finetune_epochs(base_train, data.counts()["train"])
             init = None if previous is None else {"mlp3": previous}
             result = train_all("policy", data, epochs=epochs, seed=settings.seed,
                                models=["mlp3"], init=init)  # fmt: skip

@@ -152,7 +152,7 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
                "dagger": settings.dagger_iterations, "dart": settings.dart,
                "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
-               "dagger_epochs": settings.dagger_epochs}  # fmt: skip
+               "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
         start = run.learned[("policy", stage)]["files"].get("mlp3")
         for robust in (False, True) if settings.robust_variant else (False,):
             # the robust variant's labels come from the expert planning through each model

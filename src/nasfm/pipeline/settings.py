@@ -35,7 +35,9 @@ class ReproduceSettings:
             or 2 with ``quick``). The first mixes the expert in (beta 0.5), the later ones let
             the policy fly alone, each on fresh train environments (indices beyond the
             thesis's sets, so never a validation or test one), and fine-tune the last policy
-            for ``epochs // 4`` epochs.
+            on everything labelled so far for as many gradient steps as ``epochs // 4``
+            epochs of the demonstrations alone (so each fine-tuning costs the same, however
+            large the aggregate has grown).
         dart: standard deviation of the noise injected into the commands DAgger flies, m/s²
             per axis (0: none); with noise the policy is the variant ``mlp3-dagger-dart``.
         robust: also train ``mlp3-dagger-robust`` per stage: the same DAgger, its iterations
@@ -83,8 +85,14 @@ class ReproduceSettings:
 
     @property
     def dagger_epochs(self) -> int:
-        """Epochs of each DAgger fine-tuning (the first training runs ``train_epochs``)."""
+        """Each DAgger fine-tuning's length, in epochs of the demonstrations (the first
+        training runs ``train_epochs``)."""
         return max(1, self.train_epochs // 4)
+
+    def finetune_epochs(self, demonstrations: int, train: int) -> int:
+        """Epochs of a DAgger fine-tuning on ``train`` samples: as many gradient steps as
+        :attr:`dagger_epochs` epochs of the ``demonstrations`` alone (at least one epoch)."""
+        return max(1, round(self.dagger_epochs * demonstrations / train))
 
     @property
     def dagger_variant(self) -> str:

@@ -26,6 +26,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from pydantic import Field, model_validator
 
 from ..config import Frozen
@@ -37,6 +38,8 @@ __all__ = [
     "ball_intersection_volume",
     "ball_volume",
     "episode_score",
+    "lens_volume",
+    "proxemic_at",
     "proxemic_score",
 ]
 
@@ -168,6 +171,33 @@ def proxemic_score(
     v_r = ball_volume(p.d_r)
     rho = (i_b - i_c) / v_r + (i_a - i_b) / (2.0 * v_r)
     return np.clip(rho, 0.0, 1.0)
+
+
+@njit(cache=True)
+def lens_volume(d: float, r1: float, r2: float) -> float:
+    """:func:`ball_intersection_volume` of one pair, for numba kernels (no checks: ``d``,
+    ``r1``, ``r2`` >= 0)."""
+    small = min(r1, r2)
+    if d >= r1 + r2:
+        return 0.0
+    v_small = (4.0 / 3.0) * np.pi * small**3
+    if d <= abs(r1 - r2):
+        return v_small
+    s = r1 + r2 - d
+    v = np.pi * s * s * (d * d + 2.0 * d * (r1 + r2) - 3.0 * (r1 - r2) ** 2) / (12.0 * d)
+    return min(max(v, 0.0), v_small)
+
+
+@njit(cache=True)
+def proxemic_at(dist: float, d_c: float, d_b: float, d_a: float, d_r: float) -> float:
+    """:func:`proxemic_score` of one frame from the drone's distance to ``p_h``, for numba
+    kernels (the expert scores every sampled point with it)."""
+    v_r = (4.0 / 3.0) * np.pi * d_r**3
+    i_c = lens_volume(dist, d_c, d_r)
+    i_b = lens_volume(dist, d_b, d_r)
+    i_a = lens_volume(dist, d_a, d_r)
+    rho = (i_b - i_c) / v_r + (i_a - i_b) / (2.0 * v_r)
+    return min(max(rho, 0.0), 1.0)
 
 
 def episode_score(metric_per_frame: np.ndarray) -> float:
