@@ -25,6 +25,7 @@ from nasfm.learn.datasets import (
     save_dataset,
 )
 from nasfm.learn.models import make_model, model_filename, save_model
+from nasfm.learn.modelset import ModelSet
 from nasfm.perception.features import LAYOUTS
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
@@ -473,6 +474,15 @@ def test_the_good_models_fly(model_dir, env_file, tmp_path):
     result = run("simulate", env_file, "--controller", ctrl, "--max-steps", "2", "--out", out)
     assert result.exit_code == 0, result.output
     assert out.exists()
+
+
+def test_the_thesis_detector_stays_the_default_beside_the_visited_state_one(model_dir):
+    shutil.copy(model_dir / "collision-collision-mlp2.npz",
+                model_dir / "collision-collision-mlp2-visited.npz")  # fmt: skip
+    default = ModelSet.load(model_dir, "policy-AB-mlp3")
+    visited = ModelSet.load(model_dir, "policy-AB-mlp3", collision="mlp2-visited")
+    assert default.detector.model.path.name == "collision-collision-mlp2.npz"
+    assert visited.detector.model.path.name == "collision-collision-mlp2-visited.npz"
 
 
 def _break_models(case: str, folder: Path, models: Path) -> tuple[str, str]:

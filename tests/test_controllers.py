@@ -46,3 +46,14 @@ def test_each_dagger_fine_tuning_takes_the_same_gradient_steps():
         100, 50, 33, 25, 20]  # fmt: skip
     assert s.finetune_epochs(10, 10**6) == 1
     assert ReproduceSettings(quick=True).finetune_epochs(500, 1500) == 2  # 30 // 4 = 7 -> 2.33
+
+
+def test_the_visited_state_detector_variants_come_with_its_file(tmp_path):
+    folder = _folder(tmp_path, ("mlp3", "mlp3-dagger"))
+    assert not any("visited" in r for r in stage_controllers("KL", str(folder)))
+    (folder / "collision-collision-mlp2-visited.npz").write_bytes(b"")
+    rows = stage_controllers("KL", str(folder))
+    spec = rows["mlp3-dagger w/ visited-state detector"]
+    assert spec.collision == "mlp2-visited" and not spec.safety
+    assert rows["mlp3-dagger w/ visited-state detector + safety filter"].safety
+    assert "mlp3 w/ visited-state detector" not in rows  # the best policy's variant only

@@ -24,6 +24,8 @@ from nasfm.learn.datasets import (
     build_policy_dataset,
     load_dataset,
     save_dataset,
+    visited_collision_samples,
+    with_visited_states,
 )
 from nasfm.learn.models import (
     LayoutMismatchError,
@@ -212,6 +214,36 @@ def test_collision_labels_are_the_last_30_frames(datasets, data):
     t = np.arange(40.0)
     timeout = dataclasses.replace(_hand_episode(t, t, "Collision", 0), outcome=Outcome.TIMEOUT)
     assert build_collision_dataset([timeout]).Y.sum() == 0
+
+
+def test_visited_states_are_positive_in_the_second_before_an_obstacle_contact(datasets):
+    """A policy flies on after a contact: frames within 30 before (and at) an obstacle, floor
+    or bounds contact are 1, a person contact makes none; every 3rd frame else is kept."""
+    T = 200
+    ep = _hand_episode(np.zeros(T), np.zeros(T), "A", 3)
+    contact = np.zeros(T, dtype=np.int8)
+    contact[100] = 1  # an obstacle
+    contact[150:153] = 4  # a person: not the detector's
+    contact[199] = 8  # the bounds, in the last frame
+    ep = dataclasses.replace(ep, contact=contact)
+    X, Y = visited_collision_samples(ep)
+    t = np.arange(T)
+    positive = ((t >= 71) & (t <= 100)) | (t >= 170)
+    kept = positive | (t % 3 == 0)
+    np.testing.assert_array_equal(Y[:, 0], positive[kept].astype(float))
+    assert X.shape == (kept.sum(), 6)
+    base = datasets["collision"]
+    both = with_visited_states(base, iter([ep, ep]))  # a generator is enough
+    n = len(base.X)
+    assert both.samples == n + 2 * kept.sum() and both.info["visited"]["episodes"] == 2
+    assert both.info["visited"]["positives"] == 2 * positive.sum()
+    assert np.all(both.split[n:] == 0) and both.counts()["val"] == base.counts()["val"]
+    np.testing.assert_array_equal(both.X[:n], base.X)
+    assert both.sources[-1].name == f"visited-{ep.env.meta.name}" and both.source[-1] == len(
+        base.sources) + 1  # fmt: skip
+    assert np.all(both.standardisation.y_std == 1.0) and np.all(both.standardisation.y_mean == 0)
+    with pytest.raises(ValueError, match="not the collision detector"):
+        with_visited_states(datasets["kl"], [ep])
 
 
 def test_dataset_checks_its_episodes(data):

@@ -76,7 +76,7 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     # every trained model is kept under its thesis name
     names = {p.name.split(".")[0] for p in (out / "models").iterdir()}
     for stem in ("policy-KL-mlp3", "policy-AB-mlp5", "predictor-paths-mlp5",
-                 "collision-collision-mlp2"):  # fmt: skip
+                 "collision-collision-mlp2", "collision-collision-mlp2-visited"):  # fmt: skip
         assert stem in names
     results = json.loads((out / "results.json").read_text())
     evaluated = {(r["env_type"], r["controller"]) for r in results["summary"]}
@@ -102,6 +102,11 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     # the DAgger policy's runs carry its own name (not the 3-layer network's)
     assert {r["controller_name"] for r in results["episodes"]
             if r["controller"] == "mlp3-dagger"} == {"mlp3-dagger"}  # fmt: skip
+    # the detector taught the visited states: its variant rows, and what it was taught
+    visited = results["learning"]["collision-visited"]
+    assert visited["visited"]["episodes"] == 2 * 2 * 6  # 2 rounds x 2 envs x 6 types with train
+    assert (t, "mlp3-dagger w/ visited-state detector") in evaluated  # t = "Lab", any type
+    assert "taught the states the policies visit" in md
     assert (out / "index.html").read_text().count("<table>") >= 8
     assert list((out / "replays").glob("*.html"))
     again = CliRunner().invoke(app, args)

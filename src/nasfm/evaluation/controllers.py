@@ -15,7 +15,7 @@ from typing import Any
 
 from ..control import CONTROLLERS, make_controller
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
-from ..learn.options import SAFETY_SUFFIX
+from ..learn.options import SAFETY_SUFFIX, VISITED_DETECTOR
 from ..sim.rollout import Controller
 from ..stages import ModelKind, model_stem, policy_stage
 
@@ -24,6 +24,7 @@ __all__ = [
     "best_policy",
     "POLICY_MODELS",
     "VARIANTS",
+    "VISITED_SUFFIX",
     "BaselineSpec",
     "ControllerSpec",
     "controller_choices",
@@ -83,12 +84,17 @@ def _present(folder: Path, stage: str) -> list[str]:
     ]
 
 
+#: The row suffix of a learned policy flown with the collision detector taught the states the
+#: DAgger policies visit (where the model folder has it).
+VISITED_SUFFIX = " w/ visited-state detector"
 #: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
 VARIANTS: dict[str, dict[str, Any]] = {
     " w/o predictor": {"predictor": CONSTANT_VELOCITY},
     " w/o collision override": {"collision": OFF},
     SAFETY_SUFFIX: {"safety": True},
     " w/o collision override" + SAFETY_SUFFIX: {"collision": OFF, "safety": True},
+    VISITED_SUFFIX: {"collision": VISITED_DETECTOR},
+    VISITED_SUFFIX + SAFETY_SUFFIX: {"collision": VISITED_DETECTOR, "safety": True},
 }
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
@@ -122,8 +128,9 @@ def stage_controllers(
     ``models_dir``) flown as the thesis flew its policies — with the learned path predictor
     and the collision override, no safety filter — in a row named after the model; and for
     the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`: without the
-    predictor, without the collision override, over the braking safety filter, and both of
-    the latter.
+    predictor, without the collision override, over the braking safety filter, both of the
+    latter, and (where the folder has it) with the collision detector taught the states the
+    DAgger policies visit, alone and over the filter.
     """
     policy_stage(stage)  # an unknown stage is refused here
     out: dict[str, ControllerSpec] = {b: parse_controller(b) for b in baselines}
@@ -141,5 +148,10 @@ def stage_controllers(
     if ablations and present:
         best = best_policy(present)
         for suffix, options in VARIANTS.items():
+            detector = options.get("collision")
+            if detector not in (None, OFF) and not any(
+                folder.glob(model_stem(ModelKind.COLLISION, "collision", detector) + ".*")
+            ):
+                continue  # a variant detector the folder does not have
             out[best + suffix] = learned(best, best + suffix, **options)
     return out

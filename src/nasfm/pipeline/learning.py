@@ -10,19 +10,23 @@ runs DAgger for a stage's 3-layer policy. Both store their models under ``OUT/mo
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..control.nasfm import NASFMController
 from ..episodes.record import RecordJob
 from ..learn.dagger import dagger
-from ..learn.datasets import build_policy_dataset, load_dataset, save_dataset
+from ..learn.datasets import build_policy_dataset, load_dataset, save_dataset, with_visited_states
+from ..learn.fastmlp import FastModel
 from ..learn.models import load_model, model_filename, save_model
 from ..learn.modelset import load_path_predictor
+from ..learn.options import VISITED_DETECTOR
 from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.conditions import PRESETS
+from ..sim.rollout import rollout
 from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
@@ -43,6 +47,7 @@ __all__ = [
     "episode_files",
     "record_jobs",
     "train_stage",
+    "visited_detector_stage",
 ]
 
 
@@ -257,4 +262,59 @@ def dagger_stage(
         cache, _dagger_cache(stage, robust), key, compute, lambda o: [o["file"]]
     )
     log(f"{name} {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
+    return out
+
+
+def _visited(at: Place, daggers: dict[str, str], pred_path: str | None) -> Iterator[Any]:
+    """The episodes each stage's DAgger policy flies alone (learned predictor, no collision
+    override, no filter) on the environments of DAgger's first two iterations, 64 at a time."""
+    settings = at.settings
+    for stage, file in daggers.items():
+        base = load_dataset(at.cache.parent / "datasets" / f"policy-{stage}.npz")
+        train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
+        envs = dagger_environments(train_envs, settings.seed)
+        specs = envs(1) + envs(2)
+        policy = FastModel(load_model(file, kind="policy", stage=stage))
+
+        def fly(policy: Any = policy) -> NASFMController:
+            pred = None if pred_path is None else load_path_predictor(pred_path)
+            return NASFMController(policy, pred)
+
+        for k in range(0, len(specs), 64):
+            yield from rollout(specs[k : k + 64], fly, batch_size=64,
+                               conditions=settings.conditions)  # fmt: skip
+
+
+def visited_detector_stage(
+    at: Place, daggers: dict[str, str], pred_path: str | None, key: Any
+) -> dict[str, Any]:
+    """The collision detector :data:`VISITED_DETECTOR` (cached): the thesis's detector
+    (``mlp2``) trained on the collision demonstrations plus the states the DAgger policies
+    (``daggers``: stage -> model file) visit flying alone
+    (:func:`~nasfm.learn.datasets.with_visited_states`), for as many gradient steps as the
+    thesis's detector took on the demonstrations alone."""
+    settings, cache, log = at.settings, at.cache, at.log
+
+    def compute() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        base = load_dataset(cache.parent / "datasets" / "collision-collision.npz")
+        data = with_visited_states(base, _visited(at, daggers, pred_path))
+        epochs = max(1, round(settings.train_epochs * base.counts()["train"]
+                              / data.counts()["train"]))  # fmt: skip
+        result = train_all("collision", data, epochs=epochs, seed=settings.seed, models=["mlp2"])
+        model = result.models["mlp2"]
+        model.metadata["variant"] = VISITED_DETECTOR
+        model.metadata["visited"] = data.info["visited"]
+        path = save_model(model, at.models / model_filename("collision", "collision",
+                                                            VISITED_DETECTOR))  # fmt: skip
+        return {"files": {VISITED_DETECTOR: str(path)},
+                "metrics": {VISITED_DETECTOR: result.metrics["mlp2"]},
+                "visited": data.info["visited"], "samples": data.counts(), "epochs": epochs,
+                "seconds": time.perf_counter() - t0}  # fmt: skip
+
+    out, hit = cached_files(cache, "collision-visited", key, compute,
+                            lambda o: o["files"].values())  # fmt: skip
+    v = out["visited"]
+    log(f"collision {VISITED_DETECTOR}: {v['samples']} visited states, {v['positives']} "
+        f"before a contact ({'cached' if hit else 'trained'})")  # fmt: skip
     return out

@@ -38,7 +38,7 @@ from ..learn.datasets import build_collision_dataset, build_path_dataset
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES
-from .cache import cached_json, is_cached
+from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
     Place,
@@ -47,6 +47,7 @@ from .learning import (
     policy_stages,
     record_jobs,
     train_stage,
+    visited_detector_stage,
 )
 from .real import real_people
 from .robustness import robustness_by_stage, robustness_rows
@@ -102,15 +103,27 @@ class _Run:
         return [f.name for f in episode_files(self.demos, types)]
 
     def model_keys(self) -> dict[str, dict[str, Any]]:
-        """Per policy stage, the files of every model it flies with (the evaluation's key)."""
+        """Per policy stage, the files of every model it flies with and their contents' digests
+        (the evaluation's key: a model trained again to the same file flies again)."""
+
+        def digested(files: dict[str, str]) -> dict[str, str]:
+            return {name: f"{path}@{file_digest(path)[:16]}" for name, path in files.items()}
+
         keys = {}
         for stage in POLICY_STAGES:
-            key = {k: v["files"] for k, v in self.learned.items() if k[0] != "policy"}
-            key["policy"] = self.learned[("policy", stage)]["files"]
+            key = {f"{k[0]}-{k[1]}": digested(v["files"]) for k, v in self.learned.items()
+                   if k[0] != "policy"}  # fmt: skip
+            key["policy"] = digested(self.learned[("policy", stage)]["files"])
             for extra in ("dagger", "dagger_robust"):
-                key[extra] = self.learned[("policy", stage)].get(extra, {}).get("file")
+                file = self.learned[("policy", stage)].get(extra, {}).get("file")
+                key[extra] = None if file is None else digested({extra: file})[extra]
             keys[stage] = key
         return keys
+
+    def dagger_files(self) -> dict[str, str]:
+        """Stage -> its DAgger policy's file (the stages that have one)."""
+        return {stage: self.learned[("policy", stage)]["dagger"]["file"] for stage in STAGE_TYPES
+                if "dagger" in self.learned[("policy", stage)]}  # fmt: skip
 
 
 def _demonstrations(run: _Run) -> list[dict[str, Any]]:
@@ -163,6 +176,19 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True
     ):
         run.learned[("policy", stage)]["dagger_robust" if robust else "dagger"] = out
+
+
+def _visited_detector(run: _Run, pred_path: str | None) -> None:
+    """Stage 4c (beyond the thesis): the collision detector taught the states the DAgger
+    policies visit (it flies beside the thesis's in the variants of the closed loop)."""
+    daggers = run.dagger_files()
+    if not daggers:
+        return
+    key = {**run.learn_key, "files": run.files_key(("Collision",)),
+           "daggers": {st: file_digest(f) for st, f in daggers.items()},
+           "predictor": pred_path and file_digest(pred_path), "every": 3}  # fmt: skip
+    run.learned[("collision", "visited")] = visited_detector_stage(run.place, daggers, pred_path,
+                                                                   key)  # fmt: skip
 
 
 def _robustness(run: _Run, model_keys: dict[str, Any]) -> list[dict[str, Any]]:
@@ -223,6 +249,7 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
     pred_path = run.learned[("predictor", "paths")]["files"].get("mlp5")
     run.timed("policies", lambda: _policies(run, pred_path))
     run.timed("dagger", lambda: _dagger(run, pred_path))
+    run.timed("visited detector", lambda: _visited_detector(run, pred_path))
     model_keys = run.model_keys()
     loop = run.timed("evaluate", lambda: closed_loop(
         settings.seed, run.models, settings.out / "episodes",

@@ -116,6 +116,14 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "brakes ahead of the response time of the vehicle flown).",
     ),
     (
+        "w/ visited-state detector",
+        "the variant of the stage's best policy that flies with `mlp2-visited`: the thesis's "
+        "collision detector trained also on the states the DAgger policies visit flying alone "
+        "(a state is positive when the drone touches an obstacle, the floor or the bounds "
+        "within the next second), so that it does not take over where a policy flies clear "
+        "beside a wall.",
+    ),
+    (
         "mlp3-dagger",
         "the 3-layer policy trained again on the states it visits itself, labelled "
         "by the expert (DAgger, beyond the thesis: one round mixed with the expert, then the "

@@ -138,4 +138,31 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "",
         markdown_table(header, rows),
         "",
+        *_visited_lines(learned),
+    ]
+
+
+def _visited_lines(learned: dict[str, Any]) -> list[str]:
+    """What the collision detector taught the visited states learned (none without it)."""
+    visited = learned.get("collision-visited")
+    if not visited:
+        return []
+    v = visited["visited"]
+    ((name, new),) = visited["metrics"].items()
+    old = learned.get("collision-collision", {}).get("metrics", {}).get("mlp2", {})
+
+    def test(m: dict[str, Any]) -> str:
+        t = m.get("test", {})
+        return (f"accuracy {100 * t.get('accuracy', float('nan')):.1f} %, recall "
+                f"{100 * t.get('recall', float('nan')):.1f} %")  # fmt: skip
+
+    return [
+        f"**The collision detector taught the states the policies visit** (`{name}`, the rows "
+        f"`… w/ visited-state detector`): {v['samples']} states the DAgger policies visited "
+        f"flying alone in {v['episodes']} train-type environments ({v['positives']} of them "
+        "within 1 s before touching an obstacle, the floor or the bounds) joined the collision "
+        "demonstrations; the thesis's detector, never shown the states of a policy flying "
+        "clear beside a wall, foresaw collisions there and took over. On the collision test "
+        f"split: `{name}` {test(new)}; the thesis's `mlp2` {test(old)}.",
+        "",
     ]

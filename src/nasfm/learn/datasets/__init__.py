@@ -33,7 +33,9 @@ from .build import (
     build_dataset,
     build_path_dataset,
     build_policy_dataset,
+    visited_collision_samples,
     with_layout,
+    with_visited_states,
 )
 from .files import load_dataset, save_dataset
 from .records import (
@@ -73,5 +75,7 @@ __all__ = [
     "load_dataset",
     "path_feature_names",
     "save_dataset",
+    "visited_collision_samples",
     "with_layout",
+    "with_visited_states",
 ]

@@ -21,7 +21,7 @@ from ...perception.features import (
 )
 from ...perception.predictor import ConstantVelocityPredictor, PathPredictor, increment_windows
 from ...sim.episode import Episode
-from ...sim.state import Outcome, take
+from ...sim.state import Contact, Outcome, take
 from ...stages import ModelKind as Kind
 from ...stages import get_stage, policy_stage
 from ...world.splits import split_indices
@@ -281,6 +281,66 @@ def build_collision_dataset(
         None,
         {"label_frames": label_frames, "features": params.model_dump()},
     )
+
+
+#: The contacts the collision detector foresees: everything but a person.
+OBSTACLE_CONTACT = Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS
+
+
+def visited_collision_samples(
+    ep: Episode, label_frames: int = 30, every: int = 3, params: FeatureParams = FeatureParams()
+) -> tuple[np.ndarray, np.ndarray]:
+    """Collision samples of an episode a policy flew (it flies on after a contact).
+
+    Frame ``t`` is labelled 1 when the drone touches an obstacle, the floor or the bounds in
+    one of the frames ``t .. t + label_frames - 1`` (as the last ``label_frames`` frames of a
+    ``Collision`` episode are). Every positive frame is kept, and every ``every``-th frame
+    besides (neighbouring frames are nearly the same state).
+
+    Returns:
+        X (n, 6) = ``[F_o(3), v_R(3)]``, Y (n, 1) in {0, 1}.
+    """
+    fo = obstacle_force(episode_world(ep), params)
+    X = np.concatenate([fo, np.asarray(ep.drone_vel, dtype=np.float64)], axis=1)
+    hits = np.concatenate([[0], np.cumsum((np.asarray(ep.contact) & OBSTACLE_CONTACT) != 0)])
+    t = np.arange(ep.frames)
+    soon = hits[np.minimum(t + label_frames, ep.frames)] - hits[t] > 0
+    keep = soon | (t % every == 0)
+    return X[keep], soon[keep, None].astype(np.float64)
+
+
+def with_visited_states(
+    base: Dataset, episodes: Iterable[Episode], label_frames: int = 30, every: int = 3
+) -> Dataset:
+    """The collision dataset ``base`` plus the states policies visited, as *train* samples
+    (:func:`visited_collision_samples`; validation and test stay ``base``'s), standardisation
+    refitted on train. The thesis's detector never saw the states a policy flies through beside
+    a wall and stays clear: in them it foresaw collisions that did not come, and its override
+    took over (a wrecked episode). Taught those states, it keeps quiet in them.
+    """
+    if base.kind != Kind.COLLISION:
+        raise ValueError(f"{base.name}: a {base.kind} dataset, not the collision detector's")
+    params = FeatureParams(**base.info.get("features", {}))
+    xs, ys, sources = [base.X], [base.Y], list(base.sources)
+    src = [base.source]
+    for ep in episodes:  # one at a time: a generator of episodes holds none of them
+        x, y = visited_collision_samples(ep, label_frames, every, params)
+        meta = ep.env.meta
+        src.append(np.full(len(x), len(sources), dtype=np.int32))
+        sources.append(Source(f"visited-{meta.name}", episode_sha256(ep), meta.type,
+                              int(meta.index), "train", ep.frames, len(x)))  # fmt: skip
+        xs.append(x)
+        ys.append(y)
+    X, Y = np.concatenate(xs), np.concatenate(ys)
+    split = np.concatenate([base.split, np.zeros(len(X) - len(base.X), dtype=np.int8)])
+    train = split == 0
+    added = Y[len(base.X) :]
+    return dataclasses.replace(
+        base, X=X, Y=Y, split=split, source=np.concatenate(src), sources=tuple(sources),
+        standardisation=Standardisation.fit(X[train], Y[train], standardise_y=False),
+        info={**base.info, "visited": {"episodes": len(xs) - 1, "samples": len(added),
+                                       "positives": int(added.sum()), "every": every}},
+    )  # fmt: skip
 
 
 def build_dataset(
