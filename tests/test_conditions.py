@@ -19,10 +19,12 @@ from nasfm.evaluation.robustness import (
     robustness_summary,
     wait_spans,
 )
-from nasfm.sim.conditions import IDEAL, PRESETS, Conditions, parse_conditions
+from nasfm.sim import conditions
+from nasfm.sim.conditions import IDEAL, PRESETS, Conditions, Disturbances, parse_conditions
 from nasfm.sim.flight import FLIGHT_MODELS
 from nasfm.sim.rollout import rollout
-from nasfm.sim.sensing import SensingMode, SensingParams
+from nasfm.sim.sensing import PeopleFrame, SensingMode, SensingParams
+from nasfm.sim.state import from_specs
 from nasfm.sim.wind import WindMode, WindParams
 from nasfm.world.generate import generate
 from nasfm.world.geometry import clearance, solids_of
@@ -58,7 +60,8 @@ def _specs(kind="K", n=2, time_limit=2.0):
 
 def test_the_command_line_names_are_the_models_and_presets():
     assert set(FLIGHT_NAMES) == set(FLIGHT_MODELS) | set(PRESETS)
-    assert tuple(m.value for m in SensingMode) == SENSING_NAMES
+    assert SENSING_NAMES == tuple(conditions.SENSING_NAMES)
+    assert {m for m, _ in conditions.SENSING_NAMES.values()} == set(SensingMode)
     assert tuple(m.value for m in WindMode) == WIND_NAMES
 
 
@@ -455,3 +458,30 @@ def test_randomised_conditions_draw_within_the_documented_ranges_and_are_seeded(
         assert {d.sensing.command_latency for d in draws} == set(LATENCIES)
     with pytest.raises(ValueError, match="no vehicle to randomise"):
         randomised(IDEAL, np.random.default_rng(0))
+
+
+def test_people_seen_from_the_drone_keep_the_true_geometry_under_drift():
+    """onboard: the drone's estimate drifts, the people are where a world tracker puts them, so
+    the seen drone-to-person vector carries the drift; onboard+camera: measured from the drone,
+    the vector is the true one (exactly: no people noise), the drift shifts both."""
+    world = from_specs(_specs("K", 3))
+    world = world.replace(step=np.full(3, 400))
+    cams = parse_conditions("ardrone", "onboard+camera")
+    assert cams.sensing.people_frame is PeopleFrame.DRONE and "camera" in cams.label
+    seen = {}
+    for name, cond in (("world", parse_conditions("ardrone", "onboard")), ("camera", cams)):
+        d = Disturbances(cond, world)
+        d._sensor = dataclasses.replace(d._sensor, drift=np.full((3, 3), 0.7))  # drifted
+        seen[name] = d.seen(world)
+    true_rel = world.people_pos - world.drone_pos[:, None, :2]
+    for name, w in seen.items():
+        rel = w.people_pos - w.drone_pos[:, None, :2]
+        assert np.abs(w.drone_pos - world.drone_pos).max() > 0.5  # the estimate drifted
+        if name == "camera":
+            np.testing.assert_allclose(rel, true_rel, atol=1e-12)
+            np.testing.assert_allclose(w.people_vel - w.drone_vel[:, None, :2],
+                                       world.people_vel - world.drone_vel[:, None, :2],
+                                       atol=1e-12)  # fmt: skip
+        else:
+            np.testing.assert_array_equal(w.people_pos, world.people_pos)
+            assert np.abs(rel - true_rel).max() > 0.5

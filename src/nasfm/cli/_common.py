@@ -81,7 +81,7 @@ def metavar(values: tuple[str, ...] | list[str]) -> str:
 #: out so that ``--help`` does not import the simulator — a test keeps them equal).
 FLIGHT_NAMES = ("ideal", "quadrotor", "ardrone", "quadrotor+mocap", "quadrotor+mocap+gusts",
                 "ardrone+onboard")  # fmt: skip
-SENSING_NAMES = ("exact", "mocap", "onboard")
+SENSING_NAMES = ("exact", "mocap", "onboard", "onboard+camera")
 WIND_NAMES = ("none", "steady", "gusts")
 
 
@@ -98,7 +98,8 @@ def flight_option() -> Any:
 def sensing_option() -> Any:
     return _choice_option("exact", "--sensing", SENSING_NAMES,
                           "what the controller sees of the drone: exact, mocap (Optitrack-like: "
-                          "mm noise, 10 ms, dropouts) or onboard (drifting odometry)")  # fmt: skip
+                          "mm noise, 10 ms, dropouts), onboard (drifting odometry) or onboard+camera "
+                          "(drifting odometry, the people seen from the drone)")  # fmt: skip
 
 
 def wind_option() -> Any:

@@ -9,6 +9,9 @@ so a second run reuses them and an interrupted run resumes where it stopped):
 3. ``collision`` collision dataset -> collision detectors (Table 5.2);
 4. ``policies``  per stage AB, D, KL, Lab: dataset (goal feature from the learned
                  predictor) -> naive, linear, 3- and 5-layer policies (Tables 6.1-6.4);
+   ``dagger``    per stage, DAgger for the 3-layer policy (and the robust variant);
+   ``visited detector`` the collision detector taught the states the DAgger policies
+                 visit flying alone (``collision-collision-mlp2-visited``);
 5. ``evaluate``  every policy in closed loop with predictor and collision override,
                  the expert, ASFM and follow-me, plus variants of the best policy, on
                  each stage's test environments (Tables 8.1-8.4); the learned rows also

@@ -25,6 +25,7 @@ from ..world.spec import EnvSpec, FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
 from .sensing import (
     SENSING_MODES,
+    PeopleFrame,
     SensingMode,
     SensingParams,
     delay_command,
@@ -38,6 +39,7 @@ from .wind import WIND_MODES, WindMode, WindParams, wind_initial, wind_step
 __all__ = [
     "IDEAL",
     "PRESETS",
+    "SENSING_NAMES",
     "STEADY_WIND",
     "Conditions",
     "Disturbances",
@@ -110,6 +112,8 @@ class Conditions(Frozen):
             parts.append(self.wind.mode.value)
         if self.sensing.command_latency:
             parts.append(f"{self.sensing.command_latency}-step latency")
+        if self.sensing.people_frame is PeopleFrame.DRONE:
+            parts.append("camera")
         if self.sensing.people_sigma:
             parts.append(f"people ± {self.sensing.people_sigma:g} m")
         if self.vehicle:
@@ -123,6 +127,13 @@ class Conditions(Frozen):
         model = FLIGHT_MODELS[self.flight]
         return model(params=self.vehicle_params()) if self.vehicle else model()
 
+
+#: ``--sensing`` names: how the drone's own state is measured, and where the people are seen
+#: from (``onboard+camera``: on-board odometry, the people seen by the drone's own camera).
+SENSING_NAMES: dict[str, tuple[SensingMode, PeopleFrame]] = {
+    **{name: (mode, PeopleFrame.WORLD) for name, mode in SENSING_MODES.items()},
+    "onboard+camera": (SensingMode.ONBOARD, PeopleFrame.DRONE),
+}
 
 #: the thesis's simulator: the ideal point mass, exact state, still air
 IDEAL = Conditions()
@@ -176,7 +187,8 @@ def parse_conditions(
     Args:
         flight: a flight model (``ideal``, ``quadrotor``, ``ardrone``) or a preset name of
             :data:`PRESETS` (then ``sensing`` and ``wind`` must be left at their defaults).
-        sensing: ``exact``, ``mocap`` or ``onboard`` (the documented default noise levels).
+        sensing: ``exact``, ``mocap``, ``onboard`` (the documented default noise levels) or
+            ``onboard+camera`` (on-board odometry, the people seen from the drone).
         wind: ``none``, ``steady`` (:data:`STEADY_WIND`) or ``gusts`` (Dryden turbulence of
             the documented intensity, no mean wind).
         latency: command latency, control steps (default: 0 with exact sensing, else one
@@ -194,8 +206,8 @@ def parse_conditions(
         return preset.model_copy(
             update={"sensing": preset.sensing.model_copy(update={"command_latency": latency})}
         )
-    if sensing not in SENSING_MODES:
-        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(SENSING_MODES)}")
+    if sensing not in SENSING_NAMES:
+        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(SENSING_NAMES)}")
     if wind not in WIND_MODES:
         raise ValueError(f"unknown wind {wind!r}: use one of {', '.join(WIND_MODES)}")
     if flight not in FLIGHT_MODELS:
@@ -206,12 +218,12 @@ def parse_conditions(
             f"--wind {wind}: the ideal point mass obeys its command whatever the air does; "
             "use --flight quadrotor or ardrone"
         )
-    mode = SENSING_MODES[sensing]
+    mode, frame = SENSING_NAMES[sensing]
     if latency is None:
         latency = 0 if mode is SensingMode.EXACT else _LINK
     return Conditions(
         flight=flight,
-        sensing=SensingParams(mode=mode, command_latency=latency),
+        sensing=SensingParams(mode=mode, command_latency=latency, people_frame=frame),
         wind=WindParams(mode=WIND_MODES[wind], mean=STEADY_WIND if wind == "steady" else (0, 0, 0)),
     )
 
@@ -242,8 +254,15 @@ class Disturbances:
             self.dt,
         )  # fmt: skip
         changes = {"drone_pos": pos, "drone_vel": vel}
+        people, people_vel = world.people_pos, world.people_vel
+        if s.people_frame is PeopleFrame.DRONE:  # measured from the drone: its error moves them
+            people = people + (pos[:, None, :2] - world.drone_pos[:, None, :2])
+            people_vel = people_vel + (vel[:, None, :2] - world.drone_vel[:, None, :2])
+            changes["people_vel"] = people_vel
         if s.people_sigma:
-            changes["people_pos"] = observe_people(s, world.people_pos, world.step, world.noise_key)
+            people = observe_people(s, people, world.step, world.noise_key)
+        if people is not world.people_pos:
+            changes["people_pos"] = people
         return world.replace(**changes)
 
     def command(self, accel: np.ndarray) -> np.ndarray:

@@ -23,7 +23,12 @@ batch axis first) configured by a frozen :class:`SensingParams`:
     show why flow is used);
 
 * :func:`observe_people` — people's positions with white noise of
-  ``people_sigma`` per axis;
+  ``people_sigma`` per axis; seen by a tracker in the world frame
+  (``people_frame = world``: the thesis's Optitrack on the companion, so a
+  drifting estimate of the drone's own position puts the drone off beside
+  them) or by the drone itself (``drone``: an on-board camera or a radio tag
+  measures them relative to the drone, so the drone's own position error
+  shifts them with it and the relative geometry stays true);
 * :func:`delay_command` — the command reaches the drone ``command_latency``
   control steps late (a shift register of the last N commands; zero — hover
   — before the first N).
@@ -51,6 +56,7 @@ from ..noise import gauss2, mix64
 
 __all__ = [
     "SENSING_MODES",
+    "PeopleFrame",
     "SensingMode",
     "SensingParams",
     "SensorState",
@@ -60,6 +66,13 @@ __all__ = [
     "observe_people",
     "sensing_initial",
 ]
+
+
+class PeopleFrame(enum.StrEnum):
+    """Where the people are observed from."""
+
+    WORLD = "world"
+    DRONE = "drone"
 
 
 class VelocitySource(enum.StrEnum):
@@ -100,6 +113,10 @@ class SensingParams(Frozen):
     )
     flow_sigma: float = Field(0.05, ge=0, description="optical-flow velocity noise per axis, m/s")
     people_sigma: float = Field(0.0, ge=0, description="noise on observed people positions, m")
+    people_frame: PeopleFrame = Field(
+        PeopleFrame.WORLD,
+        description="people seen by a world-frame tracker (world) or from the drone (drone)",
+    )
     command_latency: int = Field(0, ge=0, le=64, description="command delay, control steps")
 
 
