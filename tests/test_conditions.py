@@ -60,7 +60,7 @@ def _specs(kind="K", n=2, time_limit=2.0):
 
 def test_the_command_line_names_are_the_models_and_presets():
     assert set(FLIGHT_NAMES) == set(FLIGHT_MODELS) | set(PRESETS)
-    assert SENSING_NAMES == tuple(conditions.SENSING_NAMES)
+    assert tuple(conditions.SENSING_NAMES) == SENSING_NAMES
     assert {m for m, _ in conditions.SENSING_NAMES.values()} == set(SensingMode)
     assert tuple(m.value for m in WindMode) == WIND_NAMES
 

@@ -98,8 +98,8 @@ def flight_option() -> Any:
 def sensing_option() -> Any:
     return _choice_option("exact", "--sensing", SENSING_NAMES,
                           "what the controller sees of the drone: exact, mocap (Optitrack-like: "
-                          "mm noise, 10 ms, dropouts), onboard (drifting odometry) or onboard+camera "
-                          "(drifting odometry, the people seen from the drone)")  # fmt: skip
+                          "mm noise, 10 ms, dropouts), onboard (drifting odometry) or "
+                          "onboard+camera (the same, the people seen from the drone)")  # fmt: skip
 
 
 def wind_option() -> Any:
