@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -290,6 +291,9 @@ def test_table_8_5_says_which_targets_are_met(tmp_path):
         _summary_row("L", "mlp5", gusts, 0.89, 0.99, 1),  # a contact: not met
         _summary_row("L", "mlp3", "ardrone+onboard", 0.5, 0.55, 0),
         _summary_row("L", "expert", gusts, 0.95, 1.0, 0),  # not learned: never counts
+        # keeps its ideal score in gusts, but that score is a wreck (< half the expert's)
+        _summary_row("L", "linear", "ideal", 0.02, 1.0, 0),
+        _summary_row("L", "linear", gusts, 0.03, 1.5, 0),
     ]
     assert targets_met(summary, gusts, 0.9) == ["mlp3"]
     assert targets_met(summary, "ardrone+onboard", 0.8) == []
@@ -310,6 +314,18 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     assert list(rows) == ["expert", "asfm", "follow", "mlp3", "mlp3 + safety filter"]
     assert rows["mlp3 + safety filter"].safety and not rows["mlp3"].safety
     assert list(study_controllers("AB", models, quick=True)) == ["expert", "asfm", "follow"]
+    ours = tmp_path / "ours"
+    shutil.copytree(models, ours)
+    shutil.copy(ours / "policy-KL-mlp3.npz", ours / "policy-KL-mlp3-dagger.npz")
+    detector = ours / "collision-collision-mlp2.npz"
+    shutil.copy(detector, detector.with_name("collision-collision-mlp2-visited.npz"))
+    visited = study_controllers("KL", ours, quick=True)
+    ours_row = "mlp3-dagger w/ visited-state detector"
+    assert list(visited)[3:] == ["mlp3", "mlp3 + safety filter", ours_row,
+                                 ours_row + " + safety filter"]  # fmt: skip
+    assert visited["mlp3"].collision is None  # the thesis's method keeps the thesis's detector
+    spec = visited["mlp3-dagger w/ visited-state detector + safety filter"]
+    assert spec.collision == "mlp2-visited" and spec.safety
 
     calls = []
 

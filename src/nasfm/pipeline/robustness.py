@@ -6,8 +6,10 @@ type the stage is scored on, under every conditions of
 :data:`~nasfm.sim.conditions.PRESETS` — the thesis's simulator (``ideal``), a quadrotor
 with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry.
 With ``quick``, only the thesis's method (``mlp3``), the stage's best policy and the
-robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. Every
-(stage, conditions, controller) is cached on its own; the rows not yet cached fly in
+robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. The DAgger
+policies fly with the collision detector taught the states they visit, where the run trained
+it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
+space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly in
 parallel worker processes when more than one worker is given (each row is a small batch,
 so its time is mostly per-step Python work on one core).
 """
@@ -22,14 +24,16 @@ from typing import Any
 from ..evaluation.controllers import (
     SAFETY_SUFFIX,
     VARIANTS,
+    VISITED_SUFFIX,
     best_policy,
     is_learned,
     stage_controllers,
 )
 from ..evaluation.robustness import robustness, robustness_summary
+from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, STAGES
+from ..stages import POLICY_STAGES, STAGES, ModelKind, model_stem
 from ..world.generate import generate
 from ..world.splits import split_indices
 from .closed_loop import THESIS_METHOD_ROW, Cached
@@ -48,10 +52,16 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
         kept = (THESIS_METHOD_ROW, best, ROBUST_VARIANT)
         policies = list(dict.fromkeys(p for p in kept if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
+    visited = any(models_dir.glob(model_stem(ModelKind.COLLISION, "collision",
+                                             VISITED_DETECTOR) + ".*"))  # fmt: skip
     for p in policies:
-        out[p] = rows[p]
-        name = p + SAFETY_SUFFIX
-        out[name] = dataclasses.replace(rows[p], name=name, **VARIANTS[SAFETY_SUFFIX])
+        spec, base = rows[p], p
+        if visited and "dagger" in p:  # ours fly with the detector taught their states
+            base = p + VISITED_SUFFIX
+            spec = dataclasses.replace(spec, name=base, **VARIANTS[VISITED_SUFFIX])
+        out[base] = spec
+        name = base + SAFETY_SUFFIX
+        out[name] = dataclasses.replace(spec, name=name, **VARIANTS[SAFETY_SUFFIX])
     return out
 
 

@@ -54,8 +54,22 @@ def _rows(summary: Sequence[dict[str, Any]]) -> list[list[Any]]:
     ]
 
 
+#: A row counts for a target only where it follows in the ideal simulator: at least this share
+#: of the expert's ideal metric on the type (a ratio to a wrecked ideal score says nothing).
+FOLLOWS = 0.5
+
+
 def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float) -> list[str]:
-    """The learned rows that keep ``share`` of their ideal metric with no contact on every type."""
+    """The learned rows that keep ``share`` of their ideal metric with no contact on every type,
+    and follow in the ideal simulator there (:data:`FOLLOWS` of the expert's ideal metric)."""
+    ideal = {(s.get("stage"), s["env_type"], s["controller"]): s["mean_metric"]
+             for s in summary if s["conditions"] == "ideal"}  # fmt: skip
+
+    def follows(g: dict[str, Any]) -> bool:
+        expert = ideal.get((g.get("stage"), g["env_type"], "expert"))
+        own = ideal.get((g.get("stage"), g["env_type"], g["controller"]), 0.0)
+        return expert is None or own >= FOLLOWS * expert
+
     mine = [s for s in summary if s["conditions"] == conditions and is_learned(s["controller"])]
     by_row: dict[str, list[dict[str, Any]]] = {}
     for s in mine:
@@ -63,7 +77,10 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
     return [
         row
         for row, group in by_row.items()
-        if all(g["ratio_to_ideal"] >= share and g["episodes_with_contact"] == 0 for g in group)
+        if all(
+            g["ratio_to_ideal"] >= share and g["episodes_with_contact"] == 0 and follows(g)
+            for g in group
+        )  # fmt: skip
     ]
 
 
@@ -115,7 +132,8 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
                    else "**not met** by any learned row in this run")  # fmt: skip
         md.append(
             f"- Target under `{cond}`: a learned controller keeps ≥ {share:.0%} of its ideal "
-            f"metric with no episode with contact on every type — {verdict}."
+            f"metric with no episode with contact on every type (where it follows in the ideal "
+            f"simulator: ≥ {FOLLOWS:.0%} of the expert's metric there) — {verdict}."
         )
     md.append("")
     png = out / "figures" / "robustness.png"
