@@ -343,7 +343,8 @@ def write_report(out: Path) -> None:
         "",
         f"Run: {mode}; seed {settings.get('seed')}; {settings.get('epochs')} training epochs; "
         f"{n_test} test environments; wall time {sum(timings.values()):.0f} s before the "
-        "report. Every figure below was produced by this run; the thesis's figures are "
+        "report in the invocation that wrote it (a stage taken from the cache costs only its "
+        "loading). Every figure below was produced by this run; the thesis's figures are "
         "printed beside ours. Terms, metric parameters and units: see the glossary at the "
         "end.",
         "",
@@ -360,7 +361,10 @@ def write_report(out: Path) -> None:
     md += ["## Details per stage, type and controller", "", markdown_table(*_details(summary)), ""]
     md += _trajectory_section(out, results.get("showcase", []), int(settings.get("replays", 2)))
     timing_rows = [[k, v] for k, v in timings.items()]
-    md += ["## Wall time per stage", "", markdown_table(["stage", "seconds"], timing_rows), ""]
+    md += ["## Wall time per stage", "",
+           "Of the invocation that wrote this report: a stage taken from the cache (a resumed or "
+           "repeated run) shows only the time to load it.", "",
+           markdown_table(["stage", "seconds"], timing_rows), ""]  # fmt: skip
     md += ["## Glossary", ""] + [f"- **{term}**: {text}" for term, text in GLOSSARY] + [""]
     text = "\n".join(md)
     atomic_write_text(out / "REPORT.md", text)
