@@ -142,6 +142,12 @@ class ExpertController:
         self.metric = MetricParams()
         #: m, height of the companion's centre point (the metric's point)
         self.centre_height = FeatureParams().centre_height
+        p, sim, m = self.params, self.sim, self.metric
+        # the constants of the fused sample cost (_sample_costs), packed once
+        self._zones = np.array([m.d_c, m.d_b, m.d_a, m.d_r, self.centre_height])
+        self._terms = np.array([p.w_metric, p.w_distance, p.w_behind, p.w_height,
+                                p.cruise_height, p.w_obstacle, p.w_contact, sim.collision_radius,
+                                p.margin, sim.people.radius, sim.people.height])  # fmt: skip
 
     def plan_with(self, flight: FlightModel) -> None:
         """Plan through the planner of ``flight`` (the rollout passes the model it flies)."""
@@ -249,15 +255,10 @@ class ExpertController:
 
         frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
         heading, speed = self._heading(world, frames)
-        m = self.metric
-        zones = np.array([m.d_c, m.d_b, m.d_a, m.d_r, self.centre_height])
-        terms = np.array([p.w_metric, p.w_distance, p.w_behind, p.w_height, p.cruise_height,
-                            p.w_obstacle, p.w_contact, sim.collision_radius, p.margin,
-                            sim.people.radius, sim.people.height])  # fmt: skip
         total = np.empty((B, N))
         threads_for(B * N)
         _sample_costs(pts, frames, self._future, world.people_mask, heading, speed > 0.2,
-                      world.solids.arrays, zones, terms, total)  # fmt: skip
+                      world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
         total += p.w_accel * (seqs**2).sum(axis=(2, 3))
         total += p.w_smooth * (np.diff(seqs, axis=2) ** 2).sum(axis=(2, 3))
         total += p.w_smooth * ((seqs[:, :, 0] - self._hold[:, None]) ** 2).sum(axis=2)

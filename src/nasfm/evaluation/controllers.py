@@ -28,6 +28,7 @@ __all__ = [
     "BaselineSpec",
     "ControllerSpec",
     "controller_choices",
+    "has_model",
     "SAFETY_SUFFIX",
     "is_filtered",
     "is_learned",
@@ -77,11 +78,14 @@ def parse_controller(text: str) -> ControllerSpec:
     return BaselineSpec(text)
 
 
+def has_model(folder: Path, kind: str, stage: str, name: str) -> bool:
+    """Whether ``folder`` holds the model ``<kind>-<stage>-<name>`` (any suffix)."""
+    return any(folder.glob(model_stem(kind, stage, name) + ".*"))
+
+
 def _present(folder: Path, stage: str) -> list[str]:
     """The policy models of ``stage`` in ``folder``, in table order."""
-    return [
-        m for m in POLICY_MODELS if any(folder.glob(model_stem(ModelKind.POLICY, stage, m) + ".*"))
-    ]
+    return [m for m in POLICY_MODELS if has_model(folder, ModelKind.POLICY, stage, m)]
 
 
 #: The row suffix of a learned policy flown with the collision detector taught the states the
@@ -149,8 +153,8 @@ def stage_controllers(
         best = best_policy(present)
         for suffix, options in VARIANTS.items():
             detector = options.get("collision")
-            if detector not in (None, OFF) and not any(
-                folder.glob(model_stem(ModelKind.COLLISION, "collision", detector) + ".*")
+            if detector not in (None, OFF) and not has_model(
+                folder, ModelKind.COLLISION, "collision", detector
             ):
                 continue  # a variant detector the folder does not have
             out[best + suffix] = learned(best, best + suffix, **options)

@@ -30,7 +30,7 @@ from ..sim.rollout import rollout
 from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
-from .settings import PARTS, STAGE_TYPES, ReproduceSettings
+from .settings import PARTS, STAGE_TYPES, ReproduceSettings, same_steps
 from .workers import in_workers
 
 #: The model name of the robust variant.
@@ -126,6 +126,11 @@ def train_stage(
     )
     at.log(f"{kind} {stage}: {len(out['files'])} models ({'cached' if hit else 'trained'})")
     return out
+
+
+def _train_environments(dataset: Any) -> list[tuple[str, int]]:
+    """(type, index) of every environment in a dataset's train split, sorted."""
+    return sorted({(s.env_type, s.index) for s in dataset.sources if s.split == "train"})
 
 
 def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callable[[int], list[Any]]:
@@ -225,7 +230,7 @@ def dagger_stage(
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
-        train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
+        train_envs = _train_environments(base)
         specs = dagger_environments(train_envs, settings.seed)
 
         def predictor() -> Any:
@@ -271,7 +276,7 @@ def _visited(at: Place, daggers: dict[str, str], pred_path: str | None) -> Itera
     settings = at.settings
     for stage, file in daggers.items():
         base = load_dataset(at.cache.parent / "datasets" / f"policy-{stage}.npz")
-        train_envs = sorted({(s.env_type, s.index) for s in base.sources if s.split == "train"})
+        train_envs = _train_environments(base)
         envs = dagger_environments(train_envs, settings.seed)
         specs = envs(1) + envs(2)
         policy = FastModel(load_model(file, kind="policy", stage=stage))
@@ -299,8 +304,7 @@ def visited_detector_stage(
         t0 = time.perf_counter()
         base = load_dataset(cache.parent / "datasets" / "collision-collision.npz")
         data = with_visited_states(base, _visited(at, daggers, pred_path))
-        epochs = max(1, round(settings.train_epochs * base.counts()["train"]
-                              / data.counts()["train"]))  # fmt: skip
+        epochs = same_steps(settings.train_epochs, base.counts()["train"], data.counts()["train"])
         result = train_all("collision", data, epochs=epochs, seed=settings.seed, models=["mlp2"])
         model = result.models["mlp2"]
         model.metadata["variant"] = VISITED_DETECTOR

@@ -37,7 +37,7 @@ from ..episodes.executor import default_workers
 from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
-from ..learn.datasets import build_collision_dataset, build_path_dataset
+from ..learn.datasets import VISITED_EVERY, build_collision_dataset, build_path_dataset
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES
@@ -189,7 +189,7 @@ def _visited_detector(run: _Run, pred_path: str | None) -> None:
         return
     key = {**run.learn_key, "files": run.files_key(("Collision",)),
            "daggers": {st: file_digest(f) for st, f in daggers.items()},
-           "predictor": pred_path and file_digest(pred_path), "every": 3}  # fmt: skip
+           "predictor": pred_path and file_digest(pred_path), "every": VISITED_EVERY}  # fmt: skip
     run.learned[("collision", "visited")] = visited_detector_stage(run.place, daggers, pred_path,
                                                                    key)  # fmt: skip
 

@@ -26,6 +26,7 @@ from ..evaluation.controllers import (
     VARIANTS,
     VISITED_SUFFIX,
     best_policy,
+    has_model,
     is_learned,
     stage_controllers,
 )
@@ -33,7 +34,7 @@ from ..evaluation.robustness import robustness, robustness_summary
 from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, STAGES, ModelKind, model_stem
+from ..stages import POLICY_STAGES, STAGES, ModelKind
 from ..world.generate import generate
 from ..world.splits import split_indices
 from .closed_loop import THESIS_METHOD_ROW, Cached
@@ -52,8 +53,7 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
         kept = (THESIS_METHOD_ROW, best, ROBUST_VARIANT)
         policies = list(dict.fromkeys(p for p in kept if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
-    visited = any(models_dir.glob(model_stem(ModelKind.COLLISION, "collision",
-                                             VISITED_DETECTOR) + ".*"))  # fmt: skip
+    visited = has_model(models_dir, ModelKind.COLLISION, "collision", VISITED_DETECTOR)
     for p in policies:
         spec, base = rows[p], p
         if visited and "dagger" in p:  # ours fly with the detector taught their states

@@ -9,11 +9,17 @@ from typing import Any
 from ..sim.conditions import IDEAL, Conditions
 from ..stages import POLICY_STAGES, STAGES
 
-__all__ = ["PARTS", "STAGE_TYPES", "ReproduceSettings"]
+__all__ = ["PARTS", "STAGE_TYPES", "ReproduceSettings", "same_steps"]
 
 #: Policy stages and the environment types their demonstrations come from.
 STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
 PARTS = ("train", "val", "test")
+
+
+def same_steps(epochs: int, base: int, train: int) -> int:
+    """Epochs on ``train`` samples that take as many gradient steps as ``epochs`` epochs on
+    ``base`` samples (at least one): a model trained again on a grown dataset costs the same."""
+    return max(1, round(epochs * base / train))
 
 
 @dataclass(frozen=True)
@@ -92,7 +98,7 @@ class ReproduceSettings:
     def finetune_epochs(self, demonstrations: int, train: int) -> int:
         """Epochs of a DAgger fine-tuning on ``train`` samples: as many gradient steps as
         :attr:`dagger_epochs` epochs of the ``demonstrations`` alone (at least one epoch)."""
-        return max(1, round(self.dagger_epochs * demonstrations / train))
+        return same_steps(self.dagger_epochs, demonstrations, train)
 
     @property
     def dagger_variant(self) -> str:

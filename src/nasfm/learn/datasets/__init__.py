@@ -29,6 +29,7 @@ cannot be read raises :class:`DatasetError` with the one-line message ``"<path>:
 
 from ...stages import ModelKind as Kind
 from .build import (
+    VISITED_EVERY,
     build_collision_dataset,
     build_dataset,
     build_path_dataset,
@@ -55,6 +56,7 @@ from .records import (
 )
 
 __all__ = [
+    "VISITED_EVERY",
     "COLLISION_FEATURES",
     "COLLISION_LAYOUT",
     "FORMAT",

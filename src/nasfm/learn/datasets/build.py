@@ -285,10 +285,15 @@ def build_collision_dataset(
 
 #: The contacts the collision detector foresees: everything but a person.
 OBSTACLE_CONTACT = Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS
+#: Of a visited episode's frames that touch nothing soon, every this-many-th is kept.
+VISITED_EVERY = 3
 
 
 def visited_collision_samples(
-    ep: Episode, label_frames: int = 30, every: int = 3, params: FeatureParams = FeatureParams()
+    ep: Episode,
+    label_frames: int = 30,
+    every: int = VISITED_EVERY,
+    params: FeatureParams = FeatureParams(),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Collision samples of an episode a policy flew (it flies on after a contact).
 
@@ -310,7 +315,7 @@ def visited_collision_samples(
 
 
 def with_visited_states(
-    base: Dataset, episodes: Iterable[Episode], label_frames: int = 30, every: int = 3
+    base: Dataset, episodes: Iterable[Episode], label_frames: int = 30, every: int = VISITED_EVERY
 ) -> Dataset:
     """The collision dataset ``base`` plus the states policies visited, as *train* samples
     (:func:`visited_collision_samples`; validation and test stay ``base``'s), standardisation
