@@ -14,7 +14,7 @@ from nasfm.bench.throughput import batched_throughput
 from nasfm.bench.timed_models import _synthetic_dataset, synthetic_models
 from nasfm.control.nasfm import NASFMController
 from nasfm.learn.datasets import Kind
-from nasfm.learn.fastmlp import FastMLP, FastModel
+from nasfm.learn.fastmlp import SMALL_BATCH, FastMLP, FastModel
 from nasfm.learn.models import LayoutMismatchError, make_model
 from nasfm.perception.collision import CollisionDetector
 from nasfm.perception.predictor import LearnedPathPredictor, PathModel
@@ -58,6 +58,32 @@ def test_fastmlp_matches_torch_float64(layers):
         assert net.parameter_count() == sum(p.numel() for p in module.parameters())
     np.testing.assert_allclose(net(X), _torch64(module, X), rtol=0, atol=1e-10)
     np.testing.assert_allclose(net(X[0]), _torch64(module, X[:1]), rtol=0, atol=1e-10)
+    # a few rows run in the fused kernel, more in numpy's matmul: both agree with torch, on
+    # either side of the switch, in float64 and in float32
+    net32 = net.astype(np.float32)
+    for n in (1, 2, SMALL_BATCH, SMALL_BATCH + 1):
+        ref = _torch64(module, X[:n])
+        np.testing.assert_allclose(net(X[:n]), ref, rtol=0, atol=1e-10)
+        out32 = net32(X[:n])
+        assert out32.dtype == np.float32
+        np.testing.assert_allclose(out32, ref, rtol=1e-4, atol=1e-4)
+
+
+def test_fused_kernel_equals_the_numpy_layers():
+    """The small-batch kernel gives the numpy path's values, row for row, for every activation
+    (sigmoid far out in both tails, where the naive formula over- or underflows)."""
+    for acts in (("tanh", "relu", "linear"), ("relu", "sigmoid", "sigmoid"), ("linear",) * 3):
+        sizes = (7, 11, 5, 3)
+        weights = tuple(RNG.normal(size=(a, b)) for a, b in zip(sizes, sizes[1:], strict=False))
+        biases = tuple(RNG.normal(size=b) for b in sizes[1:])
+        net = FastMLP(weights, biases, acts)
+        X = RNG.normal(scale=40.0, size=(SMALL_BATCH, sizes[0]))
+        h = X
+        for w, b, a in zip(weights, biases, acts, strict=True):
+            z = h @ w + b
+            h = {"tanh": np.tanh, "relu": lambda v: np.maximum(v, 0.0), "linear": lambda v: v,
+                 "sigmoid": lambda v: 0.5 * (1.0 + np.tanh(0.5 * v))}[a](z)  # fmt: skip
+        np.testing.assert_allclose(net(X), h, rtol=1e-12, atol=1e-12)
 
 
 def test_fastmlp_refuses_what_it_cannot_export():

@@ -89,10 +89,11 @@ class NASFMController:
 
     def act(self, world: WorldBatch) -> np.ndarray:
         predicted = self.predictor.predict(world)
-        x = feature_vector(world, predicted, self.policy.layout, self.features)
+        # F_o once per frame: a feature and the collision detector's input alike
+        f_o = None if self.detector is None else obstacle_force(world, self.features)
+        x = feature_vector(world, predicted, self.policy.layout, self.features, f_o)
         accel = np.asarray(self.policy.predict(x), dtype=np.float64)
-        if self.detector is not None:
-            f_o = obstacle_force(world, self.features)
+        if f_o is not None and self.detector is not None:
             p = self.detector.predict_proba(f_o, world.drone_vel)
             danger = np.asarray(p).reshape(-1) > self.detector.threshold
             if danger.any():

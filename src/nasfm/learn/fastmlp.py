@@ -16,6 +16,12 @@ single-drone step is dominated by overhead. Here the weights are exported once f
   layer and the output de-standardisation into the last one (``W' = W / s``,
   ``b' = b - (m / s) @ W``), so a call is only the layers.
 
+A call on a few rows (at most :data:`SMALL_BATCH`: the controller's one drone, the predictor's
+two axes) runs all layers in one numba kernel over the packed weights; numpy's per-operation
+dispatch (a matmul, an add and an activation per layer, a few microseconds each) would otherwise
+be most of the controller step. Larger batches go through numpy's matmul. Both give the same
+values to rounding (tests check 1e-12).
+
 In float64 the result equals the torch module's in float64 up to rounding (tests check 1e-10);
 :meth:`Model.predict <nasfm.learn.models.Model.predict>` itself runs torch in float32, so it
 differs from both by float32 rounding (~1e-6 relative).
@@ -24,14 +30,20 @@ differs from both by float32 rounding (~1e-6 relative).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from torch import nn
 
 from .models import Model, ModelName
 
-__all__ = ["ACTIVATIONS", "FastMLP", "FastModel"]
+__all__ = ["ACTIVATIONS", "SMALL_BATCH", "FastMLP", "FastModel"]
+
+#: Calls on at most this many rows run in the fused kernel, larger ones in numpy's matmul
+#: (the kernel's plain loops lose to BLAS beyond a few rows).
+SMALL_BATCH = 8
 
 
 def _relu(z: np.ndarray) -> np.ndarray:
@@ -49,6 +61,53 @@ def _identity(z: np.ndarray) -> np.ndarray:
 
 #: Activation name -> elementwise numpy function.
 ACTIVATIONS = {"linear": _identity, "tanh": np.tanh, "relu": _relu, "sigmoid": _sigmoid}
+
+#: Activation name -> its code in :func:`_dense_stack`.
+_ACT_CODES = {"linear": 0, "tanh": 1, "relu": 2, "sigmoid": 3}
+
+
+@njit(cache=True)
+def _dense_stack(x, params, shapes, acts, width):
+    """All layers on each row of ``x``: ``params`` holds per layer ``W`` (in, out) then ``b``."""
+    N = x.shape[0]
+    L = shapes.shape[0]
+    out = np.empty((N, shapes[L - 1, 1]), dtype=x.dtype)
+    h = np.empty(width, dtype=x.dtype)
+    g = np.empty(width, dtype=x.dtype)
+    for n in range(N):
+        for i in range(shapes[0, 0]):
+            h[i] = x[n, i]
+        off = 0
+        for k in range(L):
+            n_in = shapes[k, 0]
+            n_out = shapes[k, 1]
+            bias = off + n_in * n_out
+            for j in range(n_out):
+                g[j] = params[bias + j]
+            for i in range(n_in):
+                hi = h[i]
+                row = off + i * n_out
+                for j in range(n_out):
+                    g[j] += hi * params[row + j]
+            code = acts[k]
+            for j in range(n_out):
+                v = g[j]
+                if code == 1:
+                    v = math.tanh(v)
+                elif code == 2:
+                    v = max(v, 0.0)
+                elif code == 3:
+                    v = (
+                        1.0 / (1.0 + math.exp(-v))
+                        if v >= 0.0
+                        else math.exp(v) / (1.0 + math.exp(v))
+                    )
+                h[j] = v
+            off = bias + n_out
+        for j in range(shapes[L - 1, 1]):
+            out[n, j] = h[j]
+    return out
+
 
 #: Torch leaf modules -> the activation they apply (``None``: nothing at inference).
 _TORCH_LEAVES: dict[type[nn.Module], str | None] = {
@@ -90,6 +149,13 @@ class FastMLP:
         # Bound functions, looked up once: the B = 1 call is all overhead otherwise.
         layers = zip(self.weights, self.biases, self.activations, strict=True)
         object.__setattr__(self, "_layers", tuple((w, b, ACTIVATIONS[a]) for w, b, a in layers))
+        # The same layers packed for the small-batch kernel: W row-major, then b, per layer.
+        dtype = self.weights[0].dtype
+        flat = [a for w, b in zip(self.weights, self.biases, strict=True) for a in (w, b)]
+        packed = np.concatenate([np.ravel(a) for a in flat]).astype(dtype)
+        shapes = np.array([w.shape for w in self.weights], dtype=np.int64)
+        codes = np.array([_ACT_CODES[a] for a in self.activations], dtype=np.int64)
+        object.__setattr__(self, "_packed", (packed, shapes, codes, int(shapes.max())))
 
     @property
     def n_in(self) -> int:
@@ -169,6 +235,8 @@ class FastMLP:
         h = np.asarray(x, dtype=self.weights[0].dtype)
         if h.ndim == 1:
             h = h[None, :]
+        if h.ndim == 2 and h.shape[0] <= SMALL_BATCH and h.shape[1] == self.n_in:
+            return _dense_stack(np.ascontiguousarray(h), *self._packed)  # type: ignore[attr-defined]
         for w, b, act in self._layers:  # type: ignore[attr-defined]
             h = act(h @ w + b)
         return h

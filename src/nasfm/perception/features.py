@@ -318,6 +318,7 @@ def feature_vector(
     predicted_xy: np.ndarray,
     layout: str = Layout.FULL,
     params: FeatureParams = _DEFAULT,
+    f_o: np.ndarray | None = None,
 ) -> np.ndarray:
     """The drone's feature vector in every environment (SPEC §5, thesis 4.2 and 6.4).
 
@@ -326,6 +327,8 @@ def feature_vector(
         predicted_xy: (B, 2) m, the companion's ground position ``horizon`` s ahead.
         layout: ``"full"`` or ``"vertical"`` (:data:`LAYOUTS` names the columns).
         params: the force parameters.
+        f_o: (B, 3) :func:`obstacle_force` of this world with these parameters, when the
+            caller has it already (the controller's collision detector needs it too).
 
     Returns:
         (B, 15) for ``"full"``: ``[f_c, f_g, F_h, F_o, v_R]``; (B, 13) for ``"vertical"``:
@@ -338,7 +341,7 @@ def feature_vector(
     out[:, groups["fc"]] = companion_force(world, params)
     out[:, groups["fg"]] = goal_force(world, predicted_xy, params)
     out[:, groups["fh"]] = person_force(world, params)
-    fo = obstacle_force(world, params)
+    fo = obstacle_force(world, params) if f_o is None else f_o
     out[:, groups["fo"]] = fo if groups["fo"].stop - groups["fo"].start == 3 else fo[:, 2:3]
     if "v" in groups:
         out[:, groups["v"]] = world.drone_vel

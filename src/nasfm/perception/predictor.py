@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from ..config import FeatureParams, SimParams
 from ..io_utils import file_sha256
@@ -119,6 +120,44 @@ class PathModel:
         return self.model.predict(increments)[:, 0]
 
 
+@njit(cache=True)
+def _push_positions(hist, count, last_step, pos, step):
+    """Append ``pos[b]`` to the history of every environment whose ``step`` moved on."""
+    B, H = hist.shape[0], hist.shape[1]
+    for b in range(B):
+        if step[b] == last_step[b]:
+            continue
+        for t in range(H - 1):
+            hist[b, t, 0] = hist[b, t + 1, 0]
+            hist[b, t, 1] = hist[b, t + 1, 1]
+        hist[b, H - 1, 0] = pos[b, 0]
+        hist[b, H - 1, 1] = pos[b, 1]
+        count[b] = min(count[b] + 1, H)
+        last_step[b] = step[b]
+
+
+@njit(cache=True)
+def _ready_increments(hist, count):
+    """The environments with a full history, and their increments: x rows, then y rows."""
+    B, H = hist.shape[0], hist.shape[1]
+    n = 0
+    for b in range(B):
+        if count[b] >= H:
+            n += 1
+    rows = np.empty(n, dtype=np.int64)
+    inc = np.empty((2 * n, H - 1))
+    k = 0
+    for b in range(B):
+        if count[b] < H:
+            continue
+        rows[k] = b
+        for t in range(H - 1):
+            inc[k, t] = hist[b, t + 1, 0] - hist[b, t, 0]
+            inc[n + k, t] = hist[b, t + 1, 1] - hist[b, t, 1]
+        k += 1
+    return rows, inc
+
+
 class LearnedPathPredictor:
     """A :class:`~nasfm.perception.predictor.PathPredictor` backed by a trained path model.
 
@@ -163,25 +202,18 @@ class LearnedPathPredictor:
         if self._hist is None or self._hist.shape[0] != world.batch_size:
             self.reset(world)
         assert self._hist is not None and self._count is not None and self._last_step is not None
-        W = self.model.window
-        pos = np.asarray(world.companion_pos, dtype=np.float64)
-        step = np.asarray(world.step, dtype=np.int64)
-        new = step != self._last_step
-        if not new.any() and self._out is not None and np.array_equal(pos, self._out_pos):
+        pos = np.ascontiguousarray(world.companion_pos, dtype=np.float64)
+        step = np.ascontiguousarray(world.step, dtype=np.int64)
+        same = self._out is not None and np.array_equal(step, self._last_step)
+        if same and np.array_equal(pos, self._out_pos):
             return self._out.copy()  # a second call in the same frame: the same answer
-        if new.any():
-            self._hist[new, :-1] = self._hist[new, 1:]
-            self._hist[new, -1] = pos[new]
-            self._count[new] = np.minimum(self._count[new] + 1, W + 1)
-            self._last_step[new] = step[new]
+        _push_positions(self._hist, self._count, self._last_step, pos, step)
         out = pos + np.asarray(world.companion_vel, dtype=np.float64) * self.horizon
-        ready = self._count > W
-        if ready.any():
-            inc = np.diff(self._hist[ready], axis=1)  # (n, W, 2)
-            n = inc.shape[0]
-            stacked = np.concatenate([inc[:, :, 0], inc[:, :, 1]])  # (2n, W): x rows, y rows
+        rows, stacked = _ready_increments(self._hist, self._count)
+        n = rows.shape[0]
+        if n:
             disp = self.model.predict(stacked).reshape(2, n).T
-            out[ready] = pos[ready] + disp
+            out[rows] = pos[rows] + disp
         self._out, self._out_pos = out.copy(), pos.copy()
         return out
 

@@ -6,12 +6,12 @@ import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import numba
 import numpy as np
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402  (after the prompt is hidden)
 
+from .._threads import single_threaded  # noqa: E402
 from ..config import FeatureParams, SimParams  # noqa: E402
 from ..episodes.store import save_episode  # noqa: E402
 from ..sim.engine import step  # noqa: E402
@@ -72,23 +72,22 @@ def run_teleop(
     rec = _Recorder(Tape(limit + 1, 1, world.people_pos.shape[1]))
     # One environment has nothing to share out between threads, and waking numba's thread
     # pool costs milliseconds per step on a busy machine; restored afterwards.
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        view = TeleopView(spec, size=size, sim_params=params)
-        dev = device if isinstance(device, InputDevice) else make_device(device)
-        if isinstance(dev, GamepadDevice):
-            view.hint = "left stick move · right stick up, down · button 0 / space brake · Esc end"
-        controller = TeleopController(dev, params)
-        controller.reset(world)
-        pygame.event.clear()
-        rec.record(0, world)
-        view.draw(world, mean_metric=rec.score_sum)
-        world, stopped = _fly(world, limit, dev, controller, view, rec, params, realtime,
-                              event_source)  # fmt: skip
-    finally:
-        numba.set_num_threads(threads)
-        pygame.quit()
+    with single_threaded():
+        try:
+            view = TeleopView(spec, size=size, sim_params=params)
+            dev = device if isinstance(device, InputDevice) else make_device(device)
+            if isinstance(dev, GamepadDevice):
+                view.hint = ("left stick move · right stick up, down · button 0 / space brake"
+                             " · Esc end")  # fmt: skip
+            controller = TeleopController(dev, params)
+            controller.reset(world)
+            pygame.event.clear()
+            rec.record(0, world)
+            view.draw(world, mean_metric=rec.score_sum)
+            world, stopped = _fly(world, limit, dev, controller, view, rec, params, realtime,
+                                  event_source)  # fmt: skip
+        finally:
+            pygame.quit()
 
     outcome = Outcome(int(world.outcome[0]))
     if outcome == Outcome.RUNNING and not stopped and max_steps is None:
