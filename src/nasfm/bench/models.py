@@ -13,7 +13,10 @@ Two figures, measured in this process and reported, never asserted:
   the torch module alone (float32, inference mode, inputs already standardised), the whole
   :meth:`Model.predict <nasfm.learn.models.Model.predict>` (float64 in and out, standardisation
   and casts included), and the numpy path in float32 and float64. Each is measured with one
-  thread and with the library's default count; the best is reported with its thread count.
+  thread and with the library's default count; the best is reported with its thread count;
+- **training**: milliseconds per gradient step (batch 512, one thread) of the fused numba
+  trainer and of torch's loop, on the policy networks (:mod:`nasfm.bench.training`), and their
+  ratio.
 
 Without a model folder the models are untrained ones of the thesis's architectures (policy
 mlp5 of stage KL, path predictor mlp5, collision detector mlp2) built here on a tiny synthetic
@@ -37,6 +40,7 @@ from .common import load_average
 from .latency import _frames, step_latency
 from .throughput import _torch_threads, batched_throughput
 from .timed_models import _fast, controller_models
+from .training import training_speed
 
 __all__ = ["bench_models"]
 
@@ -64,7 +68,8 @@ def bench_models(
         ``controller_step_us`` (numpy path, median), ``controller_step_us_torch``,
         ``batched_samples_per_s`` (the torch policy module; the numpy float32 path for a model
         without one), ``batched_samples_per_s_model_predict``, ``batched_samples_per_s_numpy``
-        (float32), details (``single_step``, ``batched``), the models, the machine and its
+        (float32), ``training_ms_per_step`` (per network: fused, torch, ratio), details
+        (``single_step``, ``batched``), the models, the machine and its
         load average before and after.
     """
     say = progress or (lambda msg: None)
@@ -81,6 +86,8 @@ def bench_models(
         numpy_step = step_latency(_fast(models), frames)
     say(f"batched policy inference, {batch} samples")
     batched = batched_throughput(models.policy, batch, repeat, seed)
+    say("training steps, fused and torch")
+    training = training_speed(models.policy.stage if stage is not None else "KL", seed=seed)
     headline = batched.get("torch_module", batched["numpy32"])
     return {
         "controller_step_us": numpy_step["step_us"],
@@ -95,6 +102,7 @@ def bench_models(
             "torch_threads": 1,
         },
         "batched": {"batch": batch, "repeat": repeat, "paths": batched},
+        "training_ms_per_step": training,
         "models": models.describe(),
         "machine": {
             "cpus": os.cpu_count(),

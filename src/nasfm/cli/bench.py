@@ -72,6 +72,10 @@ def models(
     print(f"batched policy inference ({batch} samples):")
     for name, p in paths.items():
         print(f"  {name:<13}: {p['samples_per_s']:>14,.0f} samples/s ({p['threads']} thread(s))")
+    print("training, ms per step (batch 512, one thread):")
+    for name, t in r["training_ms_per_step"].items():
+        print(f"  {name:<5}: fused {t['fused_ms']:.2f}  torch {t['torch_ms']:.2f}  "
+              f"({t['ratio']:.1f}x)")  # fmt: skip
     print(f"load average before/after: {r['load_before']:.2f} / {r['load_after']:.2f}")
 
 

@@ -1,12 +1,15 @@
 """Training: one loop for every torch model, scikit-learn for the linear baselines, metrics.
 
-The torch loop (:func:`fit_torch`) serves the regressors (MSE on standardised targets) and the
+The MLP loop (:func:`fit_torch`) serves the regressors (MSE on standardised targets) and the
 collision classifiers (binary cross-entropy on logits): Adam, lr 5e-4, betas (0.9, 0.999),
 batch 512, 400 epochs (SPEC §6, §9; thesis 5.1.3). Top to bottom it:
 
 1. seeds: ``torch.manual_seed(seed)`` (weights, dropout) and a ``numpy`` Generator of ``seed``
    (the shuffling); turns on ``torch.use_deterministic_algorithms`` and a fixed thread count, so
-   two runs with the same seed give bit-identical weights on a CPU (restored afterwards);
+   two runs with the same seed give bit-identical weights on a CPU (restored afterwards). By
+   default (``engine="fused"``) the epochs run in :mod:`nasfm.learn.fused`'s numba kernel
+   instead: the same network, losses and Adam, its dropout masks counter-based draws of the
+   seed, 5-6x faster on these small networks; ``engine="torch"`` is the reference loop;
 2. per epoch: shuffles the train split, steps Adam over batches, records the mean batch loss
    (with dropout active, as Keras reports it) and the validation loss (eval mode);
 3. optionally stops early when the validation loss has not improved for ``patience`` epochs,
@@ -45,6 +48,7 @@ from sklearn.metrics import roc_auc_score
 from .. import __version__ as nasfm_version
 from ..config import Frozen
 from .datasets import PARTS, Dataset, Kind
+from .fused import LOSS_BCE, LOSS_MSE, fit_fused
 from .loss import near_weights, warm_start, weighted_mse
 from .models import MODELS, Model, ModelName, make_model
 
@@ -69,7 +73,12 @@ class TrainConfig(Frozen):
     seed: int = Field(0, ge=0, description="seed of the weights, dropout and shuffling")
     early_stopping: bool = Field(False, description="stop when the val loss stops improving")
     patience: int = Field(20, ge=1, description="epochs without improvement before stopping")
-    threads: int = Field(1, ge=1, description="torch CPU threads (small models: 1-2)")
+    threads: int = Field(1, ge=1, description="CPU threads (small models: 1-2)")
+    engine: Literal["fused", "torch"] = Field(
+        "fused",
+        description="the MLPs' training loop: one numba kernel per epoch (fused, 5-6x faster "
+        "on these networks) or torch autograd with torch.optim.Adam (the reference)",
+    )
     class_weight: Literal["balanced", "none"] = Field(
         "balanced", description="classifiers: weight the positive class by n_neg / n_pos"
     )
@@ -137,7 +146,8 @@ def fit_torch(
     config: TrainConfig = TrainConfig(),
     on_epoch: Any = None,
 ) -> dict[str, Any]:
-    """Train an MLP model in place on the dataset's train split.
+    """Train an MLP model in place on the dataset's train split (``config.engine``: the fused
+    numba loop of :mod:`nasfm.learn.fused`, or torch's).
 
     Args:
         model: from :func:`~nasfm.learn.models.make_model` (its ``module`` is trained).
@@ -182,6 +192,13 @@ def fit_torch(
         w = near_weights(model.feature_names, dataset.part("train")[0], config.near_weight)
         w_train = torch.from_numpy(w.astype(np.float32))
 
+    if config.engine == "fused":
+        parts = {"train": (x_train.numpy(), y_train.numpy()), "val": (x_val.numpy(), y_val.numpy())}
+        code = LOSS_BCE if model.is_classifier else LOSS_MSE
+        weights = None if w_train is None else w_train.numpy()
+        history = fit_fused(module, parts, config, code, pos_weight, weights, on_epoch)
+        history["pos_weight"] = pos_weight
+        return history
     history: dict[str, Any] = {"train_loss": [], "val_loss": []}
     with _torch_session(config.threads):
         torch.manual_seed(config.seed)

@@ -38,6 +38,7 @@ from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
 from ..learn.datasets import VISITED_EVERY, build_collision_dataset, build_path_dataset
+from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES
@@ -73,7 +74,8 @@ class _Run:
                     "per_split": settings.per_split}  # fmt: skip
         if not settings.conditions.is_ideal:  # (ideal runs keep their keys)
             base_key["conditions"] = settings.conditions.model_dump(mode="json")
-        self.learn_key = {**base_key, "epochs": settings.train_epochs}
+        self.learn_key = {**base_key, "epochs": settings.train_epochs,
+                          "trainer": TrainConfig().engine}  # fmt: skip
         self.learned: dict[tuple[str, str], dict[str, Any]] = {}
 
     @property
