@@ -30,7 +30,6 @@ model's threshold for the classifiers.
 from __future__ import annotations
 
 import contextlib
-import copy
 import dataclasses
 import time
 from collections.abc import Iterator, Sequence
@@ -49,8 +48,9 @@ from .. import __version__ as nasfm_version
 from ..config import Frozen
 from .datasets import PARTS, Dataset, Kind
 from .fused import LOSS_BCE, LOSS_MSE, fit_fused
-from .loss import near_weights, warm_start, weighted_mse
+from .loss import near_weights, warm_start
 from .models import MODELS, Model, ModelName, make_model
+from .torch_loop import torch_loop
 
 __all__ = [
     "TrainConfig",
@@ -98,46 +98,11 @@ class TrainResult:
     metrics: dict[str, dict[str, dict[str, float]]]  # model -> split -> metric -> value
 
 
-# ----------------------------------------------------------------------------- determinism
-
-
-@contextlib.contextmanager
-def _torch_session(threads: int) -> Iterator[None]:
-    """Deterministic algorithms and a fixed thread count, restored on exit."""
-    prev_threads = torch.get_num_threads()
-    prev_det = torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(threads)
-    torch.use_deterministic_algorithms(True)
-    try:
-        yield
-    finally:
-        torch.use_deterministic_algorithms(prev_det)
-        torch.set_num_threads(prev_threads)
-
-
 def _pos_weight(y: np.ndarray, config: TrainConfig) -> float:
     pos = float(np.count_nonzero(y > 0.5))
     if config.class_weight == "none" or pos == 0:
         return 1.0
     return (y.size - pos) / pos
-
-
-# ----------------------------------------------------------------------------- the torch loop
-
-
-def _epoch(module, optim, loss_fn, x, y, order, batch_size: int, w=None) -> float:
-    """One pass over the train split in the given order; the summed loss (× samples)."""
-    module.train()
-    total = 0.0
-    for start in range(0, x.shape[0], batch_size):
-        idx = order[start : start + batch_size]
-        optim.zero_grad(set_to_none=True)
-        out = module(x[idx])
-        loss = loss_fn(out, y[idx]) if w is None else weighted_mse(out, y[idx], w[idx])
-        loss.backward()
-        optim.step()
-        total += loss.item() * idx.numel()
-    return total
 
 
 def fit_torch(
@@ -199,33 +164,8 @@ def fit_torch(
         history = fit_fused(module, parts, config, code, pos_weight, weights, on_epoch)
         history["pos_weight"] = pos_weight
         return history
-    history: dict[str, Any] = {"train_loss": [], "val_loss": []}
-    with _torch_session(config.threads):
-        torch.manual_seed(config.seed)
-        shuffle = np.random.default_rng(config.seed)
-        optim = torch.optim.Adam(module.parameters(), lr=config.lr, betas=config.betas)
-        best = (float("inf"), -1, None)  # (val loss, epoch, state)
-        for epoch in range(config.epochs):
-            order = torch.from_numpy(shuffle.permutation(n))
-            total = _epoch(module, optim, loss_fn, x_train, y_train, order, config.batch_size,
-                           w_train)  # fmt: skip
-            module.eval()
-            with torch.no_grad():
-                val = float(loss_fn(module(x_val), y_val)) if x_val.shape[0] else float("nan")
-            history["train_loss"].append(total / n)
-            history["val_loss"].append(val)
-            if on_epoch is not None:
-                on_epoch(epoch, total / n, val)
-            if val < best[0]:
-                state = copy.deepcopy(module.state_dict()) if config.early_stopping else None
-                best = (val, epoch, state)
-            if config.early_stopping and epoch - best[1] >= config.patience:
-                break
-        if config.early_stopping and best[2] is not None:
-            module.load_state_dict(best[2])
-        module.eval()
-    history["epochs_run"] = len(history["train_loss"])
-    history["best_epoch"] = best[1]
+    history = torch_loop(module, loss_fn, (x_train, y_train), (x_val, y_val), w_train, config,
+                         on_epoch)  # fmt: skip
     history["pos_weight"] = pos_weight
     return history
 
