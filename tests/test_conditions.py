@@ -15,7 +15,6 @@ from nasfm.cli import app
 from nasfm.cli._common import FLIGHT_NAMES, SENSING_NAMES, WIND_NAMES
 from nasfm.control import make_controller
 from nasfm.evaluation.robustness import (
-    added_drift,
     flight_symptoms,
     robustness,
     robustness_summary,
@@ -228,32 +227,8 @@ def test_flight_symptoms_known_answers():
                                 drone_acc=ep.drone_acc[:120], contact=ep.contact[:120])  # fmt: skip
     both = flight_symptoms([short, ep])  # padded in one batch: the same as alone
     assert both[1] == s
-    alone = flight_symptoms([short])[0]
-    assert both[0].keys() == alone.keys()
-    for k, v in alone.items():
-        assert both[0][k] == (v if isinstance(v, list) else pytest.approx(v, nan_ok=True))
+    assert both[0] == pytest.approx(flight_symptoms([short])[0], nan_ok=True)
     assert np.isnan(both[0]["wait_drift_m"])  # its wait is cut short
-    # the track kept for the added drift: the wait after the settling time, in mm
-    assert s["waits"] == [[100 + settle, 250]]
-    np.testing.assert_array_equal(s["wait_xy"][0], np.round(drone[100 + settle : 250, :2] * 1000))
-
-
-def test_added_drift_is_what_the_flight_adds_to_the_ideal_twin():
-    t = np.arange(150)
-    circle = np.stack([np.cos(t / 50.0), np.sin(t / 50.0)], axis=1)  # the controller's intent
-    drift = np.stack([np.linspace(0.0, 0.2, 150), np.zeros(150)], axis=1)
-
-    def row(start, xy):
-        return {"waits": [[start, start + len(xy)]], "wait_xy": [np.round(xy * 1000).tolist()]}
-
-    ideal = row(100, circle)
-    assert added_drift(row(100, circle + drift + 3.0), ideal) == pytest.approx(0.2, abs=2e-3)
-    assert added_drift(row(100, circle), ideal) == 0.0  # the intent itself adds nothing
-    # the twin's wait began 10 frames earlier: compared over the frames both wait
-    assert added_drift(row(110, circle[10:] + drift[10:]), ideal) == pytest.approx(
-        0.2 * 139 / 149, abs=2e-3)  # fmt: skip
-    assert np.isnan(added_drift(row(300, circle), ideal))  # the twin does not wait then
-    assert np.isnan(added_drift({"waits": [], "wait_xy": []}, ideal))
 
 
 def test_robustness_rows_and_ratio_to_ideal():
@@ -269,8 +244,6 @@ def test_robustness_rows_and_ratio_to_ideal():
     )
     for key in ("height_error_m", "min_clearance_m", "episodes_with_contact"):
         assert key in real
-    assert np.isnan(summary["ideal"]["wait_drift_added_m"])  # no twin to add to
-    assert "waits" not in real and "wait_xy" not in real
 
 
 # ----------------------------------------------------------------------------- command line
@@ -302,7 +275,7 @@ def _summary_row(t, controller, conditions, metric, ratio, contacts):
             "episodes": 2, "mean_metric": metric, "ci95": 0.01, "ratio_to_ideal": ratio,
             "episodes_with_contact": contacts, "frac_in_personal_space": 0.0,
             "mean_distance_m": 1.5, "height_error_m": 0.1, "wait_drift_m": float("nan"),
-            "wait_drift_added_m": float("nan"), "min_clearance_m": 0.8}  # fmt: skip
+            "min_clearance_m": 0.8}  # fmt: skip
 
 
 def test_table_8_5_says_which_targets_are_met(tmp_path):
@@ -328,28 +301,8 @@ def test_table_8_5_says_which_targets_are_met(tmp_path):
     assert "met by `mlp3`" in md and "**not met** by any learned row" in md
     assert md.count("| L | mlp3 |") == 3 and "### Stage KL" in md
     assert (tmp_path / "figures" / "robustness.png").read_bytes()[:4] == b"\x89PNG"
-    assert "Drift under" not in md  # nobody waits in these rows: no drift line
     empty = "\n".join(robustness_section(tmp_path, []))
     assert "no robustness study" in empty
-
-
-def test_table_8_5_says_whether_the_drift_target_is_met(tmp_path):
-    from nasfm.report.robustness import drift_met, robustness_section
-
-    ard = "ardrone+onboard"
-    summary = [
-        _summary_row("Lab", "expert", ard, 0.8, 0.9, 0) | {"wait_drift_added_m": 0.05},
-        _summary_row("Lab", "mlp3", ard, 0.7, 0.8, 0) | {"wait_drift_added_m": 0.45},
-        _summary_row("L", "mlp3", ard, 0.7, 0.8, 0),  # no waits on L: NaN, not counted
-        _summary_row("Lab", "mlp5", ard, 0.7, 0.8, 0) | {"wait_drift_added_m": 0.25},
-        _summary_row("C", "mlp5", ard, 0.7, 0.8, 0) | {"wait_drift_added_m": 0.31},
-    ]
-    assert drift_met(summary, ard) == ([], pytest.approx(0.31))  # mlp5's worst type counts
-    md = "\n".join(robustness_section(tmp_path, summary))
-    assert "the least any learned row adds is 0.31 m" in md
-    summary[-1]["wait_drift_added_m"] = 0.29
-    assert drift_met(summary, ard) == (["mlp5"], pytest.approx(0.29))
-    assert "met by `mlp5`" in "\n".join(robustness_section(tmp_path, summary))
 
 
 def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path):

@@ -19,20 +19,9 @@ key                    unit   meaning
                               first ``settle_s`` of the wait (the drone may still take
                               its place), the largest distance from where it was then;
                               NaN when the companion never waits that long
-``wait_drift_added_m`` m      the drift the flight adds (:func:`added_drift`): as
-                              ``wait_drift_m``, of the drone's displacement minus the
-                              displacement of the same controller in the same environment
-                              under ``ideal`` over the same frames. A controller that means
-                              to move while the person stands (the expert circles to the
-                              side it prefers, up to 1.5 m in a Lab wait) does not count as
-                              drifting; NaN under ``ideal`` itself
 ``min_clearance_m``    m      the smallest distance of the drone to a solid or a wall
                               over the episode (the floor and the ceiling not counted)
 =====================  =====  ==========================================================
-
-For the added drift each episode row also carries ``waits`` (the frame spans after the
-settling time) and ``wait_xy`` (the drone's ground track over them, mm);
-:func:`robustness_summary` pairs the rows with their ``ideal`` twins (its rows carry neither).
 """
 
 from __future__ import annotations
@@ -55,7 +44,6 @@ __all__ = [
     "MIN_WAIT_S",
     "SETTLE_S",
     "SYMPTOM_KEYS",
-    "added_drift",
     "flight_symptoms",
     "robustness",
     "robustness_summary",
@@ -63,7 +51,7 @@ __all__ = [
 ]
 
 #: the per-episode symptom keys (module docstring)
-SYMPTOM_KEYS = ("height_error_m", "wait_drift_m", "wait_drift_added_m", "min_clearance_m")
+SYMPTOM_KEYS = ("height_error_m", "wait_drift_m", "min_clearance_m")
 
 
 #: s, a wait shorter than this does not count (:func:`wait_spans`)
@@ -105,45 +93,19 @@ def flight_symptoms(
         n = len(ep.drone_pos)
         settle = round(settle_s / ep.dt)
         xy = ep.drone_pos[:, :2]
-        spans = wait_spans(np.linalg.norm(ep.companion_vel, axis=1), ep.dt)
-        waits = [(s + settle, e) for s, e in spans if e - s > settle]
-        drift = [float(np.linalg.norm(xy[a:e] - xy[a], axis=1).max()) for a, e in waits]
+        drift = [
+            float(np.linalg.norm(xy[s + settle : e] - xy[s + settle], axis=1).max())
+            for s, e in wait_spans(np.linalg.norm(ep.companion_vel, axis=1), ep.dt)
+            if e - s > settle
+        ]
         out.append(
             {
                 "height_error_m": float(np.abs(ep.drone_pos[:, 2] - cruise_height).mean()),
                 "wait_drift_m": max(drift) if drift else float("nan"),
                 "min_clearance_m": float(np.min(clear[b, :n])),
-                "waits": [[int(a), int(e)] for a, e in waits],
-                "wait_xy": [np.round(xy[a:e] * 1000).astype(int).tolist() for a, e in waits],
             }
         )
     return out
-
-
-def added_drift(row: dict[str, Any], reference: dict[str, Any]) -> float:
-    """The largest drift an episode ``row`` adds to its ``reference`` while the companion waits.
-
-    Over each wait of ``row`` (after the settling time): the norm of the drone's horizontal
-    displacement since the wait's start minus ``reference``'s over the same frames (the same
-    controller and environment under ``ideal``), where ``reference`` waits over them too; m,
-    NaN when nothing can be compared.
-    """
-    ref = {a: (e, np.asarray(xy, dtype=np.float64) / 1000)
-           for (a, e), xy in zip(reference.get("waits", []), reference.get("wait_xy", []),
-                                 strict=True)}  # fmt: skip
-    out = []
-    for (a, e), xy in zip(row.get("waits", []), row.get("wait_xy", []), strict=True):
-        # the reference's wait holding frame a (scripted waits start alike, give or take)
-        match = [(ra, re_, r) for ra, (re_, r) in ref.items() if ra <= a < re_]
-        if not match:
-            continue
-        ra, re_, r = match[0]
-        end = min(e, re_)
-        own = np.asarray(xy, dtype=np.float64)[: end - a] / 1000
-        theirs = r[a - ra : end - ra]
-        d = (own - own[0]) - (theirs - theirs[0])
-        out.append(float(np.linalg.norm(d, axis=1).max()))
-    return max(out) if out else float("nan")
 
 
 def robustness(
@@ -171,35 +133,24 @@ def robustness(
     return rows
 
 
-def _largest(values: Sequence[float]) -> float:
-    vals = np.array(values, dtype=np.float64)
-    vals = vals[~np.isnan(vals)]
-    return float(vals.max()) if vals.size else float("nan")
-
-
 def robustness_summary(rows: Sequence[dict[str, Any]], baseline: str = "ideal") -> list[dict]:
     """Per (type, controller, conditions): :func:`summarise`'s figures, the symptoms' means
-    (the drifts: the largest over episodes; the added drift against each episode's twin under
-    ``baseline``) and ``ratio_to_ideal`` — the mean metric over the same controller's under
-    ``baseline`` (NaN where that is missing or zero).
+    (the drift: the largest over episodes) and ``ratio_to_ideal`` — the mean metric over
+    the same controller's under ``baseline`` (NaN where that is missing or zero).
     """
     out = []
-    twins = {(r["controller"], r["env_name"]): r for r in rows if r["conditions"] == baseline}
     labels = list(dict.fromkeys(r["conditions"] for r in rows))
     for label in labels:
         mine = [r for r in rows if r["conditions"] == label]
         for s in summarise(mine):
             key = (s["env_type"], s["controller"])
             group = [r for r in mine if (r["env_type"], r["controller"]) == key]
-            added = [float("nan")] if label == baseline else [
-                added_drift(r, twins[(r["controller"], r["env_name"])])
-                for r in group if (r["controller"], r["env_name"]) in twins
-            ]  # fmt: skip
+            drift = np.array([r["wait_drift_m"] for r in group], dtype=np.float64)
+            drift = drift[~np.isnan(drift)]
             s = s | {
                 "conditions": label,
                 "height_error_m": float(np.mean([r["height_error_m"] for r in group])),
-                "wait_drift_m": _largest([r["wait_drift_m"] for r in group]),
-                "wait_drift_added_m": _largest(added),
+                "wait_drift_m": float(drift.max()) if drift.size else float("nan"),
                 "min_clearance_m": float(np.min([r["min_clearance_m"] for r in group])),
             }
             out.append(s)

@@ -30,7 +30,7 @@ from ..evaluation.controllers import (
     is_learned,
     stage_controllers,
 )
-from ..evaluation.robustness import SYMPTOM_KEYS, robustness, robustness_summary
+from ..evaluation.robustness import robustness, robustness_summary
 from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
@@ -107,7 +107,7 @@ def robustness_rows(
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": spec.key, "envs": names,
-                     "planning": PLAN_WITH, "symptoms": SYMPTOM_KEYS}  # fmt: skip
+                     "planning": PLAN_WITH}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}

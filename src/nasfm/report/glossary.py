@@ -177,13 +177,6 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "the largest over the episodes (– where nobody waits)",
     ),
     (
-        "added drift m",
-        "the wait drift the flight adds: over the same frames, the drone's displacement minus "
-        "that of the same controller in the same environment under ideal flight (what it "
-        "meant to do: the expert circles to its preferred side while a person stands); the "
-        "largest over the episodes (– under ideal, or where nobody waits)",
-    ),
-    (
         "min clearance m",
         "the smallest distance from the drone's centre to a solid or a wall over the "
         "episodes (the floor and ceiling not counted); the collision radius is "

@@ -17,7 +17,7 @@ from ..evaluation.controllers import is_learned
 from .charts import save_png
 from .document import markdown_table
 
-__all__ = ["DRIFT_TARGET_M", "TARGETS", "drift_met", "robustness_section", "targets_met"]
+__all__ = ["TARGETS", "robustness_section", "targets_met"]
 
 #: (conditions, the share of its ``ideal`` metric the best learned controller must keep) —
 #: with no episode with contact, on every type (the realistic-flight issue's targets)
@@ -25,11 +25,7 @@ TARGETS = (("quadrotor+mocap+gusts", 0.90), ("ardrone+onboard", 0.80))
 
 _HEADER = ["type", "controller", "conditions", "episodes", "metric", "±95%", "ratio to ideal",
            "w/ contact", "in C", "mean dist. m", "height err. m", "wait drift m",
-           "added drift m", "min clearance m"]  # fmt: skip
-
-#: m, the drift target: what the flight adds while the companion stands (the realistic-flight
-#: issue's "< 0.3 m over each wait"), the largest over a row's waits on every type
-DRIFT_TARGET_M = 0.3
+           "min clearance m"]  # fmt: skip
 
 
 def _finite(v: float) -> float | None:
@@ -52,7 +48,6 @@ def _rows(summary: Sequence[dict[str, Any]]) -> list[list[Any]]:
             s["mean_distance_m"],
             s["height_error_m"],
             s["wait_drift_m"],
-            s.get("wait_drift_added_m", float("nan")),
             _finite(s["min_clearance_m"]),
         ]
         for s in summary
@@ -87,20 +82,6 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
             for g in group
         )  # fmt: skip
     ]
-
-
-def drift_met(summary: Sequence[dict[str, Any]], conditions: str) -> tuple[list[str], float]:
-    """The learned rows whose added drift stays below :data:`DRIFT_TARGET_M` on every type
-    with waits under ``conditions``, and the smallest largest-drift of any learned row (NaN
-    where no row has a wait)."""
-    by_row: dict[str, list[float]] = {}
-    for s in summary:
-        v = s.get("wait_drift_added_m", float("nan"))
-        if s["conditions"] == conditions and is_learned(s["controller"]) and v == v:
-            by_row.setdefault(s["controller"], []).append(v)
-    worst = {row: max(vs) for row, vs in by_row.items()}
-    ok = [row for row, v in worst.items() if v < DRIFT_TARGET_M]
-    return ok, min(worst.values()) if worst else float("nan")
 
 
 def _chart(path: Path, summary: Sequence[dict[str, Any]]) -> None:
@@ -153,17 +134,6 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
             f"- Target under `{cond}`: a learned controller keeps ≥ {share:.0%} of its ideal "
             f"metric with no episode with contact on every type (where it follows in the ideal "
             f"simulator: ≥ {FOLLOWS:.0%} of the expert's metric there) — {verdict}."
-        )
-    for cond in dict.fromkeys(s["conditions"] for s in summary if s["conditions"] != "ideal"):
-        ok, best = drift_met(summary, cond)
-        if best != best:
-            continue  # no waits in this run's study
-        verdict = (f"met by {', '.join(f'`{r}`' for r in ok)}" if ok else
-                   f"**not met**: the least any learned row adds is {best:.2f} m")  # fmt: skip
-        md.append(
-            f"- Drift under `{cond}`: while the companion stands, the flight adds < "
-            f"{DRIFT_TARGET_M} m to the controller's own motion under `ideal` in every wait "
-            f"(*added drift*; *wait drift* is the whole motion) — {verdict}."
         )
     md.append("")
     png = out / "figures" / "robustness.png"
