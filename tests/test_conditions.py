@@ -15,7 +15,11 @@ from nasfm.cli import app
 from nasfm.cli._common import FLIGHT_NAMES, SENSING_NAMES, WIND_NAMES
 from nasfm.control import make_controller
 from nasfm.evaluation.robustness import (
+    HOLD_SETTLE_S,
+    HOLD_WAIT_S,
+    HOLD_WALK_M,
     flight_symptoms,
+    hold_specs,
     robustness,
     robustness_summary,
     wait_spans,
@@ -231,6 +235,21 @@ def test_flight_symptoms_known_answers():
     assert np.isnan(both[0]["wait_drift_m"])  # its wait is cut short
 
 
+def test_the_hold_test_stands_the_companion_in_the_open_and_asfm_holds_still():
+    (spec,) = hold_specs([0], seed=7)
+    assert spec.bots == [] and spec.companion.wait == [HOLD_WAIT_S, 0.0]
+    start, (stop, end) = np.array(spec.companion.position), np.array(spec.companion.goals)
+    assert np.linalg.norm(stop - start) == pytest.approx(HOLD_WALK_M)
+    assert np.linalg.norm(end - stop) == pytest.approx(HOLD_WALK_M)
+    rows = robustness([spec], {"asfm": lambda: make_controller("asfm")}, {"ideal": IDEAL},
+                      settle_s=HOLD_SETTLE_S)  # fmt: skip
+    (row,) = rows
+    assert row["outcome"] == "REACHED" and row["contacts"] == 0
+    assert row["duration_s"] > HOLD_WAIT_S + 2 * HOLD_WALK_M / spec.companion.speed - 0.5
+    # the wait is seen (the drift is a number) and a force-based controller holds still
+    assert 0.0 <= row["wait_drift_m"] < 0.05
+
+
 def test_robustness_rows_and_ratio_to_ideal():
     specs = _specs("K", 2, 2.0)
     conds = {"ideal": IDEAL, "quadrotor+mocap": PRESETS["quadrotor+mocap"]}
@@ -305,6 +324,35 @@ def test_table_8_5_says_which_targets_are_met(tmp_path):
     assert "no robustness study" in empty
 
 
+def test_table_8_5_says_whether_the_drone_holds_while_its_person_stands(tmp_path):
+    from nasfm.report.robustness import drift_met, robustness_section, targets_met
+
+    ard = "ardrone+onboard"
+
+    def hold(controller, drift, stage="KL"):
+        row = _summary_row("hold", controller, ard, 0.9, 0.3, 0)
+        return row | {"stage": stage, "wait_drift_m": drift}
+
+    summary = [
+        _summary_row("L", "mlp3", "ideal", 0.9, 1.0, 0),
+        _summary_row("L", "mlp3", ard, 0.8, 0.89, 0),
+        hold("expert", 0.9),
+        hold("asfm", 0.7),
+        hold("mlp3", 0.25),
+        hold("mlp5", 0.45),
+        hold("mlp3", 0.35, stage="Lab"),  # the worst stage counts
+    ]
+    # the hold rows are no environment type of the metric target (ratio 0.3 there)
+    assert targets_met(summary, ard, 0.8) == ["mlp3"]
+    assert drift_met(summary, ard) == ([], {"expert": 0.9, "asfm": 0.7, "mlp3": 0.35,
+                                            "mlp5": 0.45})  # fmt: skip
+    md = "\n".join(robustness_section(tmp_path, summary))
+    assert "**not met**: the least is 0.35 m (`mlp3`) (expert 0.90 m, asfm 0.70 m)" in md
+    summary[-1]["wait_drift_m"] = 0.2
+    assert drift_met(summary, ard)[0] == ["mlp3"]
+    assert "met by `mlp3`" in "\n".join(robustness_section(tmp_path, summary))
+
+
 def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path):
     import deploy_models
     from nasfm.pipeline.robustness import robustness_by_stage, robustness_rows, study_controllers
@@ -335,8 +383,10 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
         return value, False
 
     flown = robustness_rows(0, models, 1, True, {}, cached, log=lambda _m: None)
-    assert len(calls) == 4 * (3 + 3 + 5 + 3)  # AB, D, KL, Lab: conditions x controllers
+    # AB, D, KL, Lab: conditions x controllers, each on the stage's types and in the hold test
+    assert len(calls) == 2 * 4 * (3 + 3 + 5 + 3)
     summary = robustness_by_stage(flown)
+    assert {s["env_type"] for s in summary if s["stage"] == "Lab"} == {"Lab", "hold"}
     assert {s["stage"] for s in summary} == {"AB", "D", "KL", "Lab"}
     assert {s["conditions"] for s in summary} == set(PRESETS)
     assert all(s["controller"] == "follow" for s in summary)
@@ -361,7 +411,8 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
 
     store: dict = {}
     alone, parallel = run(1, {}), run(2, store)
-    assert len(alone) == 2 * 3  # two conditions x expert, asfm, follow (no models here)
+    # two conditions x expert, asfm, follow (no models here), in Lab and in the hold test
+    assert len(alone) == 2 * 3 * 2 and sum(r["env_type"] == "hold" for r in alone) == 6
     assert text(parallel) == text(alone)
 
     def boom(task):

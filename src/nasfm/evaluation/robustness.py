@@ -22,6 +22,14 @@ key                    unit   meaning
 ``min_clearance_m``    m      the smallest distance of the drone to a solid or a wall
                               over the episode (the floor and the ceiling not counted)
 =====================  =====  ==========================================================
+
+The drift in the Lab waits mixes what the vehicle does with what the controller means to do:
+the expert itself circles up to 1.5 m round a standing person there, to the side it prefers as
+the person's heading settles, between walls and bots. The **hold test** (:func:`hold_specs`)
+asks the plain question a user asks of a real drone: the companion walks
+:data:`HOLD_WALK_M` in the open, stands :data:`HOLD_WAIT_S` and walks on, nobody else around;
+its ``wait_drift_m`` (after :data:`HOLD_SETTLE_S`) is how far the drone wanders while the
+person stands.
 """
 
 from __future__ import annotations
@@ -36,15 +44,20 @@ from ..control.expert import ExpertParams
 from ..sim.conditions import Conditions
 from ..sim.episode import Episode
 from ..sim.rollout import Controller
+from ..world.generate import generate
 from ..world.geometry import clearance, solids_of
-from ..world.spec import EnvSpec
+from ..world.spec import Companion, EnvSpec
 from .evaluate import evaluate, summarise
 
 __all__ = [
     "MIN_WAIT_S",
     "SETTLE_S",
+    "HOLD_SETTLE_S",
+    "HOLD_WAIT_S",
+    "HOLD_WALK_M",
     "SYMPTOM_KEYS",
     "flight_symptoms",
+    "hold_specs",
     "robustness",
     "robustness_summary",
     "wait_spans",
@@ -58,6 +71,29 @@ SYMPTOM_KEYS = ("height_error_m", "wait_drift_m", "min_clearance_m")
 MIN_WAIT_S = 3.0
 #: s, the start of a wait in which the drone may still move to its place
 SETTLE_S = 1.5
+#: the hold test: m walked before and after the wait, s of the wait, s to settle into it
+HOLD_WALK_M = 3.0
+HOLD_WAIT_S = 12.0
+HOLD_SETTLE_S = 3.0
+
+
+def hold_specs(indices: Sequence[int], seed: int) -> list[EnvSpec]:
+    """The hold test's environments (module notes): open-field ``A`` environments ``indices``
+    of ``seed``, the companion walking :data:`HOLD_WALK_M` towards its first goal, standing
+    :data:`HOLD_WAIT_S` and walking on as far; no bots."""
+    out = []
+    for i in indices:
+        spec = generate("A", i, seed)
+        start = np.asarray(spec.companion.position, dtype=np.float64)
+        heading = np.asarray(spec.companion.goals[0], dtype=np.float64) - start
+        heading /= max(float(np.linalg.norm(heading)), 1e-9)
+        stop, end = start + HOLD_WALK_M * heading, start + 2 * HOLD_WALK_M * heading
+        companion = Companion(position=tuple(start), goals=[tuple(stop), tuple(end)],
+                              wait=[HOLD_WAIT_S, 0.0], speed=spec.companion.speed)  # fmt: skip
+        walk = 2 * HOLD_WALK_M / spec.companion.speed
+        out.append(spec.model_copy(update={"companion": companion, "bots": [],
+                                           "time_limit": 2.0 * walk + HOLD_WAIT_S}))  # fmt: skip
+    return out
 
 
 def wait_spans(speed: np.ndarray, dt: float, still: float = 0.05, min_wait_s: float = MIN_WAIT_S):
@@ -114,8 +150,10 @@ def robustness(
     conditions: Mapping[str, Conditions],
     params: SimParams = SimParams(),
     on_done: Callable[[str, str], None] | None = None,
+    settle_s: float = SETTLE_S,
 ) -> list[dict[str, Any]]:
-    """Fly every controller in every environment under every named conditions.
+    """Fly every controller in every environment under every named conditions (``settle_s``:
+    the start of each wait the drift leaves out, :func:`flight_symptoms`).
 
     Returns:
         One row per episode (:func:`~nasfm.evaluation.evaluate.episode_rows`, the
@@ -126,7 +164,8 @@ def robustness(
         for name, factory in controllers.items():
             flown, kept = evaluate(specs, {name: factory}, params, keep_episodes=True,
                                    conditions=cond)  # fmt: skip
-            for row, symptoms in zip(flown, flight_symptoms(kept[name]), strict=True):
+            symptoms_of = flight_symptoms(kept[name], settle_s=settle_s)
+            for row, symptoms in zip(flown, symptoms_of, strict=True):
                 rows.append(row | symptoms | {"conditions": label})
             if on_done is not None:
                 on_done(label, name)

@@ -11,7 +11,9 @@ policies fly with the collision detector taught the states they visit, where the
 it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
 space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly in
 parallel worker processes when more than one worker is given (each row is a small batch,
-so its time is mostly per-step Python work on one core).
+so its time is mostly per-step Python work on one core). Every controller also flies the hold
+test (:func:`~nasfm.evaluation.robustness.hold_specs`: the companion stands 12 s in the open),
+rows of type ``hold``: how far the drone wanders while its person stands.
 """
 
 from __future__ import annotations
@@ -30,7 +32,15 @@ from ..evaluation.controllers import (
     is_learned,
     stage_controllers,
 )
-from ..evaluation.robustness import robustness, robustness_summary
+from ..evaluation.robustness import (
+    HOLD_SETTLE_S,
+    HOLD_WAIT_S,
+    HOLD_WALK_M,
+    SETTLE_S,
+    hold_specs,
+    robustness,
+    robustness_summary,
+)
 from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
@@ -71,12 +81,31 @@ def _study_specs(stage: str, seed: int, count: int) -> list:
     return [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
 
 
+#: The study's two tests: its stage's test environments, and the hold test (a row per test).
+STUDY, HOLD = "study", "hold"
+#: Hold-test environments per row (open-field test environments of type A).
+HOLD_COUNT = 4
+
+
+def _specs_of(test: str, stage: str, seed: int, count: int) -> list:
+    if test == HOLD:
+        return hold_specs(split_indices("A", "test", min(count, HOLD_COUNT)), seed)
+    return _study_specs(stage, seed, count)
+
+
+def _flown(specs: list, name: str, build: Any, label: str, test: str) -> list[dict[str, Any]]:
+    """The episode rows of one (test, conditions, controller); the hold test's rows have
+    ``env_type`` ``"hold"`` (so they make rows of their own) and its longer settling time."""
+    settle = HOLD_SETTLE_S if test == HOLD else SETTLE_S
+    rows = robustness(specs, {name: build}, {label: PRESETS[label]}, settle_s=settle)
+    return [r | {"env_type": HOLD} for r in rows] if test == HOLD else rows
+
+
 def _fly_row(task: tuple) -> list[dict[str, Any]]:
     """One row of the study, from plain data (a worker function: top level, picklable)."""
-    stage, label, name, models_dir, seed, count, quick = task
+    stage, label, name, models_dir, seed, count, quick, test = task
     spec = study_controllers(stage, Path(models_dir), quick)[name]
-    specs = _study_specs(stage, seed, count)
-    return robustness(specs, {name: spec.build}, {label: PRESETS[label]})
+    return _flown(_specs_of(test, stage, seed, count), name, spec.build, label, test)
 
 
 def robustness_rows(
@@ -98,17 +127,20 @@ def robustness_rows(
         workers: processes for the rows not yet cached (1: each flies in this process).
     """
     jobs = []  # (cache stage, cache key, worker task, what this process flies it with)
-    for stage in POLICY_STAGES:
-        specs = _study_specs(stage, seed, count)
+    for stage, test in ((st, t) for st in POLICY_STAGES for t in (STUDY, HOLD)):
+        specs = _specs_of(test, stage, seed, count)
         names = [s.meta.name for s in specs]
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
+        if test == HOLD:  # (the stage's own test keeps the key it had)
+            stage_key["test"] = {"name": HOLD, "walk_m": HOLD_WALK_M, "wait_s": HOLD_WAIT_S,
+                                 "settle_s": HOLD_SETTLE_S}  # fmt: skip
         controllers = study_controllers(stage, models_dir, quick)
         for label, cond in PRESETS.items():
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": spec.key, "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
-                task = (stage, label, name, str(models_dir), seed, count, quick)
+                task = (stage, label, name, str(models_dir), seed, count, quick, test)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
     flown: dict[int, list] = {}
     if missing is not None:
@@ -116,15 +148,16 @@ def robustness_rows(
         done = in_workers(_fly_row, [jobs[i][2] for i in todo], workers)
         flown = {todo[i]: rows for i, rows in done.items()}
     out: list[dict[str, Any]] = []
-    for i, (st, k, task, (specs, spec, cond)) in enumerate(jobs):
+    for i, (st, k, task, (specs, spec, _)) in enumerate(jobs):
 
-        def here(task: tuple = task, specs: list = specs, spec: Any = spec, cond: Any = cond):
-            return robustness(specs, {task[2]: spec.build}, {task[1]: cond})
+        def here(task: tuple = task, specs: list = specs, spec: Any = spec):
+            return _flown(specs, task[2], spec.build, task[1], task[7])
 
         rows, hit = cached(st, k, (lambda i=i: flown[i]) if i in flown else here)
         stage, label, name = task[:3]
         out += [r | {"stage": stage} for r in rows]
-        log(f"robustness {stage} {label}: {name} ({'cached' if hit else 'flown'})")
+        test = "" if task[7] == STUDY else f" ({task[7]} test)"
+        log(f"robustness {stage} {label}{test}: {name} ({'cached' if hit else 'flown'})")
     return out
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from ..config import SimParams
 from ..control.expert import ExpertParams
-from ..evaluation.robustness import MIN_WAIT_S, SETTLE_S
+from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M, MIN_WAIT_S, SETTLE_S
 from ..sim.sensing import SensingParams
 
 __all__ = ["GLOSSARY"]
@@ -175,6 +175,12 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         f"while the companion stands still for at least {MIN_WAIT_S:g} s, after the first "
         f"{SETTLE_S:g} s: the largest horizontal distance of the drone from where it was then; "
         "the largest over the episodes (– where nobody waits)",
+    ),
+    (
+        "hold (type)",
+        "the hold test of Table 8.5: an open field, nobody else around; the companion walks "
+        f"{HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its wait drift (after "
+        f"{HOLD_SETTLE_S:g} s) is how far the drone wanders while its person stands",
     ),
     (
         "min clearance m",

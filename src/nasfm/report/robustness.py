@@ -14,10 +14,17 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..evaluation.controllers import is_learned
+from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M
 from .charts import save_png
 from .document import markdown_table
 
-__all__ = ["TARGETS", "robustness_section", "targets_met"]
+__all__ = ["DRIFT_TARGET_M", "HOLD", "TARGETS", "drift_met", "robustness_section", "targets_met"]
+
+#: The hold test's rows (their ``env_type``; :mod:`nasfm.pipeline.robustness`)
+HOLD = "hold"
+#: m, the drift target: the drone wanders less than this while its person stands (the hold
+#: test's largest ``wait_drift_m`` over its episodes; the realistic-flight issue's target)
+DRIFT_TARGET_M = 0.3
 
 #: (conditions, the share of its ``ideal`` metric the best learned controller must keep) —
 #: with no episode with contact, on every type (the realistic-flight issue's targets)
@@ -70,7 +77,8 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
         own = ideal.get((g.get("stage"), g["env_type"], g["controller"]), 0.0)
         return expert is None or own >= FOLLOWS * expert
 
-    mine = [s for s in summary if s["conditions"] == conditions and is_learned(s["controller"])]
+    mine = [s for s in summary if s["conditions"] == conditions and is_learned(s["controller"])
+            and s["env_type"] != HOLD]  # fmt: skip
     by_row: dict[str, list[dict[str, Any]]] = {}
     for s in mine:
         by_row.setdefault(s["controller"], []).append(s)
@@ -84,8 +92,38 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
     ]
 
 
+def drift_met(summary: Sequence[dict[str, Any]], conditions: str) -> tuple[list[str], dict]:
+    """The learned rows that hold within :data:`DRIFT_TARGET_M` in the hold test under
+    ``conditions`` (in every stage that flew them), and each row's largest drift there."""
+    worst: dict[str, float] = {}
+    for s in summary:
+        v = s["wait_drift_m"]
+        if s["env_type"] == HOLD and s["conditions"] == conditions and v == v:
+            worst[s["controller"]] = max(worst.get(s["controller"], 0.0), v)
+    ok = [r for r, v in worst.items() if is_learned(r) and v < DRIFT_TARGET_M]
+    return ok, worst
+
+
+def _drift_lines(summary: Sequence[dict[str, Any]]) -> list[str]:
+    md = []
+    for cond in dict.fromkeys(s["conditions"] for s in summary):
+        ok, worst = drift_met(summary, cond)
+        learned = {r: v for r, v in worst.items() if is_learned(r)}
+        if not learned:
+            continue
+        best = min(learned, key=learned.__getitem__)
+        verdict = (f"met by {', '.join(f'`{r}`' for r in ok)}" if ok else
+                   f"**not met**: the least is {learned[best]:.2f} m (`{best}`)")  # fmt: skip
+        others = ", ".join(f"{r} {worst[r]:.2f} m" for r in ("expert", "asfm") if r in worst)
+        tail = f" ({others})." if others else "."
+        md.append(f"- Hold test under `{cond}`: the drone wanders < {DRIFT_TARGET_M} m while "
+                  f"its person stands — {verdict}{tail}")  # fmt: skip
+    return md
+
+
 def _chart(path: Path, summary: Sequence[dict[str, Any]]) -> None:
     """Ratio to ideal per controller and conditions, averaged over types (a bar each)."""
+    summary = [s for s in summary if s["env_type"] != HOLD]
     conds = [c for c in dict.fromkeys(s["conditions"] for s in summary) if c != "ideal"]
     rows = list(dict.fromkeys(s["controller"] for s in summary))
     fig = Figure(figsize=(max(6.0, 0.9 * len(rows) + 3.5), 3.8), layout="constrained")
@@ -135,6 +173,17 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
             f"metric with no episode with contact on every type (where it follows in the ideal "
             f"simulator: ≥ {FOLLOWS:.0%} of the expert's metric there) — {verdict}."
         )
+    if any(s["env_type"] == HOLD for s in summary):
+        md += [
+            "",
+            f"The rows of type `{HOLD}` are the hold test: in the open, nobody else around, the "
+            f"companion walks {HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its "
+            f"*wait drift* is how far the drone wanders from where it was {HOLD_SETTLE_S:g} s "
+            "into the stand (the Lab waits' drift also holds what the controller means to do: "
+            "the expert circles round a standing person there).",
+            "",
+            *_drift_lines(summary),
+        ]
     md.append("")
     png = out / "figures" / "robustness.png"
     _chart(png, summary)
