@@ -383,10 +383,11 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
         return value, False
 
     flown = robustness_rows(0, models, 1, True, {}, cached, log=lambda _m: None)
-    # AB, D, KL, Lab: conditions x controllers, each on the stage's types and in the hold test
-    assert len(calls) == 2 * 4 * (3 + 3 + 5 + 3)
+    # AB, D, KL, Lab: conditions x controllers on the stage's types; AB's in the hold test
+    assert len(calls) == 4 * (3 + 3 + 5 + 3) + 4 * 3
     summary = robustness_by_stage(flown)
-    assert {s["env_type"] for s in summary if s["stage"] == "Lab"} == {"Lab", "hold"}
+    assert {s["env_type"] for s in summary if s["stage"] == "AB"} == {"A", "B", "hold"}
+    assert "hold" not in {s["env_type"] for s in summary if s["stage"] != "AB"}
     assert {s["stage"] for s in summary} == {"AB", "D", "KL", "Lab"}
     assert {s["conditions"] for s in summary} == set(PRESETS)
     assert all(s["controller"] == "follow" for s in summary)
@@ -399,6 +400,7 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
     import nasfm.pipeline.robustness as study
 
     monkeypatch.setattr(study, "POLICY_STAGES", ("Lab",))
+    monkeypatch.setattr(study, "HOLD_STAGE", "Lab")  # (its hold test, to keep this one short)
     monkeypatch.setattr(study, "PRESETS", {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")})
 
     def run(workers, store):

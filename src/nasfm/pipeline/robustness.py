@@ -11,9 +11,10 @@ policies fly with the collision detector taught the states they visit, where the
 it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
 space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly in
 parallel worker processes when more than one worker is given (each row is a small batch,
-so its time is mostly per-step Python work on one core). Every controller also flies the hold
-test (:func:`~nasfm.evaluation.robustness.hold_specs`: the companion stands 12 s in the open),
-rows of type ``hold``: how far the drone wanders while its person stands.
+so its time is mostly per-step Python work on one core). The controllers of stage AB (the open
+field's) also fly the hold test (:func:`~nasfm.evaluation.robustness.hold_specs`: the companion
+stands 12 s in the open), rows of type ``hold``: how far the drone wanders while its person
+stands.
 """
 
 from __future__ import annotations
@@ -85,6 +86,9 @@ def _study_specs(stage: str, seed: int, count: int) -> list:
 STUDY, HOLD = "study", "hold"
 #: Hold-test environments per row (open-field test environments of type A).
 HOLD_COUNT = 4
+#: The stage whose controllers fly the hold test: the one trained and scored on the open field
+#: (types A and B); the others' policies never saw it.
+HOLD_STAGE = "AB"
 
 
 def _specs_of(test: str, stage: str, seed: int, count: int) -> list:
@@ -127,7 +131,10 @@ def robustness_rows(
         workers: processes for the rows not yet cached (1: each flies in this process).
     """
     jobs = []  # (cache stage, cache key, worker task, what this process flies it with)
-    for stage, test in ((st, t) for st in POLICY_STAGES for t in (STUDY, HOLD)):
+    tests = [(st, STUDY) for st in POLICY_STAGES]
+    if HOLD_STAGE in POLICY_STAGES:
+        tests.append((HOLD_STAGE, HOLD))
+    for stage, test in tests:
         specs = _specs_of(test, stage, seed, count)
         names = [s.meta.name for s in specs]
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}

@@ -176,7 +176,8 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
     if any(s["env_type"] == HOLD for s in summary):
         md += [
             "",
-            f"The rows of type `{HOLD}` are the hold test: in the open, nobody else around, the "
+            f"The rows of type `{HOLD}` (stage AB, the open field's) are the hold test: in the "
+            "open, nobody else around, the "
             f"companion walks {HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its "
             f"*wait drift* is how far the drone wanders from where it was {HOLD_SETTLE_S:g} s "
             "into the stand (the Lab waits' drift also holds what the controller means to do: "
