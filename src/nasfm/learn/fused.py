@@ -96,12 +96,8 @@ class FusedNet:
     def width(self) -> int:
         return int(self.shapes.max())
 
-    def state(self) -> np.ndarray:
-        return self.params.copy()
-
     def write_back(self, params: np.ndarray) -> None:
         """Copy packed weights into the torch module's ``Linear`` layers."""
-
         off = 0
         with torch.no_grad():
             for m, (n_in, n_out) in zip(self.linears, self.shapes, strict=True):
@@ -116,8 +112,8 @@ class FusedNet:
 #: ``tanh(x) ~ x P(x^2) / Q(x^2)`` on ``|x| <= TANH_CLIP`` (its value at the clip beyond),
 #: coefficients lowest degree first. Fitted for this project (linear least squares with the
 #: Sanathanan-Koerner iteration and Lawson's reweighting towards minimax, on 20,001 points of
-#: [0, 9]): largest error 1.9e-8 over the real line, a tenth of float32's resolution at 1. A
-#: polynomial vectorises where libm's ``tanh`` (13 ns a value here) does not.
+#: [0, 9]): largest error 1.9e-8 over the real line, under float32's spacing just below 1
+#: (6e-8). A rational function vectorises where libm's ``tanh`` (13 ns a value here) does not.
 TANH_P = (9.9999990590741772e-01, 1.3373182805212000e-01, 3.4865680916883212e-03,
           2.0471757553413867e-05, 1.3184414171529824e-08)  # fmt: skip
 TANH_Q = (1.0, 4.670647949741137e-01, 2.584191668140582e-02, 3.271369468922875e-04,
