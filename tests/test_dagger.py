@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nasfm.control import make_controller
 from nasfm.control.expert import ExpertController
 from nasfm.learn.dagger import DAggerLabeller, dagger
 from nasfm.learn.datasets import build_policy_dataset
@@ -341,29 +340,3 @@ def test_a_randomised_dagger_flies_a_vehicle_drawn_per_batch_and_refuses_the_ide
     assert [h["draws"] for h in again] == draws  # seeded
     with pytest.raises(ValueError, match="no vehicle to randomise"):
         dagger(base, specs, train, ConstantVelocityPredictor, 1, randomise=True, **quiet)
-
-
-def test_fresh_dagger_environments_stop_the_companion_on_the_way():
-    from nasfm.pipeline.learning import STOP_EVERY, STOP_S, dagger_environments, with_stop
-
-    envs = dagger_environments([("A", 0), ("A", 1), ("A", 2), ("A", 3), ("B", 0)], seed=7)
-    assert all(s.companion.wait is None for s in envs(1))  # the train environments as they are
-    fresh = envs(2)
-    stopped = [s for s in fresh if s.companion.wait is not None]
-    # per type, its first fresh one and every STOP_EVERY-th after it (a goal to stop at)
-    assert STOP_EVERY == 3 and [s.meta.name for s in stopped] == ["A-0080", "A-0083", "B-0080"]
-    for s in stopped:
-        waits = [w for w in s.companion.wait if w > 0]
-        assert len(waits) == 1 and STOP_S[0] <= waits[0] <= STOP_S[1]
-        assert s.companion.wait[-1] == 0.0  # never at the last goal (that ends the episode)
-        assert s.time_limit == pytest.approx(180.0 + waits[0])
-    again = envs(2)
-    assert [s.companion.wait for s in again] == [s.companion.wait for s in fresh]
-    lab = generate("Lab", 0, 7)
-    assert with_stop(lab, 7) is lab  # its companion waits already
-    # the stop is flown: the companion stands still for the drawn time
-    spec = stopped[0]
-    (ep,) = rollout([spec], make_controller("follow"), max_steps=900)
-    still = np.linalg.norm(ep.companion_vel, axis=1) < 0.05
-    runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], still, [0]]).astype(int))))[::2]
-    assert runs.max() * ep.dt == pytest.approx(max(spec.companion.wait), abs=0.2)

@@ -9,14 +9,11 @@ runs DAgger for a stage's 3-layer policy. Both store their models under ``OUT/mo
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from ..control.nasfm import NASFMController
 from ..episodes.record import RecordJob
@@ -139,8 +136,7 @@ def _train_environments(dataset: Any) -> list[tuple[str, int]]:
 def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callable[[int], list[Any]]:
     """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
     then as many fresh ones of each type per iteration, numbered past the type's thesis sets
-    (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one; in
-    every :data:`STOP_EVERY`-th fresh one the companion stops on the way (:func:`with_stop`)."""
+    (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one."""
     per: dict[str, int] = {}
     for t, _ in train_envs:
         per[t] = per.get(t, 0) + 1
@@ -149,34 +145,9 @@ def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callabl
         if i == 1:
             return [generate(t, k, seed) for t, k in train_envs]
         first = {t: SPLITS[t].count + (i - 2) * n for t, n in per.items()}
-        return [with_stop(generate(t, first[t] + j, seed), seed) if j % STOP_EVERY == 0
-                else generate(t, first[t] + j, seed)
-                for t, n in per.items() for j in range(n)]  # fmt: skip
+        return [generate(t, first[t] + j, seed) for t, n in per.items() for j in range(n)]
 
     return envs
-
-
-#: Every this many of DAgger's fresh environments, the companion stops on the way
-#: (:func:`with_stop`): the demonstrations hold few standing people outside the Lab.
-STOP_EVERY = 3
-#: s, how long such a stop lasts (drawn uniformly)
-STOP_S = (4.0, 10.0)
-
-
-def with_stop(spec: Any, seed: int) -> Any:
-    """``spec`` with its companion standing :data:`STOP_S` seconds at one of its goals before
-    the last (drawn from the seed and the environment's name; its time limit grows as much).
-    A companion that waits already, follows a track or has one goal is left as it is."""
-    c = spec.companion
-    if c.wait is not None or c.track is not None or len(c.goals) < 2:
-        return spec
-    name = spec.meta.name.encode()
-    rng = np.random.default_rng([seed, int.from_bytes(hashlib.sha256(name).digest()[:8], "big")])
-    wait = [0.0] * len(c.goals)
-    wait[int(rng.integers(0, len(c.goals) - 1))] = float(rng.uniform(*STOP_S))
-    companion = c.model_copy(update={"wait": wait})
-    return spec.model_copy(update={"companion": companion,
-                                   "time_limit": spec.time_limit + max(wait)})  # fmt: skip
 
 
 #: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).

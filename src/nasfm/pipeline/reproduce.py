@@ -45,8 +45,6 @@ from ..stages import POLICY_STAGES
 from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
-    STOP_EVERY,
-    STOP_S,
     Place,
     dagger_stages,
     episode_files,
@@ -172,7 +170,6 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
                "dagger": settings.dagger_iterations, "dart": settings.dart,
                "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
-               "dagger_stops": {"every": STOP_EVERY, "s": STOP_S},
                "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
         start = run.learned[("policy", stage)]["files"].get("mlp3")
         for robust in (False, True) if settings.robust_variant else (False,):
