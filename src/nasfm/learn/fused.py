@@ -20,8 +20,9 @@ vector, then one Adam update. It computes what :func:`~nasfm.learn.train.fit_tor
 - ``tanh`` as a rational function fitted to 1.9e-8 (:func:`fast_tanh`), below float32's own
   resolution, because it vectorises.
 
-Tests check one step's gradients and updated weights against torch autograd and
-``torch.optim.Adam`` (dropout off: 1e-6), and training with dropout against torch's losses.
+Tests check the gradients against torch autograd (1e-4 relative), four epochs of Adam against
+``torch.optim.Adam``'s weights (2e-5, dropout off), and training with dropout against torch's
+validation losses.
 What differs is only the random stream: the dropout masks are counter-based draws keyed by the
 training seed (:func:`nasfm.noise.mix64`; the shuffling stays the numpy Generator of the torch
 loop), so a seed gives the same weights run after run, but not the weights torch would give.
