@@ -66,6 +66,15 @@ ACTIVATIONS = {"linear": _identity, "tanh": np.tanh, "relu": _relu, "sigmoid": _
 _ACT_CODES = {"linear": 0, "tanh": 1, "relu": 2, "sigmoid": 3}
 
 
+@njit(cache=True, inline="always")
+def sigmoid(v):
+    """``1 / (1 + exp(-v))`` of a scalar, without overflow for either sign (numba)."""
+    if v >= 0.0:
+        return 1.0 / (1.0 + math.exp(-v))
+    e = math.exp(v)
+    return e / (1.0 + e)
+
+
 @njit(cache=True)
 def _dense_stack(x, params, shapes, acts, width):
     """All layers on each row of ``x``: ``params`` holds per layer ``W`` (in, out) then ``b``."""
@@ -97,11 +106,7 @@ def _dense_stack(x, params, shapes, acts, width):
                 elif code == 2:
                     v = max(v, 0.0)
                 elif code == 3:
-                    v = (
-                        1.0 / (1.0 + math.exp(-v))
-                        if v >= 0.0
-                        else math.exp(v) / (1.0 + math.exp(v))
-                    )
+                    v = sigmoid(v)
                 h[j] = v
             off = bias + n_out
         for j in range(shapes[L - 1, 1]):
@@ -156,6 +161,12 @@ class FastMLP:
         shapes = np.array([w.shape for w in self.weights], dtype=np.int64)
         codes = np.array([_ACT_CODES[a] for a in self.activations], dtype=np.int64)
         object.__setattr__(self, "_packed", (packed, shapes, codes, int(shapes.max())))
+
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """The layers in one vector, per layer ``W`` (in, out) row-major then ``b``; the (L, 2)
+        shapes; the activation codes (0 linear, 1 tanh, 2 relu, 3 sigmoid); the widest layer."""
+        return self._packed  # type: ignore[attr-defined]
 
     @property
     def n_in(self) -> int:
@@ -236,7 +247,7 @@ class FastMLP:
         if h.ndim == 1:
             h = h[None, :]
         if h.ndim == 2 and h.shape[0] <= SMALL_BATCH and h.shape[1] == self.n_in:
-            return _dense_stack(np.ascontiguousarray(h), *self._packed)  # type: ignore[attr-defined]
+            return _dense_stack(np.ascontiguousarray(h), *self.packed)
         for w, b, act in self._layers:  # type: ignore[attr-defined]
             h = act(h @ w + b)
         return h

@@ -40,13 +40,13 @@ from threadpoolctl import threadpool_limits
 from torch import nn
 
 from ..noise import mix64
+from .fastmlp import FastMLP, sigmoid
 
 __all__ = ["LOSS_BCE", "LOSS_MSE", "FusedNet", "epoch", "fast_tanh", "fit_fused",
            "forward_backward", "loss_of"]  # fmt: skip
 
 #: Loss codes of the kernels.
 LOSS_MSE, LOSS_BCE = 0, 1
-_ACT = {nn.Tanh: 1, nn.ReLU: 2}
 
 
 class FusedNet:
@@ -60,42 +60,21 @@ class FusedNet:
     """
 
     def __init__(self, module: nn.Module) -> None:
-        linears: list[nn.Linear] = []
-        acts: list[int] = []
-        drops: list[float] = []
-        for leaf in module.modules():
-            if any(True for _ in leaf.children()):
+        # the packing of the numpy inference (FastMLP), which also checks the layers' order
+        net = FastMLP.from_module(module, dtype=np.float32)
+        hidden, out = net.activations[:-1], net.activations[-1]
+        if out != "linear" or any(a not in ("tanh", "relu") for a in hidden):
+            raise TypeError("fused training: dense layers with tanh or relu, a linear output")
+        self.params, self.shapes, self.acts, _ = net.packed
+        self.linears = [m for m in module.modules() if isinstance(m, nn.Linear)]
+        self.drops = np.zeros(len(self.linears), dtype=np.float32)
+        leaves = [m for m in module.modules() if not any(True for _ in m.children())]
+        for k, leaf in enumerate(leaves):
+            if not isinstance(leaf, nn.Dropout):
                 continue
-            if isinstance(leaf, nn.Linear):
-                linears.append(leaf)
-                acts.append(0)
-                drops.append(0.0)
-            elif type(leaf) in _ACT and linears and acts[-1] == 0:
-                acts[-1] = _ACT[type(leaf)]
-            elif isinstance(leaf, nn.Dropout) and linears and acts[-1] != 0:
-                drops[-1] = float(leaf.p)
-            else:
-                raise TypeError(f"fused training: cannot train a {type(leaf).__name__} layer here")
-        if not linears or acts[-1] != 0 or any(a == 0 for a in acts[:-1]):
-            raise TypeError("fused training: dense layers with an activation each, linear output")
-        self.linears = linears
-        self.shapes = np.array([(m.in_features, m.out_features) for m in linears], dtype=np.int64)
-        self.acts = np.array(acts, dtype=np.int64)
-        self.drops = np.array(drops, dtype=np.float32)
-        self.params = np.concatenate(
-            [
-                a
-                for m in linears
-                for a in (
-                    m.weight.detach().cpu().numpy().T.ravel(),
-                    np.zeros(m.out_features) if m.bias is None else m.bias.detach().numpy(),
-                )
-            ]
-        ).astype(np.float32)
-
-    @property
-    def width(self) -> int:
-        return int(self.shapes.max())
+            if k == 0 or not isinstance(leaves[k - 1], nn.Tanh | nn.ReLU):
+                raise TypeError("fused training: a dropout right after an activation only")
+            self.drops[sum(isinstance(m, nn.Linear) for m in leaves[:k]) - 1] = leaf.p
 
     def write_back(self, params: np.ndarray) -> None:
         """Copy packed weights into the torch module's ``Linear`` layers."""
@@ -197,7 +176,7 @@ def _loss_grad(out, y, w, rows, loss, pos_weight, d):
             # -pw*t*log(s(z)) - (1-t)*log(1-s(z)), with log s(z) = -softplus(-z)
             sp_neg = max(-z, 0.0) + math.log1p(math.exp(-abs(z)))
             total += pos_weight * t * sp_neg + (1.0 - t) * (sp_neg + z)
-            s = 1.0 / (1.0 + math.exp(-z)) if z >= 0.0 else math.exp(z) / (1.0 + math.exp(z))
+            s = sigmoid(z)
             d[n, 0] = (pos_weight * t * (s - 1.0) + (1.0 - t) * s) / N
         else:
             wn = w[r] if weighted else 1.0
@@ -336,7 +315,6 @@ def fit_fused(
     Returns:
         ``{"train_loss": [...], "val_loss": [...], "epochs_run", "best_epoch"}``.
     """
-
     net = FusedNet(module)
 
     def arrays(part: str) -> tuple[np.ndarray, np.ndarray]:
