@@ -53,6 +53,7 @@ __all__ = [
     "MIN_WAIT_S",
     "SETTLE_S",
     "HOLD_SETTLE_S",
+    "HOLD_TYPE",
     "HOLD_WAIT_S",
     "HOLD_WALK_M",
     "SYMPTOM_KEYS",
@@ -75,6 +76,8 @@ SETTLE_S = 1.5
 HOLD_WALK_M = 3.0
 HOLD_WAIT_S = 12.0
 HOLD_SETTLE_S = 3.0
+#: the ``env_type`` of the hold test's rows (they make rows of their own in a summary)
+HOLD_TYPE = "hold"
 
 
 def hold_specs(indices: Sequence[int], seed: int) -> list[EnvSpec]:

@@ -35,6 +35,7 @@ from ..evaluation.controllers import (
 )
 from ..evaluation.robustness import (
     HOLD_SETTLE_S,
+    HOLD_TYPE,
     HOLD_WAIT_S,
     HOLD_WALK_M,
     SETTLE_S,
@@ -83,7 +84,7 @@ def _study_specs(stage: str, seed: int, count: int) -> list:
 
 
 #: The study's two tests: its stage's test environments, and the hold test (a row per test).
-STUDY, HOLD = "study", "hold"
+STUDY, HOLD = "study", HOLD_TYPE
 #: Hold-test environments per row (open-field test environments of type A).
 HOLD_COUNT = 4
 #: The stage whose controllers fly the hold test: the one trained and scored on the open field
@@ -148,14 +149,14 @@ def robustness_rows(
                      "controller": name, "spec": spec.key, "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick, test)
-                jobs.append((f"robustness-{stage}", k, task, (specs, spec, cond)))
+                jobs.append((f"robustness-{stage}", k, task, (specs, spec)))
     flown: dict[int, list] = {}
     if missing is not None:
         todo = [i for i, (st, k, _, _) in enumerate(jobs) if missing(st, k)]
         done = in_workers(_fly_row, [jobs[i][2] for i in todo], workers)
         flown = {todo[i]: rows for i, rows in done.items()}
     out: list[dict[str, Any]] = []
-    for i, (st, k, task, (specs, spec, _)) in enumerate(jobs):
+    for i, (st, k, task, (specs, spec)) in enumerate(jobs):
 
         def here(task: tuple = task, specs: list = specs, spec: Any = spec):
             return _flown(specs, task[2], spec.build, task[1], task[7])

@@ -14,14 +14,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..evaluation.controllers import is_learned
-from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M
+from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_TYPE, HOLD_WAIT_S, HOLD_WALK_M
 from .charts import save_png
 from .document import markdown_table
 
-__all__ = ["DRIFT_TARGET_M", "HOLD", "TARGETS", "drift_met", "robustness_section", "targets_met"]
+__all__ = ["DRIFT_TARGET_M", "TARGETS", "drift_met", "robustness_section", "targets_met"]
 
-#: The hold test's rows (their ``env_type``; :mod:`nasfm.pipeline.robustness`)
-HOLD = "hold"
 #: m, the drift target: the drone wanders less than this while its person stands (the hold
 #: test's largest ``wait_drift_m`` over its episodes; the realistic-flight issue's target)
 DRIFT_TARGET_M = 0.3
@@ -78,7 +76,7 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
         return expert is None or own >= FOLLOWS * expert
 
     mine = [s for s in summary if s["conditions"] == conditions and is_learned(s["controller"])
-            and s["env_type"] != HOLD]  # fmt: skip
+            and s["env_type"] != HOLD_TYPE]  # fmt: skip
     by_row: dict[str, list[dict[str, Any]]] = {}
     for s in mine:
         by_row.setdefault(s["controller"], []).append(s)
@@ -98,7 +96,7 @@ def drift_met(summary: Sequence[dict[str, Any]], conditions: str) -> tuple[list[
     worst: dict[str, float] = {}
     for s in summary:
         v = s["wait_drift_m"]
-        if s["env_type"] == HOLD and s["conditions"] == conditions and v == v:
+        if s["env_type"] == HOLD_TYPE and s["conditions"] == conditions and v == v:
             worst[s["controller"]] = max(worst.get(s["controller"], 0.0), v)
     ok = [r for r, v in worst.items() if is_learned(r) and v < DRIFT_TARGET_M]
     return ok, worst
@@ -123,7 +121,7 @@ def _drift_lines(summary: Sequence[dict[str, Any]]) -> list[str]:
 
 def _chart(path: Path, summary: Sequence[dict[str, Any]]) -> None:
     """Ratio to ideal per controller and conditions, averaged over types (a bar each)."""
-    summary = [s for s in summary if s["env_type"] != HOLD]
+    summary = [s for s in summary if s["env_type"] != HOLD_TYPE]
     conds = [c for c in dict.fromkeys(s["conditions"] for s in summary) if c != "ideal"]
     rows = list(dict.fromkeys(s["controller"] for s in summary))
     fig = Figure(figsize=(max(6.0, 0.9 * len(rows) + 3.5), 3.8), layout="constrained")
@@ -173,12 +171,12 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
             f"metric with no episode with contact on every type (where it follows in the ideal "
             f"simulator: ≥ {FOLLOWS:.0%} of the expert's metric there) — {verdict}."
         )
-    if any(s["env_type"] == HOLD for s in summary):
+    if any(s["env_type"] == HOLD_TYPE for s in summary):
         md += [
             "",
-            f"The rows of type `{HOLD}` (stage AB, the open field's) are the hold test: in the "
-            "open, nobody else around, the "
-            f"companion walks {HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its "
+            f"The rows of type `{HOLD_TYPE}` (stage AB, the open field's) are the hold test: in "
+            "the open, nobody else around, the companion walks "
+            f"{HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its "
             f"*wait drift* is how far the drone wanders from where it was {HOLD_SETTLE_S:g} s "
             "into the stand (the Lab waits' drift also holds what the controller means to do: "
             "the expert circles round a standing person there).",
