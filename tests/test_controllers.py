@@ -33,8 +33,10 @@ def test_the_noise_injected_dagger_variant_is_preferred_and_named_so(tmp_path):
     assert "mlp3-dagger-dart + safety filter" in rows and "mlp3-dagger + safety filter" not in rows
     assert best_policy(["mlp3", "mlp5"]) == "mlp5"
     assert best_policy(["mlp3-dagger", "mlp3-dagger-dart"]) == "mlp3-dagger-dart"
-    assert ReproduceSettings().dagger_variant == "mlp3-dagger"
-    assert ReproduceSettings(dart=0.5).dagger_variant == "mlp3-dagger-dart"
+    assert best_policy(["mlp3-dagger", "mlp3-wide", "mlp3-wide-dagger"]) == "mlp3-wide-dagger"
+    assert ReproduceSettings().dagger_variant() == "mlp3-dagger"
+    assert ReproduceSettings(dart=0.5).dagger_variant() == "mlp3-dagger-dart"
+    assert ReproduceSettings().dagger_variant("mlp3-wide") == "mlp3-wide-dagger"
 
 
 def test_each_dagger_fine_tuning_takes_the_same_gradient_steps():

@@ -179,3 +179,24 @@ def test_fast_tanh_is_within_its_documented_error():
     assert np.all(np.abs(out) <= 1.0)
     assert fused.fast_tanh(0.0) == 0.0 and fused.fast_tanh(-3.0) == -fused.fast_tanh(3.0)
     assert abs(fused.fast_tanh(np.float32(20.0)) - 1.0) < 2e-8  # float32 input too
+
+
+def test_the_wide_policy_fits_a_rich_target_the_thesis_size_cannot():
+    """On a target with more structure than 761 parameters hold (products and oscillations of
+    several features), the wide 3-layer policy reaches a clearly lower validation loss than
+    the thesis's 3-layer one in the same epochs: the capacity the DAgger aggregate needs."""
+    ds = _synthetic_dataset(Kind.POLICY, "AB", np.random.default_rng(0))
+    n, f = 6000, ds.X.shape[1]
+    X = np.random.default_rng(3).normal(size=(n, f))
+    Y = np.stack([np.sin(2 * X[:, 0]) * X[:, 1], np.tanh(X[:, 2] * X[:, 3] - X[:, 4]),
+                  np.cos(X[:, 5] + X[:, 6]) * np.tanh(X[:, 7])], axis=1)  # fmt: skip
+    split = np.where(np.arange(n) < 5000, 0, 1).astype(np.int8)  # train, val
+    data = dataclasses.replace(
+        ds, X=X, Y=Y, split=split, source=np.zeros(n, dtype=np.int32),
+        standardisation=Standardisation.fit(X[:5000], Y[:5000]),
+    )  # fmt: skip
+    val = {}
+    for name in ("mlp3", "mlp3-wide"):
+        model = fit("policy", name, data, TrainConfig(epochs=100, seed=1))
+        val[name] = model.metadata["training"]["history"]["val_loss"][-1]
+    assert val["mlp3-wide"] < 0.6 * val["mlp3"], val  # measured: 0.23 vs 0.54

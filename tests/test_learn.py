@@ -101,13 +101,13 @@ def _toy_dataset(kind: str, layout: str, F: int, O: int, n: int = 64) -> Dataset
 @pytest.mark.parametrize(
     ("kind", "layout", "F", "O", "counts"),
     [
-        ("policy", "vertical", 13, 3, {"linear": 42, "mlp3": 761, "mlp5": 1493}),
-        ("policy", "full", 15, 3, {"linear": 48, "mlp3": 797, "mlp5": 1529}),
+        ("policy", "vertical", 13, 3, {"linear": 42, "mlp3": 761, "mlp5": 1493, "mlp3-wide": 5251}),
+        ("policy", "full", 15, 3, {"linear": 48, "mlp3": 797, "mlp5": 1529, "mlp3-wide": 5379}),
         ("predictor", "increments", 10, 1, {"linear": 11, "mlp3": 591, "mlp5": 1339}),
         ("collision", "collision", 6, 1, {"logistic": 7, "mlp2": 241, "mlp3": 691}),
     ],
 )
-def test_parameter_counts_match_the_thesis(kind, layout, F, O, counts):
+def test_parameter_counts_match_the_thesis_and_the_wide_policys_widths(kind, layout, F, O, counts):
     ds = _toy_dataset(kind, layout, F, O)
     for name, count in counts.items():
         model = make_model(kind, name, ds)
@@ -126,6 +126,8 @@ def test_mlp_activations_and_dropouts():
     assert mods == ["Linear", "Tanh", "Dropout"] * 4 + ["Linear"]
     drops = [m.p for m in make_model("policy", "mlp5", ds).module.net if hasattr(m, "p")]
     assert drops == [0.15, 0.1, 0.75, 0.5]
+    wide = [type(m).__name__ for m in make_model("policy", "mlp3-wide", ds).module.net]
+    assert wide == ["Linear", "Tanh"] * 2 + ["Linear"]  # beyond the thesis: no dropout
     collision = make_model("collision", "mlp3", _toy_dataset("collision", "collision", 6, 1))
     assert [type(m).__name__ for m in collision.module.net] == ["Linear", "ReLU"] * 2 + ["Linear"]
 

@@ -76,7 +76,8 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     # every trained model is kept under its thesis name
     names = {p.name.split(".")[0] for p in (out / "models").iterdir()}
     for stem in ("policy-KL-mlp3", "policy-AB-mlp5", "predictor-paths-mlp5",
-                 "collision-collision-mlp2", "collision-collision-mlp2-visited"):  # fmt: skip
+                 "collision-collision-mlp2", "collision-collision-mlp2-visited",
+                 "policy-D-mlp3-wide", "policy-D-mlp3-wide-dagger"):  # fmt: skip
         assert stem in names
     results = json.loads((out / "results.json").read_text())
     evaluated = {(r["env_type"], r["controller"]) for r in results["summary"]}
@@ -99,13 +100,16 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     }
     assert {r["stage"] for r in robust} == {"AB", "D", "KL", "Lab"}
     assert all(r["episodes"] == 1 for r in robust) and results["real"] is None
-    # the DAgger policy's runs carry its own name (not the 3-layer network's)
-    assert {r["controller_name"] for r in results["episodes"]
-            if r["controller"] == "mlp3-dagger"} == {"mlp3-dagger"}  # fmt: skip
+    # the DAgger policies' runs carry their own names (not their networks')
+    for name in ("mlp3-dagger", "mlp3-wide-dagger"):
+        assert {r["controller_name"] for r in results["episodes"]
+                if r["controller"] == name} == {name}  # fmt: skip
     # the detector taught the visited states: its variant rows, and what it was taught
     visited = results["learning"]["collision-visited"]
     assert visited["visited"]["episodes"] == 2 * 2 * 6  # 2 rounds x 2 envs x 6 types with train
-    assert (t, "mlp3-dagger w/ visited-state detector") in evaluated  # t = "Lab", any type
+    # the variants are the wide DAgger policy's (t = "Lab", any type)
+    assert (t, "mlp3-wide-dagger w/ visited-state detector") in evaluated
+    assert "mlp3-wide-dagger" in md and "mlp3-wide" in md.split("Table 6.1")[1]
     assert "taught the states the policies visit" in md
     assert (out / "index.html").read_text().count("<table>") >= 8
     assert list((out / "replays").glob("*.html"))
@@ -146,7 +150,7 @@ def test_policy_stages_in_parallel_processes_train_the_same_models_as_one_by_one
             for name, f in r["files"].items()
             if name.startswith("mlp")
         }
-    assert sorted(weights[1]) == sorted(weights[2]) and len(weights[1]) == 4
+    assert sorted(weights[1]) == sorted(weights[2]) and len(weights[1]) == 6  # 3 MLPs x 2
     for name, state in weights[1].items():
         for k, v in state.items():
             assert torch.equal(v, weights[2][name][k]), (name, k)

@@ -38,8 +38,19 @@ __all__ = [
 
 #: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours; ``-dart``: its
 #: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``; ``-robust``: flown
-#: under realistic flight, sensing and wind).
-POLICY_MODELS = ("linear", "mlp3", "mlp5", "mlp3-dagger", "mlp3-dagger-dart", "mlp3-dagger-robust")
+#: under realistic flight, sensing and wind; ``mlp3-wide``: the 3-layer shape 64 units wide,
+#: beyond the thesis's sizes, and its DAgger policy).
+POLICY_MODELS = (
+    "linear",
+    "mlp3",
+    "mlp5",
+    "mlp3-dagger",
+    "mlp3-dagger-dart",
+    "mlp3-dagger-robust",
+    "mlp3-wide",
+    "mlp3-wide-dagger",
+    "mlp3-wide-dagger-dart",
+)
 
 
 @dataclass(frozen=True)
@@ -104,10 +115,16 @@ VARIANTS: dict[str, dict[str, Any]] = {
 BASELINES = ("expert", "asfm", "follow")
 
 
+#: Which policy gets the variants, in order of preference: the wide DAgger one, the 3-layer
+#: DAgger one (each with noise injection before without), the 5-layer one.
+BEST_ORDER = ("mlp3-wide-dagger-dart", "mlp3-wide-dagger", "mlp3-dagger-dart", "mlp3-dagger",
+              "mlp5")  # fmt: skip
+
+
 def best_policy(present: list[str]) -> str:
-    """The policy that gets the variants: the DAgger one (with noise injection before without),
-    else the 5-layer one, else the first."""
-    return next(m for m in ("mlp3-dagger-dart", "mlp3-dagger", "mlp5", *present) if m in present)
+    """The policy that gets the variants: the first of :data:`BEST_ORDER` present, else the
+    first present."""
+    return next(m for m in (*BEST_ORDER, *present) if m in present)
 
 
 def is_learned(row: str) -> bool:

@@ -192,6 +192,7 @@ def dagger(
     conditions: Conditions | Sequence[Conditions] = IDEAL,
     start: Any = None,
     randomise: bool = False,
+    name: str = "dagger",
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -221,6 +222,7 @@ def dagger(
             iteration's conditions (:func:`~nasfm.sim.randomise.randomised`: the vehicle's
             parameters and the command latency; seeded by ``(seed, i, k)``): domain
             randomisation, so that the policy is taught on many vehicles instead of one.
+        name: what the log lines call the run (``"<name> <stage> <i>: ..."``).
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
@@ -253,7 +255,7 @@ def dagger(
         X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
         history.append(_record(i, b, noise, len(X), episodes, cond, draws if randomise else None))
-        log(f"dagger {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
+        log(f"{name} {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
             f"metric {history[-1]['mean_metric']:.3f}, {history[-1]['contacts']} contacts "
             "while flying")  # fmt: skip
         policy = train(data, policy)

@@ -1,10 +1,10 @@
 """The pipeline's learning stages: record jobs, then datasets and models, each cached.
 
 ``train_stage`` builds one dataset and trains every model of a kind on it; ``dagger_stage``
-runs DAgger for a stage's 3-layer policy. Both store their models under ``OUT/models/`` as
-``<kind>-<stage>-<model>.npz`` and are reused while their files are intact
-(:func:`.cache.cached_files`). The learning stack (torch, scikit-learn) comes with the
-``learn`` extra, which every pipeline stage needs.
+runs DAgger for one of a stage's MLP policies (the 3-layer one, or the wide one). Both store
+their models under ``OUT/models/`` as ``<kind>-<stage>-<model>.npz`` and are reused while
+their files are intact (:func:`.cache.cached_files`). The learning stack (torch,
+scikit-learn) comes with the ``learn`` extra, which every pipeline stage needs.
 """
 
 from __future__ import annotations
@@ -183,19 +183,20 @@ def policy_stages(
     }
 
 
-def _dagger_cache(stage: str, robust: bool) -> str:
-    return f"dagger-robust-{stage}" if robust else f"dagger-{stage}"
+def _dagger_cache(stage: str, robust: bool, model: str = "mlp3") -> str:
+    head = "dagger" if model == "mlp3" else f"dagger-{model}"
+    return f"{head}-robust-{stage}" if robust else f"{head}-{stage}"
 
 
-#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file).
-DaggerJob = tuple[str, Any, bool, "str | None"]
+#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file, model).
+DaggerJob = tuple[str, Any, bool, "str | None", str]
 
 
 def _dagger_worker(task: tuple) -> None:
     """A DAgger run in a worker process (top level, picklable): trains and caches it."""
-    settings, cache, models, stage, pred_path, key, robust, start = task
+    settings, cache, models, stage, pred_path, key, robust, start, model = task
     place = Place(settings, Path(cache), Path(models), print)
-    dagger_stage(place, stage, pred_path, key, robust, start)
+    dagger_stage(place, stage, pred_path, key, robust, start, model)
 
 
 def dagger_stages(
@@ -204,12 +205,14 @@ def dagger_stages(
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
     yet cached first in ``workers`` parallel processes (each run is one core's work:
     one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
-    todo = [j for j in jobs if not is_cached(at.cache, _dagger_cache(j[0], j[2]), j[1])]
-    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust, start)
-             for stage, key, robust, start in todo]  # fmt: skip
+    todo = [j for j in jobs if not is_cached(at.cache, _dagger_cache(j[0], j[2], j[4]), j[1])]
+    # the longest runs first (the larger network trains longest), so no worker idles at the end
+    todo.sort(key=lambda j: j[4] == "mlp3")
+    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust, start,
+              model) for stage, key, robust, start, model in todo]  # fmt: skip
     in_workers(_dagger_worker, tasks, workers)
-    return [dagger_stage(at, stage, pred_path, key, robust, start)
-            for stage, key, robust, start in jobs]  # fmt: skip
+    return [dagger_stage(at, stage, pred_path, key, robust, start, model)
+            for stage, key, robust, start, model in jobs]  # fmt: skip
 
 
 def dagger_stage(
@@ -219,14 +222,18 @@ def dagger_stage(
     key: Any,
     robust: bool = False,
     start: str | None = None,
+    model: str = "mlp3",
 ) -> dict[str, Any]:
-    """DAgger for the 3-layer policy of a stage on its train environments (cached); with
-    ``robust``, the variant ``mlp3-dagger-robust`` flown under :data:`ROBUST_CONDITIONS`,
-    each batch on its own randomised vehicle and latency (:mod:`nasfm.sim.randomise`).
-    ``start``: the stage's behaviour-cloned ``mlp3`` file (trained on the same dataset with
-    the same settings), begun from instead of training it again."""
+    """DAgger for the MLP policy ``model`` of a stage on its train environments (cached);
+    with ``robust`` (the 3-layer policy only), the variant ``mlp3-dagger-robust`` flown under
+    :data:`ROBUST_CONDITIONS`, each batch on its own randomised vehicle and latency
+    (:mod:`nasfm.sim.randomise`). ``start``: the stage's behaviour-cloned ``model`` file
+    (trained on the same dataset with the same settings), begun from instead of training it
+    again. The iterations: :meth:`ReproduceSettings.dagger_iterations_of`."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
-    name = ROBUST_VARIANT if robust else settings.dagger_variant
+    if robust and model != "mlp3":
+        raise ValueError(f"the robust variant is the 3-layer policy's, not {model}'s")
+    name = ROBUST_VARIANT if robust else settings.dagger_variant(model)
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
@@ -244,18 +251,18 @@ def dagger_stage(
             epochs = settings.train_epochs
             if previous is not None:  # the same gradient steps each time, however large the data
                 epochs = settings.finetune_epochs(base_train, data.counts()["train"])
-            init = None if previous is None else {"mlp3": previous}
+            init = None if previous is None else {model: previous}
             result = train_all("policy", data, epochs=epochs, seed=settings.seed,
-                               models=["mlp3"], init=init)  # fmt: skip
-            return result.models["mlp3"]
+                               models=[model], init=init)  # fmt: skip
+            return result.models[model]
 
         t0 = time.perf_counter()
         conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
         first = None if start is None else load_model(start, kind="policy", stage=stage)
         policy, data, history = dagger(
-            base, specs, train, predictor, settings.dagger_iterations, log=log,
+            base, specs, train, predictor, settings.dagger_iterations_of(model), log=log,
             noise=settings.dart, seed=settings.seed, conditions=conditions, start=first,
-            randomise=robust,
+            randomise=robust, name=name,
         )  # fmt: skip
         policy.metadata["variant"] = name
         policy.metadata["dagger"] = history
@@ -264,7 +271,7 @@ def dagger_stage(
                 "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
 
     out, hit = cached_files(
-        cache, _dagger_cache(stage, robust), key, compute, lambda o: [o["file"]]
+        cache, _dagger_cache(stage, robust, model), key, compute, lambda o: [o["file"]]
     )
     log(f"{name} {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
     return out

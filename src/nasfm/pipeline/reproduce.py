@@ -8,8 +8,10 @@ so a second run reuses them and an interrupted run resumes where it stopped):
 2. ``predictor`` path dataset -> human path predictors (Table 5.1);
 3. ``collision`` collision dataset -> collision detectors (Table 5.2);
 4. ``policies``  per stage AB, D, KL, Lab: dataset (goal feature from the learned
-                 predictor) -> naive, linear, 3- and 5-layer policies (Tables 6.1-6.4);
-   ``dagger``    per stage, DAgger for the 3-layer policy (and the robust variant);
+                 predictor) -> naive, linear, 3- and 5-layer policies (Tables 6.1-6.4),
+                 and the wide 3-layer one (beyond the thesis's sizes);
+   ``dagger``    per stage, DAgger for the 3-layer policy (and its robust variant) and
+                 for the wide one;
    ``visited detector`` the collision detector taught the states the DAgger policies
                  visit flying alone (``collision-collision-mlp2-visited``);
 5. ``evaluate``  every policy in closed loop with predictor and collision override,
@@ -38,6 +40,7 @@ from ..episodes.record import record_many
 from ..evaluation.evaluate import summarise
 from ..io_utils import atomic_write_text
 from ..learn.datasets import VISITED_EVERY, build_collision_dataset, build_path_dataset
+from ..learn.models import MODELS
 from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
@@ -55,7 +58,7 @@ from .learning import (
 )
 from .real import real_people
 from .robustness import robustness_by_stage, robustness_rows
-from .settings import STAGE_TYPES, ReproduceSettings
+from .settings import DAGGER_MODELS, STAGE_TYPES, ReproduceSettings
 
 __all__ = ["ReproduceSettings", "reproduce", "summarise_by_stage"]
 
@@ -119,16 +122,22 @@ class _Run:
             key = {f"{k[0]}-{k[1]}": digested(v["files"]) for k, v in self.learned.items()
                    if k[0] != "policy"}  # fmt: skip
             key["policy"] = digested(self.learned[("policy", stage)]["files"])
-            for extra in ("dagger", "dagger_robust"):
+            for extra in DAGGER_ENTRIES.values():
                 file = self.learned[("policy", stage)].get(extra, {}).get("file")
                 key[extra] = None if file is None else digested({extra: file})[extra]
             keys[stage] = key
         return keys
 
     def dagger_files(self) -> dict[str, str]:
-        """Stage -> its DAgger policy's file (the stages that have one)."""
-        return {stage: self.learned[("policy", stage)]["dagger"]["file"] for stage in STAGE_TYPES
-                if "dagger" in self.learned[("policy", stage)]}  # fmt: skip
+        """Stage -> its best DAgger policy's file (the wide one where trained; the stages that
+        have one)."""
+        out = {}
+        for stage in STAGE_TYPES:
+            learned = self.learned[("policy", stage)]
+            entry = next((e for e in ("dagger_wide", "dagger") if e in learned), None)
+            if entry is not None:
+                out[stage] = learned[entry]["file"]
+        return out
 
 
 def _demonstrations(run: _Run) -> list[dict[str, Any]]:
@@ -152,35 +161,45 @@ def _detector_stage(run: _Run, kind: str, stage: str, types: tuple[str, ...],
 def _policies(run: _Run, pred_path: str | None) -> None:
     """Stage 4: per stage, the policies, with the goal feature from the learned predictor;
     the stages train in parallel processes."""
-    keys = {stage: {**run.learn_key, "files": run.files_key(types), "stage": stage}
+    keys = {stage: {**run.learn_key, "files": run.files_key(types), "stage": stage,
+                    "models": list(MODELS["policy"])}
             for stage, types in STAGE_TYPES.items()}  # fmt: skip
     workers = run.settings.workers or default_workers()
     for stage, out in policy_stages(run.place, run.demos, pred_path, keys, workers).items():
         run.learned[("policy", stage)] = out
 
 
+#: Where a DAgger run's output goes in a stage's learned entry: (model, robust) -> key.
+DAGGER_ENTRIES = {("mlp3", False): "dagger", ("mlp3", True): "dagger_robust",
+                  ("mlp3-wide", False): "dagger_wide"}  # fmt: skip
+
+
 def _dagger(run: _Run, pred_path: str | None) -> None:
-    """Stage 4b (beyond the thesis): the 3-layer policy flies, the expert labels its states;
-    the stages (and the robust variants) train in parallel processes."""
+    """Stage 4b (beyond the thesis): the 3-layer and the wide policies fly, the expert labels
+    their states; the stages (and the robust variants) train in parallel processes."""
     settings = run.settings
     if settings.dagger_iterations == 0:
         return
     jobs = []
     for stage, types in STAGE_TYPES.items():
-        key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
-               "dagger": settings.dagger_iterations, "dart": settings.dart,
-               "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
-               "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
-        start = run.learned[("policy", stage)]["files"].get("mlp3")
-        for robust in (False, True) if settings.robust_variant else (False,):
-            # the robust variant's labels come from the expert planning through each model
-            robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
-            jobs.append((stage, robust_key if robust else key, robust, start))
+        for model in DAGGER_MODELS:
+            key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
+                   "dagger": settings.dagger_iterations_of(model), "dart": settings.dart,
+                   "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
+                   "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
+            if model != "mlp3":
+                key["model"] = model
+            start = run.learned[("policy", stage)]["files"].get(model)
+            robusts = (False, True) if settings.robust_variant and model == "mlp3" else (False,)
+            for robust in robusts:
+                # the robust variant's labels come from the expert planning through each model
+                robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
+                jobs.append((stage, robust_key if robust else key, robust, start, model))
     workers = settings.workers or default_workers()
-    for (stage, _, robust, _), out in zip(
+    for (stage, _, robust, _, model), out in zip(
         jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True
     ):
-        run.learned[("policy", stage)]["dagger_robust" if robust else "dagger"] = out
+        run.learned[("policy", stage)][DAGGER_ENTRIES[(model, robust)]] = out
 
 
 def _visited_detector(run: _Run, pred_path: str | None) -> None:

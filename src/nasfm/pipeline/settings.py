@@ -9,11 +9,22 @@ from typing import Any
 from ..sim.conditions import IDEAL, Conditions
 from ..stages import POLICY_STAGES, STAGES
 
-__all__ = ["PARTS", "STAGE_TYPES", "ReproduceSettings", "same_steps"]
+__all__ = [
+    "DAGGER_MODELS",
+    "PARTS",
+    "STAGE_TYPES",
+    "WIDE_ITERATIONS",
+    "ReproduceSettings",
+    "same_steps",
+]
 
 #: Policy stages and the environment types their demonstrations come from.
 STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
 PARTS = ("train", "val", "test")
+#: DAgger iterations of the wide policy in the full run.
+WIDE_ITERATIONS = 8
+#: The MLP policies DAgger teaches, per stage: the thesis's 3-layer one and the wide one.
+DAGGER_MODELS = ("mlp3", "mlp3-wide")
 
 
 def same_steps(epochs: int, base: int, train: int) -> int:
@@ -37,8 +48,11 @@ class ReproduceSettings:
             policies, DAgger, the closed loop and the robustness study (default: every core).
         executor: ``local`` or ``ray``.
         replays: replay pages written per stage.
-        dagger: DAgger iterations for the 3-layer policy of each stage (0: none; default 4,
-            or 2 with ``quick``). The first mixes the expert in (beta 0.5), the later ones let
+        dagger: DAgger iterations of each stage's 3-layer and wide policies (0: none;
+            default 2 with ``quick``, else 4 for the 3-layer policy and
+            :data:`WIDE_ITERATIONS` for the wide one, which keeps gaining where the 3-layer
+            one has stopped: :meth:`dagger_iterations_of`). The first mixes the expert in
+            (beta 0.5), the later ones let
             the policy fly alone, each on fresh train environments (indices beyond the
             thesis's sets, so never a validation or test one), and fine-tune the last policy
             on everything labelled so far for as many gradient steps as ``epochs // 4``
@@ -85,9 +99,16 @@ class ReproduceSettings:
 
     @property
     def dagger_iterations(self) -> int:
+        """The 3-layer policy's DAgger iterations (0: no DAgger at all)."""
         if self.dagger is not None:
             return self.dagger
         return 2 if self.quick else 4
+
+    def dagger_iterations_of(self, model: str) -> int:
+        """DAgger iterations of the policy ``model`` (``mlp3`` or ``mlp3-wide``)."""
+        if self.dagger is not None or self.quick or model == "mlp3":
+            return self.dagger_iterations
+        return WIDE_ITERATIONS
 
     @property
     def dagger_epochs(self) -> int:
@@ -100,10 +121,9 @@ class ReproduceSettings:
         :attr:`dagger_epochs` epochs of the ``demonstrations`` alone (at least one epoch)."""
         return same_steps(self.dagger_epochs, demonstrations, train)
 
-    @property
-    def dagger_variant(self) -> str:
-        """The DAgger policy's model name: ``mlp3-dagger``, or ``mlp3-dagger-dart``."""
-        return "mlp3-dagger-dart" if self.dart > 0 else "mlp3-dagger"
+    def dagger_variant(self, model: str = "mlp3") -> str:
+        """The DAgger policy's model name: ``<model>-dagger``, or ``<model>-dagger-dart``."""
+        return f"{model}-dagger-dart" if self.dart > 0 else f"{model}-dagger"
 
     @property
     def robust_variant(self) -> bool:

@@ -135,6 +135,15 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "planning through the vehicle flown).",
     ),
     (
+        "mlp3-wide, mlp3-wide-dagger",
+        "beyond the thesis's sizes, as its name says: the 3-layer shape with 64 units per "
+        "hidden layer and no dropout (5,251 parameters on the 13 vertical features, 5,379 on "
+        "the 15 full ones, against the thesis's 761 / 797), trained like the 3-layer policy "
+        "(`mlp3-wide`) and then taught by DAgger like `mlp3-dagger`, for 8 iterations "
+        "(2 in a quick run): the thesis's size stops gaining from more rounds, this one does "
+        "not.",
+    ),
+    (
         "expert, asfm, follow",
         "our privileged planner (MPPI, sees the future of the simulation); "
         "the aerial social force model baseline; a plain follow-me controller.",

@@ -10,6 +10,7 @@ directly (SPEC §13).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from .document import markdown_table
@@ -34,22 +35,22 @@ LEARNING_TABLES: dict[tuple[str, str], tuple[str, str, tuple[str, ...]]] = {
     ("policy", "AB"): (
         "table_6_1_policy_mse_AB_e-3",
         "Table 6.1 — policy MSE, stage AB",
-        ("naive", "linear", "mlp3", "mlp5"),
+        ("naive", "linear", "mlp3", "mlp5", "mlp3-wide"),
     ),
     ("policy", "D"): (
         "table_6_2_policy_mse_D_e-3",
         "Table 6.2 — policy MSE, stage D",
-        ("naive", "linear", "mlp3", "mlp5"),
+        ("naive", "linear", "mlp3", "mlp5", "mlp3-wide"),
     ),
     ("policy", "KL"): (
         "table_6_3_policy_mse_KL_e-3",
         "Table 6.3 — policy MSE, stage KL",
-        ("naive", "linear", "mlp3", "mlp5"),
+        ("naive", "linear", "mlp3", "mlp5", "mlp3-wide"),
     ),
     ("policy", "Lab"): (
         "table_6_4_policy_mse_Lab_e-3",
         "Table 6.4 — policy MSE, stage Lab",
-        ("naive", "linear", "mlp3", "mlp5"),
+        ("naive", "linear", "mlp3", "mlp5", "mlp3-wide"),
     ),
 }
 
@@ -111,14 +112,20 @@ def learning_tables(
     ]
 
 
+def _variant(file: str) -> str:
+    """The model name in a model file's name: ``policy-AB-mlp3-dagger.npz`` -> ``mlp3-dagger``."""
+    return Path(file).name.removesuffix(".npz").split("-", 2)[2]
+
+
 def dagger_section(learned: dict[str, Any]) -> list[str]:
     """The DAgger section: one row per stage, variant and iteration (none without DAgger)."""
     rows = [
-        [k.split("-", 1)[1], variant, h["iteration"], h.get("conditions", "ideal"), h["beta"],
-         h.get("noise", 0.0), h["labelled"], h["mean_metric"], h["contacts"]]
+        [k.split("-", 1)[1], _variant(v[entry]["file"]), h["iteration"],
+         h.get("conditions", "ideal"), h["beta"], h.get("noise", 0.0), h["labelled"],
+         h["mean_metric"], h["contacts"]]
         for k, v in learned.items()
-        for entry, variant in (("dagger", "mlp3-dagger"), ("dagger_robust", "mlp3-dagger-robust"))
-        for h in v.get(entry, {}).get("history", [])
+        for entry in ("dagger", "dagger_wide", "dagger_robust") if entry in v
+        for h in v[entry].get("history", [])
     ]  # fmt: skip
     if not rows:
         return []
@@ -131,7 +138,9 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "beta: one round mixed with the expert, then the policy alone, each later round on "
         "fresh environments); the automatic expert labels every state it visits, and the "
         "policy is fine-tuned on the demonstrations plus every state labelled so far. The row "
-        "`mlp3-dagger` of the closed-loop tables is the result (`mlp3-dagger-dart` when noise "
+        "`mlp3-dagger` of the closed-loop tables is the result, `mlp3-wide-dagger` the same "
+        "for the wide network (64 units per hidden layer, beyond the thesis's sizes; more "
+        "rounds, as it keeps gaining from them) (`-dagger-dart` when noise "
         "of the standard deviation shown, m/s² per axis, was added to the command flown; the "
         "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
         "conditions shown (Table 8.5 flies it).",

@@ -4,16 +4,24 @@ One table (:data:`MODELS`) names the models of each kind; one table (:data:`ARCH
 the widths, activations and dropouts of every MLP (SPEC §6, §7, §9; the widths are derived from
 the thesis's parameter counts):
 
-==========  =======  ==============================  ==========  ========================
-kind        name     layers                          activation  dropout (after hidden)
-==========  =======  ==============================  ==========  ========================
-policy      mlp3     in -> 18 -> 23 -> 3              tanh        0.1, 0.1
-policy      mlp5     in -> 18 -> 23 -> 19 -> 15 -> 3  tanh        0.15, 0.1, 0.75, 0.5
-predictor   mlp3     10 -> 16 -> 23 -> 1              tanh        -
-predictor   mlp5     10 -> 16 -> 23 -> 19 -> 15 -> 1  tanh        -
-collision   mlp2     6 -> 30 -> 1 (sigmoid)           relu        -
-collision   mlp3     6 -> 30 -> 15 -> 1 (sigmoid)     relu        -
-==========  =======  ==============================  ==========  ========================
+==========  =========  ==============================  ==========  ========================
+kind        name       layers                          activation  dropout (after hidden)
+==========  =========  ==============================  ==========  ========================
+policy      mlp3       in -> 18 -> 23 -> 3              tanh        0.1, 0.1
+policy      mlp5       in -> 18 -> 23 -> 19 -> 15 -> 3  tanh        0.15, 0.1, 0.75, 0.5
+policy      mlp3-wide  in -> 64 -> 64 -> 3              tanh        -
+predictor   mlp3       10 -> 16 -> 23 -> 1              tanh        -
+predictor   mlp5       10 -> 16 -> 23 -> 19 -> 15 -> 1  tanh        -
+collision   mlp2       6 -> 30 -> 1 (sigmoid)           relu        -
+collision   mlp3       6 -> 30 -> 15 -> 1 (sigmoid)     relu        -
+==========  =========  ==============================  ==========  ========================
+
+``mlp3-wide`` is beyond the thesis (its name says so): the 3-layer shape with 64 units per
+hidden layer (5,251 parameters on the 13 vertical features, 5,379 on the 15 full ones, against
+the 3-layer policy's 761 / 797) and no dropout. With DAgger's aggregated data, the thesis's
+761 parameters underfit the expert: on 40 fresh D environments the DAgger policy of the
+thesis's size touched a person in 12 (4 iterations) or 8 (8 iterations), the wide one in
+3 or 1.
 
 Outputs are linear for the regressors; the collision MLPs output a logit whose sigmoid is the
 probability (the sigmoid is applied in :meth:`Model.predict_proba`, so that training uses the

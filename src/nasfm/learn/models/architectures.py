@@ -25,11 +25,18 @@ class ModelName(enum.StrEnum):
     MLP2 = "mlp2"
     MLP3 = "mlp3"
     MLP5 = "mlp5"
+    MLP3_WIDE = "mlp3-wide"  # beyond the thesis: its 3-layer shape, 64 units per hidden layer
 
 
-#: The models of each kind, in the order of the thesis's tables.
+#: The models of each kind, in the order of the thesis's tables (then ours beyond them).
 MODELS: dict[str, tuple[str, ...]] = {
-    Kind.POLICY: (ModelName.NAIVE, ModelName.LINEAR, ModelName.MLP3, ModelName.MLP5),
+    Kind.POLICY: (
+        ModelName.NAIVE,
+        ModelName.LINEAR,
+        ModelName.MLP3,
+        ModelName.MLP5,
+        ModelName.MLP3_WIDE,
+    ),
     Kind.PREDICTOR: (ModelName.NAIVE, ModelName.LINEAR, ModelName.MLP3, ModelName.MLP5),
     Kind.COLLISION: (ModelName.NAIVE, ModelName.LOGISTIC, ModelName.MLP2, ModelName.MLP3),
 }
@@ -74,6 +81,7 @@ _ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
 ARCHITECTURES: dict[tuple[str, str], Architecture] = {
     (Kind.POLICY, ModelName.MLP3): Architecture((18, 23), "tanh", (0.1, 0.1)),
     (Kind.POLICY, ModelName.MLP5): Architecture((18, 23, 19, 15), "tanh", (0.15, 0.1, 0.75, 0.5)),
+    (Kind.POLICY, ModelName.MLP3_WIDE): Architecture((64, 64), "tanh"),
     (Kind.PREDICTOR, ModelName.MLP3): Architecture((16, 23), "tanh"),
     (Kind.PREDICTOR, ModelName.MLP5): Architecture((16, 23, 19, 15), "tanh"),
     (Kind.COLLISION, ModelName.MLP2): Architecture((30,), "relu", output="sigmoid"),
