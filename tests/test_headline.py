@@ -140,12 +140,19 @@ def test_the_dagger_section_lists_every_variant_and_iteration_with_its_condition
         return {"iteration": i, "beta": 0.5 if i == 1 else 0.0, "noise": 0.0, "labelled": 10,
                 "mean_metric": 0.9, "contacts": 2 - i, "conditions": cond}  # fmt: skip
 
+    metrics = {"train": {"skill": 0.71}, "val": {"skill": 0.42}}
     learned = {
         "policy-KL": {"dagger": {"history": [h(1, "ideal"), h(2, "ideal")]},
-                      "dagger_robust": {"history": [h(1, "quadrotor + mocap + gusts")]}},
+                      "dagger_robust": {"history": [h(1, "quadrotor + mocap + gusts")]},
+                      "dagger_wide": {"history": [h(1, "ideal")], "metrics": metrics,
+                                      "samples": {"train": 1234},
+                                      "file": "m/policy-KL-mlp3-wide-dagger-dart.npz"}},
         "predictor-paths": {"files": {}},
     }  # fmt: skip
     md = "\n".join(dagger_section(learned))
     assert "| KL | mlp3-dagger | 2 | ideal | 0.000 |" in md
     assert "| KL | mlp3-dagger-robust | 1 | quadrotor + mocap + gusts | 0.500 |" in md
+    # the wide run is named by its file; its fit: aggregate size, both skills, last contacts
+    assert "| KL | mlp3-wide-dagger-dart | 1 | ideal | 0.500 |" in md
+    assert "| KL | mlp3-wide-dagger-dart | 1234 | 0.710 | 0.420 | 1 |" in md
     assert dagger_section({"policy-KL": {"files": {}}}) == []

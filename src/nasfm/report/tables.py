@@ -112,19 +112,53 @@ def learning_tables(
     ]
 
 
-def _variant(file: str) -> str:
-    """The model name in a model file's name: ``policy-AB-mlp3-dagger.npz`` -> ``mlp3-dagger``."""
-    return Path(file).name.removesuffix(".npz").split("-", 2)[2]
+#: A stage's DAgger runs in its learned entry, and their model names where no file says it.
+_DAGGER_RUNS = {"dagger": "mlp3-dagger", "dagger_wide": "mlp3-wide-dagger",
+                "dagger_robust": "mlp3-dagger-robust"}  # fmt: skip
+
+
+def _variant(entry: str, run: dict[str, Any]) -> str:
+    """A DAgger run's model name: from its file's name (``policy-AB-mlp3-dagger-dart.npz`` ->
+    ``mlp3-dagger-dart``), else the entry's."""
+    if "file" not in run:
+        return _DAGGER_RUNS[entry]
+    return Path(run["file"]).name.removesuffix(".npz").split("-", 2)[2]
+
+
+def _fit_lines(learned: dict[str, Any]) -> list[str]:
+    """How well each DAgger policy fits what it was taught (none without the metrics)."""
+    rows = [
+        [k.split("-", 1)[1], _variant(entry, v[entry]), v[entry]["samples"]["train"],
+         v[entry]["metrics"]["train"]["skill"], v[entry]["metrics"]["val"]["skill"],
+         v[entry]["history"][-1]["contacts"]]
+        for k, v in learned.items()
+        for entry in _DAGGER_RUNS if "metrics" in v.get(entry, {}) and "samples" in v[entry]
+    ]  # fmt: skip
+    if not rows:
+        return []
+    header = ["stage", "variant", "train states (aggregate)", "skill on the aggregate",
+              "skill on the val demonstrations",
+              "contacts while flying, last iteration"]  # fmt: skip
+    return [
+        "**How well each DAgger policy fits what it was taught** (skill 1 − MSE ÷ naive MSE "
+        "of the expert's labels; the aggregate holds the demonstrations and every state "
+        "labelled while flying; the val demonstrations are the expert's own flights of the "
+        "validation environments). The thesis's 3-layer size has 761 parameters on the 13 "
+        "vertical features and 797 on the 15 full ones; the wide one 5,251 and 5,379.",
+        "",
+        markdown_table(header, rows),
+        "",
+    ]
 
 
 def dagger_section(learned: dict[str, Any]) -> list[str]:
     """The DAgger section: one row per stage, variant and iteration (none without DAgger)."""
     rows = [
-        [k.split("-", 1)[1], _variant(v[entry]["file"]), h["iteration"],
+        [k.split("-", 1)[1], _variant(entry, v[entry]), h["iteration"],
          h.get("conditions", "ideal"), h["beta"], h.get("noise", 0.0), h["labelled"],
          h["mean_metric"], h["contacts"]]
         for k, v in learned.items()
-        for entry in ("dagger", "dagger_wide", "dagger_robust") if entry in v
+        for entry in _DAGGER_RUNS if entry in v
         for h in v[entry].get("history", [])
     ]  # fmt: skip
     if not rows:
@@ -147,6 +181,7 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "",
         markdown_table(header, rows),
         "",
+        *_fit_lines(learned),
         *_visited_lines(learned),
     ]
 
