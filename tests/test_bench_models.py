@@ -100,6 +100,7 @@ def test_fastmlp_refuses_what_it_cannot_export():
     [
         (Kind.POLICY, "KL", "mlp5"),
         (Kind.POLICY, "AB", "mlp3"),
+        (Kind.POLICY, "KL", "mlp3-wide"),
         (Kind.PREDICTOR, "paths", "mlp5"),
         (Kind.COLLISION, "collision", "mlp2"),
         (Kind.COLLISION, "collision", "mlp3"),

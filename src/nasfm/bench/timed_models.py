@@ -29,9 +29,10 @@ __all__ = ["MODEL_PREFERENCE", "STAGE_PREFERENCE", "ControllerModels", "controll
 
 #: Policy stages in order of preference when a folder holds several (KL: 15 inputs, obstacles).
 STAGE_PREFERENCE = ("KL", "Lab", "AB", "D")
-#: Models of each kind in order of preference (the thesis's run-time choices first).
+#: Models of each kind in order of preference: the policy with the most parameters a run
+#: flies (the wide DAgger one, beyond the thesis), then the thesis's run-time choices.
 MODEL_PREFERENCE = {
-    Kind.POLICY: ("mlp5", "mlp3", "linear", "naive"),
+    Kind.POLICY: ("mlp3-wide-dagger", "mlp5", "mlp3", "linear", "naive"),
     Kind.PREDICTOR: ("mlp5", "mlp3", "linear", "naive"),
     Kind.COLLISION: ("mlp2", "mlp3", "logistic", "naive"),
 }
@@ -122,8 +123,9 @@ def controller_models(models_dir: str | os.PathLike[str] | None = None) -> Contr
     """The models to time: from a folder of saved models, or untrained ones.
 
     From a folder: the policy of the first stage of :data:`STAGE_PREFERENCE` that has one
-    (mlp5, else mlp3, linear, naive), the path predictor (mlp5 first) and the collision
-    detector (mlp2 first); a missing predictor or detector is left out of the step.
+    (mlp3-wide-dagger, else mlp5, mlp3, linear, naive), the path predictor (mlp5 first) and
+    the collision detector (mlp2 first); a missing predictor or detector is left out of the
+    step.
 
     Raises:
         FileNotFoundError: no such folder. ValueError: no policy model in it.

@@ -1,8 +1,8 @@
 """Training speed: gradient steps per second of the fused trainer and of torch's loop.
 
-Both train the same untrained network (a stage's ``mlp3`` and ``mlp5`` policies) on the same
-synthetic dataset, batch 512, one thread, in this process, so their ratio is the figure to
-read; the absolute times depend on the machine and its load.
+Both train the same untrained network (a stage's ``mlp3``, ``mlp5`` and ``mlp3-wide``
+policies) on the same synthetic dataset, batch 512, one thread, in this process, so their ratio
+is the figure to read; the absolute times depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ def training_speed(
     """Milliseconds per gradient step (batch 512) of each engine, per policy network.
 
     Returns:
-        ``{name: {"fused_ms", "torch_ms", "ratio", "steps"}}`` for ``mlp3`` and ``mlp5``;
+        ``{name: {"fused_ms", "torch_ms", "ratio", "steps"}}`` for ``mlp3``, ``mlp5`` and
+        ``mlp3-wide``;
         ``ratio`` is torch's time over the fused trainer's. Each figure is the difference of a
         ``1 + epochs`` and a one-epoch training over ``epochs`` epochs of steps, so what every
         fit costs once (building the model, the metrics, compilation) is left out.
@@ -47,7 +48,7 @@ def training_speed(
     data = _dataset(stage, samples, seed)
     steps = -(-int(np.count_nonzero(data.split == 0)) // 512)
     out: dict[str, Any] = {}
-    for name in ("mlp3", "mlp5"):
+    for name in ("mlp3", "mlp5", "mlp3-wide"):
         ms: dict[str, float] = {}
         for engine in ("fused", "torch"):
             fit("policy", name, data, TrainConfig(epochs=1, seed=seed, engine=engine))  # warm-up
