@@ -78,7 +78,8 @@ SEGMENT = 300
 COLLISION_SEGMENT = 600
 
 _COLOURS = {"target": "black", "naive": "0.55", "linear": "tab:blue", "logistic": "tab:blue",
-            "mlp2": "tab:orange", "mlp3": "tab:green", "mlp5": "tab:red"}  # fmt: skip
+            "mlp2": "tab:orange", "mlp3": "tab:green", "mlp5": "tab:red",
+            "mlp3-wide": "tab:purple"}  # fmt: skip
 _DPI = 110
 
 
