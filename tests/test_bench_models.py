@@ -11,11 +11,11 @@ from torch import nn
 
 from nasfm.bench.models import bench_models
 from nasfm.bench.throughput import batched_throughput
-from nasfm.bench.timed_models import _synthetic_dataset, synthetic_models
+from nasfm.bench.timed_models import _synthetic_dataset, controller_models, synthetic_models
 from nasfm.control.nasfm import NASFMController
 from nasfm.learn.datasets import Kind
 from nasfm.learn.fastmlp import SMALL_BATCH, FastMLP, FastModel
-from nasfm.learn.models import LayoutMismatchError, make_model
+from nasfm.learn.models import LayoutMismatchError, make_model, save_model
 from nasfm.perception.collision import CollisionDetector
 from nasfm.perception.predictor import LearnedPathPredictor, PathModel
 from nasfm.sim.engine import step
@@ -173,3 +173,21 @@ def test_bench_models_reports_positive_figures():
     assert r["models"]["parameters"] == {"policy": 1529, "predictor": 1339, "collision": 241}
     paths = batched_throughput(synthetic_models().policy, batch=64, repeat=1)
     assert set(paths) == {"torch_module", "model_predict", "numpy32", "numpy64"}
+
+
+def test_the_timed_models_are_named_by_their_files(tmp_path):
+    # A DAgger policy is saved under its own name (policy-KL-mlp3-wide-dagger.npz) while the
+    # model names its network (mlp3-wide): the benchmark names what it timed by the file.
+    rng = np.random.default_rng(2)
+    ds = _synthetic_dataset(Kind.POLICY, "KL", rng)
+    save_model(make_model(Kind.POLICY, "mlp5", ds, seed=1), tmp_path / "policy-KL-mlp5.npz")
+    assert controller_models(tmp_path).describe()["policy"] == "policy-KL-mlp5"
+    wide = make_model(Kind.POLICY, "mlp3-wide", ds, seed=1)
+    save_model(wide, tmp_path / "policy-KL-mlp3-wide-dagger.npz")
+    picked = controller_models(tmp_path)
+    described = picked.describe()
+    assert described["policy"] == "policy-KL-mlp3-wide-dagger"  # preferred over mlp5
+    assert described["parameters"]["policy"] == wide.parameter_count() == 5379
+    assert described["predictor"] is None and described["collision"] is None
+    with pytest.raises(FileNotFoundError, match="no such model folder"):
+        controller_models(tmp_path / "absent")

@@ -46,10 +46,13 @@ class ControllerModels:
     predictor: Model | None
     collision: Model | None
     source: str  # the folder, or "untrained (in-process)"
+    #: the file each model came from (policy, predictor, detector; its stem names a DAgger
+    #: policy, which the model itself names by its network); None: named by the model
+    files: tuple[str | None, str | None, str | None] = (None, None, None)
 
     def describe(self) -> dict[str, Any]:
-        def stem(m: Model | None) -> str | None:
-            return None if m is None else m.stem
+        def stem(m: Model | None, file: str | None) -> str | None:
+            return None if m is None else (Path(file).stem if file else m.stem)
 
         params = {
             k: (None if m is None else m.parameter_count())
@@ -58,9 +61,9 @@ class ControllerModels:
         }  # fmt: skip
         return {
             "source": self.source,
-            "policy": stem(self.policy),
-            "predictor": stem(self.predictor),
-            "collision": stem(self.collision),
+            "policy": stem(self.policy, self.files[0]),
+            "predictor": stem(self.predictor, self.files[1]),
+            "collision": stem(self.collision, self.files[2]),
             "parameters": params,
         }
 
@@ -110,13 +113,13 @@ def synthetic_models(stage: str = "KL", seed: int = 0) -> ControllerModels:
     )
 
 
-def _pick(folder: Path, kind: Kind, stages: tuple[str, ...]) -> Model | None:
+def _pick(folder: Path, kind: Kind, stages: tuple[str, ...]) -> tuple[Model | None, str | None]:
     for stage in stages:
         for name in MODEL_PREFERENCE[kind]:
             path = folder / model_filename(kind, stage, name)
             if path.is_file():
-                return load_model(path)
-    return None
+                return load_model(path), str(path)
+    return None, None
 
 
 def controller_models(models_dir: str | os.PathLike[str] | None = None) -> ControllerModels:
@@ -135,15 +138,14 @@ def controller_models(models_dir: str | os.PathLike[str] | None = None) -> Contr
     folder = Path(models_dir)
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: no such model folder")
-    policy = _pick(folder, Kind.POLICY, STAGE_PREFERENCE)
+    policy, policy_file = _pick(folder, Kind.POLICY, STAGE_PREFERENCE)
     if policy is None:
         names = ", ".join(MODELS[Kind.POLICY])
         raise ValueError(f"{folder}: no policy model (policy-<stage>-<{names}>.npz)")
+    predictor, predictor_file = _pick(folder, Kind.PREDICTOR, ("paths",))
+    collision, collision_file = _pick(folder, Kind.COLLISION, ("collision",))
     return ControllerModels(
-        policy=policy,
-        predictor=_pick(folder, Kind.PREDICTOR, ("paths",)),
-        collision=_pick(folder, Kind.COLLISION, ("collision",)),
-        source=str(folder),
+        policy, predictor, collision, str(folder), (policy_file, predictor_file, collision_file)
     )
 
 
@@ -152,5 +154,6 @@ def _fast(models: ControllerModels) -> ControllerModels:
         return None if m is None else FastModel(m)
 
     return ControllerModels(
-        wrap(models.policy), wrap(models.predictor), wrap(models.collision), models.source
-    )
+        wrap(models.policy), wrap(models.predictor), wrap(models.collision), models.source,
+        models.files,
+    )  # fmt: skip

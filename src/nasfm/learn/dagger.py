@@ -248,9 +248,7 @@ def dagger(
 
         batch = 64
         flown = list(specs(i) if callable(specs) else specs)
-        cond = conditions
-        if not isinstance(conditions, Conditions):
-            cond = conditions[(i - 1) % len(conditions)]
+        cond = every[(i - 1) % len(every)]
         episodes, draws = _fly(flown, factory, batch, cond, (seed, i) if randomise else None)
         X, Y, sources = _labelled(labellers, episodes, batch, i)
         data = aggregate(data, X, Y, sources)
