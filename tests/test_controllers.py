@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
-from nasfm.evaluation.controllers import best_policy, is_learned, stage_controllers
+import pytest
+
+from nasfm.control.expert import ExpertController
+from nasfm.control.safety import SafetyFilter
+from nasfm.evaluation.controllers import (
+    FILTERED_EXPERT,
+    BaselineSpec,
+    best_policy,
+    is_learned,
+    parse_controller,
+    stage_controllers,
+)
 from nasfm.learn.learned import LearnedSpec
 from nasfm.pipeline.reproduce import ReproduceSettings
 
@@ -24,7 +35,27 @@ def test_every_policy_of_the_stage_is_a_row_and_the_best_gets_the_variants(tmp_p
     spec = rows["mlp3-dagger w/o collision override + safety filter"]
     assert isinstance(spec, LearnedSpec) and spec.safety and spec.collision == "off"
     assert spec.policy == "policy-KL-mlp3-dagger"
-    assert all(is_learned(r) for r in rows if r not in ("expert", "asfm", "follow"))
+    baselines = ("expert", "asfm", "follow", FILTERED_EXPERT)
+    assert list(rows)[3] == FILTERED_EXPERT and not is_learned(FILTERED_EXPERT)
+    assert all(is_learned(r) for r in rows if r not in baselines)
+
+
+def test_a_baseline_flies_over_the_safety_filter_when_asked():
+    spec = parse_controller("expert,safety=on")
+    assert spec == BaselineSpec("expert", safety=True) and spec.key == "expert,safety=on"
+    built = spec.build()
+    assert isinstance(built, SafetyFilter) and isinstance(built.inner, ExpertController)
+    plain = parse_controller("expert")
+    assert plain.key == "expert" and isinstance(plain.build(), ExpertController)  # cache keys kept
+    assert parse_controller("expert,safety=off") == plain
+    assert parse_controller("asfm:my,params.yaml") == BaselineSpec("asfm:my,params.yaml")
+    with pytest.raises(ValueError, match="safety= takes on or off"):
+        parse_controller("follow,safety=yes")
+    with pytest.raises(ValueError, match="unknown controller 'expet'"):
+        parse_controller("expet,safety=on")
+    assert stage_controllers("KL", None)[FILTERED_EXPERT] == spec
+    # The robustness study flies no ablations, and no filtered expert either.
+    assert FILTERED_EXPERT not in stage_controllers("KL", None, ablations=False)
 
 
 def test_the_noise_injected_dagger_variant_is_preferred_and_named_so(tmp_path):

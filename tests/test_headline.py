@@ -125,9 +125,15 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
     assert "touched something in 2 of its 2 test episodes (a person in 2)" in answer
     assert "touched something in 1 of 2 test episodes (a person in 1)" in answer
     line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
-    assert "| 0 / 0 / 0 / 0 |" in line and "12.5 % · 0.250 m/s²" in line
+    assert "| 0 / 0 / 0 / 0 |" in line and "12.5 % · 0.250 m/s² |" in line
     line = next(x for x in section.splitlines() if "`mlp3`" in x)
     assert "| 2 / 1 / 0 / 0 |" in line and "| – |" in line
+    # With the expert flown over the filter, the filtered row shows how often it braked it.
+    results["summary"] = [*summary, _summary_row("A", "expert + safety filter", 0.9, 0, 0, 0.05)]
+    _, section = headline(results)
+    line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
+    assert "12.5 % · 0.250 m/s² (expert 5.0 %) |" in line
+    assert "expert + safety filter" not in [r["row"] for r in headline_rows(results)]
     # a results file from before the two were told apart keeps its single "ours" row
     del results["chosen_by"]
     assert [r["kind"] for r in headline_rows(results)][1:] == ["ours (best variant)"]

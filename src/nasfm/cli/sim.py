@@ -21,6 +21,7 @@ from ._common import (
 CONTROLLER_HELP = (
     "controller: follow (fixed offset, no avoidance), straight (the Collision flights), "
     "expert (privileged MPPI planner), asfm or asfm:PARAMS.yaml (Aerial Social Force Model), "
+    "each with ,safety=on over the braking safety filter (expert,safety=on), "
     "nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on] "
     "(the learned controller)"
 )

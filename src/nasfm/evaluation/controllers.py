@@ -1,8 +1,9 @@
 """Controllers by name: the baselines and the learned controllers of a model folder.
 
 The command line names a controller as text (``expert``, ``asfm:PARAMS.yaml``, ``follow``,
-``straight``, ``nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off]
-[,safety=on]``); :func:`parse_controller` turns it into a typed, picklable
+``straight``, each optionally ``,safety=on`` over the braking safety filter;
+``nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on]``);
+:func:`parse_controller` turns it into a typed, picklable
 :data:`ControllerSpec` once, at the edge, and everything after works with the object.
 :func:`stage_controllers` lists the controllers compared on a stage's test environments.
 """
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..control import CONTROLLERS, make_controller
+from ..control.safety import SafetyFilter
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
 from ..learn.options import SAFETY_SUFFIX, VISITED_DETECTOR
 from ..sim.rollout import Controller
@@ -25,7 +27,9 @@ __all__ = [
     "POLICY_MODELS",
     "VARIANTS",
     "VISITED_SUFFIX",
+    "BASELINE_SAFETY",
     "BaselineSpec",
+    "FILTERED_EXPERT",
     "ControllerSpec",
     "controller_choices",
     "has_model",
@@ -55,16 +59,26 @@ POLICY_MODELS = (
 
 @dataclass(frozen=True)
 class BaselineSpec:
-    """A controller that needs no trained model: ``NAME`` or ``NAME:ARGUMENT``."""
+    """A controller that needs no trained model: ``NAME`` or ``NAME:ARGUMENT``, over the
+    braking safety filter if ``safety``."""
 
     text: str
+    safety: bool = False
 
     @property
     def key(self) -> str:
-        return self.text
+        return self.text + (BASELINE_SAFETY if self.safety else "")
 
     def build(self) -> Controller:
-        return make_controller(self.text)
+        inner = make_controller(self.text)
+        return SafetyFilter(inner) if self.safety else inner
+
+
+#: The option that puts a baseline over the braking safety filter (``expert,safety=on``).
+BASELINE_SAFETY = ",safety=on"
+#: The baseline row flown over the safety filter beside the learned ones: how often the filter
+#: brakes the expert itself is the floor for how seldom it can brake a policy imitating it.
+FILTERED_EXPERT = "expert" + SAFETY_SUFFIX
 
 
 ControllerSpec = BaselineSpec | LearnedSpec
@@ -84,9 +98,15 @@ def parse_controller(text: str) -> ControllerSpec:
     name, _, arg = text.partition(":")
     if name == "nasfm":
         return parse_learned(arg)
+    base, comma, option = text.rpartition(",")
+    if not comma or not option.startswith("safety="):
+        base, option = text, ""
+    elif option not in ("safety=on", "safety=off"):
+        raise ValueError(f"{text}: safety= takes on or off")
+    name = base.partition(":")[0]
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}: choose one of {controller_choices()}")
-    return BaselineSpec(text)
+    return BaselineSpec(base, safety=option == "safety=on")
 
 
 def has_model(folder: Path, kind: str, stage: str, name: str) -> bool:
@@ -151,10 +171,14 @@ def stage_controllers(
     the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`: without the
     predictor, without the collision override, over the braking safety filter, both of the
     latter, and (where the folder has it) with the collision detector taught the states the
-    DAgger policies visit, alone and over the filter.
+    DAgger policies visit, alone and over the filter. With ``ablations`` the expert flies over
+    the filter too (:data:`FILTERED_EXPERT`), the measure of how often the filter brakes the
+    behaviour the policies imitate.
     """
     policy_stage(stage)  # an unknown stage is refused here
     out: dict[str, ControllerSpec] = {b: parse_controller(b) for b in baselines}
+    if ablations and "expert" in baselines:
+        out[FILTERED_EXPERT] = BaselineSpec("expert", safety=True)
     if models_dir is None:
         return out
     folder = Path(models_dir)

@@ -60,7 +60,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "braked",
         "for a controller over the braking safety filter: the share of its frames in which "
         "the filter raised the policy's command (how often the learned part alone would not "
-        "have been safe).",
+        "have been safe). The row `expert + safety filter` is the expert flown over the same "
+        "filter: its share is how often the filter brakes the behaviour the policies imitate.",
     ),
     (
         "success",

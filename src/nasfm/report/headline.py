@@ -8,7 +8,8 @@ Per environment type, three rows scored on the *test* episodes:
   filter with the best score on the type's *validation* episodes
   (:func:`nasfm.pipeline.closed_loop.choose`): what the learned policy does by itself;
 - **ours + safety filter** — the best such row over the filter, with how often and how hard
-  the filter overrode it.
+  the filter overrode it, beside how often it brakes our expert itself (row
+  ``expert + safety filter``): a policy that imitates the expert is not braked less than that.
 
 Each row gives its contacts by kind (episodes with a contact with a person, an obstacle,
 the floor, the bounds), so "safe by itself" is read off the second row.
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..evaluation.contacts import KIND_NAMES
+from ..evaluation.controllers import FILTERED_EXPERT
 from .document import fmt, markdown_table
 from .thesis import THESIS_METHOD_MODEL, thesis_closed_loop, thesis_ratio_to_expert
 
@@ -126,10 +128,15 @@ def contacts_by_kind(s: dict[str, Any]) -> str:
     return " / ".join(str(s[f"episodes_with_{k}"]) for k in KIND_NAMES)
 
 
-def _braked(s: dict[str, Any]) -> str:
+def _braked(s: dict[str, Any], expert: dict[str, Any] | None = None) -> str:
+    """How often and how hard the filter braked the row (and, given its filtered expert's
+    summary, how often it braked the expert on the same episodes)."""
     if "frac_braked" not in s:
         return "–"
-    return f"{100 * s['frac_braked']:.1f} % · {s['mean_braking']:.3f} m/s²"
+    out = f"{100 * s['frac_braked']:.1f} % · {s['mean_braking']:.3f} m/s²"
+    if expert is not None and "frac_braked" in expert:
+        out += f" (expert {100 * expert['frac_braked']:.1f} %)"
+    return out
 
 
 def _interval(s: dict[str, Any]) -> str:
@@ -165,6 +172,7 @@ def headline_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                     "thesis_metric": thesis[THESIS_METHOD_MODEL][t],
                     "thesis_ratio": thesis_ratio[t],
                     "expert": summary.get((stage, t, "expert")),
+                    "filtered_expert": summary.get((stage, t, FILTERED_EXPERT)),
                     "thesis_expert": thesis["expert"][t],
                     "val": v,
                     "verdict": verdict(low, high, thesis_ratio[t]),
@@ -186,7 +194,7 @@ def _table(rows: list[dict[str, Any]]) -> str:
         "success rate",
         "episodes w/ contact",
         "of them: person / obstacle / floor / bounds",
-        "safety filter braked (frames · mean)",
+        "safety filter braked (frames · mean; the expert's frames)",
         "validation (success, metric)",
         "verdict",
     ]
@@ -211,7 +219,7 @@ def _table(rows: list[dict[str, Any]]) -> str:
                 fmt(s.get("success_rate"), 2),
                 f"{s['episodes_with_contact']}/{s['episodes']}",
                 contacts_by_kind(s),
-                _braked(s),
+                _braked(s, r["filtered_expert"]),
                 chosen_on,
                 f"**{r['verdict']}**",
             ]
@@ -292,7 +300,9 @@ def headline(results: dict[str, Any]) -> tuple[str, str]:
         "policy with the learned path predictor and the collision override, no safety filter); "
         "our best learned row by itself, without the braking safety filter; and our best row "
         "over the filter, with how often (share of frames) and how hard (mean raise, m/s²) the "
-        "filter overrode the policy. Ours are any learned model and variant, chosen on the "
+        "filter overrode the policy, and in brackets how often it brakes our expert itself on "
+        "the same episodes (row `expert + safety filter`): a policy that imitates the expert is "
+        "not braked less than that. Ours are any learned model and variant, chosen on the "
         "type's validation episodes (the column *validation* gives their score there). The "
         "contacts are counted by kind: episodes that touched a person, an obstacle, the floor, "
         "the bounds.",
