@@ -1,0 +1,118 @@
+"""How the KL policies carry over to the types they never trained on (M, C: trees and
+passers-by), on fresh environments that are neither validation nor test ones.
+
+    python experiments/kl_generalisation.py RUN_FOLDER --out FOLDER [--train dart robust]
+        [--dart 0.5] [--iterations 8] [--types C M L] [--count 30]
+        [--rows mlp3-wide-dagger mlp3-dagger-robust ...]
+
+``RUN_FOLDER`` is the output of a full ``nasfm reproduce --seed 7`` (its ``models/``,
+``datasets/``); ``--out`` gets a copy of its models. ``--train`` teaches the wide KL policy by
+DAgger again from its behaviour-cloned start, as the pipeline does, with one change each:
+``dart`` flies its rollouts with command noise (``--dart`` m/s² per axis), ``robust`` under
+the robust variant's conditions on randomised vehicles; each is saved in a folder of its own
+(``FOLDER/dart``, ``FOLDER/robust``) as ``policy-KL-mlp3-wide-dagger-dart.npz``, the wide
+DAgger name the model loader accepts. Then every row flies
+``--count`` environments of each type with indices from 20000 on (the splits stop far below):
+one line per (type, row) with the mean metric and the episodes with contact, with a person,
+with an obstacle. A row is a policy model name; ``@nooverride`` flies it without the collision
+override.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from nasfm.evaluation.evaluate import evaluate, summarise
+from nasfm.learn.dagger import dagger
+from nasfm.learn.datasets import load_dataset
+from nasfm.learn.learned import OFF, LearnedSpec
+from nasfm.learn.models import load_model, save_model
+from nasfm.learn.modelset import load_path_predictor
+from nasfm.learn.train import train_all
+from nasfm.pipeline.learning import ROBUST_CONDITIONS, _train_environments, dagger_environments
+from nasfm.pipeline.settings import ReproduceSettings
+from nasfm.sim.conditions import PRESETS
+from nasfm.world.generate import generate
+
+WIDE = "mlp3-wide"
+#: The first environment index flown (far above every split's).
+DEV_START = 20000
+
+
+def _teach(run: Path, out: Path, kind: str, dart: float, iterations: int, seed: int) -> None:
+    """The wide KL policy taught again by DAgger with one change (module docstring)."""
+    settings = ReproduceSettings(seed=seed)
+    base = load_dataset(run / "datasets" / "policy-KL.npz")
+    specs = dagger_environments(_train_environments(base), seed)
+    predictor = str(run / "models" / "predictor-paths-mlp5.npz")
+    base_train = base.counts()["train"]
+
+    def train(data, previous):
+        epochs = settings.train_epochs
+        if previous is not None:
+            epochs = settings.finetune_epochs(base_train, data.counts()["train"])
+        init = None if previous is None else {WIDE: previous}
+        return train_all("policy", data, epochs=epochs, seed=seed, models=[WIDE],
+                         init=init).models[WIDE]  # fmt: skip
+
+    robust = kind == "robust"
+    name = "mlp3-wide-robust" if robust else "mlp3-wide-dagger-dart"
+    conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
+    start = load_model(run / "models" / f"policy-KL-{WIDE}.npz", kind="policy", stage="KL")
+    policy, _, _ = dagger(
+        base, specs, train, lambda: load_path_predictor(predictor), iterations,
+        noise=0.0 if robust else dart, seed=seed, conditions=conditions, start=start,
+        randomise=robust, name=name,
+    )  # fmt: skip
+    # a file named for another network is refused on loading (the robust name is mlp3's)
+    folder = out / kind
+    if not folder.exists():
+        shutil.copytree(out / "models", folder)
+    save_model(policy, folder / "policy-KL-mlp3-wide-dagger-dart.npz")
+
+
+def _fly(folder: Path, rows: list[str], types: list[str], count: int, seed: int) -> None:
+    specs = [generate(t, DEV_START + i, seed) for t in types for i in range(count)]
+    controllers = {}
+    for row in rows:
+        model, _, option = row.partition("@")
+        options = {"collision": OFF} if option == "nooverride" else {}
+        spec = LearnedSpec(str(folder), policy=f"policy-KL-{model}", name=row, **options)
+        controllers[row] = spec.build
+    found, _ = evaluate(specs, controllers)
+    for s in summarise(found):
+        print(
+            f"{folder.name} {s['env_type']} {s['controller']}: {s['episodes']} episodes, "
+            f"metric {s['mean_metric']:.3f}, contact {s['episodes_with_contact']}, "
+            f"person {s['episodes_with_person']}, obstacle {s['episodes_with_obstacle']}"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--train", nargs="*", default=[], choices=["dart", "robust"])
+    ap.add_argument("--dart", type=float, default=0.5)
+    ap.add_argument("--iterations", type=int, default=8)
+    ap.add_argument("--types", nargs="+", default=["C", "M", "L"])
+    ap.add_argument("--count", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=7)
+    rows = ["mlp3-wide-dagger", "mlp3-wide-dagger@nooverride", "mlp3-dagger",
+            "mlp3-dagger-robust"]  # fmt: skip
+    ap.add_argument("--rows", nargs="+", default=rows)
+    args = ap.parse_args()
+    if not (args.out / "models").exists():
+        shutil.copytree(args.run / "models", args.out / "models")
+    for kind in args.train:
+        _teach(args.run, args.out, kind, args.dart, args.iterations, args.seed)
+    _fly(args.out / "models", args.rows, args.types, args.count, args.seed)
+    for kind in args.train:
+        taught = ["mlp3-wide-dagger-dart", "mlp3-wide-dagger-dart@nooverride"]
+        _fly(args.out / kind, taught, args.types, args.count, args.seed)
+
+
+if __name__ == "__main__":
+    main()
