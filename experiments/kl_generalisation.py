@@ -30,8 +30,12 @@ from nasfm.learn.datasets import load_dataset
 from nasfm.learn.learned import OFF, LearnedSpec
 from nasfm.learn.models import load_model, save_model
 from nasfm.learn.modelset import load_path_predictor
-from nasfm.learn.train import train_all
-from nasfm.pipeline.learning import ROBUST_CONDITIONS, _train_environments, dagger_environments
+from nasfm.pipeline.learning import (
+    ROBUST_CONDITIONS,
+    _train_environments,
+    dagger_environments,
+    dagger_trainer,
+)
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
 from nasfm.world.generate import generate
@@ -47,16 +51,7 @@ def _teach(run: Path, out: Path, kind: str, dart: float, iterations: int, seed: 
     base = load_dataset(run / "datasets" / "policy-KL.npz")
     specs = dagger_environments(_train_environments(base), seed)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
-    base_train = base.counts()["train"]
-
-    def train(data, previous):
-        epochs = settings.train_epochs
-        if previous is not None:
-            epochs = settings.finetune_epochs(base_train, data.counts()["train"])
-        init = None if previous is None else {WIDE: previous}
-        return train_all("policy", data, epochs=epochs, seed=seed, models=[WIDE],
-                         init=init).models[WIDE]  # fmt: skip
-
+    train = dagger_trainer(settings, base, WIDE)
     robust = kind == "robust"
     name = "mlp3-wide-robust" if robust else "mlp3-wide-dagger-dart"
     conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions

@@ -42,6 +42,7 @@ __all__ = [
     "Place",
     "dagger_environments",
     "dagger_stage",
+    "dagger_trainer",
     "dagger_stages",
     "policy_stages",
     "episode_files",
@@ -215,6 +216,24 @@ def dagger_stages(
             for stage, key, robust, start, model in jobs]  # fmt: skip
 
 
+def dagger_trainer(settings: ReproduceSettings, base: Any, model: str) -> Callable[[Any, Any], Any]:
+    """DAgger's ``train(dataset, previous)`` for the policy ``model``: the run's epochs from
+    scratch, then fine-tunings of the same gradient steps each, however large the aggregate
+    grows past the demonstrations ``base`` (:meth:`ReproduceSettings.finetune_epochs`)."""
+    base_train = base.counts()["train"]
+
+    def train(data: Any, previous: Any) -> Any:
+        epochs = settings.train_epochs
+        if previous is not None:
+            epochs = settings.finetune_epochs(base_train, data.counts()["train"])
+        init = None if previous is None else {model: previous}
+        result = train_all("policy", data, epochs=epochs, seed=settings.seed,
+                           models=[model], init=init)  # fmt: skip
+        return result.models[model]
+
+    return train
+
+
 def dagger_stage(
     at: Place,
     stage: str,
@@ -245,17 +264,7 @@ def dagger_stage(
                 return ConstantVelocityPredictor()
             return load_path_predictor(pred_path)
 
-        base_train = base.counts()["train"]
-
-        def train(data: Any, previous: Any) -> Any:
-            epochs = settings.train_epochs
-            if previous is not None:  # the same gradient steps each time, however large the data
-                epochs = settings.finetune_epochs(base_train, data.counts()["train"])
-            init = None if previous is None else {model: previous}
-            result = train_all("policy", data, epochs=epochs, seed=settings.seed,
-                               models=[model], init=init)  # fmt: skip
-            return result.models[model]
-
+        train = dagger_trainer(settings, base, model)
         t0 = time.perf_counter()
         conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
         first = None if start is None else load_model(start, kind="policy", stage=stage)
