@@ -2,16 +2,18 @@
 passers-by), on fresh environments that are neither validation nor test ones.
 
     python experiments/kl_generalisation.py RUN_FOLDER --out FOLDER [--train dart robust]
-        [--dart 0.5] [--iterations 8] [--types C M L] [--count 30]
+        [--dart 0.5] [--iterations 8] [--types C M L] [--count 30] [--model mlp3-wide]
         [--rows mlp3-wide-dagger mlp3-dagger-robust ...]
 
 ``RUN_FOLDER`` is the output of a full ``nasfm reproduce --seed 7`` (its ``models/``,
 ``datasets/``); ``--out`` gets a copy of its models. ``--train`` teaches the wide KL policy by
 DAgger again from its behaviour-cloned start, as the pipeline does, with one change each:
 ``dart`` flies its rollouts with command noise (``--dart`` m/s² per axis), ``robust`` under
-the robust variant's conditions on randomised vehicles; each is saved in a folder of its own
-(``FOLDER/dart``, ``FOLDER/robust``) as ``policy-KL-mlp3-wide-dagger-dart.npz``, the wide
-DAgger name the model loader accepts. Then every row flies
+the robust variant's conditions on randomised vehicles, ``passers`` with every second fresh
+K and L environment one with passers-by (``dagger_environments``'s ``passers_by``); each is
+saved in a folder of its own (``FOLDER/dart``, ...) as ``policy-KL-<model>-dagger-dart.npz``,
+a DAgger name the model loader accepts (``--model``: the network taught, ``mlp3-wide`` or
+``mlp3``). Then every row flies
 ``--count`` environments of each type with indices from 20000 on (the splits stop far below):
 one line per (type, row) with the mean metric and the episodes with contact, with a person,
 with an obstacle. A row is a policy model name; ``@nooverride`` flies it without the collision
@@ -45,27 +47,29 @@ WIDE = "mlp3-wide"
 DEV_START = 20000
 
 
-def _teach(run: Path, out: Path, kind: str, dart: float, iterations: int, seed: int) -> None:
-    """The wide KL policy taught again by DAgger with one change (module docstring)."""
+def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
+    """The KL policy ``args.model`` taught again by DAgger with one change (module docstring)."""
+    seed, model = args.seed, args.model
     settings = ReproduceSettings(seed=seed)
     base = load_dataset(run / "datasets" / "policy-KL.npz")
-    specs = dagger_environments(_train_environments(base), seed)
+    crowded = ("K", "L") if kind == "passers" else ()
+    specs = dagger_environments(_train_environments(base), seed, passers_by=crowded)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
-    train = dagger_trainer(settings, base, WIDE)
+    train = dagger_trainer(settings, base, model)
     robust = kind == "robust"
-    name = "mlp3-wide-robust" if robust else "mlp3-wide-dagger-dart"
+    name = f"{model}-{kind}"
     conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
-    start = load_model(run / "models" / f"policy-KL-{WIDE}.npz", kind="policy", stage="KL")
+    start = load_model(run / "models" / f"policy-KL-{model}.npz", kind="policy", stage="KL")
     policy, _, _ = dagger(
-        base, specs, train, lambda: load_path_predictor(predictor), iterations,
-        noise=0.0 if robust else dart, seed=seed, conditions=conditions, start=start,
-        randomise=robust, name=name,
+        base, specs, train, lambda: load_path_predictor(predictor), args.iterations,
+        noise=args.dart if kind == "dart" else 0.0, seed=seed, conditions=conditions,
+        start=start, randomise=robust, name=name,
     )  # fmt: skip
     # a file named for another network is refused on loading (the robust name is mlp3's)
     folder = out / kind
     if not folder.exists():
         shutil.copytree(out / "models", folder)
-    save_model(policy, folder / "policy-KL-mlp3-wide-dagger-dart.npz")
+    save_model(policy, folder / f"policy-KL-{model}-dagger-dart.npz")
 
 
 def _fly(folder: Path, rows: list[str], types: list[str], count: int, seed: int) -> None:
@@ -89,12 +93,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--train", nargs="*", default=[], choices=["dart", "robust"])
+    ap.add_argument("--train", nargs="*", default=[], choices=["dart", "robust", "passers"])
     ap.add_argument("--dart", type=float, default=0.5)
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--types", nargs="+", default=["C", "M", "L"])
     ap.add_argument("--count", type=int, default=30)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--model", default=WIDE, choices=[WIDE, "mlp3"])
     rows = ["mlp3-wide-dagger", "mlp3-wide-dagger@nooverride", "mlp3-dagger",
             "mlp3-dagger-robust"]  # fmt: skip
     ap.add_argument("--rows", nargs="+", default=rows)
@@ -102,10 +107,10 @@ def main() -> None:
     if not (args.out / "models").exists():
         shutil.copytree(args.run / "models", args.out / "models")
     for kind in args.train:
-        _teach(args.run, args.out, kind, args.dart, args.iterations, args.seed)
+        _teach(args.run, args.out, kind, args)
     _fly(args.out / "models", args.rows, args.types, args.count, args.seed)
     for kind in args.train:
-        taught = ["mlp3-wide-dagger-dart", "mlp3-wide-dagger-dart@nooverride"]
+        taught = [f"{args.model}-dagger-dart", f"{args.model}-dagger-dart@nooverride"]
         _fly(args.out / kind, taught, args.types, args.count, args.seed)
 
 

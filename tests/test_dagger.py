@@ -173,6 +173,12 @@ def test_dagger_environments_are_fresh_per_iteration_and_never_validation_or_tes
     count = {t: SPLITS[t].count for t in ("K", "L")}
     assert second == [("K", count["K"]), ("K", count["K"] + 1), ("L", count["L"])]
     assert third == [("K", count["K"] + 2), ("K", count["K"] + 3), ("L", count["L"] + 1)]
+    # passers-by in every second fresh environment of the types named, never in the train ones
+    crowded = dagger_environments(train_envs, seed=0, passers_by=("K",))
+    assert [len(s.bots) > 0 for s in crowded(1)] == [False, False, False]
+    assert [len(s.bots) > 0 for s in crowded(2)] == [False, True, False]
+    assert crowded(2)[1].meta.name == f"K+passers-{count['K'] + 1:04d}"
+    assert crowded(2)[0] == envs(2)[0]
 
 
 @pytest.fixture(scope="module")

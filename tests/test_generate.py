@@ -398,3 +398,28 @@ def test_cli_validate(tmp_path):
 def test_cli_help(cmd):
     r = runner.invoke(app, [*cmd, "--help"])
     assert r.exit_code == 0 and "Usage" in r.stdout
+
+
+@pytest.mark.parametrize("env_type", ["K", "L"])
+def test_passers_by_sets_add_crossing_bots_and_keep_the_rules(env_type):
+    """``passers_by``: a set of its own, each layout with 4–6 bots crossing the companion's
+    path; the people stay clear of the obstacles and of each other as in every set."""
+    plain = envs(env_type)
+    crowded = [generate(env_type, i, 0, passers_by=True) for i in range(N)]
+    assert [e.meta.name for e in crowded[:2]] == [f"{env_type}+passers-0000",
+                                                 f"{env_type}+passers-0001"]  # fmt: skip
+    assert crowded[3] == generate(env_type, 3, 0, passers_by=True)
+    for env, other in zip(crowded, plain, strict=True):
+        assert env.meta.type == env_type and env.companion != other.companion
+        assert 4 <= len(env.bots) <= 6
+        assert all(crosses_path(env, b.start, b.goal) for b in env.bots)
+        people = [env.companion.position, *env.companion.goals]
+        people += [b.start for b in env.bots] + [b.goal for b in env.bots]
+        for p in people:
+            for t in env.trunks:
+                assert horizontal(p, t.center) - t.radius >= 0.6 - 1e-9
+        starts = [env.companion.position, *(b.start for b in env.bots)]
+        for i, s in enumerate(starts):
+            assert all(horizontal(s, t) >= 1.0 - 1e-9 for t in starts[i + 1 :])
+    # a layout with bots of its own keeps them: none are added on top
+    assert all(4 <= len(generate("D", i, 0, passers_by=True).bots) <= 6 for i in range(N))

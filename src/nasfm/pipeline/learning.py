@@ -10,7 +10,7 @@ scikit-learn) comes with the ``learn`` extra, which every pipeline stage needs.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,7 @@ from .workers import in_workers
 ROBUST_VARIANT = "mlp3-dagger-robust"
 
 __all__ = [
+    "PASSERS_BY",
     "ROBUST_CONDITIONS",
     "ROBUST_VARIANT",
     "Place",
@@ -134,22 +135,33 @@ def _train_environments(dataset: Any) -> list[tuple[str, int]]:
     return sorted({(s.env_type, s.index) for s in dataset.sources if s.split == "train"})
 
 
-def dagger_environments(train_envs: list[tuple[str, int]], seed: int) -> Callable[[int], list[Any]]:
+def dagger_environments(
+    train_envs: list[tuple[str, int]], seed: int, passers_by: Sequence[str] = ()
+) -> Callable[[int], list[Any]]:
     """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
     then as many fresh ones of each type per iteration, numbered past the type's thesis sets
-    (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one."""
+    (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one. Of a
+    type in ``passers_by``, every second fresh environment is one with passers-by crossing the
+    companion's path (:func:`~nasfm.world.generate.generate`'s ``passers_by``)."""
     per: dict[str, int] = {}
     for t, _ in train_envs:
         per[t] = per.get(t, 0) + 1
+    crowded = set(passers_by)
 
     def envs(i: int) -> list[Any]:
         if i == 1:
             return [generate(t, k, seed) for t, k in train_envs]
         first = {t: SPLITS[t].count + (i - 2) * n for t, n in per.items()}
-        return [generate(t, first[t] + j, seed) for t, n in per.items() for j in range(n)]
+        return [generate(t, first[t] + j, seed, passers_by=t in crowded and j % 2 == 1)
+                for t, n in per.items() for j in range(n)]  # fmt: skip
 
     return envs
 
+
+#: The types whose fresh DAgger environments are every second one with passers-by
+#: (:func:`dagger_environments`): the thesis's obstacle types have nobody but the companion,
+#: and the KL policies fly C, among trees and passers-by, on what they learnt there.
+PASSERS_BY = ("K", "L")
 
 #: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).
 ROBUST_CONDITIONS = ("quadrotor+mocap+gusts", "ardrone+onboard")
@@ -257,7 +269,7 @@ def dagger_stage(
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        specs = dagger_environments(train_envs, settings.seed)
+        specs = dagger_environments(train_envs, settings.seed, passers_by=PASSERS_BY)
 
         def predictor() -> Any:
             if pred_path is None:
@@ -293,7 +305,7 @@ def _visited(at: Place, daggers: dict[str, str], pred_path: str | None) -> Itera
     for stage, file in daggers.items():
         base = load_dataset(at.cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        envs = dagger_environments(train_envs, settings.seed)
+        envs = dagger_environments(train_envs, settings.seed, passers_by=PASSERS_BY)
         specs = envs(1) + envs(2)
         policy = FastModel(load_model(file, kind="policy", stage=stage))
 
