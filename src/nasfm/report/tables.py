@@ -170,9 +170,7 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "",
         "The 3-layer policy flies train environments (the expert's share of the command is "
         "beta: one round mixed with the expert, then the policy alone, each later round on "
-        "fresh environments, of K and L every second one with passers-by crossing the "
-        "companion's path, as the KL policies meet in C); the automatic expert labels every "
-        "state it visits, and the "
+        "fresh environments); the automatic expert labels every state it visits, and the "
         "policy is fine-tuned on the demonstrations plus every state labelled so far. The row "
         "`mlp3-dagger` of the closed-loop tables is the result, `mlp3-wide-dagger` the same "
         "for the wide network (64 units per hidden layer, beyond the thesis's sizes; more "
