@@ -37,7 +37,6 @@ from .workers import in_workers
 ROBUST_VARIANT = "mlp3-dagger-robust"
 
 __all__ = [
-    "PASSERS_BY",
     "ROBUST_CONDITIONS",
     "ROBUST_VARIANT",
     "Place",
@@ -158,11 +157,6 @@ def dagger_environments(
     return envs
 
 
-#: The types whose fresh DAgger environments are every second one with passers-by
-#: (:func:`dagger_environments`): the thesis's obstacle types have nobody but the companion,
-#: and the KL policies fly C, among trees and passers-by, on what they learnt there.
-PASSERS_BY = ("K", "L")
-
 #: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).
 ROBUST_CONDITIONS = ("quadrotor+mocap+gusts", "ardrone+onboard")
 
@@ -269,7 +263,7 @@ def dagger_stage(
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        specs = dagger_environments(train_envs, settings.seed, passers_by=PASSERS_BY)
+        specs = dagger_environments(train_envs, settings.seed)
 
         def predictor() -> Any:
             if pred_path is None:
@@ -305,7 +299,7 @@ def _visited(at: Place, daggers: dict[str, str], pred_path: str | None) -> Itera
     for stage, file in daggers.items():
         base = load_dataset(at.cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        envs = dagger_environments(train_envs, settings.seed, passers_by=PASSERS_BY)
+        envs = dagger_environments(train_envs, settings.seed)
         specs = envs(1) + envs(2)
         policy = FastModel(load_model(file, kind="policy", stage=stage))
 

@@ -48,7 +48,6 @@ from ..stages import POLICY_STAGES
 from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
-    PASSERS_BY,
     Place,
     dagger_stages,
     episode_files,
@@ -190,8 +189,6 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
                    "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
             if model != "mlp3":
                 key["model"] = model
-            if crowded := sorted(set(types) & set(PASSERS_BY)):
-                key["passers_by"] = crowded
             start = run.learned[("policy", stage)]["files"].get(model)
             robusts = (False, True) if settings.robust_variant and model == "mlp3" else (False,)
             for robust in robusts:
