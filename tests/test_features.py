@@ -182,6 +182,35 @@ def test_person_force_one_bot():
     np.testing.assert_allclose(fh[1:], [mag / math.sqrt(2.0)] * 2, rtol=1e-9)
 
 
+def test_bystander_force_is_the_bots_a_horizon_ahead_without_the_companion():
+    spec = env(bots=[{"start": [1.0, 0.0], "goal": [1.0, 8.0]}])
+    w = world_at(spec, np.array([1.0, 1.5, 2.2]))
+    w = w.replace(people_vel=np.array([[[0.3, 0.0], [0.0, 0.5]]]))  # companion, bot
+    fb = person_force(w, bystanders_ahead=True)[0]
+    # the bot 1 s ahead stands at (1, 0.5): r = (0, 1, 1), the companion is left out
+    mag = AH * math.exp((DH - math.sqrt(2.0)) / BH)
+    np.testing.assert_allclose(fb, [0.0, mag / math.sqrt(2.0), mag / math.sqrt(2.0)], rtol=1e-12)
+    two_s = person_force(w, FeatureParams(horizon=2.0), bystanders_ahead=True)[0]
+    n = math.sqrt(1.25)  # the bot 2 s ahead at (1, 1): r = (0, 0.5, 1)
+    np.testing.assert_allclose(two_s, AH * math.exp((DH - n) / BH) * np.array([0, 0.5, 1]) / n)
+    assert np.all(person_force(world_at(env(), [1.0, 1.0, 2.2]), bystanders_ahead=True) == 0.0)
+    # the layout: the thesis's full columns, then F_b; a dataset can be built in it
+    from nasfm.learn.datasets import build_policy_dataset
+    from nasfm.world.generate import generate
+
+    assert LAYOUTS["full+bystanders"] == (*LAYOUTS["full"], "fb_x", "fb_y", "fb_z")
+    x = feature_vector(w, np.array([[2.0, 1.0]]), "full+bystanders")
+    np.testing.assert_array_equal(x[:, :15], feature_vector(w, np.array([[2.0, 1.0]]), "full"))
+    np.testing.assert_array_equal(x[0, 15:], fb)
+    (ep,) = rollout([generate("K", 0, 0, passers_by=True)], FollowController(), max_steps=40)
+    full, more = (
+        build_policy_dataset("KL", [ep]),
+        build_policy_dataset("KL", [ep], layout="full+bystanders"),
+    )
+    assert more.layout == "full+bystanders" and more.X.shape == (full.samples, 18)
+    np.testing.assert_array_equal(more.X[:, :15], full.X)
+
+
 def test_person_force_at_the_centre_point_is_finite():
     fh = person_force(world_at(env(), [30.0, 0.0, H]))[0]
     assert np.isfinite(fh).all()

@@ -15,8 +15,7 @@ one row per environment, float64, world frame, SI units. The five groups:
   within ``sensing_range`` (walls, trunks, canopies, the floor and the faces of the bounds).
 - ``v_R``: the drone's velocity, m/s.
 
-The thesis writes the direction as ``P_o - P_R`` (toward the object); here it is the repulsive
-direction, object -> drone (SPEC §5), so the same force serves the ASFM controller.
+The thesis's direction ``P_o - P_R`` points at the object; here it is object -> drone (SPEC §5).
 
 **Frames.** The thesis's simulator is y-up and its people walk on the x-z plane; this project is
 z-up (SPEC §1, ROS REP 103) and people walk on the x-y plane. So the thesis's "y component of the
@@ -36,8 +35,8 @@ the floor is already an obstacle there.
 Feature layouts (SPEC §5, thesis 6.4): ``"full"`` = ``[f_c, f_g, F_h, F_o, v_R]`` (15 values,
 stages KL and Lab); ``"vertical"`` = the same with ``F_o`` reduced to ``fo_z`` (13 values, stages AB
 and D); ``"full-no-velocity"`` and ``"vertical-no-velocity"``: either without ``v_R`` (12 and 10
-values, an ablation beyond the thesis: :data:`WITHOUT_VELOCITY`). The column names and slices
-are defined once, in :data:`LAYOUTS` and :data:`GROUPS`.
+values, an ablation beyond the thesis: :data:`WITHOUT_VELOCITY`); ``"full+bystanders"`` adds
+``F_b`` (18; :func:`person_force`). Columns and slices: :data:`LAYOUTS`, :data:`GROUPS`.
 """
 
 from __future__ import annotations
@@ -82,6 +81,7 @@ class Layout(enum.StrEnum):
     VERTICAL = "vertical"  # [f_c, f_g, F_h, fo_z, v_R]: 13 values (AB, D)
     FULL_NO_VELOCITY = "full-no-velocity"  # [f_c, f_g, F_h, F_o]: 12 values (an ablation)
     VERTICAL_NO_VELOCITY = "vertical-no-velocity"  # [f_c, f_g, F_h, fo_z]: 10 values
+    FULL_BYSTANDERS = "full+bystanders"  # [f_c, f_g, F_h, F_o, v_R, F_b]: 18 values
 
 
 def _xyz(group: str) -> tuple[str, str, str]:
@@ -95,6 +95,7 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     Layout.FULL_NO_VELOCITY: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), *_xyz("fo")),
     Layout.VERTICAL_NO_VELOCITY: (*_xyz("fc"), *_xyz("fg"), *_xyz("fh"), "fo_z"),
 }
+LAYOUTS[Layout.FULL_BYSTANDERS] = (*LAYOUTS[Layout.FULL], *_xyz("fb"))
 
 #: Each thesis layout without the drone's velocity ``v_R`` (the velocity-feature ablation of
 #: the realistic-flight study: on a real drone the velocity is the noisiest input).
@@ -284,9 +285,10 @@ def _person_kernel(drone_pos, people_pos, people_mask, h, a, bb, d0, out):
         out[b, 2] = fz
 
 
-def person_force(world: WorldBatch, params: FeatureParams = _DEFAULT) -> np.ndarray:
-    """Pedestrian repulsive force ``F_h`` (thesis eq. 4.5-4.6, repulsive direction).
-
+def person_force(
+    world: WorldBatch, params: FeatureParams = _DEFAULT, bystanders_ahead: bool = False
+) -> np.ndarray:
+    """Pedestrian repulsive force ``F_h`` (thesis eq. 4.5-4.6, repulsive direction):
     ``F_h = sum_h A_h exp((d_h - |r_h|) / B_h) r_h / |r_h|`` over the companion and the bots,
     ``r_h`` from the person's centre point (ground position + ``centre_height``) to the drone.
     Masked people are skipped. A drone exactly at a centre point is pushed straight up.
@@ -294,17 +296,23 @@ def person_force(world: WorldBatch, params: FeatureParams = _DEFAULT) -> np.ndar
     Args:
         world: the batch.
         params: ``a_person`` (A_h), ``b_person`` (B_h, m), ``d_person`` (d_h, m),
-            ``centre_height`` (m).
+            ``centre_height`` (m); ``horizon`` (s) with ``bystanders_ahead``.
+        bystanders_ahead: ``F_b`` instead (beyond the thesis): the same sum over the bots
+            only, each where it will be ``horizon`` s ahead at its present velocity.
 
     Returns:
         (B, 3) float64, world frame.
     """
     out = np.empty((world.batch_size, 3))
+    people, mask = world.people_pos, world.people_mask
+    if bystanders_ahead:
+        people = people + params.horizon * world.people_vel
+        mask = mask.copy()
+        mask[:, 0] = False
     threads_for(world.batch_size)
     _person_kernel(
         np.ascontiguousarray(world.drone_pos, dtype=np.float64),
-        np.ascontiguousarray(world.people_pos, dtype=np.float64),
-        world.people_mask,
+        np.ascontiguousarray(people, dtype=np.float64), mask,
         params.centre_height, params.a_person, params.b_person, params.d_person, out,
     )  # fmt: skip
     return out
@@ -325,15 +333,14 @@ def feature_vector(
     Args:
         world: the batch.
         predicted_xy: (B, 2) m, the companion's ground position ``horizon`` s ahead.
-        layout: ``"full"`` or ``"vertical"`` (:data:`LAYOUTS` names the columns).
+        layout: a :class:`Layout` (:data:`LAYOUTS` names the columns).
         params: the force parameters.
         f_o: (B, 3) :func:`obstacle_force` of this world with these parameters, when the
             caller has it already (the controller's collision detector needs it too).
 
     Returns:
-        (B, 15) for ``"full"``: ``[f_c, f_g, F_h, F_o, v_R]``; (B, 13) for ``"vertical"``:
-        ``[f_c, f_g, F_h, fo_z, v_R]``. float64; m for f_c and f_g, m/s for v_R, and the
-        (unitless) force magnitudes of the parameters for F_h and F_o.
+        (B, n) float64, the columns of :data:`LAYOUTS` ``[layout]``: m for f_c and f_g, m/s for
+        v_R, the (unitless) force magnitudes of the parameters for F_h, F_o and F_b.
     """
     layout = Layout(layout)
     groups = GROUPS[layout]
@@ -345,6 +352,8 @@ def feature_vector(
     out[:, groups["fo"]] = fo if groups["fo"].stop - groups["fo"].start == 3 else fo[:, 2:3]
     if "v" in groups:
         out[:, groups["v"]] = world.drone_vel
+    if "fb" in groups:
+        out[:, groups["fb"]] = person_force(world, params, bystanders_ahead=True)
     return out
 
 

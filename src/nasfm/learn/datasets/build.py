@@ -151,6 +151,7 @@ def build_policy_dataset(
     episodes: Iterable[EpisodeLike],
     predictor: PathPredictor | None = None,
     params: FeatureParams = FeatureParams(),
+    layout: str | None = None,
 ) -> Dataset:
     """The policy dataset of a stage (SPEC §5, §9): features -> commanded acceleration.
 
@@ -161,6 +162,7 @@ def build_policy_dataset(
             :class:`~nasfm.perception.predictor.PathPredictor` (a trained one:
             :func:`nasfm.learn.modelset.load_path_predictor`).
         params: the force parameters.
+        layout: a feature layout other than the stage's (e.g. ``"full+bystanders"``).
 
     Returns:
         X (N, 13 | 15) in the stage's layout, Y (N, 3) m/s², frames ``0 .. T-2`` of each episode.
@@ -170,7 +172,7 @@ def build_policy_dataset(
             the splits, or the same environment twice; :class:`~nasfm.episodes.store.StoreError`
             for an unreadable episode file.
     """
-    layout = policy_stage(stage).layout
+    layout = layout or policy_stage(stage).layout
     if predictor is None:
         predictor = ConstantVelocityPredictor(params.horizon)
     loaded = _load(episodes)
