@@ -166,6 +166,18 @@ def test_orientation_and_placement_vary(env_type):
     assert starts.std(axis=0).min() > 1.0  # the layout is also moved about
 
 
+def assert_people_clear(env) -> None:
+    """Every person's start and goals 0.6 m from the trunks; the starts 1 m apart."""
+    points = [env.companion.position, *env.companion.goals]
+    points += [b.start for b in env.bots] + [b.goal for b in env.bots]
+    for p in points:
+        for t in env.trunks:
+            assert horizontal(p, t.center) - t.radius >= 0.6 - 1e-9
+    starts = [env.companion.position, *(b.start for b in env.bots)]
+    for i, s in enumerate(starts):
+        assert all(horizontal(s, t) >= 1.0 - 1e-9 for t in starts[i + 1 :])
+
+
 @pytest.mark.parametrize("env_type", ENV_TYPE_NAMES)
 def test_people_clear_of_obstacles_and_overheads_above_heads(env_type):
     for env in envs(env_type):
@@ -173,14 +185,7 @@ def test_people_clear_of_obstacles_and_overheads_above_heads(env_type):
             assert w.center[2] - w.size[2] / 2 >= 2.0
         for c in env.canopies:
             assert c.center[2] - c.radius >= 1.9
-        points = [env.companion.position, *env.companion.goals]
-        points += [b.start for b in env.bots] + [b.goal for b in env.bots]
-        for p in points:
-            for t in env.trunks:
-                assert horizontal(p, t.center) - t.radius >= 0.6 - 1e-9
-        starts = [env.companion.position, *(b.start for b in env.bots)]
-        for i, s in enumerate(starts):
-            assert all(horizontal(s, t) >= 1.0 - 1e-9 for t in starts[i + 1 :])
+        assert_people_clear(env)
         if env_type != "Collision":  # people pass between columns
             tr = env.trunks
             for i, t in enumerate(tr):
@@ -413,13 +418,6 @@ def test_passers_by_sets_add_crossing_bots_and_keep_the_rules(env_type):
         assert env.meta.type == env_type and env.companion != other.companion
         assert 4 <= len(env.bots) <= 6
         assert all(crosses_path(env, b.start, b.goal) for b in env.bots)
-        people = [env.companion.position, *env.companion.goals]
-        people += [b.start for b in env.bots] + [b.goal for b in env.bots]
-        for p in people:
-            for t in env.trunks:
-                assert horizontal(p, t.center) - t.radius >= 0.6 - 1e-9
-        starts = [env.companion.position, *(b.start for b in env.bots)]
-        for i, s in enumerate(starts):
-            assert all(horizontal(s, t) >= 1.0 - 1e-9 for t in starts[i + 1 :])
+        assert_people_clear(env)
     # a layout with bots of its own keeps them: none are added on top
     assert all(4 <= len(generate("D", i, 0, passers_by=True).bots) <= 6 for i in range(N))
