@@ -21,8 +21,10 @@ import argparse
 import time
 from pathlib import Path
 
+from dev_envs import dev_specs, print_rows
+
 from nasfm.control.nasfm import NASFMController
-from nasfm.evaluation.evaluate import evaluate, summarise
+from nasfm.evaluation.evaluate import evaluate
 from nasfm.learn.dagger import dagger
 from nasfm.learn.datasets import build_policy_dataset
 from nasfm.learn.fastmlp import FastModel
@@ -36,12 +38,9 @@ from nasfm.pipeline.learning import (
     episode_files,
 )
 from nasfm.pipeline.settings import STAGE_TYPES, ReproduceSettings
-from nasfm.world.generate import generate
 
 WIDE = "mlp3-wide"
 LAYOUT = "full+bystanders"
-#: The first environment index flown (far above every split's).
-DEV_START = 20000
 
 
 def _teach(run: Path, out: Path, iterations: int, seed: int) -> Path:
@@ -73,12 +72,9 @@ def _fly(run: Path, taught: Path, count: int, seed: int) -> None:
     def factory(policy):
         return lambda: NASFMController(policy, load_path_predictor(pred), models.detector)
 
-    specs = [generate(t, DEV_START + i, seed) for t in ("C", "M") for i in range(count)]
-    found, _ = evaluate(specs, {name: factory(p) for name, p in policies.items()})
-    for s in summarise(found):
-        print(f"{s['env_type']} {s['controller']}: {s['episodes']} episodes, metric "
-              f"{s['mean_metric']:.3f}, contact {s['episodes_with_contact']}, person "
-              f"{s['episodes_with_person']}, obstacle {s['episodes_with_obstacle']}")  # fmt: skip
+    found, _ = evaluate(dev_specs(("C", "M"), count, seed),
+                        {name: factory(p) for name, p in policies.items()})  # fmt: skip
+    print_rows(found)
 
 
 def main() -> None:

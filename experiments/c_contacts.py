@@ -16,15 +16,13 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from dev_envs import dev_specs
 
 from nasfm.config import PeopleParams, SimParams
 from nasfm.control.expert import ExpertController
 from nasfm.evaluation.evaluate import evaluate
 from nasfm.learn.learned import LearnedSpec
-from nasfm.world.generate import generate
 
-#: The first environment index flown (far above every split's).
-DEV_START = 20000
 #: m, below this the drone's contact sphere reaches a person's height
 LOW = PeopleParams().height + SimParams().collision_radius
 
@@ -76,7 +74,7 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=30)
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
-    specs = [generate("C", DEV_START + i, args.seed) for i in range(args.count)]
+    specs = dev_specs(["C"], args.count, args.seed)
     spec = LearnedSpec(args.models, policy=f"policy-KL-{args.policy}", name=args.policy)
     _, kept = evaluate(specs, {args.policy: spec.build, "expert": ExpertController},
                        keep_episodes=True)  # fmt: skip

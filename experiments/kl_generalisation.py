@@ -26,7 +26,9 @@ import argparse
 import shutil
 from pathlib import Path
 
-from nasfm.evaluation.evaluate import evaluate, summarise
+from dev_envs import dev_specs, print_rows
+
+from nasfm.evaluation.evaluate import evaluate
 from nasfm.learn.dagger import dagger
 from nasfm.learn.datasets import load_dataset
 from nasfm.learn.learned import OFF, LearnedSpec
@@ -40,11 +42,8 @@ from nasfm.pipeline.learning import (
 )
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
-from nasfm.world.generate import generate
 
 WIDE = "mlp3-wide"
-#: The first environment index flown (far above every split's).
-DEV_START = 20000
 
 
 def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
@@ -73,7 +72,7 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
 
 
 def _fly(folder: Path, rows: list[str], types: list[str], count: int, seed: int) -> None:
-    specs = [generate(t, DEV_START + i, seed) for t in types for i in range(count)]
+    specs = dev_specs(types, count, seed)
     controllers = {}
     for row in rows:
         model, _, option = row.partition("@")
@@ -81,12 +80,7 @@ def _fly(folder: Path, rows: list[str], types: list[str], count: int, seed: int)
         spec = LearnedSpec(str(folder), policy=f"policy-KL-{model}", name=row, **options)
         controllers[row] = spec.build
     found, _ = evaluate(specs, controllers)
-    for s in summarise(found):
-        print(
-            f"{folder.name} {s['env_type']} {s['controller']}: {s['episodes']} episodes, "
-            f"metric {s['mean_metric']:.3f}, contact {s['episodes_with_contact']}, "
-            f"person {s['episodes_with_person']}, obstacle {s['episodes_with_obstacle']}"
-        )
+    print_rows(found, prefix=f"{folder.name} ")
 
 
 def main() -> None:
