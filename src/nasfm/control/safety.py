@@ -10,9 +10,21 @@ response time, which the rollout passes in with ``plan_with`` or
 raises the command's normal component to the deceleration that stops the drone
 at the margin. Inside the margin it pushes out. Otherwise the command
 passes unchanged, so a good policy is never disturbed.
+
+A person walks, so the nearest point's normal overstates the danger: someone walking past
+the drone closes in along that normal while their paths never meet. With
+:attr:`SafetyParams.pass_by` (the default) a person counts only when the drone is on a
+collision course with their body: under the present relative velocity, the drone comes
+within the contact radius plus the margin of it within the time braking could still need
+(the relative speed over :attr:`SafetyParams.decel`, plus the travel ahead, plus
+:attr:`SafetyParams.slack`), or is within that already. The distance to a cylinder along a
+straight line is convex in time, so its least value over the horizon is found by a golden
+section search, exactly to within millimetres.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit, prange
@@ -39,6 +51,14 @@ class SafetyParams(Frozen):
     margin: float = Field(0.2, ge=0, description="clearance kept beyond the contact radius, m")
     decel: float = Field(2.0, gt=0, description="deceleration the filter plans with, m/s²")
     push: float = Field(1.5, ge=0, description="outward acceleration inside the margin, m/s²")
+    pass_by: bool = Field(
+        True,
+        description="brake for a person only on a collision course with them under the "
+        "present relative velocity (module docstring); False: for every approached person",
+    )
+    slack: float = Field(
+        0.3, ge=0, description="s, added to the horizon of the collision-course test"
+    )
     lag: float | None = Field(
         None,
         ge=0,
@@ -70,10 +90,45 @@ def _need(nx, ny, nz, vx, vy, vz, d, rc, margin, push, dt, ahead):
     return v_n * v_n / (2.0 * max(clear - v_n * ahead, 1e-3))
 
 
+#: golden-section steps of the collision-course search (the bracket shrinks 0.618× a step)
+_GOLDEN_STEPS = 24
+_INV_PHI = 0.6180339887498949
+
+
+@njit(cache=True, inline="always")
+def _on_course(x, y, z, vx, vy, vz, cx, cy, pr, ph, reach, horizon):
+    """Whether the drone at (x, y, z), moving at (vx, vy, vz) relative to the person standing
+    at (cx, cy), comes within ``reach`` of their body within ``horizon`` s (module docstring)."""
+    lo = 0.0
+    hi = horizon
+    if trunk_nearest(x, y, z, cx, cy, pr, ph)[3] <= reach:
+        return True
+    a = hi - _INV_PHI * (hi - lo)
+    c = lo + _INV_PHI * (hi - lo)
+    fa = trunk_nearest(x + vx * a, y + vy * a, z + vz * a, cx, cy, pr, ph)[3]
+    fc = trunk_nearest(x + vx * c, y + vy * c, z + vz * c, cx, cy, pr, ph)[3]
+    for _ in range(_GOLDEN_STEPS):
+        if fa < fc:
+            hi = c
+            c = a
+            fc = fa
+            a = hi - _INV_PHI * (hi - lo)
+            fa = trunk_nearest(x + vx * a, y + vy * a, z + vz * a, cx, cy, pr, ph)[3]
+        else:
+            lo = a
+            a = c
+            fa = fc
+            c = lo + _INV_PHI * (hi - lo)
+            fc = trunk_nearest(x + vx * c, y + vy * c, z + vz * c, cx, cy, pr, ph)[3]
+    end = trunk_nearest(x + vx * horizon, y + vy * horizon, z + vz * horizon, cx, cy, pr, ph)[3]
+    return min(fa, fc, end) <= reach
+
+
 @njit(cache=True, parallel=True)
 def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr, ph, rc, margin,
-                       push, dt, ahead, out):  # fmt: skip
-    """Per drone, the most demanding surface: (normal (3), needed accel, its distance)."""
+                       push, dt, ahead, course, out):  # fmt: skip
+    """Per drone, the most demanding surface: (normal (3), needed accel, its distance).
+    ``course`` = (decel, slack) for the people's collision-course test, decel ≤ 0: none."""
     P = people_pos.shape[1]
     for b in prange(pos.shape[0]):
         x = pos[b, 0]
@@ -107,6 +162,12 @@ def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr
             nx, ny, nz, d = _surface(x, y, z, q)
             vx = vel[b, 0] - ux
             vy = vel[b, 1] - uy
+            if k > n_solids and course[0] > 0.0:
+                speed = math.sqrt(vx * vx + vy * vy + vel[b, 2] * vel[b, 2])
+                horizon = speed / course[0] + ahead + course[1]
+                if not _on_course(x, y, z, vx, vy, vel[b, 2], people_pos[b, j, 0],
+                                  people_pos[b, j, 1], pr, ph, rc + margin, horizon):  # fmt: skip
+                    continue
             need = _need(nx, ny, nz, vx, vy, vel[b, 2], d, rc, margin, push, dt, ahead)
             if need > best_need:
                 best_need = need
@@ -139,7 +200,7 @@ def most_demanding_surface(
         w.drone_pos, w.drone_vel, w.people_pos, w.people_vel, w.people_mask, w.solids.arrays,
         sim.people.radius, sim.people.height, sim.collision_radius,
         params.margin, params.push, sim.dt, sim.dt + (lag if params.lag is None else params.lag),
-        out,
+        np.array([params.decel if params.pass_by else 0.0, params.slack]), out,
     )  # fmt: skip
     return out[:, :3], out[:, 3], out[:, 4]
 

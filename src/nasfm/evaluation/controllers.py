@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..control import CONTROLLERS, make_controller
-from ..control.safety import SafetyFilter
+from ..control.safety import SafetyFilter, SafetyParams
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
 from ..learn.options import SAFETY_SUFFIX, VISITED_DETECTOR
 from ..sim.rollout import Controller
@@ -31,6 +31,7 @@ __all__ = [
     "BaselineSpec",
     "FILTERED_EXPERT",
     "ControllerSpec",
+    "cache_key",
     "controller_choices",
     "has_model",
     "SAFETY_SUFFIX",
@@ -82,6 +83,14 @@ FILTERED_EXPERT = "expert" + SAFETY_SUFFIX
 
 
 ControllerSpec = BaselineSpec | LearnedSpec
+
+
+def cache_key(spec: ControllerSpec) -> str:
+    """What a cached row of ``spec`` depends on: its :attr:`key`, and over the safety filter
+    the filter's settings too (a changed filter flies its rows again)."""
+    if not spec.safety:
+        return spec.key
+    return f"{spec.key}|{SafetyParams().model_dump_json()}"
 
 
 def controller_choices() -> str:

@@ -29,7 +29,13 @@ from pathlib import Path
 from typing import Any
 
 from ..episodes.store import save_episode
-from ..evaluation.controllers import ControllerSpec, is_filtered, is_learned, stage_controllers
+from ..evaluation.controllers import (
+    ControllerSpec,
+    cache_key,
+    is_filtered,
+    is_learned,
+    stage_controllers,
+)
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
@@ -73,7 +79,7 @@ def choose(val_summary: Sequence[dict[str, Any]], learned: Callable[[str], bool]
 def _row_key(key: dict, stage: str, part: str, name: str, spec: ControllerSpec,
              specs: list) -> dict[str, Any]:  # fmt: skip
     """The cache key of one row's episodes."""
-    return {**key, "stage": stage, "part": part, "controller": name, "spec": spec.key,
+    return {**key, "stage": stage, "part": part, "controller": name, "spec": cache_key(spec),
             "envs": [s.meta.name for s in specs], "rows": ROW_FORMAT}  # fmt: skip
 
 
@@ -158,7 +164,13 @@ def _showcase(
             save_episode(ep, path)
             return str(path)
 
-        k = {**key, "stage": stage, "row": row, "spec": controller.key, "env": spec.meta.name}
+        k = {
+            **key,
+            "stage": stage,
+            "row": row,
+            "spec": cache_key(controller),
+            "env": spec.meta.name,
+        }
         file, hit = cached(f"showcase-{stage}", k, fly)
         if hit and not Path(file).exists():
             file = fly()

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from ..evaluation.controllers import is_learned
+from ..evaluation.controllers import cache_key, is_learned
 from ..evaluation.evaluate import evaluate, summarise
 from ..learn.learned import LearnedSpec
 from ..people.importers import find_sdd_files, read_sdd
@@ -76,7 +76,12 @@ def real_people(
                 for n, s in rows.items()}  # fmt: skip
     episodes: list[dict[str, Any]] = []
     for name, spec in rows.items():
-        k = {**key, "controller": name, "spec": spec.key, "envs": [s.meta.name for s in specs]}
+        k = {
+            **key,
+            "controller": name,
+            "spec": cache_key(spec),
+            "envs": [s.meta.name for s in specs],
+        }
 
         def run(spec: Any = spec, name: str = name) -> list[dict[str, Any]]:
             r, _ = evaluate(specs, {name: spec.build})

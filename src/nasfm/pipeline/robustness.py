@@ -29,6 +29,7 @@ from ..evaluation.controllers import (
     VARIANTS,
     VISITED_SUFFIX,
     best_policy,
+    cache_key,
     has_model,
     is_learned,
     stage_controllers,
@@ -146,7 +147,7 @@ def robustness_rows(
         for label, cond in PRESETS.items():
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
-                     "controller": name, "spec": spec.key, "envs": names,
+                     "controller": name, "spec": cache_key(spec), "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
                 task = (stage, label, name, str(models_dir), seed, count, quick, test)
                 jobs.append((f"robustness-{stage}", k, task, (specs, spec)))
