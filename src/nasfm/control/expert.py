@@ -24,7 +24,11 @@ Cost per sampled point (drone position p at knot time t_k):
 - ``w_obstacle``: a quadratic barrier within ``margin`` of any obstacle,
   floor or bound, and ``w_contact`` for a contact — it must not collide;
 - the same barrier around every person's body (companion and bots);
-- ``w_accel |a|^2`` and ``w_smooth |a_k - a_{k-1}|^2``: effort and smoothness.
+- ``w_accel |a|^2`` and ``w_smooth |a_k - a_{k-1}|^2``: effort and smoothness;
+- ``w_rest |v - v_c|^2`` while the companion stands: the drone's horizontal velocity
+  relative to the companion's over each knot. Round a standing person the metric is the
+  same all along a ring, so without it the sampling noise lets a hovering drone slide
+  round them, and DAgger's labels never tell a policy that slides to stop.
 """
 
 from __future__ import annotations
@@ -72,6 +76,12 @@ class ExpertParams(Frozen):
     w_contact: float = 400.0
     w_accel: float = 0.004
     w_smooth: float = 0.02
+    w_rest: float = Field(
+        10.0,
+        ge=0,
+        description="weight of the drone's horizontal speed relative to a standing "
+        "companion, per knot, (m/s)⁻²",
+    )
     seed: int = Field(0, ge=0, description="seed of the sampling noise (mixed with each env's key)")
 
 
@@ -217,6 +227,21 @@ class ExpertController:
         cv = np.concatenate([h * speed[:, :1], np.zeros((world.batch_size, 1))], axis=1)
         return 1.5 * (target - world.drone_pos) + 2.0 * (cv - world.drone_vel)
 
+    def _rest_cost(self, world: WorldBatch, pts, frames, standing) -> np.ndarray:
+        """(B, N) sum over the knots where the companion stands of the squared horizontal
+        velocity of the drone relative to the companion over the knot, (m/s)²."""
+        B = world.batch_size
+        b = np.arange(B)[:, None]
+        comp = self._future[frames, b, 0]  # (B, K, 2)
+        now = self._future[self._frame(world, [0])[:, 0], np.arange(B), 0]
+        dc = np.diff(comp, axis=1, prepend=now[:, None])  # (B, K, 2)
+        xy = pts[..., :2]
+        start = np.broadcast_to(world.drone_pos[:, None, None, :2], (B, xy.shape[1], 1, 2))
+        rel = (np.diff(xy, axis=2, prepend=start) - dc[:, None]) / (
+            self.params.knot_frames * self.sim.dt
+        )
+        return ((rel**2).sum(axis=3) * standing[:, None]).sum(axis=2)
+
     # ------------------------------------------------------------------ control
     def act(self, world: WorldBatch) -> np.ndarray:
         p = self.params
@@ -262,6 +287,8 @@ class ExpertController:
         total += p.w_accel * (seqs**2).sum(axis=(2, 3))
         total += p.w_smooth * (np.diff(seqs, axis=2) ** 2).sum(axis=(2, 3))
         total += p.w_smooth * ((seqs[:, :, 0] - self._hold[:, None]) ** 2).sum(axis=2)
+        if p.w_rest:
+            total += p.w_rest * self._rest_cost(world, pts, frames, speed <= 0.2)
 
         best = total.min(axis=1, keepdims=True)
         weights = np.exp(-(total - best) / p.temperature)
