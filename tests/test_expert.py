@@ -150,3 +150,46 @@ def test_the_fused_sample_cost_equals_its_terms_in_numpy():
     low[..., 2] = 0.05  # at the floor: every point pays the barrier and the contact
     barrier = fused(low, p.w_obstacle, p.w_contact) - fused(low, 0.0, 0.0)
     assert np.all(barrier >= K * p.w_contact)
+
+
+def test_the_rest_cost_is_the_drone_speed_relative_to_a_standing_companion():
+    """Per sampled plan: the sum over the knots where the companion stands of the squared
+    horizontal speed relative to them, exactly; nothing where they walk."""
+    from nasfm.control.expert import ExpertParams
+
+    spec = generate("A", 0, 0)
+    expert = ExpertController(ExpertParams(knots=4, knot_frames=3, samples=4))
+    world = from_specs([spec])
+    expert.reset(world)
+    frames = expert._frame(world, (np.arange(4) + 1) * 3)
+    expert._future[:] = expert._future[0]  # the companion stands for good
+    knot_s = 3 * expert.sim.dt
+    start = world.drone_pos[0]
+    steps = np.arange(1, 5)[:, None] * knot_s
+    still = np.broadcast_to(start, (4, 3))
+    moving = start + steps * [1.0, 0.0, 0.0]  # 1 m/s along x
+    climbing = start + steps * [0.0, 0.0, 2.0]  # vertical speed is not counted
+    pts = np.stack([still, moving, climbing, moving])[None]  # (1, 4 plans, 4 knots, 3)
+    standing = np.array([[True, True, True, True]])
+    cost = expert._rest_cost(world, pts, frames, standing)
+    np.testing.assert_allclose(cost, [[0.0, 4.0, 0.0, 4.0]], atol=1e-9)
+    half = expert._rest_cost(world, pts, frames, np.array([[True, True, False, False]]))
+    np.testing.assert_allclose(half, [[0.0, 2.0, 0.0, 2.0]], atol=1e-9)
+
+
+def test_round_a_standing_person_the_rest_cost_keeps_the_expert_in_place():
+    """In the Lab the companion waits at its goals; without the rest cost the expert circles
+    round them (wait drift over a metre), with it, it stays within a third of that, and its
+    metric does not suffer by more than 0.01."""
+    from nasfm.control.expert import ExpertParams
+    from nasfm.evaluation.robustness import flight_symptoms
+
+    specs = [generate("Lab", i, 0) for i in split_indices("Lab", "test", 3)]
+    drift, metric = {}, {}
+    for w in (0.0, ExpertParams().w_rest):
+        episodes = rollout(specs, ExpertController(ExpertParams(w_rest=w)))
+        drift[w] = np.mean([s["wait_drift_m"] for s in flight_symptoms(episodes)])
+        metric[w] = np.mean([episode_summary(ep)["mean_metric"] for ep in episodes])
+    assert ExpertParams().w_rest > 0 and drift[0.0] > 0.9
+    assert drift[ExpertParams().w_rest] < drift[0.0] / 3
+    assert metric[ExpertParams().w_rest] > metric[0.0] - 0.01

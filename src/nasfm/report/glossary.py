@@ -114,7 +114,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "variants of the stage's best "
         "policy: constant-velocity prediction instead of the learned predictor; no collision "
         "override; the braking safety filter of `nasfm.control.safety` under it (ours; it "
-        "brakes ahead of the response time of the vehicle flown).",
+        "brakes ahead of the response time of the vehicle flown, and for a person only when "
+        "the drone is on a collision course with them at the present relative velocity).",
     ),
     (
         "w/ visited-state detector",
