@@ -24,8 +24,9 @@ key                    unit   meaning
 =====================  =====  ==========================================================
 
 The drift in the Lab waits mixes what the vehicle does with what the controller means to do:
-the expert itself circles up to 1.5 m round a standing person there, to the side it prefers as
-the person's heading settles, between walls and bots. The **hold test** (:func:`hold_specs`)
+the expert itself moves aside there for bots and walls (before its rest cost,
+:class:`~nasfm.control.expert.ExpertParams` ``w_rest``, it also slid up to 1.9 m round a standing
+person, along the ring where the metric is flat). The **hold test** (:func:`hold_specs`)
 asks the plain question a user asks of a real drone: the companion walks
 :data:`HOLD_WALK_M` in the open, stands :data:`HOLD_WAIT_S` and walks on, nobody else around;
 its ``wait_drift_m`` (after :data:`HOLD_SETTLE_S`) is how far the drone wanders while the

@@ -179,7 +179,7 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
             f"{HOLD_WALK_M:g} m, stands {HOLD_WAIT_S:g} s and walks on; its "
             f"*wait drift* is how far the drone wanders from where it was {HOLD_SETTLE_S:g} s "
             "into the stand (the Lab waits' drift also holds what the controller means to do: "
-            "the expert circles round a standing person there).",
+            "the expert moves aside there for bots and walls).",
             "",
             *_drift_lines(summary),
         ]
