@@ -12,8 +12,8 @@ DAgger again from its behaviour-cloned start, as the pipeline does, with one cha
 the robust variant's conditions on randomised vehicles, ``passers`` with every second fresh
 K and L environment one with passers-by (``dagger_environments``'s ``passers_by``),
 ``canopies`` with fresh C environments (trees and passers-by, the type the KL policies are
-tested on unseen) beside the fresh K and L ones, half as many as of K, from index
-:data:`CANOPY_START` (past C's thesis sets, below the flown 20000); each is
+tested on unseen) beside the fresh K and L ones, half as many as of K (``dagger_environments``'s
+``also``: from index 1000, past C's thesis sets, below the flown 20000); each is
 saved in a folder of its own (``FOLDER/dart``, ...) as ``policy-KL-<model>-dagger-dart.npz``,
 a DAgger name the model loader accepts (``--model``: the network taught, ``mlp3-wide`` or
 ``mlp3``). Then every row flies
@@ -45,24 +45,8 @@ from nasfm.pipeline.learning import (
 )
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
-from nasfm.world.generate import generate
 
 WIDE = "mlp3-wide"
-#: the first index of the fresh C environments ``--train canopies`` flies
-CANOPY_START = 1000
-
-
-def _with_canopies(envs, train_envs, seed):
-    """``envs`` (:func:`dagger_environments`) with fresh C environments from iteration 2 on."""
-    n = max(1, sum(t == "K" for t, _ in train_envs) // 2)
-
-    def more(i: int) -> list:
-        if i == 1:
-            return envs(i)
-        first = CANOPY_START + (i - 2) * n
-        return envs(i) + [generate("C", first + j, seed) for j in range(n)]
-
-    return more
 
 
 def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
@@ -72,9 +56,9 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
     base = load_dataset(run / "datasets" / "policy-KL.npz")
     crowded = ("K", "L") if kind == "passers" else ()
     train_envs = _train_environments(base)
-    specs = dagger_environments(train_envs, seed, passers_by=crowded)
-    if kind == "canopies":
-        specs = _with_canopies(specs, train_envs, seed)
+    # trees and passers-by: half as many fresh C environments per iteration as of K
+    also = {"C": max(1, sum(t == "K" for t, _ in train_envs) // 2)} if kind == "canopies" else None
+    specs = dagger_environments(train_envs, seed, passers_by=crowded, also=also)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
     train = dagger_trainer(settings, base, model)
     robust = kind == "robust"

@@ -346,3 +346,22 @@ def test_a_randomised_dagger_flies_a_vehicle_drawn_per_batch_and_refuses_the_ide
     assert [h["draws"] for h in again] == draws  # seeded
     with pytest.raises(ValueError, match="no vehicle to randomise"):
         dagger(base, specs, train, ConstantVelocityPredictor, 1, randomise=True, **quiet)
+
+
+def test_dagger_environments_add_fresh_ones_of_types_the_stage_does_not_train_on():
+    """``also``: from iteration 2 on, n fresh environments per iteration of each type named,
+    numbered from ALSO_START (past every thesis set), the stage's own ones unchanged."""
+    from nasfm.pipeline.learning import ALSO_START, dagger_environments
+    from nasfm.world.splits import SPLITS
+
+    train_envs = [("K", 0), ("K", 1), ("L", 5)]
+    plain = dagger_environments(train_envs, seed=0)
+    more = dagger_environments(train_envs, seed=0, also={"C": 2})
+    assert more(1) == plain(1)  # the train environments alone
+    second, third = more(2), more(3)
+    assert second[:3] == plain(2)
+    assert [(s.env_type, s.meta.index) for s in second[3:]] == [("C", ALSO_START),
+                                                              ("C", ALSO_START + 1)]  # fmt: skip
+    assert [s.meta.index for s in third[3:]] == [ALSO_START + 2, ALSO_START + 3]
+    assert all(SPLITS[t].count <= ALSO_START for t in SPLITS)
+    assert second[3].canopies  # C: trees with canopies, and passers-by

@@ -10,7 +10,7 @@ scikit-learn) comes with the ``learn`` extra, which every pipeline stage needs.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ __all__ = [
     "ROBUST_CONDITIONS",
     "ROBUST_VARIANT",
     "Place",
+    "ALSO_START",
     "dagger_environments",
     "dagger_stage",
     "dagger_trainer",
@@ -134,25 +135,43 @@ def _train_environments(dataset: Any) -> list[tuple[str, int]]:
     return sorted({(s.env_type, s.index) for s in dataset.sources if s.split == "train"})
 
 
+#: The first index of the fresh environments of a type a stage does not train on
+#: (:func:`dagger_environments`'s ``also``): past every thesis set, below the 20000 from which
+#: the experiments draw their own fresh environments.
+ALSO_START = 1000
+
+
 def dagger_environments(
-    train_envs: list[tuple[str, int]], seed: int, passers_by: Sequence[str] = ()
+    train_envs: list[tuple[str, int]],
+    seed: int,
+    passers_by: Sequence[str] = (),
+    also: Mapping[str, int] | None = None,
 ) -> Callable[[int], list[Any]]:
     """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
     then as many fresh ones of each type per iteration, numbered past the type's thesis sets
     (:data:`~nasfm.world.splits.SPLITS` ``count``), so none is a validation or test one. Of a
     type in ``passers_by``, every second fresh environment is one with passers-by crossing the
-    companion's path (:func:`~nasfm.world.generate.generate`'s ``passers_by``)."""
+    companion's path (:func:`~nasfm.world.generate.generate`'s ``passers_by``). ``also`` adds,
+    from iteration 2 on, ``n`` fresh environments per iteration of each type it names (types
+    the stage does not train on, e.g. ``{"C": 35}``: trees and passers-by for stage KL),
+    numbered from :data:`ALSO_START`."""
     per: dict[str, int] = {}
     for t, _ in train_envs:
         per[t] = per.get(t, 0) + 1
     crowded = set(passers_by)
+    extra = dict(also or {})
+    for t in extra:
+        if SPLITS[t].count > ALSO_START:
+            raise ValueError(f"type {t}: its thesis sets reach past index {ALSO_START}")
 
     def envs(i: int) -> list[Any]:
         if i == 1:
             return [generate(t, k, seed) for t, k in train_envs]
         first = {t: SPLITS[t].count + (i - 2) * n for t, n in per.items()}
-        return [generate(t, first[t] + j, seed, passers_by=t in crowded and j % 2 == 1)
-                for t, n in per.items() for j in range(n)]  # fmt: skip
+        out = [generate(t, first[t] + j, seed, passers_by=t in crowded and j % 2 == 1)
+               for t, n in per.items() for j in range(n)]  # fmt: skip
+        return out + [generate(t, ALSO_START + (i - 2) * n + j, seed)
+                      for t, n in extra.items() for j in range(n)]  # fmt: skip
 
     return envs
 
