@@ -49,6 +49,10 @@ from ..world.metric import MetricParams, proxemic_at
 __all__ = ["ExpertController", "ExpertParams"]
 
 
+#: m/s, a companion faster than this walks (its heading counts; slower, it stands)
+WALKING_SPEED = 0.2
+
+
 class ExpertParams(Frozen):
     """Settings of the privileged MPPI expert."""
 
@@ -215,7 +219,7 @@ class ExpertController:
         side = np.sign(h[:, 0] * rel[:, 1] - h[:, 1] * rel[:, 0])
         side[side == 0] = 1.0
         perp = np.stack([-h[:, 1], h[:, 0]], axis=1) * side[:, None]
-        still = speed[:, 0] < 0.2
+        still = speed[:, 0] < WALKING_SPEED
         n = np.linalg.norm(rel, axis=1, keepdims=True)
         away = np.where(n > 1e-6, rel / np.maximum(n, 1e-9), perp)
         direction = np.where(still[:, None], away, perp + 0.25 * h)
@@ -231,9 +235,9 @@ class ExpertController:
         """(B, N) sum over the knots where the companion stands of the squared horizontal
         velocity of the drone relative to the companion over the knot, (m/s)²."""
         B = world.batch_size
-        b = np.arange(B)[:, None]
-        comp = self._future[frames, b, 0]  # (B, K, 2)
-        now = self._future[self._frame(world, [0])[:, 0], np.arange(B), 0]
+        b = np.arange(B)
+        comp = self._future[frames, b[:, None], 0]  # (B, K, 2)
+        now = self._future[self._frame(world, [0])[:, 0], b, 0]
         dc = np.diff(comp, axis=1, prepend=now[:, None])  # (B, K, 2)
         xy = pts[..., :2]
         start = np.broadcast_to(world.drone_pos[:, None, None, :2], (B, xy.shape[1], 1, 2))
@@ -280,15 +284,16 @@ class ExpertController:
 
         frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
         heading, speed = self._heading(world, frames)
+        walking = speed > WALKING_SPEED
         total = np.empty((B, N))
         threads_for(B * N)
-        _sample_costs(pts, frames, self._future, world.people_mask, heading, speed > 0.2,
+        _sample_costs(pts, frames, self._future, world.people_mask, heading, walking,
                       world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
         total += p.w_accel * (seqs**2).sum(axis=(2, 3))
         total += p.w_smooth * (np.diff(seqs, axis=2) ** 2).sum(axis=(2, 3))
         total += p.w_smooth * ((seqs[:, :, 0] - self._hold[:, None]) ** 2).sum(axis=2)
         if p.w_rest:
-            total += p.w_rest * self._rest_cost(world, pts, frames, speed <= 0.2)
+            total += p.w_rest * self._rest_cost(world, pts, frames, ~walking)
 
         best = total.min(axis=1, keepdims=True)
         weights = np.exp(-(total - best) / p.temperature)

@@ -96,31 +96,37 @@ _INV_PHI = 0.6180339887498949
 
 
 @njit(cache=True, inline="always")
+def _body_distance_at(t, x, y, z, vx, vy, vz, cx, cy, pr, ph):
+    """Distance to the body of the person at (cx, cy) of the drone ``t`` s along its line."""
+    return trunk_nearest(x + vx * t, y + vy * t, z + vz * t, cx, cy, pr, ph)[3]
+
+
+@njit(cache=True, inline="always")
 def _on_course(x, y, z, vx, vy, vz, cx, cy, pr, ph, reach, horizon):
     """Whether the drone at (x, y, z), moving at (vx, vy, vz) relative to the person standing
     at (cx, cy), comes within ``reach`` of their body within ``horizon`` s (module docstring)."""
+    if _body_distance_at(0.0, x, y, z, vx, vy, vz, cx, cy, pr, ph) <= reach:
+        return True
     lo = 0.0
     hi = horizon
-    if trunk_nearest(x, y, z, cx, cy, pr, ph)[3] <= reach:
-        return True
     a = hi - _INV_PHI * (hi - lo)
     c = lo + _INV_PHI * (hi - lo)
-    fa = trunk_nearest(x + vx * a, y + vy * a, z + vz * a, cx, cy, pr, ph)[3]
-    fc = trunk_nearest(x + vx * c, y + vy * c, z + vz * c, cx, cy, pr, ph)[3]
+    fa = _body_distance_at(a, x, y, z, vx, vy, vz, cx, cy, pr, ph)
+    fc = _body_distance_at(c, x, y, z, vx, vy, vz, cx, cy, pr, ph)
     for _ in range(_GOLDEN_STEPS):
-        if fa < fc:
+        if fa < fc:  # the least lies in [lo, c]
             hi = c
             c = a
             fc = fa
             a = hi - _INV_PHI * (hi - lo)
-            fa = trunk_nearest(x + vx * a, y + vy * a, z + vz * a, cx, cy, pr, ph)[3]
-        else:
+            fa = _body_distance_at(a, x, y, z, vx, vy, vz, cx, cy, pr, ph)
+        else:  # in [a, hi]
             lo = a
             a = c
             fa = fc
             c = lo + _INV_PHI * (hi - lo)
-            fc = trunk_nearest(x + vx * c, y + vy * c, z + vz * c, cx, cy, pr, ph)[3]
-    end = trunk_nearest(x + vx * horizon, y + vy * horizon, z + vz * horizon, cx, cy, pr, ph)[3]
+            fc = _body_distance_at(c, x, y, z, vx, vy, vz, cx, cy, pr, ph)
+    end = _body_distance_at(horizon, x, y, z, vx, vy, vz, cx, cy, pr, ph)
     return min(fa, fc, end) <= reach
 
 
