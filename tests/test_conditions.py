@@ -313,6 +313,9 @@ def test_table_8_5_says_which_targets_are_met(tmp_path):
         # keeps its ideal score in gusts, but that score is a wreck (< half the expert's)
         _summary_row("L", "linear", "ideal", 0.02, 1.0, 0),
         _summary_row("L", "linear", gusts, 0.03, 1.5, 0),
+        # flawless, but flown on L only (one stage's variant): not met "on every type"
+        _summary_row("L", "mlp3-dagger", "ideal", 0.9, 1.0, 0),
+        _summary_row("L", "mlp3-dagger", gusts, 0.9, 1.0, 0),
     ]
     assert targets_met(summary, gusts, 0.9) == ["mlp3"]
     assert targets_met(summary, "ardrone+onboard", 0.8) == []

@@ -90,3 +90,37 @@ def test_the_visited_state_detector_variants_come_with_its_file(tmp_path):
     assert spec.collision == "mlp2-visited" and not spec.safety
     assert rows["mlp3-dagger w/ visited-state detector + safety filter"].safety
     assert "mlp3 w/ visited-state detector" not in rows  # the best policy's variant only
+
+
+def test_a_policy_taught_among_a_test_type_flies_beside_ours_and_is_never_chosen_as_ours(
+    tmp_path,
+):
+    from nasfm.pipeline.closed_loop import _among, choose, ours
+    from nasfm.stages import STAGES, TAUGHT_AMONG
+
+    among = "mlp3-wide-dagger-canopies"
+    v = TAUGHT_AMONG[among]
+    # taught among test types of its stage that it does not train on: the thesis's unseen ones
+    assert set(v.types) <= set(STAGES[v.stage].eval_types) - set(STAGES[v.stage].train_types)
+    rows = stage_controllers("KL", str(_folder(tmp_path, ("mlp3", "mlp3-wide-dagger", among))))
+    assert [r for r in rows if r.startswith(among)] == [
+        among, among + " w/o collision override", among + " + safety filter"
+    ]  # fmt: skip
+    assert rows[among + " w/o collision override"].collision == "off"
+    assert rows[among + " + safety filter"].safety
+    assert rows[among].policy == f"policy-KL-{among}"
+    # the variants of ours stay the wide DAgger policy's
+    assert "mlp3-wide-dagger + safety filter" in rows
+    assert is_learned(among) and not ours(among) and not ours(among + " + safety filter")
+    assert ours("mlp3-wide-dagger") and not ours("expert")
+    # the rows the study flies (no ablations): the policy alone
+    plain = stage_controllers("KL", str(tmp_path), ablations=False)
+    assert among in plain and among + " + safety filter" not in plain
+
+    def s(t, row, metric):
+        return {"env_type": t, "controller": row, "success_rate": 1.0, "mean_metric": metric}
+
+    val = [s("C", "mlp3-wide-dagger", 0.90), s("C", among, 0.95), s("M", among, 0.99),
+           s("M", "mlp3-wide-dagger", 0.97)]  # fmt: skip
+    assert choose(val, ours) == {"C": "mlp3-wide-dagger", "M": "mlp3-wide-dagger"}
+    assert _among(val) == {"C": among}  # M: not a type it was taught among

@@ -365,3 +365,29 @@ def test_dagger_environments_add_fresh_ones_of_types_the_stage_does_not_train_on
     assert [s.meta.index for s in third[3:]] == [ALSO_START + 2, ALSO_START + 3]
     assert all(SPLITS[t].count <= ALSO_START for t in SPLITS)
     assert second[3].canopies  # C: trees with canopies, and passers-by
+
+
+def test_the_variant_taught_among_a_test_type_is_checked_by_name_stage_and_network(tmp_path):
+    import pytest
+
+    from nasfm.learn.models import ModelMismatchError, load_model, save_model
+    from nasfm.pipeline.learning import Place, dagger_stage
+    from nasfm.pipeline.settings import ReproduceSettings
+    from nasfm.stages import TAUGHT_AMONG
+
+    among = TAUGHT_AMONG["mlp3-wide-dagger-canopies"]
+    assert (among.stage, among.model, among.types) == ("KL", "mlp3-wide", ("C",))
+    model = train_all("policy", _kl_base(30), models=["mlp3-wide"], epochs=1).models["mlp3-wide"]
+    model.metadata["variant"] = among.variant
+    save_model(model, tmp_path / f"policy-KL-{among.variant}.npz")
+    # copied over the run's wide DAgger policy, it is refused by name
+    wrong = save_model(model, tmp_path / "policy-KL-mlp3-wide-dagger.npz")
+    with pytest.raises(ModelMismatchError, match="mlp3-wide-dagger-canopies, not the policy KL"):
+        load_model(wrong)
+    place = Place(ReproduceSettings(quick=True), tmp_path / "cache", tmp_path, print)
+    for stage, network, robust in (("D", "mlp3-wide", False), ("KL", "mlp3", False),
+                                   ("KL", "mlp3", True)):  # fmt: skip
+        with pytest.raises(ValueError, match="is stage KL's mlp3-wide policy|robust variant"):
+            dagger_stage(place, stage, None, {}, robust, None, network, among)
+    assert ReproduceSettings(quick=True).among_count(35) == 2
+    assert ReproduceSettings().among_count(35) == 35

@@ -134,6 +134,26 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
     line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
     assert "12.5 % · 0.250 m/s² (expert 5.0 %) |" in line
     assert "expert + safety filter" not in [r["row"] for r in headline_rows(results)]
+    # a variant taught among the type (beyond the thesis's protocol) gets a row of its own
+    from nasfm.report.headline import AMONG_KIND
+
+    among = "mlp3-wide-dagger-canopies"
+    results["summary"].append(_summary_row("A", among, 0.88, 0, 0))
+    results["episodes"] += [
+        {
+            "stage": "AB",
+            "env_type": "A",
+            "controller": among,
+            "env_name": f"A-{i}",
+            "mean_metric": 0.88,
+        }
+        for i in range(2)
+    ]
+    results["chosen_by"]["AB"]["among"] = {"A": among}
+    assert [(r["kind"], r["row"]) for r in headline_rows(results)][3] == (AMONG_KIND, among)
+    answer, _ = headline(results)
+    assert "which the thesis keeps unseen (on A;" in answer
+    assert answer.count("touched something in 0 of 2 test episodes") == 2  # filtered, among
     # a results file from before the two were told apart keeps its single "ours" row
     del results["chosen_by"]
     assert [r["kind"] for r in headline_rows(results)][1:] == ["ours (best variant)"]
@@ -155,7 +175,10 @@ def test_the_dagger_section_lists_every_variant_and_iteration_with_its_condition
                                       "file": "m/policy-KL-mlp3-wide-dagger-dart.npz"}},
         "predictor-paths": {"files": {}},
     }  # fmt: skip
+    learned["policy-KL"]["mlp3-wide-dagger-canopies"] = {"history": [h(1, "ideal")]}
     md = "\n".join(dagger_section(learned))
+    assert "| KL | mlp3-wide-dagger-canopies | 1 | ideal | 0.500 |" in md
+    assert "`mlp3-wide-dagger-canopies` (beyond the thesis's protocol)" in md
     assert "| KL | mlp3-dagger | 2 | ideal | 0.000 |" in md
     assert "| KL | mlp3-dagger-robust | 1 | quadrotor + mocap + gusts | 0.500 |" in md
     # the wide run is named by its file; its fit: aggregate size, both skills, last contacts

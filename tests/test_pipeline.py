@@ -77,7 +77,8 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     names = {p.name.split(".")[0] for p in (out / "models").iterdir()}
     for stem in ("policy-KL-mlp3", "policy-AB-mlp5", "predictor-paths-mlp5",
                  "collision-collision-mlp2", "collision-collision-mlp2-visited",
-                 "policy-D-mlp3-wide", "policy-D-mlp3-wide-dagger"):  # fmt: skip
+                 "policy-D-mlp3-wide", "policy-D-mlp3-wide-dagger",
+                 "policy-KL-mlp3-wide-dagger-canopies"):  # fmt: skip
         assert stem in names
     results = json.loads((out / "results.json").read_text())
     evaluated = {(r["env_type"], r["controller"]) for r in results["summary"]}
@@ -90,6 +91,13 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     for stage, types in (("AB", "AB"), ("D", "D"), ("KL", "LMC"), ("Lab", ["Lab"])):
         assert set(results["chosen"][stage]) == set(types)
     assert all("success_rate" in s and "contacts_person" in s for s in results["summary"])
+    # the KL policy taught among C too: chosen apart on C only, never as ours
+    among = "mlp3-wide-dagger-canopies"
+    assert set(results["chosen_by"]["KL"]["among"]) == {"C"}
+    assert results["chosen_by"]["KL"]["among"]["C"].startswith(among)
+    assert not any(r.startswith(among) for by in results["chosen_by"].values()
+                   for kind in ("alone", "filtered") for r in by[kind].values())  # fmt: skip
+    assert "taught among it too" in md and ("C", among + " + safety filter") in evaluated
     # the robustness study: every stage under the four conditions, one test env per type
     robust = results["robustness"]
     assert {r["conditions"] for r in robust} == {

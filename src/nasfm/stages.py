@@ -16,8 +16,10 @@ __all__ = [
     "POLICY_STAGES",
     "PREFERRED",
     "STAGES",
+    "TAUGHT_AMONG",
     "ModelKind",
     "Stage",
+    "TaughtAmong",
     "find_model_file",
     "get_stage",
     "model_filename",
@@ -77,6 +79,39 @@ STAGES: dict[str, Stage] = {
 
 #: The policy stages, in the order of the thesis's tables.
 POLICY_STAGES: tuple[str, ...] = tuple(n for n, s in STAGES.items() if s.kind is ModelKind.POLICY)
+
+
+@dataclass(frozen=True)
+class TaughtAmong:
+    """A policy variant beyond the thesis's protocol: DAgger teaches a stage's policy among
+    fresh environments of types the stage is *tested* on but does not train on, beside its own
+    (e.g. stage KL among C's canopies and passers-by). The thesis keeps those types unseen, so
+    the variant's rows are never chosen as "ours" (they would no longer measure how the
+    policy carries over to an unseen type); the report shows them beside ours, on those types.
+
+    Attributes:
+        variant: the model name of its file and rows.
+        stage: the policy stage.
+        model: the network DAgger teaches, from the stage's behaviour-cloned ``model``.
+        also: (type, fresh environments per DAgger iteration) of the types it also flies.
+    """
+
+    variant: str
+    stage: str
+    model: str
+    also: tuple[tuple[str, int], ...]
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        """The test types it is taught among."""
+        return tuple(t for t, _ in self.also)
+
+
+#: The variants taught among a test type, by model name.
+TAUGHT_AMONG: dict[str, TaughtAmong] = {
+    v.variant: v
+    for v in (TaughtAmong("mlp3-wide-dagger-canopies", "KL", "mlp3-wide", (("C", 35),)),)
+}
 
 
 def get_stage(name: str) -> Stage:

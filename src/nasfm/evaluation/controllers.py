@@ -19,9 +19,10 @@ from ..control.safety import SafetyFilter, SafetyParams
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
 from ..learn.options import SAFETY_SUFFIX, VISITED_DETECTOR
 from ..sim.rollout import Controller
-from ..stages import ModelKind, model_stem, policy_stage
+from ..stages import TAUGHT_AMONG, ModelKind, model_stem, policy_stage
 
 __all__ = [
+    "AMONG_VARIANTS",
     "BASELINES",
     "best_policy",
     "POLICY_MODELS",
@@ -38,13 +39,15 @@ __all__ = [
     "is_filtered",
     "is_learned",
     "parse_controller",
+    "taught_among",
     "stage_controllers",
 ]
 
 #: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours; ``-dart``: its
 #: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``; ``-robust``: flown
 #: under realistic flight, sensing and wind; ``mlp3-wide``: the 3-layer shape 64 units wide,
-#: beyond the thesis's sizes, and its DAgger policy).
+#: beyond the thesis's sizes, and its DAgger policy; then the variants taught among a test
+#: type, :data:`~nasfm.stages.TAUGHT_AMONG`).
 POLICY_MODELS = (
     "linear",
     "mlp3",
@@ -55,6 +58,7 @@ POLICY_MODELS = (
     "mlp3-wide",
     "mlp3-wide-dagger",
     "mlp3-wide-dagger-dart",
+    *TAUGHT_AMONG,
 )
 
 
@@ -140,6 +144,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     VISITED_SUFFIX: {"collision": VISITED_DETECTOR},
     VISITED_SUFFIX + SAFETY_SUFFIX: {"collision": VISITED_DETECTOR, "safety": True},
 }
+#: The variants of a policy taught among a test type (:data:`~nasfm.stages.TAUGHT_AMONG`):
+#: alone, as flown best by the wide DAgger policy, and over the filter.
+AMONG_VARIANTS = (" w/o collision override", SAFETY_SUFFIX)
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
 
@@ -161,6 +168,13 @@ def is_learned(row: str) -> bool:
     return row.partition(" ")[0] in POLICY_MODELS
 
 
+def taught_among(row: str) -> tuple[str, ...]:
+    """The test types a learned row's policy was taught among, beyond the thesis's protocol
+    (:class:`~nasfm.stages.TaughtAmong`; empty for every other row)."""
+    among = TAUGHT_AMONG.get(row.partition(" ")[0])
+    return () if among is None else among.types
+
+
 def is_filtered(row: str) -> bool:
     """Whether a row flies over the braking safety filter."""
     return row.endswith(SAFETY_SUFFIX)
@@ -180,7 +194,9 @@ def stage_controllers(
     the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`: without the
     predictor, without the collision override, over the braking safety filter, both of the
     latter, and (where the folder has it) with the collision detector taught the states the
-    DAgger policies visit, alone and over the filter. With ``ablations`` the expert flies over
+    DAgger policies visit, alone and over the filter; a policy taught among a test type
+    (:data:`~nasfm.stages.TAUGHT_AMONG`) flies the :data:`AMONG_VARIANTS` too, and is never
+    the best one. With ``ablations`` the expert flies over
     the filter too (:data:`FILTERED_EXPERT`), the measure of how often the filter brakes the
     behaviour the policies imitate.
     """
@@ -199,8 +215,11 @@ def stage_controllers(
 
     for m in present:
         out[m] = learned(m, m)
-    if ablations and present:
-        best = best_policy(present)
+        for suffix in AMONG_VARIANTS if ablations and m in TAUGHT_AMONG else ():
+            out[m + suffix] = learned(m, m + suffix, **VARIANTS[suffix])
+    ours = [m for m in present if m not in TAUGHT_AMONG]
+    if ablations and ours:
+        best = best_policy(ours)
         for suffix, options in VARIANTS.items():
             detector = options.get("collision")
             if detector not in (None, OFF) and not has_model(

@@ -8,7 +8,9 @@ Per policy stage (AB, D, KL, Lab) and each environment type it is scored on:
    environments (:mod:`nasfm.world.splits`);
 2. **choice**: per type, the learned row with the highest validation success
    rate, ties broken by the higher mean metric (:func:`choose`) — our best
-   variant, chosen without looking at the test environments;
+   variant, chosen without looking at the test environments (of the policies that kept the
+   thesis's protocol: a policy taught among a test type, beyond it, is chosen apart, on the
+   types it was taught among, :data:`~nasfm.stages.TAUGHT_AMONG`);
 3. **test**: every row, baselines included, flies the *test* environments; the
    report scores the chosen row there;
 4. **showcase**: the expert, the thesis's method (3-layer policy) and the chosen
@@ -35,6 +37,7 @@ from ..evaluation.controllers import (
     is_filtered,
     is_learned,
     stage_controllers,
+    taught_among,
 )
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
 from ..sim.conditions import IDEAL, Conditions
@@ -44,7 +47,7 @@ from ..world.generate import generate
 from ..world.splits import split_indices
 from .workers import in_workers
 
-__all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "row_slug"]
+__all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "ours", "row_slug"]
 
 #: The row flown as the thesis's method: its best learned model on every type of Table 8.
 THESIS_METHOD_ROW = "mlp3"
@@ -74,6 +77,18 @@ def choose(val_summary: Sequence[dict[str, Any]], learned: Callable[[str], bool]
         if s["env_type"] not in best or key > best[s["env_type"]]:
             best[s["env_type"]] = key
     return {t: k[2] for t, k in best.items()}
+
+
+def ours(row: str) -> bool:
+    """Whether a row is a candidate for "ours": a learned row whose policy kept the thesis's
+    protocol (never taught among a test type, :func:`taught_among`)."""
+    return is_learned(row) and not taught_among(row)
+
+
+def _among(val_summary: Sequence[dict[str, Any]]) -> dict[str, str]:
+    """Per test type, the best row without the filter of the policies taught among it."""
+    best = choose(val_summary, lambda r: bool(taught_among(r)) and not is_filtered(r))
+    return {t: r for t, r in best.items() if t in taught_among(r)}
 
 
 def _row_key(key: dict, stage: str, part: str, name: str, spec: ControllerSpec,
@@ -226,9 +241,11 @@ def closed_loop(
 
     Returns:
         ``{"test": episode rows, "validation": episode rows, "chosen": {stage: {type: row}},
-        "chosen_by": {stage: {"alone" | "filtered": {type: row}}},
+        "chosen_by": {stage: {"alone" | "filtered" | "among": {type: row}}},
         "showcase": [{"stage", "row", "env", "file"}], "specs": {stage: [env names]}}``;
-        ``chosen_by`` holds the best learned row without and with the safety filter.
+        ``chosen_by`` holds our best learned row without and with the safety filter (of the
+        policies that kept the thesis's protocol, :func:`ours`), and on the types a policy
+        was taught among (:data:`~nasfm.stages.TAUGHT_AMONG`), the best row of those alone.
     """
     out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "chosen_by": {},
                            "showcase": [], "specs": {}}  # fmt: skip
@@ -242,10 +259,11 @@ def closed_loop(
         val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log, flown,
                              conditions)  # fmt: skip
         val_summary = summarise(val)
-        chosen = choose(val_summary, is_learned)
+        chosen = choose(val_summary, ours)
         out["chosen_by"][stage] = {
-            "alone": choose(val_summary, lambda r: is_learned(r) and not is_filtered(r)),
-            "filtered": choose(val_summary, lambda r: is_learned(r) and is_filtered(r)),
+            "alone": choose(val_summary, lambda r: ours(r) and not is_filtered(r)),
+            "filtered": choose(val_summary, lambda r: ours(r) and is_filtered(r)),
+            "among": _among(val_summary),
         }
         test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log, flown,
                               conditions)  # fmt: skip

@@ -27,6 +27,7 @@ from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.conditions import PRESETS
 from ..sim.rollout import rollout
+from ..stages import TaughtAmong
 from ..world.generate import generate
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
@@ -209,20 +210,24 @@ def policy_stages(
     }
 
 
-def _dagger_cache(stage: str, robust: bool, model: str = "mlp3") -> str:
+def _dagger_cache(stage: str, robust: bool, model: str = "mlp3",
+                  among: TaughtAmong | None = None) -> str:  # fmt: skip
+    if among is not None:
+        return f"dagger-{among.variant}-{stage}"
     head = "dagger" if model == "mlp3" else f"dagger-{model}"
     return f"{head}-robust-{stage}" if robust else f"{head}-{stage}"
 
 
-#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file, model).
-DaggerJob = tuple[str, Any, bool, "str | None", str]
+#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file, model, the
+#: variant taught among a test type or None).
+DaggerJob = tuple[str, Any, bool, "str | None", str, "TaughtAmong | None"]
 
 
 def _dagger_worker(task: tuple) -> None:
     """A DAgger run in a worker process (top level, picklable): trains and caches it."""
-    settings, cache, models, stage, pred_path, key, robust, start, model = task
+    settings, cache, models, stage, pred_path, key, robust, start, model, among = task
     place = Place(settings, Path(cache), Path(models), print)
-    dagger_stage(place, stage, pred_path, key, robust, start, model)
+    dagger_stage(place, stage, pred_path, key, robust, start, model, among)
 
 
 def dagger_stages(
@@ -231,14 +236,14 @@ def dagger_stages(
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
     yet cached first in ``workers`` parallel processes (each run is one core's work:
     one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
-    todo = [j for j in jobs if not is_cached(at.cache, _dagger_cache(j[0], j[2], j[4]), j[1])]
+    todo = [j for j in jobs
+            if not is_cached(at.cache, _dagger_cache(j[0], j[2], j[4], j[5]), j[1])]  # fmt: skip
     # the longest runs first (the larger network trains longest), so no worker idles at the end
-    todo.sort(key=lambda j: j[4] == "mlp3")
-    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, key, robust, start,
-              model) for stage, key, robust, start, model in todo]  # fmt: skip
+    todo.sort(key=lambda j: (j[5] is None, j[4] == "mlp3"))
+    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, *rest)
+             for stage, *rest in todo]  # fmt: skip
     in_workers(_dagger_worker, tasks, workers)
-    return [dagger_stage(at, stage, pred_path, key, robust, start, model)
-            for stage, key, robust, start, model in jobs]  # fmt: skip
+    return [dagger_stage(at, stage, pred_path, *rest) for stage, *rest in jobs]
 
 
 def dagger_trainer(settings: ReproduceSettings, base: Any, model: str) -> Callable[[Any, Any], Any]:
@@ -267,22 +272,29 @@ def dagger_stage(
     robust: bool = False,
     start: str | None = None,
     model: str = "mlp3",
+    among: TaughtAmong | None = None,
 ) -> dict[str, Any]:
     """DAgger for the MLP policy ``model`` of a stage on its train environments (cached);
     with ``robust`` (the 3-layer policy only), the variant ``mlp3-dagger-robust`` flown under
     :data:`ROBUST_CONDITIONS`, each batch on its own randomised vehicle and latency
     (:mod:`nasfm.sim.randomise`). ``start``: the stage's behaviour-cloned ``model`` file
     (trained on the same dataset with the same settings), begun from instead of training it
-    again. The iterations: :meth:`ReproduceSettings.dagger_iterations_of`."""
+    again. ``among``: the variant taught also among fresh environments of test types
+    (:class:`~nasfm.stages.TaughtAmong`; :meth:`ReproduceSettings.among_count` of them per
+    iteration). The iterations: :meth:`ReproduceSettings.dagger_iterations_of`."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
     if robust and model != "mlp3":
         raise ValueError(f"the robust variant is the 3-layer policy's, not {model}'s")
+    if among is not None and (robust or (among.stage, among.model) != (stage, model)):
+        raise ValueError(f"{among.variant} is stage {among.stage}'s {among.model} policy")
     name = ROBUST_VARIANT if robust else settings.dagger_variant(model)
+    name = name if among is None else among.variant
+    also = None if among is None else {t: settings.among_count(n) for t, n in among.also}
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        specs = dagger_environments(train_envs, settings.seed)
+        specs = dagger_environments(train_envs, settings.seed, also=also)
 
         def predictor() -> Any:
             if pred_path is None:
@@ -305,7 +317,7 @@ def dagger_stage(
                 "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
 
     out, hit = cached_files(
-        cache, _dagger_cache(stage, robust, model), key, compute, lambda o: [o["file"]]
+        cache, _dagger_cache(stage, robust, model, among), key, compute, lambda o: [o["file"]]
     )
     log(f"{name} {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
     return out

@@ -44,10 +44,11 @@ from ..learn.models import MODELS
 from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES
+from ..stages import POLICY_STAGES, TAUGHT_AMONG
 from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
+    ALSO_START,
     Place,
     dagger_stages,
     episode_files,
@@ -122,7 +123,7 @@ class _Run:
             key = {f"{k[0]}-{k[1]}": digested(v["files"]) for k, v in self.learned.items()
                    if k[0] != "policy"}  # fmt: skip
             key["policy"] = digested(self.learned[("policy", stage)]["files"])
-            for extra in DAGGER_ENTRIES.values():
+            for extra in (*DAGGER_ENTRIES.values(), *TAUGHT_AMONG):
                 file = self.learned[("policy", stage)].get(extra, {}).get("file")
                 key[extra] = None if file is None else digested({extra: file})[extra]
             keys[stage] = key
@@ -194,12 +195,19 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
             for robust in robusts:
                 # the robust variant's labels come from the expert planning through each model
                 robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
-                jobs.append((stage, robust_key if robust else key, robust, start, model))
+                jobs.append((stage, robust_key if robust else key, robust, start, model, None))
+            for among in TAUGHT_AMONG.values():
+                if (among.stage, among.model) != (stage, model):
+                    continue
+                also = {t: settings.among_count(n) for t, n in among.also}
+                among_key = {**key, "among": also, "from": ALSO_START}
+                jobs.append((stage, among_key, False, start, model, among))
     workers = settings.workers or default_workers()
-    for (stage, _, robust, _, model), out in zip(
+    for (stage, _, robust, _, model, among), out in zip(
         jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True
     ):
-        run.learned[("policy", stage)][DAGGER_ENTRIES[(model, robust)]] = out
+        entry = DAGGER_ENTRIES[(model, robust)] if among is None else among.variant
+        run.learned[("policy", stage)][entry] = out
 
 
 def _visited_detector(run: _Run, pred_path: str | None) -> None:

@@ -121,6 +121,11 @@ class ReproduceSettings:
         :attr:`dagger_epochs` epochs of the ``demonstrations`` alone (at least one epoch)."""
         return same_steps(self.dagger_epochs, demonstrations, train)
 
+    def among_count(self, count: int) -> int:
+        """Fresh environments per DAgger iteration of a type a variant is taught among
+        (:class:`~nasfm.stages.TaughtAmong`): its ``count`` in the full run, 2 in a quick one."""
+        return min(count, 2) if self.quick else count
+
     def dagger_variant(self, model: str = "mlp3") -> str:
         """The DAgger policy's model name: ``<model>-dagger``, or ``<model>-dagger-dart``."""
         return f"{model}-dagger-dart" if self.dart > 0 else f"{model}-dagger"

@@ -11,6 +11,7 @@ from ..config import SimParams
 from ..control.expert import ExpertParams
 from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M, MIN_WAIT_S, SETTLE_S
 from ..sim.sensing import SensingParams
+from ..stages import TAUGHT_AMONG
 
 __all__ = ["GLOSSARY"]
 
@@ -144,6 +145,16 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "(`mlp3-wide`) and then taught by DAgger like `mlp3-dagger`, for 8 iterations "
         "(2 in a quick run): the thesis's size stops gaining from more rounds, this one does "
         "not.",
+    ),
+    (
+        "mlp3-wide-dagger-canopies",
+        "beyond the thesis's protocol, as its name says: stage KL's wide policy taught by "
+        "DAgger like `mlp3-wide-dagger`, each fresh iteration flying also "
+        f"{dict(TAUGHT_AMONG['mlp3-wide-dagger-canopies'].also)['C']} fresh C environments "
+        "(trees and passers-by; 2 in a quick run; numbered past every thesis set, so none of "
+        "them a validation or test one). The thesis keeps C unseen by the KL policies, so its rows "
+        "(alone, w/o collision override, + safety filter) are shown beside ours, never chosen "
+        "as ours; the headline gives its C row apart.",
     ),
     (
         "expert, asfm, follow",

@@ -11,6 +11,9 @@ Per environment type, three rows scored on the *test* episodes:
   the filter overrode it, beside how often it brakes our expert itself (row
   ``expert + safety filter``): a policy that imitates the expert is not braked less than that.
 
+On a type a policy variant was also taught among (:data:`~nasfm.stages.TAUGHT_AMONG`,
+beyond the thesis's protocol), a fourth row: that variant's best row without the filter.
+
 Each row gives its contacts by kind (episodes with a contact with a person, an obstacle,
 the floor, the bounds), so "safe by itself" is read off the second row.
 
@@ -110,6 +113,7 @@ def _paired(episodes: Sequence[dict[str, Any]], stage: str, t: str, row: str) ->
 THESIS_KIND = "thesis's method"
 ALONE_KIND = "ours alone (no safety filter)"
 FILTERED_KIND = "ours + safety filter"
+AMONG_KIND = "taught among it too (beyond the thesis's protocol; no safety filter)"
 
 
 def _ours(results: dict[str, Any], stage: str, t: str) -> list[tuple[str, str | None]]:
@@ -118,7 +122,9 @@ def _ours(results: dict[str, Any], stage: str, t: str) -> list[tuple[str, str | 
     by = results.get("chosen_by", {}).get(stage)
     if by is None:
         return [("ours (best variant)", results.get("chosen", {}).get(stage, {}).get(t))]
-    return [(ALONE_KIND, by["alone"].get(t)), (FILTERED_KIND, by["filtered"].get(t))]
+    out = [(ALONE_KIND, by["alone"].get(t)), (FILTERED_KIND, by["filtered"].get(t))]
+    among = by.get("among", {}).get(t)
+    return out + [(AMONG_KIND, among)] if among else out
 
 
 def contacts_by_kind(s: dict[str, Any]) -> str:
@@ -250,7 +256,8 @@ def _ours_sentence(o: dict[str, int], what: str) -> str:
 def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
     """The plain-language paragraph at the top of the report."""
     m = _tally(rows, THESIS_KIND)
-    ours = [(k, _tally(rows, k)) for k in (ALONE_KIND, FILTERED_KIND, "ours (best variant)")]
+    kinds = (ALONE_KIND, FILTERED_KIND, "ours (best variant)", AMONG_KIND)
+    ours = [(k, _tally(rows, k)) for k in kinds]
     ours = [(k, o) for k, o in ours if o["types"]]
     if not m["types"] and not ours:
         return "No learned policy was evaluated, so this run cannot answer the question."
@@ -263,6 +270,10 @@ def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
         FILTERED_KIND: "Over the braking safety filter, our best",
         "ours (best variant)": "Our best variant per type (chosen on validation episodes, "
         "scored on test)",
+        AMONG_KIND: "Taught by DAgger among environments of the test type too, which the "
+        "thesis keeps unseen (on "
+        + ", ".join(sorted({r["type"] for r in rows if r["kind"] == AMONG_KIND}))
+        + "; beyond its protocol, so never counted as ours above), our policy by itself",
     }
     text = (
         f"**Does the learned drone accompany its person as well as the thesis's did?** Flown as "
@@ -305,7 +316,10 @@ def headline(results: dict[str, Any]) -> tuple[str, str]:
         "not braked less than that. Ours are any learned model and variant, chosen on the "
         "type's validation episodes (the column *validation* gives their score there). The "
         "contacts are counted by kind: episodes that touched a person, an obstacle, the floor, "
-        "the bounds.",
+        "the bounds. On a type that a policy variant was also taught among (by DAgger, on "
+        "fresh environments of it: beyond the thesis's protocol, which keeps it unseen), a "
+        "fourth row gives that variant's best row without the filter, chosen the same way; "
+        "it is never one of ours.",
         "",
         _table(rows),
         "",

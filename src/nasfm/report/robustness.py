@@ -65,8 +65,9 @@ FOLLOWS = 0.5
 
 
 def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float) -> list[str]:
-    """The learned rows that keep ``share`` of their ideal metric with no contact on every type,
-    and follow in the ideal simulator there (:data:`FOLLOWS` of the expert's ideal metric)."""
+    """The learned rows that keep ``share`` of their ideal metric with no contact on every type
+    (flown on every type of the study: a variant of one stage's policy is not), and follow in
+    the ideal simulator there (:data:`FOLLOWS` of the expert's ideal metric)."""
     ideal = {(s.get("stage"), s["env_type"], s["controller"]): s["mean_metric"]
              for s in summary if s["conditions"] == "ideal"}  # fmt: skip
 
@@ -80,10 +81,12 @@ def targets_met(summary: Sequence[dict[str, Any]], conditions: str, share: float
     by_row: dict[str, list[dict[str, Any]]] = {}
     for s in mine:
         by_row.setdefault(s["controller"], []).append(s)
+    types = {s["env_type"] for s in mine}  # a row flown on some types only cannot meet it
     return [
         row
         for row, group in by_row.items()
-        if all(
+        if {g["env_type"] for g in group} == types
+        and all(
             g["ratio_to_ideal"] >= share and g["episodes_with_contact"] == 0 and follows(g)
             for g in group
         )  # fmt: skip

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from ..stages import TAUGHT_AMONG, TaughtAmong
 from .document import markdown_table
 from .thesis import thesis_figures
 
@@ -114,7 +115,7 @@ def learning_tables(
 
 #: A stage's DAgger runs in its learned entry, and their model names where no file says it.
 _DAGGER_RUNS = {"dagger": "mlp3-dagger", "dagger_wide": "mlp3-wide-dagger",
-                "dagger_robust": "mlp3-dagger-robust"}  # fmt: skip
+                "dagger_robust": "mlp3-dagger-robust", **{v: v for v in TAUGHT_AMONG}}  # fmt: skip
 
 
 def _variant(entry: str, run: dict[str, Any]) -> str:
@@ -177,13 +178,24 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "rounds, as it keeps gaining from them) (`-dagger-dart` when noise "
         "of the standard deviation shown, m/s² per axis, was added to the command flown; the "
         "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
-        "conditions shown (Table 8.5 flies it).",
+        "conditions shown (Table 8.5 flies it). "
+        + " ".join(_among_text(a) for a in TAUGHT_AMONG.values()),
         "",
         markdown_table(header, rows),
         "",
         *_fit_lines(learned),
         *_visited_lines(learned),
     ]
+
+
+def _among_text(among: TaughtAmong) -> str:
+    also = ", ".join(f"{n} fresh {t}" for t, n in among.also)
+    return (
+        f"`{among.variant}` (beyond the thesis's protocol) is stage {among.stage}'s "
+        f"`{among.model}` taught the same way, each fresh round flying also {also} "
+        f"environments (test types of the stage it does not train on; none of them a "
+        "validation or test one): its rows are shown beside ours, never chosen as them."
+    )
 
 
 def _visited_lines(learned: dict[str, Any]) -> list[str]:
