@@ -12,8 +12,10 @@ DAgger again from its behaviour-cloned start, as the pipeline does, with one cha
 the robust variant's conditions on randomised vehicles, ``passers`` with every second fresh
 K and L environment one with passers-by (``dagger_environments``'s ``passers_by``),
 ``canopies`` with fresh C environments (trees and passers-by, the type the KL policies are
-tested on unseen) beside the fresh K and L ones, half as many as of K (``dagger_environments``'s
-``also``: from index 1000, past C's thesis sets, below the flown 20000); each is
+tested on unseen) beside the fresh K and L ones, as many as the pipeline's own such row,
+``mlp3-wide-dagger-canopies`` (:data:`nasfm.stages.TAUGHT_AMONG`; ``dagger_environments``'s
+``also``: from index 1000, past C's thesis sets, below the flown 20000: a run's own row of
+that name can be flown with ``--rows``); each is
 saved in a folder of its own (``FOLDER/dart``, ...) as ``policy-KL-<model>-dagger-dart.npz``,
 a DAgger name the model loader accepts (``--model``: the network taught, ``mlp3-wide`` or
 ``mlp3``). Then every row flies
@@ -45,6 +47,7 @@ from nasfm.pipeline.learning import (
 )
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
+from nasfm.stages import TAUGHT_AMONG
 
 WIDE = "mlp3-wide"
 
@@ -56,8 +59,8 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
     base = load_dataset(run / "datasets" / "policy-KL.npz")
     crowded = ("K", "L") if kind == "passers" else ()
     train_envs = _train_environments(base)
-    # trees and passers-by: half as many fresh C environments per iteration as of K
-    also = {"C": max(1, sum(t == "K" for t, _ in train_envs) // 2)} if kind == "canopies" else None
+    # trees and passers-by: as many fresh C environments per iteration as the pipeline's row
+    also = dict(TAUGHT_AMONG["mlp3-wide-dagger-canopies"].also) if kind == "canopies" else None
     specs = dagger_environments(train_envs, seed, passers_by=crowded, also=also)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
     train = dagger_trainer(settings, base, model)
