@@ -215,8 +215,9 @@ def stage_controllers(
 
     for m in present:
         out[m] = learned(m, m)
-        for suffix in AMONG_VARIANTS if ablations and m in TAUGHT_AMONG else ():
-            out[m + suffix] = learned(m, m + suffix, **VARIANTS[suffix])
+        if ablations and m in TAUGHT_AMONG:
+            for suffix in AMONG_VARIANTS:
+                out[m + suffix] = learned(m, m + suffix, **VARIANTS[suffix])
     ours = [m for m in present if m not in TAUGHT_AMONG]
     if ablations and ours:
         best = best_policy(ours)

@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..control.nasfm import NASFMController
 from ..episodes.record import RecordJob
@@ -40,6 +40,7 @@ ROBUST_VARIANT = "mlp3-dagger-robust"
 __all__ = [
     "ROBUST_CONDITIONS",
     "ROBUST_VARIANT",
+    "DaggerJob",
     "Place",
     "ALSO_START",
     "dagger_environments",
@@ -218,9 +219,16 @@ def _dagger_cache(stage: str, robust: bool, model: str = "mlp3",
     return f"{head}-robust-{stage}" if robust else f"{head}-{stage}"
 
 
-#: One DAgger run of :func:`dagger_stages`: (stage, cache key, robust, start file, model, the
-#: variant taught among a test type or None).
-DaggerJob = tuple[str, Any, bool, "str | None", str, "TaughtAmong | None"]
+class DaggerJob(NamedTuple):
+    """One DAgger run of :func:`dagger_stages` (:func:`dagger_stage`'s arguments after the
+    place and the predictor)."""
+
+    stage: str
+    key: Any
+    robust: bool
+    start: str | None
+    model: str
+    among: TaughtAmong | None
 
 
 def _dagger_worker(task: tuple) -> None:
@@ -236,10 +244,10 @@ def dagger_stages(
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
     yet cached first in ``workers`` parallel processes (each run is one core's work:
     one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
-    todo = [j for j in jobs
-            if not is_cached(at.cache, _dagger_cache(j[0], j[2], j[4], j[5]), j[1])]  # fmt: skip
+    todo = [j for j in jobs if not is_cached(
+        at.cache, _dagger_cache(j.stage, j.robust, j.model, j.among), j.key)]  # fmt: skip
     # the longest runs first (the larger network trains longest), so no worker idles at the end
-    todo.sort(key=lambda j: (j[5] is None, j[4] == "mlp3"))
+    todo.sort(key=lambda j: (j.among is None, j.model == "mlp3"))
     tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, *rest)
              for stage, *rest in todo]  # fmt: skip
     in_workers(_dagger_worker, tasks, workers)
@@ -289,7 +297,7 @@ def dagger_stage(
         raise ValueError(f"{among.variant} is stage {among.stage}'s {among.model} policy")
     name = ROBUST_VARIANT if robust else settings.dagger_variant(model)
     name = name if among is None else among.variant
-    also = None if among is None else {t: settings.among_count(n) for t, n in among.also}
+    also = None if among is None else settings.among_counts(among)
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")

@@ -49,6 +49,7 @@ from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
     ALSO_START,
+    DaggerJob,
     Place,
     dagger_stages,
     episode_files,
@@ -195,19 +196,18 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
             for robust in robusts:
                 # the robust variant's labels come from the expert planning through each model
                 robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
-                jobs.append((stage, robust_key if robust else key, robust, start, model, None))
+                jobs.append(DaggerJob(stage, robust_key if robust else key, robust, start, model,
+                                      None))  # fmt: skip
             for among in TAUGHT_AMONG.values():
                 if (among.stage, among.model) != (stage, model):
                     continue
-                also = {t: settings.among_count(n) for t, n in among.also}
-                among_key = {**key, "among": also, "from": ALSO_START}
-                jobs.append((stage, among_key, False, start, model, among))
+                among_key = {**key, "among": settings.among_counts(among), "from": ALSO_START}
+                jobs.append(DaggerJob(stage, among_key, False, start, model, among))
     workers = settings.workers or default_workers()
-    for (stage, _, robust, _, model, among), out in zip(
-        jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True
-    ):
-        entry = DAGGER_ENTRIES[(model, robust)] if among is None else among.variant
-        run.learned[("policy", stage)][entry] = out
+    for job, out in zip(jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True):
+        among = job.among
+        entry = DAGGER_ENTRIES[(job.model, job.robust)] if among is None else among.variant
+        run.learned[("policy", job.stage)][entry] = out
 
 
 def _visited_detector(run: _Run, pred_path: str | None) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..sim.conditions import IDEAL, Conditions
-from ..stages import POLICY_STAGES, STAGES
+from ..stages import POLICY_STAGES, STAGES, TaughtAmong
 
 __all__ = [
     "DAGGER_MODELS",
@@ -125,6 +125,11 @@ class ReproduceSettings:
         """Fresh environments per DAgger iteration of a type a variant is taught among
         (:class:`~nasfm.stages.TaughtAmong`): its ``count`` in the full run, 2 in a quick one."""
         return min(count, 2) if self.quick else count
+
+    def among_counts(self, among: TaughtAmong) -> dict[str, int]:
+        """Type -> fresh environments per DAgger iteration of the variant ``among`` flies
+        beside its stage's own (:meth:`among_count` of each)."""
+        return {t: self.among_count(n) for t, n in among.also}
 
     def dagger_variant(self, model: str = "mlp3") -> str:
         """The DAgger policy's model name: ``<model>-dagger``, or ``<model>-dagger-dart``."""
