@@ -186,10 +186,31 @@ def test_round_a_standing_person_the_rest_cost_keeps_the_expert_in_place():
 
     specs = [generate("Lab", i, 0) for i in split_indices("Lab", "test", 3)]
     drift, metric = {}, {}
-    for w in (0.0, ExpertParams().w_rest):
-        episodes = rollout(specs, ExpertController(ExpertParams(w_rest=w)))
+    for w in (0.0, ExpertParams().w_rest):  # full sampling noise: the rest cost's own effect
+        episodes = rollout(specs, ExpertController(ExpertParams(w_rest=w, rest_noise=1.0)))
         drift[w] = np.mean([s["wait_drift_m"] for s in flight_symptoms(episodes)])
         metric[w] = np.mean([episode_summary(ep)["mean_metric"] for ep in episodes])
     assert ExpertParams().w_rest > 0 and drift[0.0] > 0.9
     assert drift[ExpertParams().w_rest] < drift[0.0] / 3
     assert metric[ExpertParams().w_rest] > metric[0.0] - 0.01
+
+
+def test_quieter_sampling_round_a_standing_person_holds_the_drone_still():
+    """The hold test (the companion walks, stands 12 s, walks on; nobody else): with the
+    sampling noise at its walking std all the time the expert wanders round its standing person
+    (the softmin mean of the samples is noisy and the cost almost flat); at ``rest_noise`` of it
+    where the companion stands, it wanders less than half as far, at no cost to its metric."""
+    from nasfm.control.expert import ExpertParams
+    from nasfm.evaluation.robustness import HOLD_SETTLE_S, flight_symptoms, hold_specs
+
+    specs = hold_specs(range(20000, 20008), 7)
+    drift, metric = {}, {}
+    for share in (1.0, ExpertParams().rest_noise):
+        episodes = rollout(specs, ExpertController(ExpertParams(rest_noise=share)))
+        found = flight_symptoms(episodes, settle_s=HOLD_SETTLE_S)
+        drift[share] = np.mean([s["wait_drift_m"] for s in found])
+        metric[share] = np.mean([episode_summary(ep)["mean_metric"] for ep in episodes])
+    quiet = ExpertParams().rest_noise
+    assert quiet < 1.0 and drift[1.0] > 0.15
+    assert drift[quiet] < drift[1.0] / 2
+    assert metric[quiet] > metric[1.0] - 0.005

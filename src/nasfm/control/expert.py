@@ -29,6 +29,11 @@ Cost per sampled point (drone position p at knot time t_k):
   relative to the companion's over each knot. Round a standing person the metric is the
   same all along a ring, so without it the sampling noise lets a hovering drone slide
   round them, and DAgger's labels never tell a policy that slides to stop.
+
+Where the companion stands, the sampling noise is ``rest_noise`` of its walking std: the
+softmin-weighted mean of the samples is itself noisy, and on a cost that is almost flat round a
+standing person that noise, replanned every few frames, walks the drone slowly away (the hold
+test of :mod:`nasfm.evaluation.robustness`: 0.37 m in 9 s at full noise, 0.10 m at 0.3).
 """
 
 from __future__ import annotations
@@ -68,6 +73,13 @@ class ExpertParams(Frozen):
         "planner flies the filtered command, so it plans with the lag",
     )
     noise: float = Field(1.2, gt=0, description="std of the sampled accelerations, m/s²")
+    rest_noise: float = Field(
+        0.3,
+        gt=0,
+        le=1,
+        description="the sampled accelerations' std at knots where the companion stands, as a "
+        "share of ``noise``",
+    )
     temperature: float = Field(0.3, gt=0, description="MPPI temperature (cost units)")
     cruise_height: float = Field(2.2, description="preferred height, m")
     side_distance: float = Field(0.72, gt=0, description="horizontal offset of the guide, m")
@@ -265,8 +277,13 @@ class ExpertController:
         while self._into_knot >= R:
             nominal = np.concatenate([nominal[:, 1:], nominal[:, -1:]], axis=1)
             self._into_knot -= R
+        frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
+        heading, speed = self._heading(world, frames)
+        walking = speed > WALKING_SPEED
         # counter-based: an environment's noise depends on its own key and frame only
         eps = normal_field(self._keys, world.step, N, K) * p.noise
+        if p.rest_noise < 1.0:
+            eps *= np.where(walking, 1.0, p.rest_noise)[:, None, :, None]
         eps[:, :, 1:] = 0.6 * eps[:, :, 1:] + 0.4 * eps[:, :, :-1]  # some smoothness
         seqs = nominal[:, None] + eps
         seqs[:, 0] = nominal
@@ -282,9 +299,6 @@ class ExpertController:
         flat = seqs.reshape(B * N, K, 3)
         pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(B, N, K, 3)
 
-        frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
-        heading, speed = self._heading(world, frames)
-        walking = speed > WALKING_SPEED
         total = np.empty((B, N))
         threads_for(B * N)
         _sample_costs(pts, frames, self._future, world.people_mask, heading, walking,
