@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from dev_envs import dev_specs
+from dev_envs import DEV_START, dev_specs
 
 from nasfm.config import SimParams
 from nasfm.control.expert import ExpertController
@@ -40,8 +40,8 @@ class Observer:
     def __init__(self, inner, latency: int, window: float, cap: float = 2.5):
         self.inner, self.latency, self.window, self.cap = inner, latency, window, cap
         self.name = f"{inner.name}+observer"
-        self.dt = SimParams().dt
-        self.a_max = SimParams().a_max
+        sim = SimParams()
+        self.dt, self.a_max = sim.dt, sim.a_max
         self.tau = 0.0
 
     def plan_with(self, flight) -> None:
@@ -97,7 +97,7 @@ def main() -> None:
     args = ap.parse_args()
     for kind in args.types:
         if kind == HOLD_TYPE:
-            specs = hold_specs(range(20000, 20000 + args.count), args.seed)
+            specs = hold_specs(range(DEV_START, DEV_START + args.count), args.seed)
         else:
             specs = dev_specs([kind], args.count, args.seed)
         for name in args.conditions:
