@@ -25,8 +25,7 @@ from nasfm.sim.conditions import PRESETS, parse_conditions
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Contact
 from nasfm.stages import STAGES
-from nasfm.world.generate import generate
-from nasfm.world.splits import split_indices
+from nasfm.world.generate import split_specs
 
 CONDITIONS = {
     "ideal": PRESETS["ideal"],
@@ -54,8 +53,7 @@ def main() -> None:
     args = ap.parse_args()
     for stage in args.stages:
         types = STAGES[stage].eval_types
-        specs = [generate(t, i, args.seed) for t in types
-                 for i in split_indices(t, "test", args.test)]  # fmt: skip
+        specs = split_specs(types, "test", args.seed, args.test)
         for row in args.rows:
             make = _controller(args.run, stage, row)
             for label, cond in CONDITIONS.items():

@@ -22,8 +22,7 @@ from nasfm.control.safety import SafetyFilter
 from nasfm.evaluation.evaluate import evaluate, summarise
 from nasfm.learn.modelset import ModelSet
 from nasfm.stages import STAGES
-from nasfm.world.generate import generate
-from nasfm.world.splits import split_indices
+from nasfm.world.generate import split_specs
 
 
 def main() -> None:
@@ -35,8 +34,7 @@ def main() -> None:
     args = ap.parse_args()
     for stage in args.stages:
         types = STAGES[stage].eval_types
-        specs = [generate(t, i, args.seed) for t in types
-                 for i in split_indices(t, "test", None)]  # fmt: skip
+        specs = split_specs(types, "test", args.seed)
         rows = {"expert + safety filter": lambda: SafetyFilter(ExpertController())}
         for entry in args.runs:
             run, _, policy = entry.partition(":")

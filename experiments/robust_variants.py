@@ -35,8 +35,7 @@ from nasfm.sim.conditions import PRESETS
 from nasfm.sim.randomise import randomised
 from nasfm.sim.rollout import rollout
 from nasfm.stages import STAGES
-from nasfm.world.generate import generate
-from nasfm.world.splits import split_indices
+from nasfm.world.generate import split_specs
 
 VARIANTS = ("plain", "randomised", "no-velocity")
 
@@ -95,7 +94,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
     args = parser.parse_args()
     types = STAGES[args.stage].eval_types
-    specs = [generate(t, i, 0) for t in types for i in split_indices(t, "val", args.val)]
+    specs = split_specs(types, "val", 0, args.val)
     conditions: dict = dict(PRESETS)
     for c in ROBUST_CONDITIONS:  # vehicles none of the training draws flew (seeds 1000+)
         draws = [randomised(PRESETS[c], np.random.default_rng(1000 + j)) for j in range(3)]

@@ -25,6 +25,7 @@ from nasfm.world.generate import (
     TYPE_CODES,
     generate,
     generate_many,
+    split_specs,
 )
 from nasfm.world.spec import (
     ENV_TYPES,
@@ -156,6 +157,16 @@ def test_deterministic_and_distinct(env_type):
     b = [dump_env(e) for e in envs(env_type, 5, seed=1)]
     assert all(x != y for x, y in zip(a, b, strict=True))
     assert [dump_env(e) for e in generate_many(env_type, 3, 0, start=2)] == a[2:]
+
+
+def test_split_specs_are_the_splits_environments_in_type_order():
+    # C's test set is indices 0-9, its validation set 10-19; Lab's test set 16-31
+    got = split_specs(["C", "Lab"], "test", 3, limit=2)
+    assert [e.meta.name for e in got] == ["C-0000", "C-0001", "Lab-0016", "Lab-0017"]
+    assert dump_env(got[2]) == dump_env(generate("Lab", 16, 3))
+    assert [e.meta.index for e in split_specs(["C"], "val", 0)] == list(range(10, 20))
+    with pytest.raises(ValueError, match="unknown split"):
+        split_specs(["C"], "dev", 0)
 
 
 @pytest.mark.parametrize("env_type", ENV_TYPE_NAMES)

@@ -94,8 +94,7 @@ def evaluate(
     from ..evaluation.evaluate import evaluate as run
     from ..evaluation.evaluate import summarise
     from ..stages import policy_stage
-    from ..world.generate import ENV_TYPE_NAMES, generate
-    from ..world.splits import split_indices
+    from ..world.generate import ENV_TYPE_NAMES, split_specs
 
     conditions = conditions_of(flight, sensing, wind, latency)
     st = policy_stage(stage)
@@ -106,7 +105,7 @@ def evaluate(
         if t not in ENV_TYPE_NAMES:
             raise ValueError(f"--envs: {t!r} is not one of {', '.join(ENV_TYPE_NAMES)}")
     types = types or list(st.eval_types)
-    specs = [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
+    specs = split_specs(types, "test", seed, count)
     wanted = tuple(b for b in baselines.split(",") if b)
     chosen = stage_controllers(
         stage, None if models is None else str(models), wanted, ablations=not no_ablations

@@ -43,8 +43,7 @@ from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
-from ..world.generate import generate
-from ..world.splits import split_indices
+from ..world.generate import generate, split_specs
 from .workers import in_workers
 
 __all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "ours", "row_slug"]
@@ -201,12 +200,8 @@ def _stage_plan(seed: int, models_dir: Path, counts: tuple, key: dict) -> list[t
         rows = stage_controllers(stage, str(models_dir))
         learned = {n: s for n, s in rows.items() if is_learned(n)}
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
-        val_specs = [
-            generate(t, i, seed) for t in types for i in split_indices(t, "val", counts[0])
-        ]
-        test_specs = [
-            generate(t, i, seed) for t in types for i in split_indices(t, "test", counts[1])
-        ]
+        val_specs = split_specs(types, "val", seed, counts[0])
+        test_specs = split_specs(types, "test", seed, counts[1])
         plan.append((stage, rows, learned, stage_key, val_specs, test_specs))
     return plan
 

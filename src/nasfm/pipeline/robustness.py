@@ -48,7 +48,7 @@ from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES, STAGES, ModelKind
-from ..world.generate import generate
+from ..world.generate import split_specs
 from ..world.splits import split_indices
 from .closed_loop import THESIS_METHOD_ROW, Cached
 from .learning import ROBUST_VARIANT
@@ -81,7 +81,7 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
 def _study_specs(stage: str, seed: int, count: int) -> list:
     """The first ``count`` test environments of each type the stage is scored on."""
     types = STAGES[stage].eval_types
-    return [generate(t, i, seed) for t in types for i in split_indices(t, "test", count)]
+    return split_specs(types, "test", seed, count)
 
 
 #: The study's two tests: its stage's test environments, and the hold test (a row per test).

@@ -28,7 +28,7 @@ Placement rules, checked on every layout (:func:`_check_layout`):
 Units: metres, seconds, radians; world frame z up.
 """
 
-from .api import ENV_TYPE_NAMES, GENERATORS, env_name, generate, generate_many
+from .api import ENV_TYPE_NAMES, GENERATORS, env_name, generate, generate_many, split_specs
 from .layout import CLEARANCE, COMPANION_SPEED, DEFAULT_COUNTS, PASSAGE, TYPE_CODES, Layout
 from .types import LAB_SIZE
 
@@ -45,4 +45,5 @@ __all__ = [
     "env_name",
     "generate",
     "generate_many",
+    "split_specs",
 ]

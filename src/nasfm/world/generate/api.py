@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -10,6 +10,7 @@ from ..spec import (
     EnvSpec,
     Meta,
 )
+from ..splits import split_indices
 from .collision import gen_collision
 from .layout import _MAX_ATTEMPTS, TYPE_CODES, Layout, _check_layout, _place, _random_frame, _Retry
 from .pieces import _crossing_bots
@@ -86,3 +87,11 @@ def generate(env_type: str, index: int, seed: int, passers_by: bool = False) -> 
 def generate_many(env_type: str, count: int, seed: int, start: int = 0) -> list[EnvSpec]:
     """Environments ``start … start + count − 1`` of a type's set (see :func:`generate`)."""
     return [generate(env_type, i, seed) for i in range(start, start + count)]
+
+
+def split_specs(
+    types: Sequence[str], part: str, seed: int, limit: int | None = None
+) -> list[EnvSpec]:
+    """The environments of ``part`` ("train", "val" or "test") of each type, the first ``limit``
+    of each (all if None), in type order (:func:`~nasfm.world.splits.split_indices`)."""
+    return [generate(t, i, seed) for t in types for i in split_indices(t, part, limit)]
