@@ -2,7 +2,7 @@
 passers-by), on fresh environments that are neither validation nor test ones.
 
     python experiments/kl_generalisation.py RUN_FOLDER --out FOLDER [--train dart robust]
-        [--dart 0.5] [--iterations 8] [--types C M L] [--count 30] [--model mlp3-wide]
+        [--dart 0.5] [--among 35] [--iterations 8] [--types C M L] [--count 30] [--model mlp3-wide]
         [--rows mlp3-wide-dagger mlp3-dagger-robust ...]
 
 ``RUN_FOLDER`` is the output of a full ``nasfm reproduce --seed 7`` (its ``models/``,
@@ -15,7 +15,7 @@ K and L environment one with passers-by (``dagger_environments``'s ``passers_by`
 tested on unseen) beside the fresh K and L ones, as many as the pipeline's own such row,
 ``mlp3-wide-dagger-canopies`` (:data:`nasfm.stages.TAUGHT_AMONG`; ``dagger_environments``'s
 ``also``: from index 1000, past C's thesis sets, below the flown 20000: a run's own row of
-that name can be flown with ``--rows``); each is
+that name can be flown with ``--rows``; ``--among`` sets how many per iteration); each is
 saved in a folder of its own (``FOLDER/dart``, ...) as ``policy-KL-<model>-dagger-dart.npz``,
 a DAgger name the model loader accepts (``--model``: the network taught, ``mlp3-wide`` or
 ``mlp3``). Then every row flies
@@ -61,6 +61,8 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
     train_envs = _train_environments(base)
     # trees and passers-by: as many fresh C environments per iteration as the pipeline's row
     also = dict(TAUGHT_AMONG["mlp3-wide-dagger-canopies"].also) if kind == "canopies" else None
+    if also is not None and args.among is not None:
+        also = {"C": args.among}
     specs = dagger_environments(train_envs, seed, passers_by=crowded, also=also)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
     train = dagger_trainer(settings, base, model)
@@ -100,6 +102,7 @@ def main() -> None:
         "--train", nargs="*", default=[], choices=["dart", "robust", "passers", "canopies"]
     )
     ap.add_argument("--dart", type=float, default=0.5)
+    ap.add_argument("--among", type=int, help="fresh C environments per iteration (canopies)")
     ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--types", nargs="+", default=["C", "M", "L"])
     ap.add_argument("--count", type=int, default=30)
