@@ -179,6 +179,13 @@ def test_dagger_environments_are_fresh_per_iteration_and_never_validation_or_tes
     assert [len(s.bots) > 0 for s in crowded(2)] == [False, True, False]
     assert crowded(2)[1].meta.name == f"K+passers-{count['K'] + 1:04d}"
     assert crowded(2)[0] == envs(2)[0]
+    # the companion stands in every second fresh environment of the types named
+    standing = dagger_environments(train_envs, seed=0, waits=("K",))
+    assert [s.companion.wait is not None for s in standing(1)] == [False, False, False]
+    assert [s.companion.wait is not None for s in standing(2)] == [False, True, False]
+    assert standing(2)[1].meta.name == f"K+waits-{count['K'] + 1:04d}"
+    assert standing(2)[1].companion.goals == envs(2)[1].companion.goals
+    assert standing(3)[0] == envs(3)[0] and standing(3)[2] == envs(3)[2]
 
 
 @pytest.fixture(scope="module")

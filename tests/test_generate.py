@@ -23,9 +23,11 @@ from nasfm.world.generate import (
     ENV_TYPE_NAMES,
     GENERATORS,
     TYPE_CODES,
+    WAIT_RANGE,
     generate,
     generate_many,
     split_specs,
+    with_waits,
 )
 from nasfm.world.spec import (
     ENV_TYPES,
@@ -157,6 +159,23 @@ def test_deterministic_and_distinct(env_type):
     b = [dump_env(e) for e in envs(env_type, 5, seed=1)]
     assert all(x != y for x, y in zip(a, b, strict=True))
     assert [dump_env(e) for e in generate_many(env_type, 3, 0, start=2)] == a[2:]
+
+
+def test_with_waits_stands_the_companion_at_every_goal_but_the_last():
+    plain = generate("A", 71, 7)
+    got = with_waits(plain)
+    assert dump_env(got) == dump_env(with_waits(generate("A", 71, 7)))  # a pure function
+    wait = got.companion.wait
+    assert len(wait) == len(plain.companion.goals) and wait[-1] == 0.0
+    assert all(WAIT_RANGE[0] <= w <= WAIT_RANGE[1] for w in wait[:-1])
+    assert wait != with_waits(generate("A", 72, 7)).companion.wait
+    assert got.meta.name == "A+waits-0071"
+    assert got.time_limit == pytest.approx(plain.time_limit + sum(wait))
+    # nothing else moved
+    assert got.companion.goals == plain.companion.goals and got.bots == plain.bots
+    assert parse_env(yaml.safe_load(dump_env(got))).companion.wait == wait  # a valid file still
+    with pytest.raises(ValueError, match="Lab-0003: the companion already waits"):
+        with_waits(generate("Lab", 3, 7))
 
 
 def test_split_specs_are_the_splits_environments_in_type_order():

@@ -54,6 +54,10 @@ class Stage:
             collision override by default (in open space its false alarms near the floor only
             get in the way; SPEC §7).
         bench_type: the environment type the models benchmark flies a stage's policy in.
+        dagger_waits: types of which every second fresh DAgger environment has the companion
+            stand a while at its goals (:func:`~nasfm.world.generate.with_waits`): in the open
+            field's types it never stands, yet the hold test flies the stage's policies round a
+            person who does (beyond the thesis; its demonstrations stay as they were).
     """
 
     name: str
@@ -63,12 +67,13 @@ class Stage:
     layout: str = ""
     obstacles: bool = False
     bench_type: str = ""
+    dagger_waits: tuple[str, ...] = ()
 
 
 STAGES: dict[str, Stage] = {
     s.name: s
     for s in (
-        Stage("AB", ModelKind.POLICY, ("A", "B"), ("A", "B"), "vertical", False, "A"),
+        Stage("AB", ModelKind.POLICY, ("A", "B"), ("A", "B"), "vertical", False, "A", ("A", "B")),
         Stage("D", ModelKind.POLICY, ("D",), ("D",), "vertical", False, "D"),
         Stage("KL", ModelKind.POLICY, ("K", "L"), ("L", "M", "C"), "full", True, "L"),
         Stage("Lab", ModelKind.POLICY, ("Lab",), ("Lab",), "full", True, "Lab"),

@@ -27,8 +27,8 @@ from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.conditions import PRESETS
 from ..sim.rollout import rollout
-from ..stages import TaughtAmong
-from ..world.generate import generate
+from ..stages import STAGES, TaughtAmong
+from ..world.generate import generate, with_waits
 from ..world.splits import SPLITS
 from .cache import cached_files, is_cached
 from .settings import PARTS, STAGE_TYPES, ReproduceSettings, same_steps
@@ -148,6 +148,7 @@ def dagger_environments(
     seed: int,
     passers_by: Sequence[str] = (),
     also: Mapping[str, int] | None = None,
+    waits: Sequence[str] = (),
 ) -> Callable[[int], list[Any]]:
     """The environments DAgger's iteration ``i`` flies: the stage's train environments first,
     then as many fresh ones of each type per iteration, numbered past the type's thesis sets
@@ -156,22 +157,26 @@ def dagger_environments(
     companion's path (:func:`~nasfm.world.generate.generate`'s ``passers_by``). ``also`` adds,
     from iteration 2 on, ``n`` fresh environments per iteration of each type it names (types
     the stage does not train on, e.g. ``{"C": 35}``: trees and passers-by for stage KL),
-    numbered from :data:`ALSO_START`."""
+    numbered from :data:`ALSO_START`. Of a type in ``waits``, every second fresh environment
+    has the companion stand at its goals (:func:`~nasfm.world.generate.with_waits`)."""
     per: dict[str, int] = {}
     for t, _ in train_envs:
         per[t] = per.get(t, 0) + 1
-    crowded = set(passers_by)
+    crowded, standing = set(passers_by), set(waits)
     extra = dict(also or {})
     for t in extra:
         if SPLITS[t].count > ALSO_START:
             raise ValueError(f"type {t}: its thesis sets reach past index {ALSO_START}")
 
+    def fresh(t: str, index: int, second: bool) -> Any:
+        spec = generate(t, index, seed, passers_by=second and t in crowded)
+        return with_waits(spec) if second and t in standing else spec
+
     def envs(i: int) -> list[Any]:
         if i == 1:
             return [generate(t, k, seed) for t, k in train_envs]
         first = {t: SPLITS[t].count + (i - 2) * n for t, n in per.items()}
-        out = [generate(t, first[t] + j, seed, passers_by=t in crowded and j % 2 == 1)
-               for t, n in per.items() for j in range(n)]  # fmt: skip
+        out = [fresh(t, first[t] + j, j % 2 == 1) for t, n in per.items() for j in range(n)]
         return out + [generate(t, ALSO_START + (i - 2) * n + j, seed)
                       for t, n in extra.items() for j in range(n)]  # fmt: skip
 
@@ -302,7 +307,8 @@ def dagger_stage(
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
         train_envs = _train_environments(base)
-        specs = dagger_environments(train_envs, settings.seed, also=also)
+        waits = STAGES[stage].dagger_waits
+        specs = dagger_environments(train_envs, settings.seed, also=also, waits=waits)
 
         def predictor() -> Any:
             if pred_path is None:

@@ -44,7 +44,8 @@ from ..learn.models import MODELS
 from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, TAUGHT_AMONG
+from ..stages import POLICY_STAGES, STAGES, TAUGHT_AMONG
+from ..world.generate import WAIT_RANGE
 from .cache import cached_json, file_digest, is_cached
 from .closed_loop import closed_loop
 from .learning import (
@@ -191,6 +192,8 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
                    "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
             if model != "mlp3":
                 key["model"] = model
+            if STAGES[stage].dagger_waits:  # every second fresh one with its companion standing
+                key["waits"] = {"types": list(STAGES[stage].dagger_waits), "s": list(WAIT_RANGE)}
             start = run.learned[("policy", stage)]["files"].get(model)
             robusts = (False, True) if settings.robust_variant and model == "mlp3" else (False,)
             for robust in robusts:

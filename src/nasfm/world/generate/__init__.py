@@ -28,7 +28,16 @@ Placement rules, checked on every layout (:func:`_check_layout`):
 Units: metres, seconds, radians; world frame z up.
 """
 
-from .api import ENV_TYPE_NAMES, GENERATORS, env_name, generate, generate_many, split_specs
+from .api import (
+    ENV_TYPE_NAMES,
+    GENERATORS,
+    WAIT_RANGE,
+    env_name,
+    generate,
+    generate_many,
+    split_specs,
+    with_waits,
+)
 from .layout import CLEARANCE, COMPANION_SPEED, DEFAULT_COUNTS, PASSAGE, TYPE_CODES, Layout
 from .types import LAB_SIZE
 
@@ -41,9 +50,11 @@ __all__ = [
     "LAB_SIZE",
     "PASSAGE",
     "TYPE_CODES",
+    "WAIT_RANGE",
     "Layout",
     "env_name",
     "generate",
     "generate_many",
     "split_specs",
+    "with_waits",
 ]

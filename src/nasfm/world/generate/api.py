@@ -43,6 +43,10 @@ def env_name(env_type: str, index: int) -> str:
 
 #: the seed-sequence tag of a type's set with passers-by (:func:`generate`)
 _PASSERS_TAG = 0x70617373
+#: the seed-sequence tag of the waits :func:`with_waits` draws
+_WAITS_TAG = 0x77616974
+#: s, the range a companion of :func:`with_waits` stands at each goal but its last
+WAIT_RANGE = (3.0, 12.0)
 
 
 def generate(env_type: str, index: int, seed: int, passers_by: bool = False) -> EnvSpec:
@@ -95,3 +99,29 @@ def split_specs(
     """The environments of ``part`` ("train", "val" or "test") of each type, the first ``limit``
     of each (all if None), in type order (:func:`~nasfm.world.splits.split_indices`)."""
     return [generate(t, i, seed) for t in types for i in split_indices(t, part, limit)]
+
+
+def with_waits(spec: EnvSpec) -> EnvSpec:
+    """The same environment with its companion standing a while at each goal but the last.
+
+    The waits are drawn uniformly from :data:`WAIT_RANGE`, from a seed sequence of the
+    environment's ``(seed, index, type)`` and a tag of their own, so they are a pure function
+    of the environment; its name gets ``+waits`` (``A+waits-0071``) and its time limit the
+    waits' sum. Training environments for the types whose companion never stands (A, B):
+    the states round a standing person, which the hold test and the Lab's waits fly.
+
+    Raises:
+        ValueError: the companion already waits, or follows a recorded track.
+    """
+    c, meta = spec.companion, spec.meta
+    if c.wait is not None or c.track is not None:
+        raise ValueError(f"{meta.name}: the companion already waits or follows a track")
+    tags = [meta.seed, meta.index, TYPE_CODES[meta.type], _WAITS_TAG]
+    rng = np.random.default_rng(np.random.SeedSequence(tags))
+    wait = [*rng.uniform(*WAIT_RANGE, size=len(c.goals) - 1).tolist(), 0.0]
+    stem, _, index = meta.name.rpartition("-")
+    return spec.model_copy(update={
+        "companion": c.model_copy(update={"wait": wait}),
+        "meta": meta.model_copy(update={"name": f"{stem}+waits-{index}"}),
+        "time_limit": spec.time_limit + sum(wait),
+    })  # fmt: skip
