@@ -130,7 +130,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "mlp3-dagger",
         "the 3-layer policy trained again on the states it visits itself, labelled "
         "by the expert (DAgger, beyond the thesis: one round mixed with the expert, then the "
-        "policy flies alone on fresh train environments, 4 iterations, 2 in a quick run); "
+        "policy flies alone on fresh train environments, 4 iterations, 2 in a quick run; in "
+        "stage AB every second of them has the companion stand a while at its goals); "
         "`mlp3-dagger-dart`: the same with noise injected into the commands flown while "
         "labelling (`nasfm reproduce --dart SIGMA`); `mlp3-dagger-robust`: the same flown under "
         "realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board odometry in turn, "

@@ -13,7 +13,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..stages import TAUGHT_AMONG, TaughtAmong
+from ..stages import STAGES, TAUGHT_AMONG, TaughtAmong
+from ..world.generate import WAIT_RANGE
 from .document import markdown_table
 from .thesis import thesis_figures
 
@@ -179,6 +180,7 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "of the standard deviation shown, m/s² per axis, was added to the command flown; the "
         "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
         "conditions shown (Table 8.5 flies it). "
+        + _waits_text()
         + " ".join(_among_text(a) for a in TAUGHT_AMONG.values()),
         "",
         markdown_table(header, rows),
@@ -186,6 +188,19 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         *_fit_lines(learned),
         *_visited_lines(learned),
     ]
+
+
+def _waits_text() -> str:
+    """Which stages' DAgger rounds fly companions who stand, and for how long."""
+    stages = [s for s in STAGES.values() if s.dagger_waits]
+    if not stages:
+        return ""
+    lo, hi = WAIT_RANGE
+    names = " and ".join(f"{s.name} ({', '.join(s.dagger_waits)})" for s in stages)
+    return (f"In stage {names}, where the companion never stands, every second fresh "
+            f"environment of each round has it stand {lo:g}–{hi:g} s at each goal but the last, "
+            "so that the policies learn to hold still beside a standing person (Table 8.5's "
+            "hold test flies them). ")  # fmt: skip
 
 
 def _among_text(among: TaughtAmong) -> str:
