@@ -35,3 +35,18 @@ def test_steps_per_second_runs_every_flight_model_and_gives_a_rate():
     specs = [generate("A", i, 0) for i in range(4)]
     assert steps_per_second(specs, steps=3, repeat=1) > 0
     assert steps_per_second(specs, steps=3, repeat=1, flight=QuadrotorFlight()) > 0
+
+
+def test_bench_flight_prints_every_flight_model_and_refuses_bad_batches():
+    from typer.testing import CliRunner
+
+    from nasfm.cli import app
+
+    runner = CliRunner()
+    out = runner.invoke(app, ["bench", "flight", "--seconds", "0.02", "--batches", "2",
+                              "--no-rotorpy"])  # fmt: skip
+    assert out.exit_code == 0, out.output
+    for name in ("quadrotor (midpoint, 240 Hz)", "quadrotor (rk4, 240 Hz)", "ardrone (240 Hz)"):
+        assert f"{name}" in out.output and "B=    2" in out.output
+    bad = runner.invoke(app, ["bench", "flight", "--batches", "2,x"])
+    assert bad.exit_code != 0 and "positive whole numbers" in bad.output

@@ -398,3 +398,42 @@ def test_the_variant_taught_among_a_test_type_is_checked_by_name_stage_and_netwo
             dagger_stage(place, stage, None, {}, robust, None, network, among)
     assert ReproduceSettings(quick=True).among_count(35) == 2
     assert ReproduceSettings().among_count(35) == 35
+
+
+def _hold_drift(model, specs) -> float:
+    """The largest wait drift (after the hold test's settling) of a policy on its own."""
+    from nasfm.control.nasfm import NASFMController
+    from nasfm.evaluation.robustness import HOLD_SETTLE_S, flight_symptoms
+    from nasfm.learn.fastmlp import FastModel
+
+    eps = rollout(specs, NASFMController(FastModel(model), ConstantVelocityPredictor()))
+    return max(s["wait_drift_m"] for s in flight_symptoms(eps, settle_s=HOLD_SETTLE_S))
+
+
+def test_dagger_among_standing_companions_teaches_the_drone_to_hold_still():
+    """Stage AB's companion never stands, so neither its demonstrations nor plain DAgger show
+    a drone beside a standing person; the same DAgger with every second fresh environment
+    one whose companion waits at its goals (``dagger_environments(..., waits=...)``) teaches
+    it: on held-out hold-test episodes the policy wanders less far. Measured (eight A
+    demonstrations, four iterations, largest drift of four episodes): 0.69 m plain, 0.28 m
+    among standing companions (the behaviour-cloned start 5.9 m)."""
+    from nasfm.evaluation.robustness import hold_specs
+    from nasfm.pipeline.learning import dagger_environments
+
+    train = [("A", i) for i in range(8)]
+    base = build_policy_dataset("AB", rollout([generate(t, i, 0) for t, i in train],
+                                              ExpertController()))  # fmt: skip
+
+    def fit_ab(data, previous):
+        init = None if previous is None else {"mlp3": previous}
+        return train_all("policy", data, epochs=40 if previous is None else 10,
+                         models=["mlp3"], init=init).models["mlp3"]  # fmt: skip
+
+    clone = fit_ab(base, None)
+    held_out = hold_specs(split_indices("A", "val", 4), 0)
+    drift = {}
+    for waits in ((), ("A",)):
+        envs = dagger_environments(train, 0, waits=waits)
+        policy, _, _ = dagger(base, envs, fit_ab, ConstantVelocityPredictor, 4, start=clone)
+        drift[waits] = _hold_drift(policy, held_out)
+    assert drift[("A",)] < 0.6 * drift[()], drift

@@ -41,6 +41,22 @@ def sim(
               f"{row['env_steps_per_s']:>12,.0f} env-steps/s")  # fmt: skip
 
 
+@app.command("flight")
+def flight(
+    seconds: float = typer.Option(2.0, min=0.01, help="measuring time per figure, s"),
+    batches: str = typer.Option("1,1024", help="drones per measurement, comma-separated"),
+    no_rotorpy: bool = typer.Option(False, "--no-rotorpy", help="skip RotorPy"),
+) -> None:
+    """The flight models alone (sub-steps included) and RotorPy beside them, env-steps/s."""
+    from ..sim.flight.bench import main
+
+    sizes = [b.strip() for b in batches.split(",") if b.strip()]
+    if not sizes or not all(b.isdigit() and int(b) > 0 for b in sizes):
+        raise typer.BadParameter(f"{batches!r}: positive whole numbers, comma-separated",
+                                 param_hint="--batches")  # fmt: skip
+    main(["--seconds", str(seconds), "--batches", *sizes, *(["--no-rotorpy"] * no_rotorpy)])
+
+
 @app.command("models")
 @user_errors
 def models(
