@@ -7,8 +7,9 @@
 ``datasets/``). Stage AB's environments (A, B) never have the companion stand, yet the hold
 test flies AB's policies round a companion who stands 12 s. Here each ``--models`` policy of
 stage AB is taught by DAgger again from its behaviour-cloned start as the pipeline does, with
-one change: of each iteration's fresh environments, every second one has the companion stand
-3–12 s at each goal but the last (:func:`nasfm.world.generate.with_waits`). The taught
+one change: of each iteration's fresh environments, every second one of A and of B has the
+companion stand 3–12 s at each goal but the last (:func:`nasfm.world.generate.with_waits`,
+through the pipeline's ``dagger_environments`` and ``Stage.dagger_waits``). The taught
 policies go to ``FOLDER/standing`` (a copy of the run's models, the stage's DAgger files
 replaced). Then the run's and the taught DAgger policies fly ``--count`` fresh hold episodes
 (indices from ``DEV_START``) under each of ``--conditions`` (largest and mean wait drift, after
@@ -34,7 +35,7 @@ from nasfm.learn.modelset import load_path_predictor
 from nasfm.pipeline.learning import _train_environments, dagger_environments, dagger_trainer
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
-from nasfm.world.generate import with_waits
+from nasfm.stages import STAGES
 
 STAGE = "AB"
 DETECTOR = "collision-collision-mlp2-visited"
@@ -43,12 +44,9 @@ DETECTOR = "collision-collision-mlp2-visited"
 def _teach(run: Path, folder: Path, model: str, seed: int) -> None:
     settings = ReproduceSettings(seed=seed)
     base = load_dataset(run / "datasets" / f"policy-{STAGE}.npz")
-    fresh = dagger_environments(_train_environments(base), seed)
-
-    def specs(i: int) -> list:
-        out = fresh(i)
-        return out if i == 1 else [with_waits(s) if k % 2 else s for k, s in enumerate(out)]
-
+    # the pipeline's own environments (every second fresh one of A and of B standing)
+    waits = STAGES[STAGE].dagger_waits
+    specs = dagger_environments(_train_environments(base), seed, waits=waits)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
     start = load_model(run / "models" / f"policy-{STAGE}-{model}.npz", kind="policy", stage=STAGE)
     name = settings.dagger_variant(model)
@@ -64,8 +62,8 @@ def _rows(folders: dict[str, Path], models: list[str]) -> dict:
     rows = {}
     for label, folder in folders.items():
         for model in models:
-            name = f"{ReproduceSettings().dagger_variant(model)} ({label})"
-            policy = f"policy-{STAGE}-{ReproduceSettings().dagger_variant(model)}"
+            variant = ReproduceSettings().dagger_variant(model)
+            name, policy = f"{variant} ({label})", f"policy-{STAGE}-{variant}"
             rows[name] = LearnedSpec(str(folder), policy, collision=DETECTOR, name=name).build
     return rows
 
