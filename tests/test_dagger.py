@@ -294,13 +294,27 @@ def test_a_variant_file_must_keep_its_name(tmp_path):
     good = save_model(model, tmp_path / "policy-KL-mlp3-dagger-robust.npz")
     assert load_model(good, kind="policy").metadata["variant"] == "mlp3-dagger-robust"
     wrong = save_model(model, tmp_path / "policy-KL-mlp3-dagger.npz")
-    with pytest.raises(
-        ModelMismatchError, match="mlp3-dagger-robust, not the policy KL mlp3-dagger"
-    ):
+    with pytest.raises(ModelMismatchError, match="robust .*the name policy-KL-mlp3-dagger says"):
         load_model(wrong)
     plain = train_all("policy", _kl_base(30), models=["mlp3"], epochs=1).models["mlp3"]
     save_model(plain, tmp_path / "policy-KL-mlp3-dagger.npz")  # an unnamed variant: as before
     assert load_model(tmp_path / "policy-KL-mlp3-dagger.npz").name == "mlp3"
+
+
+def test_a_model_of_a_stage_whose_name_holds_a_hyphen_loads_by_its_own_path(tmp_path):
+    """``predictor-real-1s-mlp3.npz`` (the real-people study's 1-s predictor) is named by its
+    metadata, never parsed back: it loads by the path it was saved to, and a copy under another
+    stage's name is still refused."""
+    from nasfm.learn.models import ModelMismatchError, load_model, save_model
+
+    model = train_all("policy", _kl_base(30), models=["mlp3"], epochs=1).models["mlp3"]
+    model.metadata["stage"] = "real-1s"
+    path = save_model(model, tmp_path)
+    assert path.name == "policy-real-1s-mlp3.npz"
+    assert load_model(path).metadata["stage"] == "real-1s"
+    other = save_model(model, tmp_path / "policy-real-mlp3.npz")
+    with pytest.raises(ModelMismatchError, match="policy-real-1s-mlp3.npz"):
+        load_model(other)
 
 
 def test_near_weights_grow_with_the_repulsive_forces_and_are_capped():
@@ -389,7 +403,7 @@ def test_the_variant_taught_among_a_test_type_is_checked_by_name_stage_and_netwo
     save_model(model, tmp_path / f"policy-KL-{among.variant}.npz")
     # copied over the run's wide DAgger policy, it is refused by name
     wrong = save_model(model, tmp_path / "policy-KL-mlp3-wide-dagger.npz")
-    with pytest.raises(ModelMismatchError, match="mlp3-wide-dagger-canopies, not the policy KL"):
+    with pytest.raises(ModelMismatchError, match="canopies .*name policy-KL-mlp3-wide-dagger says"):
         load_model(wrong)
     place = Place(ReproduceSettings(quick=True), tmp_path / "cache", tmp_path, print)
     for stage, network, robust in (("D", "mlp3-wide", False), ("KL", "mlp3", False),

@@ -11,6 +11,9 @@ import enum
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = [
+    "A_MAX",
+    "CONTROL_RATE",
+    "V_MAX",
     "FeatureParams",
     "FlightName",
     "Frozen",
@@ -19,6 +22,15 @@ __all__ = [
     "SimParams",
     "WindMode",
 ]
+
+
+#: The control rate, Hz: the simulator's step (``SimParams.dt = 1 / CONTROL_RATE``), the rate
+#: recordings are resampled to, the deployed node's default. Its one home.
+CONTROL_RATE = 30.0
+#: The drone's acceleration limit per axis, m/s², and its speed limit, m/s: the defaults of
+#: :class:`SimParams` and of every flight model's and the deployed core's limits. Their one home.
+A_MAX = 3.0
+V_MAX = 3.0
 
 
 class Frozen(BaseModel):
@@ -46,14 +58,24 @@ class PeopleParams(Frozen):
     noise: float = Field(0.05, ge=0, description="std of the random acceleration, m/s²")
     max_speed_factor: float = Field(1.3, ge=1, description="speed cap as a multiple of desired")
     goal_radius: float = Field(0.5, gt=0, description="a goal is reached within this distance, m")
+    # What any person can do: a recorded walk beyond these is refused (nasfm.world.walks)
+    run_speed: float = Field(
+        12.5, gt=0, description="fastest a person moves (a sprinter's top speed, 12.4 m/s), m/s"
+    )
+    max_accel: float = Field(
+        10.0, gt=0, description="largest acceleration of a person (a sprinter's start, ~1 g), m/s²"
+    )
+    accel_window: float = Field(
+        0.5, gt=0, description="s, acceleration is measured between mean velocities over this"
+    )
 
 
 class SimParams(Frozen):
     """The simulator: time step, the drone's limits and contacts (SPEC §1, §2)."""
 
-    dt: float = Field(1.0 / 30.0, gt=0, description="time step, s")
-    a_max: float = Field(3.0, gt=0, description="acceleration limit per axis, m/s²")
-    v_max: float = Field(3.0, gt=0, description="speed limit, m/s")
+    dt: float = Field(1.0 / CONTROL_RATE, gt=0, description="time step, s")
+    a_max: float = Field(A_MAX, gt=0, description="acceleration limit per axis, m/s²")
+    v_max: float = Field(V_MAX, gt=0, description="speed limit, m/s")
     collision_radius: float = Field(0.25, gt=0, description="drone radius for contacts, m")
     people: PeopleParams = PeopleParams()
 

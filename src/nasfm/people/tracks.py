@@ -28,6 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..config import CONTROL_RATE
 from ..io_utils import atomic_path
 
 __all__ = [
@@ -48,7 +49,7 @@ FORMAT = "nasfm.people"
 FORMAT_VERSION = 1
 
 #: The simulator's clock (SPEC §2): every piece is sampled at this rate.
-RATE_HZ = 30.0
+RATE_HZ = CONTROL_RATE
 
 #: Ticks this close to a run's end (in ticks) still count as inside it (float rounding).
 _TICK_EPS = 1e-6

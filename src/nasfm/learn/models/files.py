@@ -12,7 +12,7 @@ import torch
 
 from ...io_utils import atomic_path
 from ...loaders import read_tagged_npz
-from ...stages import model_filename
+from ...stages import model_filename, model_stem
 from ..datasets import Kind, Standardisation
 from .architectures import (
     FORMAT,
@@ -140,16 +140,16 @@ def _check_use(
     """Refuse a file whose kind / stage / layout differs from its name's or from its use's."""
     held = f"a {meta['kind']} model of stage {meta['stage']} (layout {meta['layout']!r})"
     stem = path.name.removesuffix(".npz")
-    head, _, rest = stem.partition("-")
-    if head in tuple(Kind):
-        named_stage, _, named_model = rest.partition("-")
+    if stem.partition("-")[0] in tuple(Kind):
+        # the name is compared with the identity the metadata gives, never parsed back: a stage
+        # name may hold a hyphen itself (``predictor-real-1s-mlp3``)
         model = meta.get("variant", meta["model"])  # a trained variant must keep its name
-        if (head, named_stage) != (meta["kind"], meta["stage"]) or not (
-            named_model == model or (model == meta["model"] and named_model.startswith(f"{model}-"))
-        ):
+        named = model_stem(meta["kind"], meta["stage"], model)
+        base = model_stem(meta["kind"], meta["stage"], meta["model"])
+        if not (stem == named or (model == meta["model"] and stem.startswith(f"{base}-"))):
             raise ModelMismatchError(
-                f"{path}: holds {held}, {model}, not the {head} {named_stage} {named_model} "
-                "its name says: copy the right file, or train it again"
+                f"{path}: holds {held}, {model} (its file is {named}.npz), not what the name "
+                f"{stem} says: copy the right file, or train it again"
             )
     wanted = {"kind": kind, "stage": stage, "layout": layout}
     for key, value in wanted.items():

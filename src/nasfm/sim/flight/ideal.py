@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..._threads import threads_for
+from ...config import A_MAX, V_MAX
 from .base import FlightModel, FlightState
 
 __all__ = ["IdealFlight", "ideal_step"]
@@ -101,8 +102,8 @@ class IdealFlight(FlightModel):
     Its limits are those of :class:`~nasfm.config.SimParams`: build it with :meth:`of`.
     """
 
-    a_max: float = 3.0  # m/s², per axis
-    v_max: float = 3.0  # m/s
+    a_max: float = A_MAX  # m/s², per axis
+    v_max: float = V_MAX  # m/s
 
     name: ClassVar[str] = "ideal"
 

@@ -32,7 +32,7 @@ import numpy as np
 import yaml  # pyyaml: a core dependency of nasfm (environment files use it too)
 from pydantic import Field, model_validator
 
-from ...config import Frozen
+from ...config import A_MAX, V_MAX, Frozen
 from ...loaders import InputError, load_yaml, read_text, validate
 
 __all__ = [
@@ -132,9 +132,11 @@ class QuadrotorParams(_Vehicle):
         "ArduCopter's default lean-angle limit; RotorPy's cmd_acc has none)",
     )
     rate_max: float = Field(10.0, gt=0, description="body-rate setpoint limit (norm), rad/s")
-    a_max: float = Field(3.0, gt=0, description="command clip per axis, m/s² (as the ideal model)")
+    a_max: float = Field(
+        A_MAX, gt=0, description="command clip per axis, m/s² (as the ideal model)"
+    )
     v_max: float = Field(
-        3.0,
+        V_MAX,
         gt=0,
         description="speed above which the autopilot brakes (soft limit; inf disables), m/s",
     )
@@ -221,8 +223,8 @@ class ARDroneParams(_Vehicle):
         0.35, gt=0, le=0.52, description="pitch and roll limit, rad (SDK: 0–0.52)"
     )
     vz_max: float = Field(1.0, gt=0, le=2.0, description="climb-rate limit, m/s (SDK: 0.2–2)")
-    v_max: float = Field(3.0, gt=0, le=5.0, description="horizontal speed command limit, m/s")
-    a_max: float = Field(3.0, gt=0, description="controller acceleration clip per axis, m/s²")
+    v_max: float = Field(V_MAX, gt=0, le=5.0, description="horizontal speed command limit, m/s")
+    a_max: float = Field(A_MAX, gt=0, description="controller acceleration clip per axis, m/s²")
     tau_velocity: float = Field(0.3, gt=0, description="velocity-loop time constant (1/P gain), s")
     tau_tilt: float = Field(0.1, gt=0, description="tilt response time constant, s")
     tau_vz: float = Field(0.4, gt=0, description="climb-rate response time constant, s")
