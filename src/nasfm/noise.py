@@ -14,7 +14,7 @@ from numba import njit, prange
 
 from ._threads import threads_for
 
-__all__ = ["gauss2", "mix64", "normal_field"]
+__all__ = ["gauss2", "mix64", "normal_field", "uniform1"]
 
 
 @njit(cache=True, inline="always")
@@ -35,6 +35,14 @@ def gauss2(key, frame, person):
     u2 = float(h2 >> np.uint64(11)) * (1.0 / 9007199254740992.0)
     r = math.sqrt(-2.0 * math.log(u1))
     return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
+
+
+@njit(cache=True, inline="always")
+def uniform1(key, frame, index):
+    """One uniform number in [0, 1) for (key, frame, index), independent of :func:`gauss2`'s."""
+    c = np.uint64(frame) * np.uint64(0x100000001B3) + np.uint64(index) * np.uint64(2)
+    h = mix64(key ^ mix64(c + np.uint64(0x5851F42D4C957F2D)))
+    return float(h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
 @njit(cache=True, parallel=True)
