@@ -208,7 +208,9 @@ def test_the_core_waits_for_every_input_then_hovers_on_stale_input(models):
     core.observe_drone(0.0, world.drone_pos[0], world.drone_vel[0])
     for i in range(core.people - 1):
         core.observe_person(i, 0.0, world.people_pos[0, i], world.people_vel[0, i])
-        assert core.command(0.0) is None
+        early = core.command(0.0)  # hover, never nothing: the drone must not fly on
+        assert early.hover and early.reason == f"waiting for: {', '.join(core.names[i + 2 :])}"
+        np.testing.assert_array_equal(early.velocity, np.zeros(3))
     core.observe_person(core.people - 1, 0.0, world.people_pos[0, -1], world.people_vel[0, -1])
     assert not core.command(0.1).hover
     late = core.command(0.26)

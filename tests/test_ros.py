@@ -159,6 +159,7 @@ class _Probe:
     def __init__(self, proc: subprocess.Popen) -> None:
         self.proc = proc
         self.cmds: list[tuple[float, np.ndarray]] = []
+        self.status: list[tuple[float, str]] = []
         self.ready = threading.Event()
         self.thread = threading.Thread(target=self._read, daemon=True)
         self.thread.start()
@@ -170,6 +171,8 @@ class _Probe:
                 self.ready.set()
             elif words[:1] == ["cmd"]:
                 self.cmds.append((float(words[1]), np.array([float(w) for w in words[2:5]])))
+            elif words[:1] == ["status"]:
+                self.status.append((float(words[1]), " ".join(words[2:])))
 
     def send(self, text: str) -> None:
         self.proc.stdin.write(text + "\n")
@@ -185,11 +188,13 @@ class _Probe:
         assert len(self.cmds) >= n, f"{len(self.cmds)} commands in {timeout} s"
 
 
-def test_pause_stops_the_commands_and_lost_odometry_gives_hover(roscore, files, tmp_path):
+def test_pause_hovers_and_lost_odometry_hovers_within_100_ms(roscore, files, tmp_path):
     env_file = files["root"] / "K-long.yaml"
     save_env(generate("K", 0, 0).model_copy(update={"time_limit": 120.0}), env_file)
+    # (parameters persist on the master: say all)
     ctrl_args = ["ros", "controller", "--models", str(files["models"]), "--env", str(env_file),
-                 "_mode:=velocity", "_sync:=false", "_max_age:=0.25"]  # fmt: skip
+                 "_mode:=velocity", "_sync:=false", "_max_age:=0.08",
+                 "_watchdog_rate:=100"]  # fmt: skip
     sim_args = ["ros", "sim", str(env_file), "_lockstep:=false"]  # (parameters persist: say all)
     probe_cmd = [sys.executable, str(HERE / "ros_probe.py")]
     with (
@@ -205,22 +210,26 @@ def test_pause_stops_the_commands_and_lost_odometry_gives_hover(roscore, files, 
             with _node(sim_args, roscore, tmp_path / "sim.log") as sim:
                 probe.wait_for(30, timeout=90)
                 assert any(np.abs(v).max() > 0 for _, v in probe.cmds)
-                # pause: nothing is published; resume: commands again
+                # pause: hover is published (the drone must not fly its last setpoint on)
                 t_pause = time.time()
                 probe.send("pause 1")
                 time.sleep(1.5)
                 t_resume = time.time()
                 probe.send("pause 0")
                 time.sleep(1.0)
-                assert probe.between(t_pause + 0.2, t_resume) == []
-                assert len(probe.between(t_resume + 0.2, time.time())) >= 5
-                # the odometry publisher dies: hover within 0.3 s, and hover only
+                paused = probe.between(t_pause + 0.2, t_resume)
+                assert len(paused) >= 5 and all(not v.any() for v in paused)
+                assert any(np.abs(v).max() > 0 for v in probe.between(t_resume + 0.2, time.time()))
+                # the odometry publisher dies: hover within 0.1 s, and hover only
                 os.killpg(sim.pid, signal.SIGKILL)
                 t_kill = time.time()
                 time.sleep(1.0)
             after = [(t, v) for t, v in list(probe.cmds) if t > t_kill]
             hover = [t for t, v in after if not v.any()]
-            assert hover and hover[0] - t_kill <= 0.3, (t_kill, after[:5])
+            assert hover and hover[0] - t_kill <= 0.1, (t_kill, after[:5])
             assert all(not v.any() for t, v in after if t > hover[0])
+            said = [text for _, text in probe.status]
+            assert "hover: paused" in said, said
+            assert any(text.startswith("hover: lost: no ") for text in said), said
         finally:
             _stop(probe_proc)

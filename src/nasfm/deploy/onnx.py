@@ -37,24 +37,29 @@ from onnx import TensorProto, helper, numpy_helper
 from ..io_utils import atomic_path
 from ..learn.fastmlp import FastMLP, FastModel
 from ..learn.models import Model, ModelName, load_model
+from .modelcheck import FORMAT, FORMAT_VERSION, check_model
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "OPSET", "export_folder", "export_model", "model_graph"]
 
-FORMAT = "nasfm.onnx"
-FORMAT_VERSION = 1
 OPSET = 17
 
 #: ONNX operator of each :data:`~nasfm.learn.fastmlp.ACTIVATIONS` key (None: no node).
 _OPS = {"linear": None, "tanh": "Tanh", "relu": "Relu", "sigmoid": "Sigmoid"}
 
 
+#: The logit of a naive collision detector (probability 0): the most negative finite number, so
+#: every weight of an exported file is finite (the runtime refuses any other).
+NEVER = -np.finfo(np.float64).max
+
+
 def _network(model: Model) -> FastMLP:
-    """The folded float64 layers of ``model``; a naive model is one zero (or -inf) layer."""
+    """The folded float64 layers of ``model``; a naive model is one zero (or :data:`NEVER`)
+    layer."""
     net = FastModel(model).net
     if net is not None:
         return net
     F, O = len(model.feature_names), len(model.target_names)
-    bias = np.full(O, -np.inf) if model.is_classifier else np.zeros(O)
+    bias = np.full(O, NEVER) if model.is_classifier else np.zeros(O)
     return FastMLP((np.zeros((F, O)),), (bias,), ("linear",))
 
 
@@ -111,18 +116,26 @@ def model_graph(model: Model) -> onnx.ModelProto:
     return proto
 
 
-def export_model(model: Model, out_dir: str | os.PathLike[str]) -> Path:
-    """Write ``<out_dir>/<stem>.onnx`` atomically; returns its path.
+def _stem(model: Model) -> str:
+    """The file's stem: the model file's (``policy-KL-mlp3-dagger``: a variant keeps its
+    name), else ``<kind>-<stage>-<model>``."""
+    return Path(model.path).name.removesuffix(".npz") if model.path else model.stem
 
-    The stem is the model file's (``policy-KL-mlp3-dagger``: a variant keeps its name), else
-    ``<kind>-<stage>-<model>``.
-    """
-    stem = Path(model.path).name.removesuffix(".npz") if model.path else model.stem
-    path = Path(out_dir) / f"{stem}.onnx"
-    proto = model_graph(model)
+
+def _write(proto: onnx.ModelProto, path: Path) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(proto.SerializeToString())
     return path
+
+
+def export_model(model: Model, out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``<out_dir>/<stem>.onnx`` atomically (stem: :func:`_stem`); returns its path.
+
+    Raises:
+        ModelRefused: a model the deployed controller could not run (one line).
+    """
+    check_model(FastModel(model), model.kind)
+    return _write(model_graph(model), Path(out_dir) / f"{_stem(model)}.onnx")
 
 
 def export_folder(
@@ -130,9 +143,16 @@ def export_folder(
 ) -> list[Path]:
     """Export every ``<kind>-<stage>-<model>.npz`` of ``model_dir``; returns the files written.
 
+    All or nothing: every model file is read, checked (:func:`~nasfm.deploy.modelcheck.
+    check_model`: what the deployed controller could not run is refused) and turned into its
+    graph before the first file is written; a file that cannot be written removes those this
+    call wrote before it.
+
     Raises:
         ValueError: ``model_dir`` is not a folder or holds no model file (one line).
-        ModelFileError: a model file cannot be read (``"<path>: <what>"``).
+        ModelFileError: a model file cannot be read (``"<path>: <what>"``); nothing written.
+        ModelRefused: a model the controller could not run (``"<path>: <field>: <why>"``);
+            nothing written.
     """
     folder = Path(model_dir)
     if not folder.is_dir():
@@ -140,12 +160,21 @@ def export_folder(
     files = sorted(p for p in folder.glob("*.npz") if p.name.split("-")[0] in _KINDS)
     if not files:
         raise ValueError(f"{folder}: no model files (<kind>-<stage>-<model>.npz)")
-    written = []
+    graphs = []
     for path in files:
         model = load_model(path)
         if skip_naive and model.name == ModelName.NAIVE:
             continue
-        written.append(export_model(model, out_dir))
+        check_model(FastModel(model), model.kind)
+        graphs.append((model_graph(model), Path(out_dir) / f"{_stem(model)}.onnx"))
+    written: list[Path] = []
+    try:
+        for proto, path in graphs:
+            written.append(_write(proto, path))
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
     return written
 
 

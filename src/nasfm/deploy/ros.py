@@ -22,6 +22,7 @@ import sys
 import numpy as np
 
 from ..world.spec import EnvSpec
+from .guard import yaw_of_quaternion
 
 _ROS_PATH = os.environ.get("NASFM_ROS_PYTHONPATH", "/usr/lib/python3/dist-packages")
 if _ROS_PATH not in sys.path:
@@ -31,7 +32,7 @@ try:
     import rospy  # noqa: E402 (after the path is extended)
     from geometry_msgs.msg import AccelStamped, Point, Twist, Vector3
     from nav_msgs.msg import Odometry
-    from std_msgs.msg import Bool, ColorRGBA
+    from std_msgs.msg import Bool, ColorRGBA, String
     from visualization_msgs.msg import Marker, MarkerArray
 except ImportError as exc:  # one line for the user, not a traceback
     raise ImportError(
@@ -46,16 +47,18 @@ __all__ = [
     "Marker",
     "MarkerArray",
     "Odometry",
+    "String",
     "Twist",
     "accel_msg",
-    "body_twist",
     "env_markers",
     "live_markers",
     "odometry_msg",
+    "orientation_of",
     "param",
     "read_odometry",
     "rospy",
     "stamp_of",
+    "twist_msg",
     "yaw_of",
 ]
 
@@ -82,10 +85,15 @@ def odometry_msg(stamp: float, position, velocity, frame_id: str, child: str) ->
     return msg
 
 
+def orientation_of(msg: Odometry) -> np.ndarray:
+    """(4,) the orientation quaternion ``(x, y, z, w)`` of an odometry message."""
+    q = msg.pose.pose.orientation
+    return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+
+
 def yaw_of(msg: Odometry) -> float:
     """rad, the yaw of an odometry's orientation (rotation about z)."""
-    q = msg.pose.pose.orientation
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return yaw_of_quaternion(orientation_of(msg))
 
 
 def read_odometry(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
@@ -101,12 +109,10 @@ def read_odometry(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
     return stamp_of(msg), np.array([p.x, p.y, p.z]), vel
 
 
-def body_twist(velocity_world: np.ndarray, yaw: float) -> Twist:
+def twist_msg(body_velocity: np.ndarray) -> Twist:
     """A ``Twist`` velocity setpoint in the body frame (x forward, y left, z up; yaw rate 0)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    vx, vy, vz = (float(v) for v in velocity_world)
     msg = Twist()
-    msg.linear = Vector3(c * vx + s * vy, -s * vx + c * vy, vz)
+    msg.linear = Vector3(*(float(v) for v in body_velocity))
     return msg
 
 

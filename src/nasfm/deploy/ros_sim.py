@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import SimParams
+from ..config import CONTROL_RATE, SimParams
 from ..episodes.store import episode_summary, save_episode
 from ..sim.conditions import IDEAL, Conditions, Disturbances, env_conditions
 from ..sim.engine import step
@@ -66,11 +66,13 @@ class SimNode:
         self.frame = ros.param("frame_id", "world")
         self.lockstep = bool(ros.param("lockstep", True))
         self.timeout = float(ros.param("command_timeout", 1.0))
-        self.rate = float(ros.param("rate", 30.0))
+        self.rate = float(ros.param("rate", CONTROL_RATE))
         self.max_steps = int(ros.param("max_steps", 0)) or int(self.world.max_steps[0])
         self.cond = threading.Condition()
-        self.pending: np.ndarray | None = None
-        self.latest = np.zeros(3)
+        # a command: ("accel", m/s² world) or ("velocity", m/s setpoint), turned into the
+        # step's acceleration when it is flown (a velocity setpoint holds until the next)
+        self.pending: tuple[str, np.ndarray] | None = None
+        self.latest: tuple[str, np.ndarray] = ("accel", np.zeros(3))
         self.frame_stamp = -1.0
         self.published = False
         self.missed = 0
@@ -90,24 +92,30 @@ class SimNode:
         ]  # fmt: skip
 
     # --- commands
-    def _offer(self, accel: np.ndarray) -> None:
+    def _offer(self, command: tuple[str, np.ndarray]) -> None:
         with self.cond:
-            self.latest = accel
+            self.latest = command
             if self.published and self.pending is None:
-                self.pending = accel
+                self.pending = command
                 self.cond.notify_all()
 
     def _twist(self, msg) -> None:
         v_sp = np.array([msg.linear.x, msg.linear.y, msg.linear.z])  # body = world (yaw 0)
-        with self.cond:
-            v = self.world.drone_vel[0]
-        self._offer((v_sp - v) / self.params.dt)
+        self._offer(("velocity", v_sp))
+
+    def _accel_of(self, command: tuple[str, np.ndarray]) -> np.ndarray:
+        """The step's acceleration, m/s²: a velocity setpoint ``v_sp`` gives ``(v_sp - v) / dt``
+        at the drone's velocity now (so a hover setpoint keeps braking the drone to rest)."""
+        kind, value = command
+        if kind == "velocity":
+            return (value - self.world.drone_vel[0]) / self.params.dt
+        return value
 
     def _accel(self, msg) -> None:
         if self.lockstep and abs(ros.stamp_of(msg) - self.frame_stamp) > 1e-6:
             return  # answers another frame
         a = msg.accel.linear
-        self._offer(np.array([a.x, a.y, a.z]))
+        self._offer(("accel", np.array([a.x, a.y, a.z])))
 
     def wait_for_controller(self, timeout: float) -> bool:
         """Wait until every odometry topic has a subscriber and a command topic a publisher."""
@@ -132,7 +140,7 @@ class SimNode:
         self.drone_pub.publish(ros.odometry_msg(stamp, w.drone_pos[0], w.drone_vel[0],
                                                 self.frame, "drone"))  # fmt: skip
 
-    def _command(self, stamp: float, deadline: float) -> np.ndarray:
+    def _command(self, stamp: float, deadline: float) -> tuple[str, np.ndarray]:
         with self.cond:
             self.frame_stamp = stamp
             self.pending = None
@@ -142,11 +150,11 @@ class SimNode:
             if self.lockstep:
                 self.cond.wait_for(lambda: self.pending is not None or rospy.is_shutdown(),
                                    timeout=max(deadline - time.monotonic(), 0.0))  # fmt: skip
-                accel, self.published = self.pending, False
-                if accel is None:
+                command, self.published = self.pending, False
+                if command is None:
                     self.missed += 1
-                    accel = np.zeros(3)
-                return accel
+                    command = ("accel", np.zeros(3))
+                return command
             self.published = False
         rospy.sleep(max(deadline - time.monotonic(), 0.0))
         return self.latest
@@ -170,7 +178,7 @@ class SimNode:
             if w.done[0] or t >= limit or rospy.is_shutdown():
                 break
             wait = self.timeout if self.lockstep else period
-            accel = self._command(t0 + t * self.params.dt, time.monotonic() + wait)
+            accel = self._accel_of(self._command(t0 + t * self.params.dt, time.monotonic() + wait))
             accel = np.where(np.isfinite(accel), accel, 0.0)
             command = self.senses.command(accel[None, :])
             with self.cond:

@@ -19,47 +19,122 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from ..stages import find_model_file
+from ..stages import ModelKind, find_model_file
+from .modelcheck import FORMAT, FORMAT_VERSION, PROPS, check_model, check_onnx_weights
 
-__all__ = ["ModelFiles", "OnnxModel", "load_models"]
+__all__ = ["ModelFiles", "OnnxModel", "check_models", "load_models"]
+
+
+#: The largest ONNX file read, bytes (ours are a few hundred kB).
+MAX_ONNX_BYTES = 64 << 20
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 class OnnxModel:
     """One exported model (``<kind>-<stage>-<model>.onnx``) run by onnxruntime on the CPU.
+
+    Everything is checked at load (each refusal one line naming the file and the field): the
+    file is a readable ONNX model, every weight is finite, the metadata has every property of
+    :data:`~nasfm.deploy.modelcheck.PROPS` in its format (JSON lists of names, a JSON object,
+    a threshold), the graph takes one float64 input ``x`` of ``len(feature_names)`` columns and
+    gives float64 outputs of ``len(target_names)`` columns (``logit`` and ``probability`` of
+    one for a classifier).
 
     Args:
         path: the ``.onnx`` file written by :func:`nasfm.deploy.onnx.export_model`.
         threads: intra-op threads of the session (1: the B = 1 call is all overhead anyway).
 
     Raises:
-        ValueError: not a readable NASFM ONNX file (``"<path>: <what>"``).
+        ValueError: not a NASFM ONNX file the runtime can run (``"<path>: <field>: <what>"``).
     """
 
     def __init__(self, path: str | os.PathLike[str], threads: int = 1) -> None:
         self.path = Path(path)
+        if self.path.is_file() and self.path.stat().st_size > MAX_ONNX_BYTES:
+            raise ValueError(f"{self.path}: larger than {MAX_ONNX_BYTES >> 20} MB: not a model")
+        data = self.path.read_bytes()  # OSError: the file and the reason, one line
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         try:
-            self.session = ort.InferenceSession(
-                str(self.path), opts, providers=["CPUExecutionProvider"]
-            )
+            self.session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own types for missing / bad files
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise ValueError(f"{self.path}: cannot be read as an ONNX model ({first})") from None
+            raise ValueError(
+                f"{self.path}: cannot be read as an ONNX model ({_first_line(exc)})"
+            ) from None
         props = self.session.get_modelmeta().custom_metadata_map
-        if props.get("nasfm.format") != "nasfm.onnx":
+        if props.get("nasfm.format") != FORMAT:
             raise ValueError(f"{self.path}: nasfm.format: not a NASFM model export")
-        self.metadata: dict[str, Any] = json.loads(props["nasfm.metadata"])
+        check_onnx_weights(str(self.path), data)
+        self._read_props(props)
+        self._check_graph()
+        self._output = "probability" if self.is_classifier else "y"
+        self._logit = "logit"
+
+    def _prop(self, props: dict[str, str], key: str) -> str:
+        if key not in props:
+            raise ValueError(f"{self.path}: {key}: missing from the model's metadata")
+        return props[key]
+
+    def _json(self, props: dict[str, str], key: str, kind: type) -> Any:
+        try:
+            value = json.loads(self._prop(props, key))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{self.path}: {key}: not valid JSON ({exc})") from None
+        if not isinstance(value, kind):
+            raise ValueError(f"{self.path}: {key}: a JSON {kind.__name__} is needed")
+        return value
+
+    def _names(self, props: dict[str, str], key: str) -> tuple[str, ...]:
+        names = self._json(props, key, list)
+        if not names or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"{self.path}: {key}: not a list of column names")
+        return tuple(names)
+
+    def _read_props(self, props: dict[str, str]) -> None:
+        for key in PROPS:
+            self._prop(props, key)
+        version = props["nasfm.format_version"]
+        if version != str(FORMAT_VERSION):
+            raise ValueError(f"{self.path}: nasfm.format_version: {version!r} is not supported "
+                             f"(this nasfm reads version {FORMAT_VERSION})")  # fmt: skip
+        self.metadata: dict[str, Any] = self._json(props, "nasfm.metadata", dict)
         self.kind = props["nasfm.kind"]
         self.stage = props["nasfm.stage"]
         self.name = props["nasfm.model"]
         self.layout = props["nasfm.layout"]
-        self.feature_names = tuple(json.loads(props["nasfm.feature_names"]))
-        self.target_names = tuple(json.loads(props["nasfm.target_names"]))
-        self.threshold = float(props["nasfm.threshold"])
-        self._output = "probability" if self.is_classifier else "y"
-        self._logit = "logit"
+        self.feature_names = self._names(props, "nasfm.feature_names")
+        self.target_names = self._names(props, "nasfm.target_names")
+        try:
+            self.threshold = float(props["nasfm.threshold"])
+        except ValueError:
+            raise ValueError(f"{self.path}: nasfm.threshold: "
+                             f"{props['nasfm.threshold']!r} is not a number") from None  # fmt: skip
+
+    def _check_graph(self) -> None:
+        """One float64 input (N, F); float64 outputs (N, O) of the names the kind has."""
+        inputs = self.session.get_inputs()
+        if [i.name for i in inputs] != ["x"]:
+            got = ", ".join(repr(i.name) for i in inputs)
+            raise ValueError(f"{self.path}: graph inputs: {got}, not one tensor 'x'")
+        outputs = {o.name: o for o in self.session.get_outputs()}
+        width = 1 if self.is_classifier else len(self.target_names)
+        wanted = [("x", inputs[0], len(self.feature_names), "nasfm.feature_names")]
+        for name in ("logit", "probability") if self.is_classifier else ("y",):
+            if name not in outputs:
+                raise ValueError(f"{self.path}: graph output {name!r}: missing")
+            wanted.append((name, outputs[name], width, "nasfm.target_names"))
+        for name, node, size, names in wanted:
+            if node.type != "tensor(double)":
+                raise ValueError(f"{self.path}: graph {name!r}: {node.type}, not float64")
+            shape = node.shape
+            if len(shape) != 2 or (isinstance(shape[1], int) and shape[1] != size):
+                raise ValueError(f"{self.path}: graph {name!r}: shape {shape}, but {names} "
+                                 f"gives {size} columns")  # fmt: skip
 
     @property
     def is_classifier(self) -> bool:
@@ -114,13 +189,29 @@ class ModelFiles:
     detector: Any | None
 
 
-def _load_npz(path: Path) -> Any:
+def _load_npz(path: Path, kind: str) -> Any:
     # The training stack (torch) is imported only for .npz files: a deployment install that
     # runs .onnx files never needs it.
     from ..learn.fastmlp import FastModel
     from ..learn.models import load_model
 
-    return FastModel(load_model(path))
+    return FastModel(load_model(path, kind=kind))
+
+
+def _load(path: Path, kind: ModelKind) -> Any:
+    """A model file of ``kind``, refused (one line) unless the controller can run it."""
+    model = OnnxModel(path) if path.suffix == ".onnx" else _load_npz(path, kind)
+    check_model(model, kind)
+    return model
+
+
+def check_models(files: ModelFiles) -> None:
+    """Refuse a set whose models the controller cannot run (:func:`~nasfm.deploy.modelcheck.
+    check_model`: ``"<file>: <field>: <reason>"``)."""
+    for model, kind in ((files.policy, ModelKind.POLICY), (files.predictor, ModelKind.PREDICTOR),
+                        (files.detector, ModelKind.COLLISION)):  # fmt: skip
+        if model is not None:
+            check_model(model, kind)
 
 
 def load_models(
@@ -131,7 +222,7 @@ def load_models(
     collision: str | None = None,
     stage: str | None = None,
 ) -> ModelFiles:
-    """The policy, path predictor and collision detector of a model folder.
+    """The policy, path predictor and collision detector of a model folder, each checked.
 
     Args:
         folder: the folder of ``.onnx`` (``fmt="onnx"``) or ``.npz`` (``fmt="npz"``) files.
@@ -142,7 +233,9 @@ def load_models(
             :func:`~nasfm.stages.stage_of_type` of the environment's type).
 
     Raises:
-        ValueError: no such folder, no policy, or an ambiguous choice (one line).
+        ValueError: no such folder, no policy, an ambiguous choice, or a model the controller
+            cannot run (:class:`~nasfm.deploy.modelcheck.ModelRefused`; one line naming the
+            file, the field and the reason).
     """
     root = Path(folder)
     if not root.is_dir():
@@ -150,14 +243,13 @@ def load_models(
     if fmt not in ("onnx", "npz"):
         raise ValueError(f"model format {fmt!r}: onnx or npz")
     suffix = f".{fmt}"
-    load = OnnxModel if fmt == "onnx" else _load_npz
     policy_path = find_model_file(root, "policy", suffix, policy, stage)
     if policy_path is None:
         raise ValueError(f"{root}: no policy model (policy-<stage>-<model>{suffix})")
     pred = None if predictor == "cv" else find_model_file(root, "predictor", suffix, predictor)
     det = None if collision == "off" else find_model_file(root, "collision", suffix, collision)
     return ModelFiles(
-        load(policy_path),
-        None if pred is None else load(pred),
-        None if det is None else load(det),
+        _load(policy_path, ModelKind.POLICY),
+        None if pred is None else _load(pred, ModelKind.PREDICTOR),
+        None if det is None else _load(det, ModelKind.COLLISION),
     )
