@@ -7,6 +7,8 @@ override (``SimParams(a_max=2.0)``). Derived quantities are properties.
 from __future__ import annotations
 
 import enum
+import math
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -16,8 +18,12 @@ __all__ = [
     "V_MAX",
     "FeatureParams",
     "FlightName",
+    "FULL_RUN",
     "Frozen",
+    "QUICK_RUN",
+    "RunSize",
     "PeopleParams",
+    "SENSING_NAMES",
     "SensingMode",
     "SimParams",
     "WindMode",
@@ -58,6 +64,17 @@ class PeopleParams(Frozen):
     noise: float = Field(0.05, ge=0, description="std of the random acceleration, m/s²")
     max_speed_factor: float = Field(1.3, ge=1, description="speed cap as a multiple of desired")
     goal_radius: float = Field(0.5, gt=0, description="a goal is reached within this distance, m")
+    force_tolerance: float = Field(
+        1e-9,
+        gt=0,
+        description="m/s², a person's push on another is dropped where it is weaker than this "
+        "(beyond person_cutoff)",
+    )
+    neighbours: Literal["auto", "grid", "all_pairs"] = Field(
+        "auto",
+        description="how the pairs within person_cutoff are found: a cell grid, all pairs (the "
+        "reference) or the cheaper of the two by head count; the same result bit for bit",
+    )
     # What any person can do: a recorded walk beyond these is refused (nasfm.world.walks)
     run_speed: float = Field(
         12.5, gt=0, description="fastest a person moves (a sprinter's top speed, 12.4 m/s), m/s"
@@ -68,6 +85,18 @@ class PeopleParams(Frozen):
     accel_window: float = Field(
         0.5, gt=0, description="s, acceleration is measured between mean velocities over this"
     )
+
+    @property
+    def person_cutoff(self) -> float:
+        """m: people whose centres are this far apart or farther push each other not at all.
+
+        Where ``a_person exp((2 radius - d) / b_person)``, the largest push at distance ``d``,
+        falls to ``force_tolerance`` (defaults: 7.03 m).
+        """
+        if self.a_person <= 0.0:
+            return 0.0
+        reach = 2.0 * self.radius + self.b_person * math.log(self.a_person / self.force_tolerance)
+        return max(reach, 0.0)
 
 
 class SimParams(Frozen):
@@ -122,9 +151,47 @@ class SensingMode(enum.StrEnum):
     ONBOARD = "onboard"
 
 
+#: The sensing names, one table for the command line (``--sensing``) and an environment file's
+#: ``flight.sensing``: name -> (how the drone's own state is measured, whether the people are
+#: seen from the drone's own camera, so that its odometry error moves them too).
+SENSING_NAMES: dict[str, tuple[SensingMode, bool]] = {
+    **{m.value: (m, False) for m in SensingMode},
+    "onboard+camera": (SensingMode.ONBOARD, True),
+}
+
+
 class WindMode(enum.StrEnum):
     """Kinds of wind (:mod:`nasfm.sim.wind`)."""
 
     NONE = "none"
     STEADY = "steady"
     GUSTS = "gusts"
+
+
+class RunSize(Frozen):
+    """The counts ``nasfm reproduce`` is sized by: the full run's (the thesis's) and the quick
+    run's. Their one home: the pipeline's settings, the command line's help and the report's
+    glossary read them here."""
+
+    per_split: tuple[int, int, int] | None = Field(
+        description="environments per split (train, val, test) of each type; None: the thesis's"
+    )
+    epochs: int = Field(gt=0, description="training epochs of the first training")
+    dagger: int = Field(ge=0, description="DAgger iterations of the 3-layer policy")
+    dagger_wide: int = Field(ge=0, description="DAgger iterations of the wide policy")
+    among_cap: int | None = Field(
+        description="fresh environments per DAgger iteration of a type a variant is taught "
+        "among, at most (None: the variant's own count)"
+    )
+    robust: bool = Field(description="train the robust variants (DAgger under realistic flight)")
+    robust_count: int = Field(ge=0, description="test environments per type of the study")
+    real_count: int | None = Field(description="Real environments flown (None: all)")
+    real_epochs: int = Field(gt=0, description="training epochs of the real-people predictors")
+
+
+#: The full run: the thesis's counts.
+FULL_RUN = RunSize(per_split=None, epochs=400, dagger=4, dagger_wide=8, among_cap=None,
+                   robust=True, robust_count=8, real_count=None, real_epochs=30)  # fmt: skip
+#: ``--quick``: small counts and few epochs (minutes instead of the full run).
+QUICK_RUN = RunSize(per_split=(8, 3, 3), epochs=30, dagger=2, dagger_wide=2, among_cap=2,
+                    robust=False, robust_count=1, real_count=8, real_epochs=10)  # fmt: skip

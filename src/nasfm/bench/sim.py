@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..config import CONTROL_RATE
 from ..sim.engine import step
 from ..sim.flight import ARDroneFlight, FlightModel, QuadrotorFlight
 from ..sim.state import WorldBatch, from_specs
@@ -125,8 +126,8 @@ def bench_sim(
         "steps_per_s_alone": alone,
         "env_steps_per_s_batched": batched,
         "batch": batch,
-        "realtime_factor_alone": alone * (1 / 30),
-        "realtime_factor_batched": batched * (1 / 30),
+        "realtime_factor_alone": alone / CONTROL_RATE,
+        "realtime_factor_batched": batched / CONTROL_RATE,
         "batched_over_alone": batched / alone,
         "flight": flights,
         "scaling": scaling,

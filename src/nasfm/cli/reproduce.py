@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ..config import FULL_RUN, QUICK_RUN
 from ._common import (
     conditions_of,
     flight_option,
@@ -29,13 +30,19 @@ def reproduce(
     ),
     executor: str = typer.Option("local", help="where the demonstrations run: local or ray"),
     epochs: int | None = typer.Option(
-        None, min=1, help="training epochs (default: 400, or 30 with --quick)"
+        None,
+        min=1,
+        help=f"training epochs (default: {FULL_RUN.epochs}, or {QUICK_RUN.epochs} with --quick)",
     ),
     per_split: str = typer.Option(
-        "8,3,3", help="with --quick: environments per split (train,val,test) of each type"
+        ",".join(map(str, QUICK_RUN.per_split or ())),
+        help="with --quick: environments per split (train,val,test) of each type",
     ),
     dagger: int | None = typer.Option(
-        None, min=0, help="DAgger iterations per stage (default: 4, or 2 with --quick; 0: none)"
+        None,
+        min=0,
+        help=f"DAgger iterations per stage (default: {FULL_RUN.dagger}, {FULL_RUN.dagger_wide} for "
+        f"the wide policy, or {QUICK_RUN.dagger} with --quick; 0: none)",
     ),
     dart: float = typer.Option(
         0.0,
@@ -61,17 +68,18 @@ def reproduce(
     real_count: int | None = typer.Option(
         None,
         min=1,
-        help="Real environments flown with --people (default: 8 with --quick, else all)",
+        help=f"Real environments flown with --people (default: {QUICK_RUN.real_count} with "
+        "--quick, else all)",
     ),
     robust_count: int | None = typer.Option(
         None,
         min=0,
         help="test environments per type of the robustness study (Table 8.5; "
-        "default: 8, or 1 with --quick; 0: none)",
+        f"default: {FULL_RUN.robust_count}, or {QUICK_RUN.robust_count} with --quick; 0: none)",
     ),
-    flight: str = flight_option(),
-    sensing: str = sensing_option(),
-    wind: str = wind_option(),
+    flight: str | None = flight_option(),
+    sensing: str | None = sensing_option(),
+    wind: str | None = wind_option(),
     latency: int | None = latency_option(),
 ) -> None:
     """Regenerate the thesis end to end: demonstrations, datasets, models, evaluation, report."""
@@ -81,13 +89,19 @@ def reproduce(
     from ..pipeline.reproduce import reproduce as run
 
     split = _checked(people, executor, per_split)
-    conditions = conditions_of(flight, sensing, wind, latency)
+    flown = conditions_of(flight, sensing, wind, latency)
+    conditions = flown.conditions
     console = Console(stderr=True)
     settings = ReproduceSettings(
         out=out, quick=quick, seed=seed, per_split=split, epochs=epochs, eval_count=eval_count,
         workers=workers, executor=executor, dagger=dagger, dart=dart, robust=robust,
         robust_count=robust_count, people=people, real_count=real_count, conditions=conditions,
     )  # fmt: skip
+    # said at once: the first stage's own line comes only when its episodes are recorded
+    pool = "one worker per core" if workers is None else f"{workers} worker(s)"
+    console.log(f"reproduce into {out}: {'quick' if quick else 'full'} run, seed {seed}, "
+                f"{pool}; flown: {flown.summary}")  # fmt: skip
+    console.log("demos: recording the demonstration sets not yet on disk")
     result = run(settings, log=lambda m: console.log(m))
     total = sum(result["timings_s"].values())
     print(f"report: {out / 'REPORT.md'} ({result['episodes']} evaluation episodes, {total:.0f} s)")

@@ -22,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..config import FULL_RUN, QUICK_RUN
 from ..evaluation.controllers import cache_key, is_learned
 from ..evaluation.evaluate import evaluate, summarise
 from ..learn.learned import LearnedSpec
@@ -62,7 +63,7 @@ def real_people(
     if not any(folder.glob("*.parquet")):  # a cache without its files: import again
         files = _import(people, folder)
     log(f"people: {len(files)} recordings of {people}")
-    epochs = 10 if quick else 30
+    epochs = (QUICK_RUN if quick else FULL_RUN).real_epochs
     study, hit = cached(
         "people-study", {"people": str(people), "epochs": epochs, "seed": seed},
         lambda: run_study(folder, out / "people-study", epochs=epochs, seed=seed, log=log),

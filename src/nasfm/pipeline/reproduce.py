@@ -244,9 +244,7 @@ def _real(run: _Run, model_keys: dict[str, Any]) -> dict[str, Any] | None:
     if settings.people is None:
         run.log("people: no --people PATH given: the real-people stages are skipped")
         return None
-    count = settings.real_count
-    if count is None:
-        count = 8 if settings.quick else None
+    count = settings.real_environments
     key = {**run.learn_key, "models": str(model_keys.get("KL"))}
     return run.timed("people", lambda: real_people(
         settings.people, settings.out, run.models, count, settings.quick, settings.seed, key,

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..config import FULL_RUN, QUICK_RUN, RunSize
 from ..sim.conditions import IDEAL, Conditions
 from ..stages import POLICY_STAGES, STAGES, TaughtAmong
 
@@ -22,7 +23,7 @@ __all__ = [
 STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POLICY_STAGES}
 PARTS = ("train", "val", "test")
 #: DAgger iterations of the wide policy in the full run.
-WIDE_ITERATIONS = 8
+WIDE_ITERATIONS = FULL_RUN.dagger_wide
 #: The MLP policies DAgger teaches, per stage: the thesis's 3-layer one and the wide one.
 DAGGER_MODELS = ("mlp3", "mlp3-wide")
 
@@ -39,7 +40,8 @@ class ReproduceSettings:
 
     Attributes:
         out: the report folder (also holds the cache, the demonstrations and the models).
-        quick: small counts and few epochs (minutes instead of the full run).
+        quick: small counts and few epochs (minutes instead of the full run): the counts of
+            :data:`~nasfm.config.QUICK_RUN`, else of :data:`~nasfm.config.FULL_RUN`.
         seed: seed of the environment generators and the training.
         per_split: with ``quick``, environments per split (train, val, test) of each type.
         epochs: training epochs (default 400, or 30 with ``quick``).
@@ -78,7 +80,7 @@ class ReproduceSettings:
     out: Path = Path("report")
     quick: bool = False
     seed: int = 0
-    per_split: tuple[int, int, int] = (8, 3, 3)
+    per_split: tuple[int, int, int] = QUICK_RUN.per_split  # type: ignore[assignment]
     epochs: int | None = None
     eval_count: int | None = None
     workers: int | None = None
@@ -94,21 +96,25 @@ class ReproduceSettings:
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
+    def size(self) -> RunSize:
+        """The counts this run is sized by where no option sets them."""
+        return QUICK_RUN if self.quick else FULL_RUN
+
+    @property
     def train_epochs(self) -> int:
-        return self.epochs if self.epochs is not None else (30 if self.quick else 400)
+        return self.epochs if self.epochs is not None else self.size.epochs
 
     @property
     def dagger_iterations(self) -> int:
         """The 3-layer policy's DAgger iterations (0: no DAgger at all)."""
-        if self.dagger is not None:
-            return self.dagger
-        return 2 if self.quick else 4
+        return self.dagger if self.dagger is not None else self.size.dagger
 
     def dagger_iterations_of(self, model: str) -> int:
-        """DAgger iterations of the policy ``model`` (``mlp3`` or ``mlp3-wide``)."""
-        if self.dagger is not None or self.quick or model == "mlp3":
+        """DAgger iterations of the policy ``model`` (``mlp3`` or ``mlp3-wide``; ``--dagger``
+        sets both)."""
+        if self.dagger is not None or model == "mlp3":
             return self.dagger_iterations
-        return WIDE_ITERATIONS
+        return self.size.dagger_wide
 
     @property
     def dagger_epochs(self) -> int:
@@ -123,8 +129,9 @@ class ReproduceSettings:
 
     def among_count(self, count: int) -> int:
         """Fresh environments per DAgger iteration of a type a variant is taught among
-        (:class:`~nasfm.stages.TaughtAmong`): its ``count`` in the full run, 2 in a quick one."""
-        return min(count, 2) if self.quick else count
+        (:class:`~nasfm.stages.TaughtAmong`): its ``count``, at most the run size's cap."""
+        cap = self.size.among_cap
+        return count if cap is None else min(count, cap)
 
     def among_counts(self, among: TaughtAmong) -> dict[str, int]:
         """Type -> fresh environments per DAgger iteration of the variant ``among`` flies
@@ -137,13 +144,16 @@ class ReproduceSettings:
 
     @property
     def robust_variant(self) -> bool:
-        return self.robust if self.robust is not None else not self.quick
+        return self.robust if self.robust is not None else self.size.robust
 
     @property
     def robustness_count(self) -> int:
-        if self.robust_count is not None:
-            return self.robust_count
-        return 1 if self.quick else 8
+        return self.robust_count if self.robust_count is not None else self.size.robust_count
+
+    @property
+    def real_environments(self) -> int | None:
+        """Real environments flown (None: all)."""
+        return self.real_count if self.real_count is not None else self.size.real_count
 
     def test_count(self) -> int | None:
         if self.eval_count is not None:

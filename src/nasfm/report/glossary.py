@@ -7,7 +7,7 @@ there.
 
 from __future__ import annotations
 
-from ..config import SimParams
+from ..config import FULL_RUN, QUICK_RUN, SimParams
 from ..control.expert import ExpertParams
 from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M, MIN_WAIT_S, SETTLE_S
 from ..sim.sensing import SensingParams
@@ -130,7 +130,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "mlp3-dagger",
         "the 3-layer policy trained again on the states it visits itself, labelled "
         "by the expert (DAgger, beyond the thesis: one round mixed with the expert, then the "
-        "policy flies alone on fresh train environments, 4 iterations, 2 in a quick run; in "
+        f"policy flies alone on fresh train environments, {FULL_RUN.dagger} iterations, "
+        f"{QUICK_RUN.dagger} in a quick run; in "
         "stage AB every second of them has the companion stand a while at its goals); "
         "`mlp3-dagger-dart`: the same with noise injected into the commands flown while "
         "labelling (`nasfm reproduce --dart SIGMA`); `mlp3-dagger-robust`: the same flown under "
@@ -143,8 +144,9 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "beyond the thesis's sizes, as its name says: the 3-layer shape with 64 units per "
         "hidden layer and no dropout (5,251 parameters on the 13 vertical features, 5,379 on "
         "the 15 full ones, against the thesis's 761 / 797), trained like the 3-layer policy "
-        "(`mlp3-wide`) and then taught by DAgger like `mlp3-dagger`, for 8 iterations "
-        "(2 in a quick run): the thesis's size stops gaining from more rounds, this one does "
+        f"(`mlp3-wide`) and then taught by DAgger like `mlp3-dagger`, for {FULL_RUN.dagger_wide} "
+        f"iterations ({QUICK_RUN.dagger_wide} in a quick run): the thesis's size stops gaining "
+        "from more rounds, this one does "
         "not.",
     ),
     (
@@ -152,7 +154,8 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "beyond the thesis's protocol, as its name says: stage KL's wide policy taught by "
         "DAgger like `mlp3-wide-dagger`, each fresh iteration flying also "
         f"{dict(TAUGHT_AMONG['mlp3-wide-dagger-canopies'].also)['C']} fresh C environments "
-        "(trees and passers-by; 2 in a quick run; numbered past every thesis set, so none of "
+        f"(trees and passers-by; {QUICK_RUN.among_cap} in a quick run; numbered past every "
+        "thesis set, so none of "
         "them a validation or test one). The thesis keeps C unseen by the KL policies, so its rows "
         "(alone, w/o collision override, + safety filter) are shown beside ours, never chosen "
         "as ours; the headline gives its C row apart.",

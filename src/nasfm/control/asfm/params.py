@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 from pydantic import Field, model_validator
 
-from ...config import FeatureParams, Frozen
+from ...config import A_MAX, FeatureParams, Frozen
 from ...io_utils import atomic_write_text
 from ...loaders import InputError, load_yaml, read_text, validate
 from ...perception.online import PredictorParams
@@ -110,7 +110,7 @@ class ASFMParams(Frozen):
         0.35, ge=0, description="clearance at which the allowed approach speed is zero, m"
     )
     # output
-    a_max: float = Field(3.0, gt=0, description="largest command per axis (scaled), m/s²")
+    a_max: float = Field(A_MAX, gt=0, description="largest command per axis (scaled), m/s²")
     # path prediction (thesis 3.4.1)
     predictor: PredictorParams = PredictorParams()
 
