@@ -32,10 +32,10 @@ from nasfm.learn.models import load_model, save_model
 from nasfm.learn.modelset import ModelSet, load_path_predictor
 from nasfm.learn.train import train_all
 from nasfm.pipeline.learning import (
-    _train_environments,
     dagger_environments,
     dagger_trainer,
     episode_files,
+    train_environments,
 )
 from nasfm.pipeline.settings import STAGE_TYPES, ReproduceSettings
 
@@ -53,7 +53,7 @@ def _teach(run: Path, out: Path, iterations: int, seed: int) -> Path:
           f"{time.perf_counter() - t0:.0f} s", flush=True)  # fmt: skip
     cloned = train_all("policy", base, epochs=settings.train_epochs, seed=seed, models=[WIDE])
     print(f"cloned: {cloned.models[WIDE].metadata['metrics']}", flush=True)
-    specs = dagger_environments(_train_environments(base), seed, passers_by=("K", "L"))
+    specs = dagger_environments(train_environments(base), seed, passers_by=("K", "L"))
     policy, _, _ = dagger(
         base, specs, dagger_trainer(settings, base, WIDE), lambda: load_path_predictor(pred),
         iterations, log=lambda m: print(m, flush=True), seed=seed, start=cloned.models[WIDE],

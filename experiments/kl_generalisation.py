@@ -41,9 +41,9 @@ from nasfm.learn.models import load_model, save_model
 from nasfm.learn.modelset import load_path_predictor
 from nasfm.pipeline.learning import (
     ROBUST_CONDITIONS,
-    _train_environments,
     dagger_environments,
     dagger_trainer,
+    train_environments,
 )
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
@@ -58,7 +58,7 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
     settings = ReproduceSettings(seed=seed)
     base = load_dataset(run / "datasets" / "policy-KL.npz")
     crowded = ("K", "L") if kind == "passers" else ()
-    train_envs = _train_environments(base)
+    train_envs = train_environments(base)
     # trees and passers-by: as many fresh C environments per iteration as the pipeline's row
     also = dict(TAUGHT_AMONG["mlp3-wide-dagger-canopies"].also) if kind == "canopies" else None
     if also is not None and args.among is not None:

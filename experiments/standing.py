@@ -32,7 +32,7 @@ from nasfm.learn.datasets import load_dataset
 from nasfm.learn.learned import LearnedSpec
 from nasfm.learn.models import load_model, save_model
 from nasfm.learn.modelset import load_path_predictor
-from nasfm.pipeline.learning import _train_environments, dagger_environments, dagger_trainer
+from nasfm.pipeline.learning import dagger_environments, dagger_trainer, train_environments
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
 from nasfm.stages import STAGES
@@ -46,7 +46,7 @@ def _teach(run: Path, folder: Path, model: str, seed: int) -> None:
     base = load_dataset(run / "datasets" / f"policy-{STAGE}.npz")
     # the pipeline's own environments (every second fresh one of A and of B standing)
     waits = STAGES[STAGE].dagger_waits
-    specs = dagger_environments(_train_environments(base), seed, waits=waits)
+    specs = dagger_environments(train_environments(base), seed, waits=waits)
     predictor = str(run / "models" / "predictor-paths-mlp5.npz")
     start = load_model(run / "models" / f"policy-{STAGE}-{model}.npz", kind="policy", stage=STAGE)
     name = settings.dagger_variant(model)

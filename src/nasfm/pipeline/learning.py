@@ -50,6 +50,7 @@ __all__ = [
     "policy_stages",
     "episode_files",
     "record_jobs",
+    "train_environments",
     "train_stage",
     "visited_detector_stage",
 ]
@@ -132,7 +133,7 @@ def train_stage(
     return out
 
 
-def _train_environments(dataset: Any) -> list[tuple[str, int]]:
+def train_environments(dataset: Any) -> list[tuple[str, int]]:
     """(type, index) of every environment in a dataset's train split, sorted."""
     return sorted({(s.env_type, s.index) for s in dataset.sources if s.split == "train"})
 
@@ -306,7 +307,7 @@ def dagger_stage(
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
-        train_envs = _train_environments(base)
+        train_envs = train_environments(base)
         waits = STAGES[stage].dagger_waits
         specs = dagger_environments(train_envs, settings.seed, also=also, waits=waits)
 
@@ -343,7 +344,7 @@ def _visited(at: Place, daggers: dict[str, str], pred_path: str | None) -> Itera
     settings = at.settings
     for stage, file in daggers.items():
         base = load_dataset(at.cache.parent / "datasets" / f"policy-{stage}.npz")
-        train_envs = _train_environments(base)
+        train_envs = train_environments(base)
         envs = dagger_environments(train_envs, settings.seed)
         specs = envs(1) + envs(2)
         policy = FastModel(load_model(file, kind="policy", stage=stage))
