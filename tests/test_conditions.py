@@ -87,8 +87,11 @@ def test_parse_conditions_names_presets_and_refuses_what_does_not_fly():
         parse_conditions("quadrotor", wind="storm")
     with pytest.raises(ValueError, match="ideal point mass"):
         parse_conditions("ideal", wind="gusts")
-    with pytest.raises(ValueError, match="is a preset"):
-        parse_conditions("ardrone+onboard", sensing="mocap")
+    # a preset names every part; a name given beside it overrides that part alone
+    over = parse_conditions("ardrone+onboard", sensing="mocap")
+    assert over == PRESETS["ardrone+onboard"].model_copy(
+        update={"sensing": SensingParams(mode=SensingMode.MOCAP, command_latency=1)}
+    )
     with pytest.raises(ValueError, match="wind needs a flight model with drag"):
         Conditions(wind=WindParams(mode=WindMode.STEADY, mean=(1.0, 0.0, 0.0)))
 
@@ -463,7 +466,10 @@ def test_an_environment_file_may_name_its_conditions(tmp_path):
     assert ok.exit_code == 0, ok.output
     assert json.loads(ok.stdout)["conditions"] == "ardrone + onboard + 2-step latency"
     given = runner.invoke(app, ["simulate", str(env), "--flight", "quadrotor", "--json"])
-    assert json.loads(given.stdout)["conditions"] == "quadrotor"  # the command line first
+    flown = json.loads(given.stdout)  # the command line first, field by field
+    assert flown["conditions"] == "quadrotor + onboard + 2-step latency"
+    assert flown["flown"] == (f"flight quadrotor (flag --flight), sensing onboard (file {env}), "
+                              f"wind none (default), latency 2 steps (file {env})")  # fmt: skip
     for block, field in (("  model: blimp\n", "flight.model"), ("  wind: gusts\n", "flight"),
                          ("  latency: -1\n", "flight.latency")):  # fmt: skip
         env.write_text(dump_env(spec) + "flight:\n" + block)

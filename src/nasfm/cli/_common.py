@@ -9,6 +9,8 @@ from typing import Any, TypeVar
 
 import typer
 
+from .. import config
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: Exceptions that mean "the user's input is wrong": shown as one line, exit code 1.
@@ -81,42 +83,66 @@ def metavar(values: tuple[str, ...] | list[str]) -> str:
 #: out so that ``--help`` does not import the simulator — a test keeps them equal).
 FLIGHT_NAMES = ("ideal", "quadrotor", "ardrone", "quadrotor+mocap", "quadrotor+mocap+gusts",
                 "ardrone+onboard")  # fmt: skip
-SENSING_NAMES = ("exact", "mocap", "onboard", "onboard+camera")
-WIND_NAMES = ("none", "steady", "gusts")
+#: ``--sensing`` values: the one table an environment file's ``flight.sensing`` reads too.
+SENSING_NAMES = tuple(config.SENSING_NAMES)
+WIND_NAMES = tuple(m.value for m in config.WindMode)
 
 
-def _choice_option(default: str, flag: str, names: tuple[str, ...], help: str) -> Any:
-    return typer.Option(default, flag, callback=choice(names), metavar=metavar(names), help=help)
+def _default(value: str, field: str, file: bool) -> str:
+    """How an option's help gives its default (``file``: a command that reads an environment
+    file, whose ``flight:`` block gives the default field by field)."""
+    if file:
+        return f"(default: the environment file's flight.{field}, else {value})"
+    return f"(default: {value})"
 
 
-def flight_option() -> Any:
-    return _choice_option("ideal", "--flight", FLIGHT_NAMES,
+def _choice_option(flag: str, names: tuple[str, ...], help: str) -> Any:
+    return typer.Option(None, flag, callback=choice(names), metavar=metavar(names), help=help)
+
+
+def flight_option(file: bool = False) -> Any:
+    return _choice_option("--flight", FLIGHT_NAMES,
                           "flight model (ideal: the thesis's point mass) or a preset that sets "
-                          "the sensing and the wind too")  # fmt: skip
+                          "the sensing, the wind and the latency too (an option given beside "
+                          "it overrides its part) " + _default("ideal", "model", file))  # fmt: skip
 
 
-def sensing_option() -> Any:
-    return _choice_option("exact", "--sensing", SENSING_NAMES,
+def sensing_option(file: bool = False) -> Any:
+    return _choice_option("--sensing", SENSING_NAMES,
                           "what the controller sees of the drone: exact, mocap (Optitrack-like: "
                           "mm noise, 10 ms, dropouts), onboard (drifting odometry) or "
-                          "onboard+camera (the same, the people seen from the drone)")  # fmt: skip
+                          "onboard+camera (the same, the people seen from the drone) "
+                          + _default("exact", "sensing", file))  # fmt: skip
 
 
-def wind_option() -> Any:
-    return _choice_option("none", "--wind", WIND_NAMES,
+def wind_option(file: bool = False) -> Any:
+    return _choice_option("--wind", WIND_NAMES,
                           "none, steady (2 m/s along +x) or gusts (Dryden turbulence); needs a "
-                          "flight model with drag")  # fmt: skip
+                          "flight model with drag " + _default("none", "wind", file))  # fmt: skip
 
 
-def latency_option() -> Any:
+def latency_option(file: bool = False) -> Any:
     return typer.Option(
         None, "--latency", min=0, max=64,
-        help="command latency, control steps [default: 0 with exact sensing, else 1]",
+        help="command latency, control steps "
+        + _default("0 with exact sensing, else 1", "latency", file),
     )  # fmt: skip
 
 
-def conditions_of(flight: str, sensing: str, wind: str, latency: int | None) -> Any:
-    """The :class:`~nasfm.sim.conditions.Conditions` the four options name."""
-    from ..sim.conditions import parse_conditions
+def conditions_of(
+    flight: str | None,
+    sensing: str | None,
+    wind: str | None,
+    latency: int | None,
+    env: Any = None,
+    env_file: Any = None,
+) -> Any:
+    """What a command flies (a :class:`~nasfm.sim.conditions.Flown`: the conditions and where
+    each part came from): the four options as given over the ``flight:`` block of the
+    environment ``env`` read from ``env_file``, field by field. Every command that takes the
+    options comes here (:func:`~nasfm.sim.conditions.resolve_conditions`)."""
+    from ..sim.conditions import ConditionFlags, resolve_conditions
 
-    return parse_conditions(flight, sensing, wind, latency)
+    flags = ConditionFlags(flight, sensing, wind, latency)
+    block = None if env is None else env.flight
+    return resolve_conditions(flags, block, None if env_file is None else str(env_file))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import typer
@@ -93,18 +94,22 @@ def ros_sim(
     ctx: typer.Context,
     env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
     out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
-    flight: str = flight_option(),
-    sensing: str = sensing_option(),
-    wind: str = wind_option(),
-    latency: int | None = latency_option(),
+    flight: str | None = flight_option(file=True),
+    sensing: str | None = sensing_option(file=True),
+    wind: str | None = wind_option(file=True),
+    latency: int | None = latency_option(file=True),
 ) -> None:
     """Run this project's simulator as a ROS node; print the episode's summary at the end."""
-    conditions = conditions_of(flight, sensing, wind, latency)
+    from ..world.spec import load_env
+
+    # resolved over the file's flight: block here, as every command does (one rule)
+    flown = conditions_of(flight, sensing, wind, latency, load_env(env_file), env_file)
     try:
         from ..deploy.ros_sim import main  # rospy: ROS 1 from Debian, optional
     except ImportError as exc:
         fail(str(exc))
-    main(env_file, out, ctx.args, conditions)
+    print(f"flown: {flown.summary}", file=sys.stderr)
+    main(env_file, out, ctx.args, flown.conditions)
 
 
 @ros_app.command("bench")

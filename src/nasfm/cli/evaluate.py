@@ -84,9 +84,9 @@ def evaluate(
     no_ablations: bool = typer.Option(False, "--no-ablations", help="skip the ablations"),
     as_json: bool = typer.Option(False, "--json", help="print the summary rows as JSON"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
-    flight: str = flight_option(),
-    sensing: str = sensing_option(),
-    wind: str = wind_option(),
+    flight: str | None = flight_option(),
+    sensing: str | None = sensing_option(),
+    wind: str | None = wind_option(),
     latency: int | None = latency_option(),
 ) -> None:
     """Fly every trained policy and the baselines in the test environments; tabulate."""
@@ -96,7 +96,8 @@ def evaluate(
     from ..stages import policy_stage
     from ..world.generate import ENV_TYPE_NAMES, split_specs
 
-    conditions = conditions_of(flight, sensing, wind, latency)
+    flown = conditions_of(flight, sensing, wind, latency)
+    conditions = flown.conditions
     st = policy_stage(stage)
     if models is not None and not models.is_dir():
         raise ValueError(f"{models}: no such model folder")
@@ -121,6 +122,7 @@ def evaluate(
         print(json.dumps(summary))
         return
     _print_table(f"{stage}, {conditions.label}", summary)
+    print(f"flown: {flown.summary}")
 
 
 def _print_table(stage: str, summary: list[dict[str, Any]]) -> None:

@@ -72,9 +72,9 @@ def record(
     ),
     as_json: bool = typer.Option(False, "--json", help="print the summaries as JSON"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
-    flight: str = flight_option(),
-    sensing: str = sensing_option(),
-    wind: str = wind_option(),
+    flight: str | None = flight_option(),
+    sensing: str | None = sensing_option(),
+    wind: str | None = wind_option(),
     latency: int | None = latency_option(),
 ) -> None:
     """Record demonstrations START … START+COUNT-1 of a type into OUT, one Parquet file each.
@@ -86,7 +86,8 @@ def record(
     from ..episodes.executor import make_executor
     from ..episodes.record import RecordJob, record_many, thesis_jobs
 
-    conditions = conditions_of(flight, sensing, wind, latency)
+    flown = conditions_of(flight, sensing, wind, latency)
+    conditions = flown.conditions
     if env_type == ALL_THESIS:
         if controller is not None:
             raise ValueError(
@@ -107,6 +108,7 @@ def record(
         print(json.dumps([s.as_dict() for s in summaries]))
         return
     _print_table(summaries)
+    print(f"flown: {flown.summary}")
 
 
 def _print_table(summaries) -> None:

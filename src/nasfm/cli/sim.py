@@ -53,21 +53,25 @@ def simulate(
         None, "--max-steps", min=1, help="stop after this many steps (default: the time limit)"
     ),
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
-    flight: str = flight_option(),
-    sensing: str = sensing_option(),
-    wind: str = wind_option(),
-    latency: int | None = latency_option(),
+    flight: str | None = flight_option(file=True),
+    sensing: str | None = sensing_option(file=True),
+    wind: str | None = wind_option(file=True),
+    latency: int | None = latency_option(file=True),
 ) -> None:
-    """Fly a controller in an environment; print a summary (frames, mean metric, contacts)."""
+    """Fly a controller in an environment; print a summary (frames, mean metric, contacts).
+
+    --flight, --sensing, --wind and --latency override the environment file's flight: block
+    field by field; the summary's "flown" says where each part came from.
+    """
     from ..episodes.store import episode_summary, save_episode
     from ..evaluation.controllers import parse_controller
     from ..io_utils import check_output
-    from ..sim.conditions import env_conditions
     from ..sim.rollout import rollout
     from ..world.spec import load_env
 
     spec = load_env(env_file)
-    conditions = env_conditions(spec, conditions_of(flight, sensing, wind, latency))
+    flown = conditions_of(flight, sensing, wind, latency, spec, env_file)
+    conditions = flown.conditions
     if out is not None:
         check_output(out)
     ctrl = parse_controller(controller).build()
@@ -77,6 +81,7 @@ def simulate(
     summary = with_seeds(episode_summary(episode), spec.meta.seed)
     if not conditions.is_ideal:
         summary["conditions"] = conditions.label
+    summary["flown"] = flown.summary
     if out is not None:
         summary["episode_file"] = str(out)
     if as_json:

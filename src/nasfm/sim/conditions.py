@@ -11,20 +11,24 @@ One :class:`Conditions` value names all three parts of SPEC §13's realistic fli
 * ``wind`` — still air, a steady wind or Dryden gusts (:class:`~nasfm.sim.wind.WindParams`).
 
 :func:`~nasfm.sim.rollout.rollout` takes one (``conditions=``). :data:`PRESETS` holds the
-four conditions of the robustness study (the report's Table 8.5); :func:`parse_conditions`
-reads the command line's ``--flight/--sensing/--wind`` names.
+four conditions of the robustness study (the report's Table 8.5). :func:`resolve_conditions`
+is the one rule by which the command line's ``--flight/--sensing/--wind/--latency`` and an
+environment file's ``flight:`` block combine (field by field, the command line first); it
+says where each part came from (:class:`Flown`).
 """
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from ..config import SENSING_NAMES as _SENSING_TABLE
 from ..config import Frozen
 from ..world.spec import EnvSpec, FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
 from .sensing import (
-    SENSING_MODES,
     PeopleFrame,
     SensingMode,
     SensingParams,
@@ -38,14 +42,18 @@ from .wind import WIND_MODES, WindMode, WindParams, wind_initial, wind_step
 
 __all__ = [
     "IDEAL",
+    "PARTS",
     "PRESETS",
     "SENSING_NAMES",
     "STEADY_WIND",
+    "ConditionFlags",
     "Conditions",
     "Disturbances",
+    "Flown",
     "block_conditions",
     "env_conditions",
     "parse_conditions",
+    "resolve_conditions",
 ]
 
 
@@ -128,11 +136,12 @@ class Conditions(Frozen):
         return model(params=self.vehicle_params()) if self.vehicle else model()
 
 
-#: ``--sensing`` names: how the drone's own state is measured, and where the people are seen
-#: from (``onboard+camera``: on-board odometry, the people seen by the drone's own camera).
+#: ``--sensing`` and ``flight.sensing`` names (one table, :data:`nasfm.config.SENSING_NAMES`):
+#: how the drone's own state is measured, and where the people are seen from
+#: (``onboard+camera``: on-board odometry, the people seen by the drone's own camera).
 SENSING_NAMES: dict[str, tuple[SensingMode, PeopleFrame]] = {
-    **{name: (mode, PeopleFrame.WORLD) for name, mode in SENSING_MODES.items()},
-    "onboard+camera": (SensingMode.ONBOARD, PeopleFrame.DRONE),
+    name: (mode, PeopleFrame.DRONE if camera else PeopleFrame.WORLD)
+    for name, (mode, camera) in _SENSING_TABLE.items()
 }
 
 #: the thesis's simulator: the ideal point mass, exact state, still air
@@ -162,70 +171,184 @@ PRESETS: dict[str, Conditions] = {
     ),
 }
 
+#: The parts of the conditions a command line or a file names, and their file fields.
+PARTS = {"flight": "model", "sensing": "sensing", "wind": "wind", "latency": "latency"}
+
+
+class ConditionFlags(NamedTuple):
+    """The command line's ``--flight/--sensing/--wind/--latency`` as given (None: not given).
+
+    ``flight`` is a flight model or a preset of :data:`PRESETS` (which names every part).
+    """
+
+    flight: str | None = None
+    sensing: str | None = None
+    wind: str | None = None
+    latency: int | None = None
+
+
+class Flown(NamedTuple):
+    """The conditions a command flies, and where each part came from.
+
+    Attributes:
+        conditions: what is flown.
+        parts: ``(part, value, source)`` for flight, sensing, wind and latency; the source is
+            ``flag --NAME``, ``preset NAME``, ``file PATH`` or ``default``.
+    """
+
+    conditions: Conditions
+    parts: tuple[tuple[str, str, str], ...]
+
+    @property
+    def summary(self) -> str:
+        """One line: ``flight quadrotor (flag --flight), sensing onboard (file k.yaml), ...``."""
+        return ", ".join(f"{part} {value} ({source})" for part, value, source in self.parts)
+
+
+def _sensing_name(sensing: SensingParams) -> str:
+    """The name of a preset's sensing in :data:`SENSING_NAMES`."""
+    pair = (sensing.mode, sensing.people_frame)
+    return next(name for name, named in SENSING_NAMES.items() if named == pair)
+
+
+def _check_names(flight: str, sensing: str, wind: str, where: dict[str, str]) -> None:
+    """Refuse an unknown name, naming where it came from."""
+    if flight not in FLIGHT_MODELS:
+        names = [*FLIGHT_MODELS, *(p for p in PRESETS if p != "ideal")]
+        raise ValueError(
+            f"{where['flight']}unknown flight model {flight!r}: use one of {', '.join(names)}"
+        )
+    if sensing not in SENSING_NAMES:
+        raise ValueError(
+            f"{where['sensing']}unknown sensing {sensing!r}: use one of {', '.join(SENSING_NAMES)}"
+        )
+    if wind not in WIND_MODES:
+        raise ValueError(
+            f"{where['wind']}unknown wind {wind!r}: use one of {', '.join(WIND_MODES)}"
+        )
+
+
+def _merge(
+    flags: ConditionFlags, block: FlightBlock | None, file: str | None
+) -> tuple[dict[str, Any], dict[str, str], dict[str, str]]:
+    """Per part: its name, its source, and the prefix a message about it starts with
+    (``FILE: flight.FIELD: `` for a file's field), by :func:`resolve_conditions`'s rule."""
+    names: dict[str, Any] = {"flight": "ideal", "sensing": "exact", "wind": "none", "latency": None}
+    sources = dict.fromkeys(PARTS, "default")
+    where = dict.fromkeys(PARTS, "")
+    if block is not None:
+        for part, field in PARTS.items():
+            value = getattr(block, field)
+            if field in block.model_fields_set and value is not None:
+                names[part] = str(value) if part != "latency" else value
+                sources[part] = f"file {file}" if file else "file"
+                where[part] = f"{file}: flight.{field}: " if file else f"flight.{field}: "
+    preset = flags.flight if flags.flight in PRESETS and flags.flight not in FLIGHT_MODELS else None
+    if preset is not None:
+        c = PRESETS[preset]
+        given = {"flight": c.flight, "sensing": _sensing_name(c.sensing),
+                 "wind": c.wind.mode.value, "latency": c.sensing.command_latency}  # fmt: skip
+        for part, value in given.items():
+            names[part], sources[part], where[part] = value, f"preset {preset}", ""
+    for part, value in flags._asdict().items():
+        if value is not None and not (part == "flight" and preset is not None):
+            names[part], sources[part], where[part] = value, f"flag --{part}", ""
+    return names, sources, where
+
+
+def _refuse_wind_without_drag(wind: str, sources: dict[str, str], where: dict[str, str]) -> None:
+    """The ideal point mass with wind: one line naming where the wind and the model came from."""
+    if sources["wind"] == "flag --wind" and sources["flight"] == "default":
+        raise ValueError(
+            f"--wind {wind}: the ideal point mass obeys its command whatever the air does; "
+            "use --flight quadrotor or ardrone"
+        )
+    named = f"--wind {wind}" if sources["wind"] == "flag --wind" else f"{where['wind']}{wind}"
+    raise ValueError(
+        f"{named}: the ideal point mass ({sources['flight']}) obeys its command whatever the "
+        "air does; use --flight quadrotor or ardrone, or --wind none"
+    )
+
+
+def resolve_conditions(
+    flags: ConditionFlags = ConditionFlags(),
+    block: FlightBlock | None = None,
+    file: str | None = None,
+) -> Flown:
+    """What a command flies: the one precedence rule of the command line and the files.
+
+    Field by field, the first that names it wins: a flag (``--sensing``...), then a preset
+    named by ``--flight`` (it names every part), then the field written in the environment
+    file's ``flight:`` block, then the default (ideal, exact, none; a latency of 0 steps with
+    exact sensing, else 1). An explicit ``--latency 0`` or ``--wind none`` overrides too.
+
+    Args:
+        flags: the command line's options as given.
+        block: the environment file's ``flight:`` block (None: no file, or none in it).
+        file: the environment file's path, for the sources and the messages.
+
+    Raises:
+        ValueError: an unknown name, or a combination that does not fly (wind without drag),
+            naming where each part came from.
+    """
+    names, sources, where = _merge(flags, block, file)
+    _check_names(names["flight"], names["sensing"], names["wind"], where)
+    mode, frame = SENSING_NAMES[names["sensing"]]
+    if names["latency"] is None:
+        names["latency"] = 0 if mode is SensingMode.EXACT else _LINK
+    if names["flight"] == "ideal" and names["wind"] != "none":
+        _refuse_wind_without_drag(names["wind"], sources, where)
+    conditions = Conditions(
+        flight=names["flight"],
+        sensing=SensingParams(mode=mode, command_latency=names["latency"], people_frame=frame),
+        wind=WindParams(
+            mode=WIND_MODES[names["wind"]],
+            mean=STEADY_WIND if names["wind"] == "steady" else (0, 0, 0),
+        ),
+    )
+    steps = "step" if names["latency"] == 1 else "steps"
+    shown = {**names, "latency": f"{names['latency']} {steps}"}
+    return Flown(conditions, tuple((part, str(shown[part]), sources[part]) for part in PARTS))
+
 
 def block_conditions(block: FlightBlock) -> Conditions:
     """The conditions an environment file's ``flight:`` block names (:class:`FlightBlock`)."""
-    return parse_conditions(block.model.value, block.sensing.value, block.wind.value, block.latency)
+    return resolve_conditions(ConditionFlags(), block).conditions
 
 
-def env_conditions(env: EnvSpec, conditions: Conditions) -> Conditions:
-    """What one environment is flown under: ``conditions`` (the command line's) when they are
-    realistic, else the file's ``flight:`` block when it has one, else the ideal ones."""
-    if conditions.is_ideal and env.flight is not None:
-        return block_conditions(env.flight)
-    return conditions
+def env_conditions(
+    env: EnvSpec, given: ConditionFlags | Conditions = ConditionFlags(), file: str | None = None
+) -> Conditions:
+    """What one environment is flown under (:func:`resolve_conditions`): the command line's
+    ``given`` options over its file's ``flight:`` block, field by field. ``given`` may be
+    :class:`Conditions` already resolved: they are flown as they are."""
+    if isinstance(given, Conditions):
+        return given
+    return resolve_conditions(given, env.flight, file).conditions
 
 
 def parse_conditions(
-    flight: str = "ideal",
-    sensing: str = "exact",
-    wind: str = "none",
+    flight: str | None = None,
+    sensing: str | None = None,
+    wind: str | None = None,
     latency: int | None = None,
 ) -> Conditions:
-    """Conditions from the command line's names.
+    """Conditions from the command line's names (no file: :func:`resolve_conditions`).
 
     Args:
-        flight: a flight model (``ideal``, ``quadrotor``, ``ardrone``) or a preset name of
-            :data:`PRESETS` (then ``sensing`` and ``wind`` must be left at their defaults).
-        sensing: ``exact``, ``mocap``, ``onboard`` (the documented default noise levels) or
-            ``onboard+camera`` (on-board odometry, the people seen from the drone).
-        wind: ``none``, ``steady`` (:data:`STEADY_WIND`) or ``gusts`` (Dryden turbulence of
-            the documented intensity, no mean wind).
+        flight: a flight model (``ideal``, ``quadrotor``, ``ardrone``; default ideal) or a
+            preset name of :data:`PRESETS` (the other names then override its parts).
+        sensing: ``exact`` (the default), ``mocap``, ``onboard`` (the documented default noise
+            levels) or ``onboard+camera`` (on-board odometry, the people seen from the drone).
+        wind: ``none`` (the default), ``steady`` (:data:`STEADY_WIND`) or ``gusts`` (Dryden
+            turbulence of the documented intensity, no mean wind).
         latency: command latency, control steps (default: 0 with exact sensing, else one
             step, as in the presets).
 
     Raises:
         ValueError: an unknown name, or a combination that does not fly (wind without drag).
     """
-    if flight in PRESETS and flight != "ideal":
-        if (sensing, wind) != ("exact", "none"):
-            raise ValueError(f"--flight {flight} is a preset: it sets the sensing and the wind")
-        preset = PRESETS[flight]
-        if latency is None:
-            return preset
-        return preset.model_copy(
-            update={"sensing": preset.sensing.model_copy(update={"command_latency": latency})}
-        )
-    if sensing not in SENSING_NAMES:
-        raise ValueError(f"unknown sensing {sensing!r}: use one of {', '.join(SENSING_NAMES)}")
-    if wind not in WIND_MODES:
-        raise ValueError(f"unknown wind {wind!r}: use one of {', '.join(WIND_MODES)}")
-    if flight not in FLIGHT_MODELS:
-        names = [*FLIGHT_MODELS, *(p for p in PRESETS if p != "ideal")]
-        raise ValueError(f"unknown flight model {flight!r}: use one of {', '.join(names)}")
-    if flight == "ideal" and wind != "none":
-        raise ValueError(
-            f"--wind {wind}: the ideal point mass obeys its command whatever the air does; "
-            "use --flight quadrotor or ardrone"
-        )
-    mode, frame = SENSING_NAMES[sensing]
-    if latency is None:
-        latency = 0 if mode is SensingMode.EXACT else _LINK
-    return Conditions(
-        flight=flight,
-        sensing=SensingParams(mode=mode, command_latency=latency, people_frame=frame),
-        wind=WindParams(mode=WIND_MODES[wind], mean=STEADY_WIND if wind == "steady" else (0, 0, 0)),
-    )
+    return resolve_conditions(ConditionFlags(flight, sensing, wind, latency)).conditions
 
 
 class Disturbances:
