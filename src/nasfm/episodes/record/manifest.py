@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -54,8 +55,10 @@ def _scan(
             continue
         try:
             ep = load_episode(path)
-        except StoreError:
+        except StoreError as exc:
             corrupt += 1
+            why = str(exc).splitlines()[0] if str(exc) else "damaged"
+            print(f"warning: {why}: recording it again", file=sys.stderr, flush=True)
             continue
         _check_episode(path, ep, job, i, controller_name)
         done[i] = _summary(ep, i, path, listed.get(i, {}).get("batch"))
@@ -74,8 +77,13 @@ def _read_manifest(job: RecordJob) -> dict[int, dict]:
         head = (data["env_type"], data["seed"], data["controller"])
         conditions = data.get("conditions")
         entries = {int(e["index"]): e for e in data["episodes"]}
-    except (OSError, ValueError, KeyError, TypeError):
-        return {}  # absent or unreadable: rebuilt from this job
+    except FileNotFoundError:
+        return {}  # absent: written from this job
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        if path.is_file():
+            print(f"warning: {path}: damaged ({exc}): written again from the episode files",
+                  file=sys.stderr, flush=True)  # fmt: skip
+        return {}  # unreadable: rebuilt from this job
     if head != (job.env_type, job.seed, job.controller_name):
         raise ValueError(
             f"{path}: the folder holds {head[0]} of seed {head[1]} by {head[2]!r}, not "

@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from ...control import make_controller
 from ...sim.conditions import IDEAL, Conditions
 from ...sim.rollout import rollout
@@ -22,6 +24,8 @@ MANIFEST_NAME = "manifest.json"
 MANIFEST_VERSION = 1
 #: Environments per batched rollout (and per worker task) unless the caller says otherwise.
 DEFAULT_CHUNK = 16
+#: Episodes' worth of steps between two progress reports of a chunk.
+PROGRESS_STEP = 0.02
 
 
 def default_controller(env_type: str) -> str:
@@ -75,13 +79,16 @@ def record_chunk(task: ChunkTask) -> dict[str, Any]:
     env_type, indices, seed, controller, out_dir, cond = task
     conditions = IDEAL if cond is None else Conditions.model_validate(cond)
     specs = [generate(env_type, i, seed) for i in indices]
-    finished = [0]
+    told = [0.0]
 
-    def on_step(_steps: int, world) -> None:  # episodes that ended, for the progress bar
-        n = int(world.done.sum())
-        if n > finished[0]:
-            report_progress(n - finished[0])
-            finished[0] = n
+    def on_step(_steps: int, world) -> None:
+        # the progress bar's episodes, a share of each flown so far: it moves from the first
+        # steps, not only when a whole batch of long episodes ends together
+        share = np.where(world.done, 1.0, world.step / np.maximum(world.max_steps, 1))
+        flown = float(share.sum())
+        if flown - told[0] >= PROGRESS_STEP or int(flown) > int(told[0]):
+            report_progress(flown - told[0])
+            told[0] = flown
 
     episodes = rollout(
         specs, make_controller(controller), batch_size=max(1, len(specs)), on_step=on_step,
