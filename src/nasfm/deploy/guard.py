@@ -71,25 +71,24 @@ def check_vector(
         (the array (zeros when refused), None or the :class:`Fault` that refuses it).
     """
     try:
-        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+        vals = np.asarray(value, dtype=np.float64).reshape(-1)[:size].tolist()
     except (TypeError, ValueError):
-        arr = np.zeros(0)
-    if arr.shape[0] < size:
+        vals = []
+    if len(vals) < size:
         return np.zeros(size), Fault(
             f"{source}: not a vector", f"{source}: {field} is not {size} numbers"
         )
-    arr = arr[:size].copy()
-    if not np.isfinite(arr).all():
+    if not all(map(math.isfinite, vals)):
         return np.zeros(size), Fault(
-            f"{source}: not finite", f"{source}: {field} {_fmt(arr)} is not finite"
+            f"{source}: not finite", f"{source}: {field} {_fmt(vals)} is not finite"
         )
-    norm = float(np.linalg.norm(arr))
+    norm = math.hypot(*vals)  # (python floats: no overflow, no numpy per call: fast)
     if norm > limit:
         return np.zeros(size), Fault(
             f"{source}: out of range",
-            f"{source}: {field} {_fmt(arr)} is {norm:.4g} {unit} from zero, beyond {limit:g}",
+            f"{source}: {field} {_fmt(vals)} is beyond {limit:g} {unit} from zero",
         )
-    return arr, None
+    return np.array(vals), None
 
 
 def yaw_of_quaternion(q: np.ndarray) -> float:
