@@ -243,6 +243,39 @@ def test_exact_scan_is_the_cast_of_the_rotated_grid():
                                (s.points - origin[:, None, :])[ok], atol=1e-9)  # fmt: skip
 
 
+def _rotations(rng, B):
+    """(B, 3, 3) random proper rotations (a tilted drone too)."""
+    q, r = np.linalg.qr(rng.normal(size=(B, 3, 3)))
+    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    q[np.linalg.det(q) < 0, :, 0] *= -1.0
+    return q
+
+
+@pytest.mark.parametrize(
+    "grid",
+    [{}, {"h_fov": 350.0, "h_rays": 37, "v_fov": 170.0, "v_rays": 5},
+     {"h_fov": 90.0, "h_rays": 31, "v_rays": 1}, {"h_fov": 360.0, "h_rays": 3, "v_rays": 2},
+     {"h_fov": 200.0, "h_rays": 1, "v_fov": 180.0, "v_rays": 9},
+     {"h_rays": 360, "v_fov": 120.0, "v_rays": 60}],
+    ids=["default", "wide-wrap", "planar", "coarse", "one-column", "fine"],
+)  # fmt: skip
+def test_the_scan_misses_no_solid(grid):
+    """The scan tests each solid only on rays near it: it equals casting every ray at all."""
+    p = EXACT.model_copy(update=grid)
+    specs = [generate(t, i, 0) for i in range(2) for t in ("K", "L", "M", "C", "Lab", "D")]
+    solids = solids_of(specs)
+    rng = np.random.default_rng(len(grid))
+    origin = np.array([s.drone.position for s in specs]) + rng.uniform(-2, 2, (len(specs), 3))
+    origin[:, 2] = np.abs(origin[:, 2])
+    rot = _rotations(rng, len(specs))
+    got = RS.scan(p, solids, origin, rot, np.ones(len(specs), np.uint64), 0).ranges
+    dirs = np.einsum("bij,rj->bri", rot, RS.body_directions(p))
+    want = raycast.cast(solids, origin, dirs, p.max_range)
+    assert np.isfinite(want).any()
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    np.testing.assert_allclose(got[np.isfinite(got)], want[np.isfinite(want)], atol=1e-9)
+
+
 NOISY = RS.RangeSensorParams(range_sigma=0.05, range_sigma_rel=0.02, dropout=0.2)
 
 
@@ -281,7 +314,7 @@ def test_noise_and_dropouts_have_their_stated_statistics():
     assert abs(zk.mean()) < 4.5 / math.sqrt(m)
     assert abs(zk.var() - 1.0) < 4.5 * math.sqrt(2.0 / m)
     assert abs(np.mean(np.abs(zk) > 2.0) - 0.0455) < 4.5 * math.sqrt(0.0455 * 0.9545 / m)
-    pair = ~np.isnan(z[:, 0::2]) & ~np.isnan(z[:, 1::2])  # rays sharing a Box-Muller pair
+    pair = ~np.isnan(z[:, 0::2]) & ~np.isnan(z[:, 1::2])  # neighbouring rays
     r = np.corrcoef(z[:, 0::2][pair], z[:, 1::2][pair])[0, 1]
     assert abs(r) < 4.5 / math.sqrt(pair.sum())
     across = np.corrcoef(zk[:-1], zk[1:])[0, 1]

@@ -18,7 +18,8 @@ probability ``dropout`` a ray's return is lost: NaN. Hit points are ``origin + m
 direction`` (world frame), NaN where the range is not finite (no return or a dropout).
 
 The noise is counter-based (:mod:`nasfm.noise`): ray ``i`` of environment ``b`` at control step
-``step[b]`` draws from ``(key[b], step[b], i)`` only, so a scan never depends on the batch it is
+``step[b]`` draws from ``(key[b], step[b], i)`` only (:func:`~nasfm.noise.normal1`,
+:func:`~nasfm.noise.uniform1`), so a scan never depends on the batch it is
 cast in. The sensor fires at ``rate`` Hz on the control clock (:func:`scan_due`); between scans
 the last one is held (:func:`update_scan`).
 """
@@ -35,9 +36,9 @@ from pydantic import Field, model_validator
 
 from .._threads import threads_for
 from ..config import Frozen
-from ..noise import gauss2, mix64, uniform1
+from ..noise import mix64, normal1, uniform1
 from ..world.geometry import Solids
-from ..world.raycast import cast_culled, cull
+from ..world.raycast import bounding_sphere, ray_bounds, ray_floor, ray_solid
 
 __all__ = [
     "RangeScan",
@@ -121,6 +122,16 @@ def _directions(params: RangeSensorParams) -> np.ndarray:
     return d
 
 
+def _grid(params: RangeSensorParams) -> np.ndarray:
+    """The ray grid for the scan kernel: h_rays, v_rays, first azimuth and its step, first
+    elevation and its step (rad), 1.0 for a full circle."""
+    full = params.h_fov >= 360.0
+    az0 = -math.pi if full else -math.radians(params.h_fov) / 2
+    el0 = -math.radians(params.v_fov) / 2 if params.v_rays > 1 else 0.0
+    return np.array([params.h_rays, params.v_rays, az0, math.radians(params.h_resolution), el0,
+                     math.radians(params.v_resolution) or 1.0, float(full)])  # fmt: skip
+
+
 def body_directions(params: RangeSensorParams) -> np.ndarray:
     """(R, 3) unit ray directions in the body frame, ray ``i = row * h_rays + col`` (read-only)."""
     return _directions(params)
@@ -151,60 +162,107 @@ def _direction(m, body, i):
 
 
 @njit(cache=True, inline="always")
-def _add_noise(row, key, step, sigma, sigma_rel, dropout):
-    """Measured ranges from the true ``row`` (in place): Gaussian noise, then dropouts.
+def _measure(t, key, step, i, sigma, sigma_rel, dropout):
+    """Ray ``i``'s measured range from its true range ``t``: Gaussian noise, or a dropout.
 
-    Rays ``2j`` and ``2j + 1`` share the Box-Muller pair ``gauss2(key, step, j)``, drawn only
-    where one of them has a return; ray ``i``'s dropout is ``uniform1(key, step, i) < dropout``.
+    Its normal is ``normal1(key, step, i)`` (drawn only where it has a return), its dropout
+    ``uniform1(key, step, i) < dropout``.
     """
-    R = row.shape[0]
-    if sigma > 0.0 or sigma_rel > 0.0:
-        for j in range((R + 1) // 2):
-            i = 2 * j
-            t0 = row[i]
-            t1 = row[i + 1] if i + 1 < R else math.inf
-            if t0 == math.inf and t1 == math.inf:
-                continue
-            g0, g1 = gauss2(key, step, j)
-            if t0 != math.inf:
-                row[i] = max(t0 + (sigma + sigma_rel * t0) * g0, 0.0)
-            if t1 != math.inf:
-                row[i + 1] = max(t1 + (sigma + sigma_rel * t1) * g1, 0.0)
-    if dropout > 0.0:
-        for i in range(R):
-            if uniform1(key, step, i) < dropout:
-                row[i] = math.nan
+    if dropout > 0.0 and uniform1(key, step, i) < dropout:
+        return math.nan
+    if t == math.inf or (sigma == 0.0 and sigma_rel == 0.0):
+        return t
+    return max(t + (sigma + sigma_rel * t) * normal1(key, step, i), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _window(lo, hi, first, step, n):
+    """Indices ``[i0, i1]`` of the grid ``first + i * step`` (i < n) that may lie in [lo, hi].
+
+    One index of slack on each side covers rounding; an empty window has ``i0 > i1``.
+    """
+    if n == 1:
+        return 0, 0
+    i0 = max(int(math.floor((lo - first) / step)) - 1, 0)
+    i1 = min(int(math.ceil((hi - first) / step)) + 1, n - 1)
+    return i0, i1
+
+
+@njit(cache=True, inline="always")
+def _solid_into_row(row, dirs, kind, p, ox, oy, oz, m, g, tmax):
+    """Lower ``row``'s ranges by one solid, testing only the rays its bounding sphere may meet.
+
+    ``g`` = (h_rays, v_rays, first azimuth, azimuth step, first elevation, elevation step,
+    full circle): a ray within the angle ``a = asin(radius / distance)`` of the sphere's centre
+    has an elevation within ``a`` of the centre's and an azimuth within
+    ``asin(sin a / cos elevation)`` of it (all azimuths where the cap reaches a pole).
+    """
+    H, V = int(g[0]), int(g[1])
+    cx, cy, cz, rad = bounding_sphere(kind, p)
+    rx, ry, rz = cx - ox, cy - oy, cz - oz
+    dist = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if dist - rad > tmax:
+        return
+    r0, r1, c0, c1, full, w, az = 0, V - 1, 0, H - 1, True, 0.0, 0.0
+    if dist > rad:
+        bx = m[0, 0] * rx + m[1, 0] * ry + m[2, 0] * rz  # the centre in the body frame
+        by = m[0, 1] * rx + m[1, 1] * ry + m[2, 1] * rz
+        bz = m[0, 2] * rx + m[1, 2] * ry + m[2, 2] * rz
+        a = math.asin(rad / dist)
+        el = math.asin(min(max(bz / dist, -1.0), 1.0))
+        r0, r1 = _window(el - a, el + a, g[4], g[5], V)
+        if abs(el) + a < 0.5 * math.pi - 1e-9:
+            w = math.asin(min(math.sin(a) / math.cos(el), 1.0))
+            az = math.atan2(by, bx)
+            full = False
+    for shift in (-2.0 * math.pi, 0.0, 2.0 * math.pi):  # a window across ±180° wraps round
+        if not full:
+            c0, c1 = _window(az - w + shift, az + w + shift, g[2], g[3], H)
+        elif shift != 0.0:
+            continue
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                i = r * H + c
+                t = ray_solid(kind, p, ox, oy, oz, dirs[i, 0], dirs[i, 1], dirs[i, 2])
+                if t < row[i]:
+                    row[i] = t
 
 
 @njit(cache=True, parallel=True)
-def _scan_kernel(solids, origin, rot, body, tmax, keys, steps, active, noise, out_r, out_p):
+def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise, out_r, out_p):
     """Cast every body-frame ray of every active environment, add the noise, place the points.
 
-    ``noise`` = (range_sigma, range_sigma_rel, dropout); rows of inactive environments are
-    left as they are.
+    ``g``: the grid (see :func:`_solid_into_row`); ``noise`` = (range_sigma, range_sigma_rel,
+    dropout); rows of inactive environments are left as they are. The floor and the bounds
+    are tested on every ray, each solid only on the rays near it.
     """
     B, R = out_r.shape
-    N = solids[1].shape[1]
+    kind, param, count, bounds, has_bounds = solids
     for b in prange(B):
         if not active[b]:
             continue
-        cand = np.empty(N, dtype=np.int64)
-        sph = np.empty((N, 5))
         ox, oy, oz = origin[b, 0], origin[b, 1], origin[b, 2]
-        n = cull(solids, b, ox, oy, oz, tmax, cand, sph)
         m = rot[b]
+        row = out_r[b]
+        dirs = np.empty((R, 3))
         for i in range(R):
             dx, dy, dz = _direction(m, body, i)
-            out_r[b, i] = cast_culled(solids, b, ox, oy, oz, dx, dy, dz, tmax, cand, sph, n)
+            dirs[i, 0], dirs[i, 1], dirs[i, 2] = dx, dy, dz
+            t = ray_floor(oz, dz)
+            if has_bounds[b]:
+                t = min(t, ray_bounds(ox, oy, oz, dx, dy, dz, bounds[b]))
+            row[i] = t
+        for k in range(count[b]):
+            _solid_into_row(row, dirs, kind[b, k], param[b, k], ox, oy, oz, m, g, tmax)
         key = mix64(keys[b] ^ np.uint64(SALT_RANGE))
-        _add_noise(out_r[b], key, steps[b], noise[0], noise[1], noise[2])
         for i in range(R):
-            dx, dy, dz = _direction(m, body, i)
-            t = out_r[b, i]
+            t = row[i] if row[i] <= tmax else math.inf
+            t = _measure(t, key, steps[b], i, noise[0], noise[1], noise[2])
+            row[i] = t
             s = t if math.isfinite(t) else math.nan
-            out_p[b, i, 0] = ox + s * dx
-            out_p[b, i, 1] = oy + s * dy
-            out_p[b, i, 2] = oz + s * dz
+            out_p[b, i, 0] = ox + s * dirs[i, 0]
+            out_p[b, i, 1] = oy + s * dirs[i, 1]
+            out_p[b, i, 2] = oz + s * dirs[i, 2]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,8 +315,8 @@ def _batch_args(solids: Solids, origin, rotation, key, step):
 def _run_scan(params, solids, o, rot, keys, steps, active, ranges, points) -> None:
     noise = np.array([params.range_sigma, params.range_sigma_rel, params.dropout])
     threads_for(solids.count.shape[0])
-    _scan_kernel(solids.arrays, o, rot, body_directions(params), float(params.max_range),
-                 keys, steps, active, noise, ranges, points)  # fmt: skip
+    _scan_kernel(solids.arrays, o, rot, body_directions(params), _grid(params),
+                 float(params.max_range), keys, steps, active, noise, ranges, points)  # fmt: skip
 
 
 def scan(params: RangeSensorParams, solids: Solids, origin, rotation, key, step) -> RangeScan:

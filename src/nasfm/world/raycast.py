@@ -31,6 +31,7 @@ from .._threads import threads_for
 from .geometry import BOX, CYLINDER, Solids
 
 __all__ = [
+    "bounding_sphere",
     "cast",
     "cast_culled",
     "cast_ray",
@@ -39,6 +40,7 @@ __all__ = [
     "ray_box",
     "ray_cylinder",
     "ray_floor",
+    "ray_solid",
     "ray_sphere",
 ]
 
@@ -151,7 +153,8 @@ def ray_bounds(ox, oy, oz, dx, dy, dz, q):
 
 
 @njit(cache=True, inline="always")
-def _ray_solid(kind, p, ox, oy, oz, dx, dy, dz):
+def ray_solid(kind, p, ox, oy, oz, dx, dy, dz):
+    """A solid of kind ``kind`` (BOX, CYLINDER or SPHERE) with parameter row ``p``."""
     if kind == BOX:
         return ray_box(ox, oy, oz, dx, dy, dz, p)
     if kind == CYLINDER:
@@ -160,7 +163,7 @@ def _ray_solid(kind, p, ox, oy, oz, dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
-def _bounding_sphere(kind, p):
+def bounding_sphere(kind, p):
     """(cx, cy, cz, radius) of a sphere enclosing a solid."""
     if kind == BOX:
         return p[0], p[1], p[2], math.sqrt(p[3] * p[3] + p[4] * p[4] + p[5] * p[5])
@@ -189,7 +192,7 @@ def cast_ray(solids, b, ox, oy, oz, dx, dy, dz, tmax):
     if has_bounds[b]:
         t = min(t, ray_bounds(ox, oy, oz, dx, dy, dz, bounds[b]))
     for k in range(count[b]):
-        t = min(t, _ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz))
+        t = min(t, ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz))
     return t if t <= tmax else math.inf
 
 
@@ -206,7 +209,7 @@ def cull(solids, b, ox, oy, oz, tmax, cand, sph):
     kind, param, count = solids[0], solids[1], solids[2]
     n = 0
     for k in range(count[b]):
-        cx, cy, cz, r = _bounding_sphere(kind[b, k], param[b, k])
+        cx, cy, cz, r = bounding_sphere(kind[b, k], param[b, k])
         rx, ry, rz = cx - ox, cy - oy, cz - oz
         dist2 = rx * rx + ry * ry + rz * rz
         if math.sqrt(dist2) - r > tmax:
@@ -234,7 +237,7 @@ def cast_culled(solids, b, ox, oy, oz, dx, dy, dz, tmax, cand, sph, n):
             if h2 < 0.0 or tca - math.sqrt(h2) >= t:
                 continue
         k = cand[j]
-        t = min(t, _ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz))
+        t = min(t, ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz))
     return t if t <= tmax else math.inf
 
 
