@@ -89,7 +89,7 @@ def test_sdd_malformed_line(tmp_path, bad, message):
 def test_csv_resample_gap_any_rate(tmp_path):
     # 10 Hz, 1 m/s along x for person a, with a 1-s hole between 0.4 and 1.4 s.
     times = [0.0, 0.1, 0.2, 0.3, 0.4, 1.4, 1.5, 1.6]
-    rows = [f"{t},a,{t:.1f},2.0" for t in times] + ["0.0,b,0,0", "0.05,b,1,1"]
+    rows = [f"{t},a,{t:.1f},2.0" for t in times] + ["0.0,b,0,0", "0.05,b,0.3,0.3"]
     f = tmp_path / "walk.csv"
     f.write_text("time,id,x,y\n" + "\n".join(rows) + "\n")
     rec = read_csv(f)
@@ -101,7 +101,7 @@ def test_csv_resample_gap_any_rate(tmp_path):
     np.testing.assert_allclose(rec.xy[a, 1], 2.0)
     # b: 0 and 0.05 s are interpolated onto ticks 0 and 1 (1/30 s)
     b = rec.person == "b"
-    np.testing.assert_allclose(rec.xy[b], [[0, 0], [2 / 3, 2 / 3]], atol=1e-12)
+    np.testing.assert_allclose(rec.xy[b], [[0, 0], [0.2, 0.2]], atol=1e-12)
     assert len({(p, q) for p, q in zip(rec.person, rec.piece, strict=True)}) == rec.pieces == 3
 
 

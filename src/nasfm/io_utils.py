@@ -9,7 +9,19 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["OutputPathError", "atomic_path", "atomic_write_text", "check_output", "file_sha256"]
+__all__ = [
+    "MAX_NAME_BYTES",
+    "OutputPathError",
+    "atomic_path",
+    "atomic_write_text",
+    "check_output",
+    "file_sha256",
+    "safe_child",
+]
+
+#: The longest file name (bytes, UTF-8) most file systems take; the temporary name of
+#: :func:`atomic_path` adds 14 more.
+MAX_NAME_BYTES = 255 - 14
 
 
 class OutputPathError(ValueError):
@@ -41,6 +53,37 @@ def check_output(path: str | os.PathLike[str], folder: bool = False) -> Path:
                 raise OutputPathError(f"{path}: cannot write into {parent} (permission denied)")
             break
     return path
+
+
+def safe_child(folder: str | os.PathLike[str], name: str, what: str, suffix: str = "") -> Path:
+    """``folder / (name + suffix)``, refused unless it is a file directly inside ``folder``.
+
+    Every name that becomes a path (a scene, an environment, an episode, a model, a stage
+    read from a file) goes through here, so that a name such as ``../../victim`` or
+    ``/etc/x`` never writes outside the folder it is meant for.
+
+    Args:
+        folder: the folder the file belongs in.
+        name: the name from the user or from a file (without ``suffix``).
+        what: what the name is, for the message (``"--scene"``, ``"<file>: scene"``).
+        suffix: appended to ``name`` (``".parquet"``).
+
+    Raises:
+        OutputPathError: ``"<what>: '<name>' ...: give a plain name"``: empty, ``.`` or
+            ``..``, holding a ``/``, a ``\\`` or a NUL, or longer than
+            :data:`MAX_NAME_BYTES` with its suffix.
+    """
+    file = f"{name}{suffix}"
+    if not name or name in (".", "..") or any(c in name for c in ("/", "\\", "\0")):
+        raise OutputPathError(
+            f"{what}: {name!r} would not be a file inside {folder}: give a plain name "
+            "(no '/', '\\', '..' or absolute path)"
+        )
+    if len(file.encode("utf-8", errors="surrogateescape")) > MAX_NAME_BYTES:
+        raise OutputPathError(
+            f"{what}: {name[:40]!r}... makes a file name longer than {MAX_NAME_BYTES} bytes"
+        )
+    return Path(folder) / file
 
 
 _UMASK = os.umask(0)

@@ -66,7 +66,8 @@ def generate_cmd(
     seed rewrites byte-identical files. Each file is written atomically, so an
     interrupted run leaves only whole files. ``--type Real`` cuts episodes out of
     recorded scenes instead (``--people DIR``): one walker is the companion, the people
-    around it the bots, all moving exactly along their recordings.
+    around it the bots, all moving exactly along their recordings; the walkers are taken in
+    an order drawn with the seed, and each file is written as soon as it is cut.
     """
     from ..io_utils import check_output
 
@@ -74,7 +75,7 @@ def generate_cmd(
     if (env_type == REAL) != (people is not None):
         raise ValueError("--people goes with --type Real (and --type Real needs --people DIR)")
     if env_type == REAL:
-        _write_real(people, out, count, window, quiet)
+        _write_real(people, out, count, window, quiet, start, seed)
         return
     types = list(ENV_TYPE_NAMES) if env_type == "all" else [env_type]
     jobs = [
@@ -82,16 +83,7 @@ def generate_cmd(
         for t in types
         for i in range(start, start + (count if count is not None else DEFAULT_COUNTS[t]))
     ]
-    console = Console(stderr=True)
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-        disable=quiet or len(jobs) < _PROGRESS_FROM,
-    )
+    progress = _progress(quiet or len(jobs) < _PROGRESS_FROM)
     with progress:
         task = progress.add_task("generating", total=len(jobs))
         for env_type_name, index in jobs:
@@ -102,17 +94,53 @@ def generate_cmd(
         typer.echo(f"wrote {len(jobs)} environment file(s) to {out}")
 
 
-def _write_real(people: Path, out: Path, count: int | None, window: float, quiet: bool) -> None:
-    from ..people.real import real_envs
-    from ..people.tracks import load_people
+def _progress(disable: bool) -> Progress:
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+        disable=disable,
+    )
 
-    specs = real_envs(load_people(people), window_s=window, count=count)
-    if not specs:
-        raise ValueError(f"{people}: no walker is recorded for {window:g} s: no Real environment")
-    for spec in specs:
-        save_env(spec, out / f"{spec.meta.name}.yaml")
+
+def _write_real(
+    people: Path, out: Path, count: int | None, window: float, quiet: bool, start: int, seed: int
+) -> None:
+    """Cut environments START ... START+COUNT-1 out of the recordings, writing each as built."""
+    import itertools
+
+    import numpy as np
+
+    from ..io_utils import safe_child
+    from ..people.real import companions, iter_real_envs, real_name
+    from ..people.tracks import RATE_HZ, load_people
+
+    recs = load_people(people)
+    for rec in recs:  # every name refused before anything is written
+        safe_child(out, real_name(rec, 0), f"{rec.source}: scene", ".yaml")
+    pieces = companions(recs, window_s=window, seed=seed)
+    if len(pieces) <= start:
+        longest = max((int(np.diff(r.piece_bounds()).max(initial=0)), r.source) for r in recs)
+        raise ValueError(
+            f"{people}: --window: no walker is recorded walking for {window:g} s"
+            + (f" beyond the first {len(pieces)} (--start {start})" if pieces else "")
+            + f" (the longest piece: {longest[0] / RATE_HZ:.1f} s, in {longest[1]}): "
+            "no Real environment"
+        )  # fmt: skip
+    envs = iter_real_envs(recs, window_s=window, start=start, seed=seed, pieces=pieces)
+    total = min(len(pieces) - start, count or len(pieces))
+    written = 0
+    with _progress(quiet or total < _PROGRESS_FROM) as progress:
+        task = progress.add_task("cutting", total=total)
+        for spec in itertools.islice(envs, count):
+            save_env(spec, out / f"{spec.meta.name}.yaml")
+            written += 1
+            progress.advance(task)
     if not quiet:
-        typer.echo(f"wrote {len(specs)} Real environment file(s) to {out}")
+        typer.echo(f"wrote {written} Real environment file(s) to {out}")
 
 
 @app.command("validate")

@@ -123,13 +123,14 @@ def train(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress bar"),
 ) -> None:
     """Train every model of a kind on a dataset; save them and print the metrics table."""
-    from ..io_utils import atomic_write_text, check_output
+    from ..io_utils import atomic_write_text, check_output, safe_child
     from ..learn.datasets import load_dataset
     from ..learn.models import save_model
     from ..learn.train import TrainConfig, train_all
 
     check_output(out, folder=True)
     ds = load_dataset(dataset)
+    metrics = safe_child(out, f"{kind}-{ds.stage}-metrics", f"{dataset}: stage", ".json")
     names = [m.strip() for m in models.split(",") if m.strip()] if models else None
     config = TrainConfig(early_stopping=early_stopping, threads=threads)
     result = train_all(
@@ -160,7 +161,7 @@ def train(
             for name, m in result.models.items()
         },
     }
-    atomic_write_text(out / f"{kind}-{ds.stage}-metrics.json", json.dumps(report, indent=2))
+    atomic_write_text(metrics, json.dumps(report, indent=2))
     if as_json:
         print(json.dumps(report))
     else:

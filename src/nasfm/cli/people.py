@@ -6,10 +6,11 @@ import json
 import time
 from enum import Enum
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from ._common import user_errors
+from ._common import user_errors, warn
 
 __all__ = ["app"]
 
@@ -32,15 +33,23 @@ def import_(
     ),
     scene: str | None = typer.Option(None, "--scene", help="CSV: the scene (default: file stem)"),
     max_gap: float | None = typer.Option(
-        None, "--max-gap", help="CSV: s between samples that counts as a gap (default 1.5 x median)"
+        None,
+        "--max-gap",
+        help="CSV: s between samples that counts as a gap (default 1.5 x median, capped)",
     ),
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Import recorded walkers: 30 Hz pieces (gaps kept), one Parquet file per input file."""
-    from ..people.importers import find_sdd_files, read_csv, read_sdd
+    from ..io_utils import check_output, safe_child
+    from ..people.importers import check_max_gap, find_sdd_files, read_csv, read_sdd
     from ..people.tracks import save_recordings
 
     t0 = time.perf_counter()
+    check_output(out, folder=True)
+    if scene is not None:
+        safe_child(out, scene, "--scene", ".parquet")
+    if max_gap is not None:
+        check_max_gap(max_gap, "--max-gap")
     if fmt.value == "sdd":
         labels = tuple(label or ("Pedestrian",))
         recs = [read_sdd(f, labels) for f in find_sdd_files(paths)]
@@ -49,6 +58,7 @@ def import_(
         if missing:
             raise FileNotFoundError(f"{missing[0]}: no such file")
         recs = [read_csv(p, scene, max_gap) for p in paths]
+    recs = _with_pieces(recs)
     save_recordings(recs, out)
     summary = {
         "out": str(out),
@@ -64,6 +74,22 @@ def import_(
         print(f"{summary['files']} files, {len(summary['scenes'])} scenes, "
               f"{summary['pieces']} pieces, {summary['ticks']} ticks at 30 Hz -> {out} "
               f"({summary['seconds']:.1f} s)")  # fmt: skip
+
+
+def _with_pieces(recs: list) -> list:
+    """The recordings that hold a piece; a warning for each that holds none (all: an error)."""
+    kept = [r for r in recs if r.pieces]
+    empty = [r for r in recs if not r.pieces]
+
+    def why(r: Any) -> str:
+        gap = r.info.get("max_gap_s")
+        return f"{r.source}: no person is recorded long enough for a piece (gaps: over {gap:g} s)"
+
+    if not kept:
+        raise ValueError(f"{why(empty[0])}: nothing to import")
+    for r in empty:
+        warn(f"{why(r)}: skipped")
+    return kept
 
 
 @app.command("predictors")

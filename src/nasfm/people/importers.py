@@ -15,8 +15,16 @@ gap), and only the chosen labels are kept (``"Pedestrian"`` by default). Frames 
 
 **CSV**: a header naming at least ``time``, ``id``, ``x``, ``y`` (time in s, positions in m,
 ground frame, any rate; other columns are ignored), one sample per line. Two samples of a
-person further apart than ``max_gap_s`` (default 1.5 × the file's median sampling interval)
-are a gap.
+person further apart than ``max_gap_s`` (default 1.5 × the file's median sampling interval,
+at most :data:`~nasfm.people.tracks.MAX_GAP_S`) are a gap.
+
+**Refused** (one line naming the file, the line and the field): a missing value (an empty
+field, ``NA``, ``null``, ...), a time or frame that is not a finite number in
+[0, :data:`~nasfm.people.tracks.MAX_TIME_S`], a position beyond the scene's
+±:data:`~nasfm.world.spec.MAX_COORD` m, a scale that is not a positive number, an id longer
+than :data:`MAX_ID_CHARS`, and a step no person could walk (faster than a running person,
+more abrupt than one accelerates: :mod:`nasfm.world.walks`). A file without samples is refused;
+one whose people are all too short for a piece yields an empty recording.
 
 Errors are :class:`~nasfm.people.tracks.PeopleFileError` with one line ``"<file>: line N:
 <what>"`` (or ``"<file>: <what>"``).
@@ -25,9 +33,11 @@ Errors are :class:`~nasfm.people.tracks.PeopleFileError` with one line ``"<file>
 from __future__ import annotations
 
 import functools
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import pyarrow as pa
@@ -35,12 +45,17 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 import yaml
 
-from .tracks import DuplicateSampleError, PeopleFileError, Recording, resample
+from ..world.spec import MAX_COORD
+from .tracks import MAX_GAP_S, MAX_TIME_S, PeopleFileError, Recording, SampleError, resample
+
+_T = TypeVar("_T")
 
 __all__ = [
+    "MAX_ID_CHARS",
     "SDD_COLUMNS",
     "SDD_FPS",
     "SDD_LABELS",
+    "check_max_gap",
     "find_sdd_files",
     "read_csv",
     "read_sdd",
@@ -59,6 +74,9 @@ SDD_COLUMNS: tuple[str, ...] = (
 
 SCALES_FILE = "estimated_scales.yaml"
 CSV_COLUMNS: tuple[str, ...] = ("time", "id", "x", "y")
+
+#: The longest id of a person (characters): each output row holds its person's id.
+MAX_ID_CHARS = 64
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -87,7 +105,9 @@ def _data_lines(data: bytes, skip: int) -> np.ndarray:
     return lines[skip:]
 
 
-def _first_bad_line(path: Path, data: bytes, fields: int, numeric: Sequence[int], skip: int) -> str:
+def _first_bad_line(
+    path: Path, data: bytes, fields: int, numeric: Sequence[int], skip: int, integer: bool = False
+) -> str:
     """Error path only: scan the lines for the first one that does not parse."""
     sep = None if fields == len(SDD_COLUMNS) else ","
     for n, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), start=1):
@@ -98,10 +118,66 @@ def _first_bad_line(path: Path, data: bytes, fields: int, numeric: Sequence[int]
             return f"{path}: line {n}: expected {fields} fields, got {len(parts)}"
         for i in numeric:
             try:
-                float(parts[i])
+                value = float(parts[i])
             except ValueError:
                 return f"{path}: line {n}: field {i + 1} is not a number: {parts[i].strip()!r}"
+            if integer and not (math.isfinite(value) and value == int(value)):
+                return f"{path}: line {n}: field {i + 1} is not an integer: {parts[i].strip()!r}"
     return f"{path}: cannot parse"
+
+
+#: What a CSV field may hold for a missing value (pyarrow's defaults, and Python's ``None``).
+_NULLS = [*pacsv.ConvertOptions().null_values, "None"]
+
+
+def _refuse_missing(path: Path, lines: np.ndarray, table: pa.Table, columns: Sequence[str]) -> None:
+    """Refuse the first row with a missing value (an empty field, ``NA``, ``null``, ...)."""
+    first: tuple[int, str] | None = None
+    for c in columns:
+        null = table.column(c).is_null().to_numpy(zero_copy_only=False)
+        if null.any():
+            i = int(np.flatnonzero(null)[0])
+            first = min(first or (i, c), (i, c))
+    if first is not None:
+        i, c = first
+        raise PeopleFileError(
+            f"{path}: line {lines[i]}: {c} is missing (empty, NA, NaN, null, ...)"
+        )
+
+
+def _check_range(
+    path: Path, lines: np.ndarray, name: str, v: np.ndarray, lo: float, hi: float, unit: str
+) -> None:
+    """Refuse the first value that is not a finite number in ``[lo, hi]`` (unit for the text)."""
+    bad = ~((v >= lo) & (v <= hi))  # NaN fails both
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        x = float(v[i])
+        what = (f"{x:g} is not a finite number" if not math.isfinite(x)
+                else f"{x:g}{unit} lies outside [{lo:g}, {hi:g}]{unit}")  # fmt: skip
+        raise PeopleFileError(f"{path}: line {lines[i]}: {name} {what}")
+
+
+def _check_walks(path: Path, lines: np.ndarray, call: Callable[[], _T]) -> _T:
+    """``call()`` (a resampling), its :class:`SampleError` as the input line's one line."""
+    try:
+        return call()
+    except SampleError as exc:
+        raise PeopleFileError(f"{path}: line {lines[exc.row]}: {exc.detail}") from None
+
+
+def check_max_gap(value: float, what: str = "max_gap_s") -> float:
+    """Refuse a gap (s) that is not a number in (0, :data:`~nasfm.people.tracks.MAX_GAP_S`].
+
+    Raises:
+        ValueError: ``"<what>: ..."``.
+    """
+    if not 0.0 < value <= MAX_GAP_S:  # NaN fails too
+        raise ValueError(
+            f"{what}: {value:g} s is not a gap in (0, {MAX_GAP_S:g}] s: nobody is interpolated "
+            f"across more than {MAX_GAP_S:g} s"
+        )
+    return value
 
 
 # ----------------------------------------------------------------------------- SDD
@@ -173,12 +249,16 @@ def read_sdd(
         raise ValueError(f"unknown SDD label {unknown[0]!r}: one of {', '.join(SDD_LABELS)}")
     video, scene = path.parent.name, path.parent.parent.name
     info: dict[str, object] = {}
+    where = "scale"
     if scale is None:
         scales_path, scales = sdd_scales(path)
         if video not in scales.get(scene, {}):
             raise PeopleFileError(f"{scales_path}: no scale for {scene}/{video}")
         scale = scales[scene][video]
         info["scales_file"] = str(scales_path)
+        where = f"{scales_path}: {scene}.{video}.scale"
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise PeopleFileError(f"{where}: {scale!r} is not a positive number of m per pixel")
     data = _read_bytes(path)
     types = {c: pa.int64() for c in SDD_COLUMNS[:9]} | {"label": pa.string()}
     try:
@@ -186,12 +266,16 @@ def read_sdd(
             pa.py_buffer(data),
             read_options=pacsv.ReadOptions(column_names=list(SDD_COLUMNS)),
             parse_options=pacsv.ParseOptions(delimiter=" ", quote_char='"'),
-            convert_options=pacsv.ConvertOptions(column_types=types),
+            convert_options=pacsv.ConvertOptions(column_types=types, null_values=_NULLS),
         )
     except pa.ArrowInvalid:
-        raise PeopleFileError(_first_bad_line(path, data, 10, range(9), 0)) from None
-    col = {c: table.column(c).to_numpy() for c in SDD_COLUMNS[:9]}
+        raise PeopleFileError(_first_bad_line(path, data, 10, range(9), 0, integer=True)) from None
+    if table.num_rows == 0:
+        raise PeopleFileError(f"{path}: no annotations (an empty file)")
     lines = _data_lines(data, 0)
+    _refuse_missing(path, lines, table, SDD_COLUMNS)
+    col = {c: table.column(c).to_numpy() for c in SDD_COLUMNS[:9]}
+    _check_range(path, lines, "frame", col["frame"], 0, MAX_TIME_S * SDD_FPS, "")
     lost = col["lost"]
     bad = np.flatnonzero((lost != 0) & (lost != 1))
     if bad.size:
@@ -205,16 +289,16 @@ def read_sdd(
         raise PeopleFileError(f"{path}: line {lines[i]}: unknown label {label[i].as_py()!r}")
     chosen = pc.is_in(label, value_set=pa.array(list(labels))).to_numpy(zero_copy_only=False)
     keep = (lost == 0) & chosen
+    kept = lines[keep]
     cx = 0.5 * (col["xmin"][keep] + col["xmax"][keep]) * scale
     cy = -0.5 * (col["ymin"][keep] + col["ymax"][keep]) * scale
+    for name, v in (("x", cx), ("y", cy)):
+        where = f"{name} (the box centre at {scale:g} m/px)"
+        _check_range(path, kept, where, v, -MAX_COORD, MAX_COORD, " m")
     t = col["frame"][keep] / SDD_FPS
-    try:
-        person, piece, frame, xy = resample(
-            col["id"][keep], t, np.stack([cx, cy], axis=1), 1.5 / SDD_FPS, min_ticks=min_ticks
-        )
-    except DuplicateSampleError as exc:
-        line = lines[np.flatnonzero(keep)[exc.row]]
-        raise PeopleFileError(f"{path}: line {line}: {exc.detail}") from None
+    person, piece, frame, xy = _check_walks(path, kept, lambda: resample(
+        col["id"][keep], t, np.stack([cx, cy], axis=1), 1.5 / SDD_FPS, min_ticks=min_ticks
+    ))  # fmt: skip
     info |= {
         "scale_m_per_px": scale,
         "labels": list(labels),
@@ -243,10 +327,13 @@ def read_csv(
         path: the file; its header names the columns (any order, extra columns ignored).
         scene: the scene name (default: the file's stem).
         max_gap_s: s, a larger interval between two samples of a person is a gap (default:
-            1.5 × the file's median interval between consecutive samples of a person).
+            1.5 × the file's median interval between consecutive samples of a person; at most
+            :data:`~nasfm.people.tracks.MAX_GAP_S`).
         min_ticks: pieces shorter than this are dropped.
     """
     path = Path(path)
+    if max_gap_s is not None:
+        check_max_gap(max_gap_s)
     data = _read_bytes(path)
     header = data.split(b"\n", 1)[0].decode("utf-8", errors="replace").strip()
     names = [h.strip() for h in header.split(",")]
@@ -259,30 +346,40 @@ def read_csv(
             pa.py_buffer(data),
             read_options=pacsv.ReadOptions(column_names=names, skip_rows=1),
             convert_options=pacsv.ConvertOptions(
-                column_types=types, include_columns=list(CSV_COLUMNS)
-            ),
+                column_types=types,
+                include_columns=list(CSV_COLUMNS),
+                null_values=_NULLS,
+                strings_can_be_null=True,
+            ),  # fmt: skip
         )
     except pa.ArrowInvalid:
         numeric = [names.index(c) for c in ("time", "x", "y")]
         raise PeopleFileError(_first_bad_line(path, data, len(names), numeric, 1)) from None
+    if table.num_rows == 0:
+        raise PeopleFileError(f"{path}: no samples: only a header (time, id, x, y below it)")
     lines = _data_lines(data, 1)
+    _refuse_missing(path, lines, table, CSV_COLUMNS)
+    id_chars = pc.utf8_length(table.column("id")).to_numpy(zero_copy_only=False)
+    if id_chars.max() > MAX_ID_CHARS:  # before numpy gives every row the longest id's width
+        i = int(np.argmax(id_chars > MAX_ID_CHARS))
+        raise PeopleFileError(
+            f"{path}: line {lines[i]}: id of {id_chars[i]} characters, more than {MAX_ID_CHARS}"
+        )
     t = table.column("time").to_numpy(zero_copy_only=False).astype(np.float64)
     xy = np.stack([table.column(c).to_numpy(zero_copy_only=False) for c in "xy"], axis=1)
+    _check_range(path, lines, "time", t, 0.0, MAX_TIME_S, " s")
+    for i, c in enumerate("xy"):
+        _check_range(path, lines, c, xy[:, i], -MAX_COORD, MAX_COORD, " m")
     ids = np.asarray(table.column("id").to_numpy(zero_copy_only=False)).astype(str)
-    finite = np.isfinite(t) & np.isfinite(xy).all(axis=1) & (ids != "") & (ids != "None")
-    if not finite.all():
-        i = int(np.flatnonzero(~finite)[0])
-        raise PeopleFileError(f"{path}: line {lines[i]}: time, id, x and y must all be given")
     if max_gap_s is None:
         order = np.lexsort((t, ids))
         same = ids[order][1:] == ids[order][:-1]
         dt = np.diff(t[order])[same]
         dt = dt[dt > 0]
-        max_gap_s = 1.5 * float(np.median(dt)) if dt.size else 1.0
-    try:
-        person, piece, frame, xy_out = resample(ids, t, xy, max_gap_s, min_ticks=min_ticks)
-    except DuplicateSampleError as exc:
-        raise PeopleFileError(f"{path}: line {lines[exc.row]}: {exc.detail}") from None
+        max_gap_s = min(1.5 * float(np.median(dt)) if dt.size else 1.0, MAX_GAP_S)
+    person, piece, frame, xy_out = _check_walks(
+        path, lines, lambda: resample(ids, t, xy, max_gap_s, min_ticks=min_ticks)
+    )
     info = {"rows_read": int(t.size), "max_gap_s": max_gap_s}
     name = scene or path.stem
     return Recording(str(path), name, "", "csv", person, piece, frame, xy_out, info)

@@ -6,6 +6,9 @@ between neighbouring samples of one person, but never across a *gap*: two consec
 of a person further apart in time than ``max_gap_s`` end one contiguous run and start the next.
 Each contiguous run is a *piece*; a piece holds every 30 Hz tick ``k / 30`` s that lies inside
 its run (the ticks of one piece are consecutive integers, so ``diff(frame) == 1`` within it).
+A gap is at most :data:`MAX_GAP_S`: nobody is interpolated across longer, which also bounds
+the ticks (and the memory) by the samples the input really holds. A run no person could
+walk (:func:`nasfm.world.walks.impossible_step`) is refused.
 
 On disk a recording is ONE Parquet file (written atomically), one row per tick, columns
 ``person`` (string, the id in the input), ``piece`` (int64, 0..P-1 in the file, rows of one
@@ -29,15 +32,20 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..config import CONTROL_RATE
-from ..io_utils import atomic_path
+from ..io_utils import atomic_path, safe_child
+from ..world.spec import MAX_COORD
+from ..world.walks import impossible_step
 
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "DuplicateSampleError",
+    "MAX_GAP_S",
+    "MAX_TIME_S",
     "RATE_HZ",
     "PeopleFileError",
     "Recording",
+    "SampleError",
     "load_people",
     "load_recording",
     "resample",
@@ -54,18 +62,29 @@ RATE_HZ = CONTROL_RATE
 #: Ticks this close to a run's end (in ticks) still count as inside it (float rounding).
 _TICK_EPS = 1e-6
 
+#: s, the longest gap between two samples of a person that is interpolated over: a longer
+#: one always ends a piece (and ``--max-gap`` may not be larger).
+MAX_GAP_S = 2.0
+
+#: s, the latest time (and frame / 30 Hz) a sample may have: 11.6 days.
+MAX_TIME_S = 1.0e6
+
 
 class PeopleFileError(ValueError):
     """An input or recording file that cannot be read; the message is ``"<path>: <what>"``."""
 
 
-class DuplicateSampleError(ValueError):
-    """Two samples of one person at the same time; ``row`` indexes the input arrays."""
+class SampleError(ValueError):
+    """A sample that cannot be resampled; ``row`` indexes the input arrays."""
 
     def __init__(self, row: int, detail: str) -> None:
         super().__init__(f"row {row}: {detail}")
         self.row = row
         self.detail = detail
+
+
+class DuplicateSampleError(SampleError):
+    """Two samples of one person at the same time."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +124,8 @@ class Recording:
 
     def piece_bounds(self) -> np.ndarray:
         """(P + 1,) int64: piece ``p`` is rows ``bounds[p]:bounds[p + 1]``."""
+        if not self.piece.size:
+            return np.zeros(1, dtype=np.int64)
         starts = np.flatnonzero(np.r_[True, self.piece[1:] != self.piece[:-1]])
         return np.r_[starts, self.piece.size].astype(np.int64)
 
@@ -146,7 +167,8 @@ def resample(
         t: (N,) s, the time of each sample; no two samples of a person at the same time.
         xy: (N, 2) m, the positions.
         max_gap_s: s, two consecutive samples of a person further apart than this are on
-            different pieces (nothing is interpolated between them).
+            different pieces (nothing is interpolated between them); at most
+            :data:`MAX_GAP_S`.
         rate_hz: the output clock.
         min_ticks: pieces with fewer ticks are dropped.
 
@@ -156,9 +178,16 @@ def resample(
 
     Raises:
         DuplicateSampleError: two samples of a person at one time (``row`` into the inputs).
+        SampleError: a step no person could make within a run (``row``: the sample ending it).
+        ValueError: ``max_gap_s`` out of range.
     """
     t = np.asarray(t, dtype=np.float64)
-    xy = np.asarray(xy, dtype=np.float64)
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if not 0.0 < max_gap_s <= MAX_GAP_S:
+        raise ValueError(f"max gap {max_gap_s} s: must lie in (0, {MAX_GAP_S:g}] s")
+    if t.size == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return np.asarray(person)[:0], empty, empty.copy(), np.zeros((0, 2))
     order = np.lexsort((t, person))
     p, ts, pos = np.asarray(person)[order], t[order], xy[order]
     same = p[1:] == p[:-1]
@@ -170,6 +199,9 @@ def resample(
             int(i), f"person {str(p[dup[0]])} has two samples at {float(ts[dup[0]]):g} s"
         )
     start = np.r_[True, ~same | (dt > max_gap_s)]
+    bad = impossible_step(ts, pos, start)
+    if bad is not None:
+        raise SampleError(int(order[bad[0]]), f"person {str(p[bad[0]])} {bad[1]}")
     run = np.cumsum(start) - 1  # (N,) run of each sorted sample
     first = np.flatnonzero(start)
     last = np.r_[first[1:], ts.size] - 1
@@ -182,11 +214,11 @@ def resample(
     offset = np.r_[0, np.cumsum(n)[:-1]]
     frame = k0[rows] + (np.arange(total) - offset[rows])
     tq = np.clip(frame / rate_hz, ts[first][rows], ts[last][rows])
-    # One monotonic key over all runs: run r lives in [r * span, r * span + (t_max - t_min)].
-    t_min = ts.min() if ts.size else 0.0
-    span = (ts.max() - t_min if ts.size else 0.0) + 1.0
-    key = run * span + (ts - t_min)
-    keyq = rows * span + (tq - t_min)
+    # One increasing key over all runs: run r lives in [r * span, r * span + its duration].
+    t0 = ts[first]
+    span = float((ts[last] - t0).max()) + 1.0
+    key = run * span + (ts - t0[run])
+    keyq = rows * span + (tq - t0[rows])
     out_xy = np.stack([np.interp(keyq, key, pos[:, 0]), np.interp(keyq, key, pos[:, 1])], axis=1)
     kept = np.flatnonzero(n > 0)
     piece = np.searchsorted(kept, rows).astype(np.int64)
@@ -243,16 +275,23 @@ def load_recording(path: str | os.PathLike[str]) -> Recording:
     missing = [c for c in _COLUMNS if c not in table.column_names]
     if missing:
         raise PeopleFileError(f"{path}: missing column {missing[0]!r}")
-    col = {c: table.column(c).to_numpy() for c in _COLUMNS}
+    try:
+        col = {c: table.column(c).to_numpy() for c in _COLUMNS}
+        piece = np.asarray(col["piece"], dtype=np.int64)
+        frame = np.asarray(col["frame"], dtype=np.int64)
+        xy = np.stack([col["x"], col["y"]], axis=1).astype(np.float64)
+    except (pa.ArrowException, TypeError, ValueError) as exc:
+        raise PeopleFileError(f"{path}: a column of the wrong type ({_first_line(exc)})") from None
+    _check_rows(path, piece, frame, xy)
     return Recording(
         source=str(meta.get("source", "")),
         scene=str(meta.get("scene", "")),
         video=str(meta.get("video", "")),
         input_format=str(meta.get("input_format", "")),
         person=np.asarray(col["person"]).astype(str),
-        piece=np.asarray(col["piece"], dtype=np.int64),
-        frame=np.asarray(col["frame"], dtype=np.int64),
-        xy=np.stack([col["x"], col["y"]], axis=1).astype(np.float64),
+        piece=piece,
+        frame=frame,
+        xy=xy,
         info=dict(meta.get("info") or {}),
     )
 
@@ -262,12 +301,14 @@ def save_recordings(recordings: list[Recording], folder: str | os.PathLike[str])
 
     Raises:
         ValueError: two recordings would both write one file.
+        OutputPathError: a name that is not a plain file name in ``folder`` (``../x``).
     """
     names = [r.name for r in recordings]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
         raise ValueError(f"two inputs would both write {dup}.parquet: give --scene or rename")
-    return [save_recording(r, Path(folder) / f"{r.name}.parquet") for r in recordings]
+    paths = [safe_child(folder, r.name, f"{r.source}: scene", ".parquet") for r in recordings]
+    return [save_recording(r, path) for r, path in zip(recordings, paths, strict=True)]
 
 
 def load_people(folder: str | os.PathLike[str]) -> list[Recording]:
@@ -279,6 +320,34 @@ def load_people(folder: str | os.PathLike[str]) -> list[Recording]:
     if not files:
         raise PeopleFileError(f"{folder}: no people files (*.parquet from nasfm people import)")
     return [load_recording(f) for f in files]
+
+
+def _check_rows(path: Path, piece: np.ndarray, frame: np.ndarray, xy: np.ndarray) -> None:
+    """Refuse rows that :func:`save_recording` cannot have written (module notes)."""
+    bad = ~(np.abs(xy) <= MAX_COORD).all(axis=1)  # NaN fails too
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        c = "xy"[int(not np.abs(xy[i, 0]) <= MAX_COORD)]
+        v = xy[i, "xy".index(c)]
+        raise PeopleFileError(
+            f"{path}: column {c!r} row {i}: {v:g} is not a finite position within ±{MAX_COORD:g} m"
+        )
+    new = np.diff(piece) != 0
+    checks = (
+        (frame < 0, "frame", "a negative tick"),
+        (frame > MAX_TIME_S * RATE_HZ, "frame", "a tick beyond the latest time"),
+        (np.r_[piece[:1] != 0, (np.diff(piece) < 0) | (np.diff(piece) > 1)],
+         "piece", "pieces must be numbered 0, 1, ... in order"),
+        (np.r_[False, ~new & (np.diff(frame) != 1)], "frame",
+         "the ticks of one piece must be consecutive"),
+    )  # fmt: skip
+    for mask, column, reason in checks:
+        if mask.any():
+            i = int(np.flatnonzero(mask)[0])
+            raise PeopleFileError(f"{path}: column {column!r} row {i}: {reason}")
+    bad_walk = impossible_step(frame / RATE_HZ, xy, np.r_[True, new])
+    if bad_walk is not None:
+        raise PeopleFileError(f"{path}: row {bad_walk[0]}: a person {bad_walk[1]}")
 
 
 def _first_line(exc: BaseException) -> str:

@@ -10,7 +10,7 @@ Per policy stage (AB, D, KL, Lab) and each environment type it is scored on:
    rate, ties broken by the higher mean metric (:func:`choose`) — our best
    variant, chosen without looking at the test environments (of the policies that kept the
    thesis's protocol: a policy taught among a test type, beyond it, is chosen apart, on the
-   types it was taught among, :data:`~nasfm.stages.TAUGHT_AMONG`);
+   types it was taught among, :func:`~nasfm.stages.among_variants`);
 3. **test**: every row, baselines included, flies the *test* environments; the
    report scores the chosen row there;
 4. **showcase**: the expert, the thesis's method (3-layer policy) and the chosen
@@ -40,6 +40,7 @@ from ..evaluation.controllers import (
     taught_among,
 )
 from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
+from ..io_utils import safe_child
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
@@ -171,7 +172,8 @@ def _showcase(
 ) -> list[dict[str, Any]]:
     shown = []
     for row, controller in rows.items():
-        path = episodes_dir / f"{spec.meta.name}-{row_slug(row)}.parquet"
+        name = f"{spec.meta.name}-{row_slug(row)}"
+        path = safe_child(episodes_dir, name, f"{spec.meta.name}: episode", ".parquet")
 
         def fly(controller: ControllerSpec = controller, path: Path = path) -> str:
             (ep,) = rollout([spec], controller.build(), conditions=conditions)
@@ -240,7 +242,7 @@ def closed_loop(
         "showcase": [{"stage", "row", "env", "file"}], "specs": {stage: [env names]}}``;
         ``chosen_by`` holds our best learned row without and with the safety filter (of the
         policies that kept the thesis's protocol, :func:`ours`), and on the types a policy
-        was taught among (:data:`~nasfm.stages.TAUGHT_AMONG`), the best row of those alone.
+        was taught among (:func:`~nasfm.stages.among_variants`), the best row of those alone.
     """
     out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "chosen_by": {},
                            "showcase": [], "specs": {}}  # fmt: skip

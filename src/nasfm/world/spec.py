@@ -24,6 +24,7 @@ import os
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import yaml
 from pydantic import AfterValidator, Field, model_validator
 
@@ -31,6 +32,7 @@ from ..config import FlightName, Frozen, PeopleParams, SensingMode, WindMode
 from ..io_utils import atomic_write_text
 from ..loaders import InputError, load_yaml, read_text, validate
 from .geometry import point_clearance
+from .walks import goals_off_walk, impossible_step
 
 __all__ = [
     "Bounds",
@@ -158,7 +160,8 @@ class Track(Frozen):
 
     A tracked person moves exactly along its recording (linear between samples, standing
     at the last position after the end) and never reacts to anyone: real people recorded
-    without a drone. The first sample is the person's start.
+    without a drone. The first sample is the person's start. A walk no person could make
+    (too fast, too abrupt: :mod:`nasfm.world.walks`) is refused, and so are goals off it.
     """
 
     times: list[NonNeg] = Field(description="sample times, s, from 0, increasing",
@@ -183,10 +186,26 @@ class Track(Frozen):
         return self
 
 
-def _starts_on_track(start: tuple[float, float], track: Track | None) -> None:
-    if track is not None and math.dist(start, track.positions[0]) > 1e-6:
+def _check_track(start: tuple[float, float], goals: dict[str, Any], track: Track | None) -> None:
+    """Refuse a track away from its person's start, one no person could walk, or goals off it.
+
+    Args:
+        start: the person's start, m.
+        goals: ``{field: (x, y)}``, the person's goals in order.
+        track: the recorded walk, if any.
+    """
+    if track is None:
+        return
+    if math.dist(start, track.positions[0]) > 1e-6:
         first = tuple(track.positions[0])
         raise ValueError(f"track.positions[0]: {first} is not the start {tuple(start)}")
+    positions = np.asarray(track.positions)
+    bad = impossible_step(np.asarray(track.times), positions)
+    if bad is not None:
+        raise ValueError(f"track.positions[{bad[0]}]: {bad[1]}")
+    bad = goals_off_walk(list(goals.values()), positions)
+    if bad is not None:
+        raise ValueError(f"{list(goals)[bad[0]]}: {bad[1]}")
 
 
 class Companion(Frozen):
@@ -209,7 +228,8 @@ class Companion(Frozen):
     def _check(self) -> Companion:
         if len(self.goals) == 0:
             raise ValueError("goals: must hold at least one goal")
-        _starts_on_track(self.position, self.track)
+        _check_track(self.position, {f"goals[{i}]": g for i, g in enumerate(self.goals)},
+                     self.track)  # fmt: skip
         if self.wait is not None and len(self.wait) != len(self.goals):
             raise ValueError(
                 f"wait: has {len(self.wait)} values but there are {len(self.goals)} goals"
@@ -227,7 +247,7 @@ class Bot(Frozen):
 
     @model_validator(mode="after")
     def _check(self) -> Bot:
-        _starts_on_track(self.start, self.track)
+        _check_track(self.start, {"goal": self.goal}, self.track)
         return self
 
 

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from ...io_utils import atomic_path
+from ...io_utils import atomic_path, safe_child
 from ...loaders import read_tagged_npz
-from ...stages import model_filename, model_stem
+from ...stages import model_stem
 from ..datasets import Kind, Standardisation
 from .architectures import (
     FORMAT,
@@ -48,7 +48,8 @@ def save_model(model: Model, path: str | os.PathLike[str]) -> Path:
     """
     path = Path(path)
     if path.is_dir():
-        path = path / model_filename(model.kind, model.stage, model.name)
+        stem = model_stem(model.kind, model.stage, model.name)
+        path = safe_child(path, stem, "model <kind>-<stage>-<name>", ".npz")
     elif path.suffix != ".npz":
         path = path.with_name(path.name + ".npz")
     arrays = {f"param.{k}": v for k, v in _weight_arrays(model).items()}
