@@ -27,6 +27,7 @@ from nasfm.deploy.runtime import ModelFiles, load_models
 from nasfm.perception.features import LAYOUTS
 from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
+from nasfm.world.spec import save_env
 
 DT = SimParams().dt  # s, one frame at the control rate
 LIMITS = SimParams()  # the vehicle's limits every command must respect
@@ -622,3 +623,30 @@ def test_a_policy_object_of_the_wrong_shape_is_refused_by_the_core(models):
     with pytest.raises(ValueError, match=r"policy-KL-mlp3\.onnx: outputs: 5 values per input, "
                                          r"a policy gives 3"):  # fmt: skip
         ControllerCore(generate("K", 0, 0), ModelFiles(FiveOut(files.policy), None, None))
+
+
+def test_the_command_line_says_what_is_wrong_with_a_model_file(models, tmp_path):
+    """Issue 33's messages (``error: nasfm.layout``, ``Expecting value: line 1 column 2``,
+    ``operands could not be broadcast together with shapes (3,) (5,)``) now name the file, the
+    field and the reason, in one line, exit 1 (``ros bench`` checks before it needs ROS)."""
+    env_file = tmp_path / "K.yaml"
+    save_env(generate("K", 0, 0), env_file)
+    good = onnx.load(models / "policy-KL-mlp3.onnx")
+    for k, (edit, reason) in enumerate([
+        (lambda p: _props(p, **{"nasfm.layout": None}),
+         "nasfm.layout: missing from the model's metadata"),
+        (lambda p: _props(p, **{"nasfm.target_names": "[a_x]"}),
+         "nasfm.target_names: not valid JSON (Expecting value: line 1 column 2 (char 1))"),
+        (lambda p: _five_outputs(p, names=False, declared=False),
+         "graph 'y': shape ['N', 5], but nasfm.target_names gives 3 columns"),
+    ]):  # fmt: skip
+        folder = _copy_set(models, tmp_path / f"cli{k}", "")
+        proto = onnx.ModelProto()
+        proto.CopyFrom(good)
+        edit(proto)
+        bad = folder / "policy-KL-mlp3.onnx"
+        bad.write_bytes(proto.SerializeToString())
+        args = ["ros", "bench", "--models", str(folder), "--env", str(env_file)]
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 1, result.output
+        assert result.output.strip().splitlines() == [f"error: {bad}: {reason}"]

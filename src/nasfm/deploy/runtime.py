@@ -5,7 +5,10 @@
 ``kind``, ``stage``, ``name``, ``layout``, ``feature_names``, ``metadata``, ``stem``,
 ``threshold``), so the controller core (:mod:`nasfm.deploy.core`) runs from ``.onnx`` files
 alone. :func:`load_models` picks the policy, path predictor and collision detector of a folder
-(``.onnx`` files; ``.npz`` model files through the training stack when asked for).
+(``.onnx`` files; ``.npz`` model files through the training stack when asked for) and checks
+each (:class:`OnnxModel`'s own checks, then :func:`~nasfm.deploy.modelcheck.check_model`): a
+model the controller could not run on every frame is refused at load, in one line naming the
+file, the field and the reason, never a traceback per frame later.
 """
 
 from __future__ import annotations
