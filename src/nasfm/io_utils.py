@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import hashlib
 import os
 import tempfile
@@ -17,6 +18,7 @@ __all__ = [
     "check_output",
     "file_sha256",
     "safe_child",
+    "written_files",
 ]
 
 #: The longest file name (bytes, UTF-8) most file systems take; the temporary name of
@@ -90,12 +92,41 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+#: The lists :func:`written_files` blocks collect into (innermost last).
+_WRITTEN: contextvars.ContextVar[tuple[list[Path], ...]] = contextvars.ContextVar(
+    "nasfm_written", default=()
+)
+
+
+@contextlib.contextmanager
+def written_files() -> Iterator[list[Path]]:
+    """Collect the path of every file :func:`atomic_path` completes in this block (this
+    thread), in order; a block inside another adds its files to both lists."""
+    mine: list[Path] = []
+    token = _WRITTEN.set((*_WRITTEN.get(), mine))
+    try:
+        yield mine
+    finally:
+        _WRITTEN.reset(token)
+
+
+def _named_for(exc: OSError, tmp: str, path: Path) -> OSError:
+    """``exc`` naming ``path`` where it names the temporary file (the one line a user reads
+    must name the file they asked for, not ``.NAME.xxxx.tmp``)."""
+    if exc.filename != tmp or exc.errno is None:
+        return exc
+    named = type(exc)(exc.errno, exc.strerror or str(exc), str(path))
+    named.__cause__ = exc
+    return named
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
 
     The temporary file is removed if the block raises, so ``path`` is either the
-    complete new file or untouched.
+    complete new file or untouched. An ``OSError`` about the temporary file (a folder in
+    ``path``'s place, a full disk) is raised naming ``path``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -105,9 +136,17 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes it private: give the usual permissions
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        named = _named_for(exc, tmp, path)
+        if named is exc:
+            raise
+        raise named from exc
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    for collected in _WRITTEN.get():
+        collected.append(path)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

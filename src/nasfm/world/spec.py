@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 from pydantic import AfterValidator, Field, model_validator
 
-from ..config import FlightName, Frozen, PeopleParams, SensingMode, WindMode
+from ..config import SENSING_NAMES, FlightName, Frozen, PeopleParams, WindMode
 from ..io_utils import atomic_write_text
 from ..loaders import InputError, load_yaml, read_text, validate
 from .geometry import point_clearance
@@ -134,15 +134,24 @@ class Drone(Frozen):
     )
 
 
+def _sensing_name(name: str) -> str:
+    if name not in SENSING_NAMES:
+        raise ValueError(f"{name!r} is not one of {', '.join(SENSING_NAMES)}")
+    return name
+
+
 class FlightBlock(Frozen):
     """What the drone flies under by default in this environment (``flight:``).
 
-    The same names as ``nasfm simulate --flight/--sensing/--wind/--latency``; a command
-    line that names realistic conditions takes precedence over the file's.
+    The same names as ``nasfm simulate --flight/--sensing/--wind/--latency`` (one table:
+    :data:`nasfm.config.SENSING_NAMES`); the command line overrides the file field by field
+    (:func:`nasfm.sim.conditions.resolve_conditions`).
     """
 
     model: FlightName = Field(FlightName.IDEAL, description="ideal, quadrotor or ardrone")
-    sensing: SensingMode = Field(SensingMode.EXACT, description="exact, mocap or onboard")
+    sensing: Annotated[str, Field(strict=True), AfterValidator(_sensing_name)] = Field(
+        "exact", description=", ".join(SENSING_NAMES)
+    )
     wind: WindMode = Field(WindMode.NONE, description="none, steady or gusts")
     latency: int | None = Field(
         None, ge=0, le=64, description="command latency, control steps (default: 0 exact, else 1)"
