@@ -83,7 +83,10 @@ class PeopleParams(Frozen):
         10.0, gt=0, description="largest acceleration of a person (a sprinter's start, ~1 g), m/s²"
     )
     accel_window: float = Field(
-        0.5, gt=0, description="s, acceleration is measured between mean velocities over this"
+        0.5, gt=0, description="s, speed and acceleration are measured on mean velocities over this"
+    )
+    track_noise: float = Field(
+        0.25, ge=0, description="m, how far a recorded position may stray from the true one"
     )
 
     @property

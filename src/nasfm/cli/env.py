@@ -116,11 +116,12 @@ def _write_real(
 
     from ..io_utils import safe_child
     from ..people.real import companions, iter_real_envs, real_name
-    from ..people.tracks import RATE_HZ, load_people
+    from ..people.tracks import RATE_HZ, load_recording, people_files
 
-    recs = load_people(people)
-    for rec in recs:  # every name refused before anything is written
-        safe_child(out, real_name(rec, 0), f"{rec.source}: scene", ".yaml")
+    files = people_files(people)
+    recs = [load_recording(f) for f in files]
+    for f, rec in zip(files, recs, strict=True):  # every name refused before a file is written
+        safe_child(out, real_name(rec, 0), f"{f}: scene", ".yaml")
     pieces = companions(recs, window_s=window, seed=seed)
     if len(pieces) <= start:
         longest = max((int(np.diff(r.piece_bounds()).max(initial=0)), r.source) for r in recs)

@@ -260,6 +260,9 @@ def read_sdd(
     if not (math.isfinite(scale) and scale > 0.0):
         raise PeopleFileError(f"{where}: {scale!r} is not a positive number of m per pixel")
     data = _read_bytes(path)
+    lines = _data_lines(data, 0)
+    if lines.size == 0:
+        raise PeopleFileError(f"{path}: no annotations (an empty file)")
     types = {c: pa.int64() for c in SDD_COLUMNS[:9]} | {"label": pa.string()}
     try:
         table = pacsv.read_csv(
@@ -270,9 +273,6 @@ def read_sdd(
         )
     except pa.ArrowInvalid:
         raise PeopleFileError(_first_bad_line(path, data, 10, range(9), 0, integer=True)) from None
-    if table.num_rows == 0:
-        raise PeopleFileError(f"{path}: no annotations (an empty file)")
-    lines = _data_lines(data, 0)
     _refuse_missing(path, lines, table, SDD_COLUMNS)
     col = {c: table.column(c).to_numpy() for c in SDD_COLUMNS[:9]}
     _check_range(path, lines, "frame", col["frame"], 0, MAX_TIME_S * SDD_FPS, "")
@@ -340,6 +340,9 @@ def read_csv(
     missing = [c for c in CSV_COLUMNS if c not in names]
     if missing:
         raise PeopleFileError(f"{path}: line 1: no column {missing[0]!r} (need time, id, x, y)")
+    lines = _data_lines(data, 1)
+    if lines.size == 0:
+        raise PeopleFileError(f"{path}: no samples: only a header (time, id, x, y below it)")
     types = {"time": pa.float64(), "id": pa.string(), "x": pa.float64(), "y": pa.float64()}
     try:
         table = pacsv.read_csv(
@@ -355,9 +358,6 @@ def read_csv(
     except pa.ArrowInvalid:
         numeric = [names.index(c) for c in ("time", "x", "y")]
         raise PeopleFileError(_first_bad_line(path, data, len(names), numeric, 1)) from None
-    if table.num_rows == 0:
-        raise PeopleFileError(f"{path}: no samples: only a header (time, id, x, y below it)")
-    lines = _data_lines(data, 1)
     _refuse_missing(path, lines, table, CSV_COLUMNS)
     id_chars = pc.utf8_length(table.column("id")).to_numpy(zero_copy_only=False)
     if id_chars.max() > MAX_ID_CHARS:  # before numpy gives every row the longest id's width

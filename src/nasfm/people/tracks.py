@@ -48,6 +48,7 @@ __all__ = [
     "SampleError",
     "load_people",
     "load_recording",
+    "people_files",
     "resample",
     "save_recording",
     "save_recordings",
@@ -311,15 +312,20 @@ def save_recordings(recordings: list[Recording], folder: str | os.PathLike[str])
     return [save_recording(r, path) for r, path in zip(recordings, paths, strict=True)]
 
 
-def load_people(folder: str | os.PathLike[str]) -> list[Recording]:
-    """Every recording (``*.parquet``) of a folder written by ``nasfm people import``."""
+def people_files(folder: str | os.PathLike[str]) -> list[Path]:
+    """The recordings (``*.parquet``) of a folder written by ``nasfm people import``, sorted."""
     folder = Path(folder)
     if not folder.is_dir():
         raise PeopleFileError(f"{folder}: no such folder")
     files = sorted(folder.glob("*.parquet"))
     if not files:
         raise PeopleFileError(f"{folder}: no people files (*.parquet from nasfm people import)")
-    return [load_recording(f) for f in files]
+    return files
+
+
+def load_people(folder: str | os.PathLike[str]) -> list[Recording]:
+    """Every recording of a folder (:func:`people_files`), in file order."""
+    return [load_recording(f) for f in people_files(folder)]
 
 
 def _check_rows(path: Path, piece: np.ndarray, frame: np.ndarray, xy: np.ndarray) -> None:
@@ -327,8 +333,9 @@ def _check_rows(path: Path, piece: np.ndarray, frame: np.ndarray, xy: np.ndarray
     bad = ~(np.abs(xy) <= MAX_COORD).all(axis=1)  # NaN fails too
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        c = "xy"[int(not np.abs(xy[i, 0]) <= MAX_COORD)]
-        v = xy[i, "xy".index(c)]
+        c = 0 if not np.abs(xy[i, 0]) <= MAX_COORD else 1
+        v = xy[i, c]
+        c = "xy"[c]
         raise PeopleFileError(
             f"{path}: column {c!r} row {i}: {v:g} is not a finite position within ±{MAX_COORD:g} m"
         )

@@ -4,13 +4,15 @@ A recorded walk (an environment file's :class:`~nasfm.world.spec.Track`, the sam
 imported recording) is positions at increasing times, linear in between. It is refused where
 no person could have walked it, against :class:`~nasfm.config.PeopleParams`:
 
-* **speed**: between two consecutive samples, the distance over ``max(Δt, dt)`` (``dt`` the
-  simulator's step) is at most ``run_speed``. A jump inside one frame counts as made in one
-  frame, and the noise of a walk sampled faster than 30 Hz is not amplified.
-* **acceleration**: the mean velocities over consecutive windows of ``accel_window`` s differ
-  by at most ``max_accel × accel_window``. A smooth walk whose acceleration never exceeds
-  ``max_accel`` always passes (the difference is a weighted mean of its acceleration), while
-  sampling noise of a few centimetres is averaged away.
+* **a step**: between two consecutive samples a person covers at most
+  ``run_speed × max(Δt, dt) + track_noise`` (``dt`` the simulator's step): a jump inside one
+  frame counts as made in one frame, and the tracking noise of a position is allowed for;
+* **speed**: the mean velocity over each window of ``accel_window`` s is at most
+  ``run_speed`` (noise averages away over a window);
+* **acceleration**: the mean velocities over consecutive windows differ by at most
+  ``max_accel × accel_window``. A smooth walk whose acceleration never exceeds ``max_accel``
+  always passes (the difference is a weighted mean of its acceleration), while tracking noise
+  of a few centimetres is averaged away.
 * **goals**: a goal said to lie on a walk is within ``goal_radius`` of it
   (:func:`goals_off_walk`).
 
@@ -49,7 +51,7 @@ def impossible_step(
         xy: (N, 2) m, finite ground positions.
         new_run: (N,) bool, sample ``i`` starts a new walk (another person, or after a gap);
             default: one walk.
-        people: the limits (``run_speed``, ``max_accel``, ``accel_window``).
+        people: the limits (``run_speed``, ``max_accel``, ``accel_window``, ``track_noise``).
         dt: s, the shortest time a step counts as taking (the simulator's step).
 
     Returns:
@@ -65,27 +67,29 @@ def impossible_step(
     start[0] = True
     same = ~start[1:]
     step = np.hypot(*np.diff(xy, axis=0).T)
-    speed = step / np.maximum(np.diff(t), dt)
-    i = _first(same & (speed > people.run_speed))
+    took = np.diff(t)
+    far = step > people.run_speed * np.maximum(took, dt) + people.track_noise
+    i = _first(same & far)
     if i is not None:
         return i + 1, (
-            f"moves {step[i]:.4g} m in {t[i + 1] - t[i]:.4g} s (from {t[i]:g} s), "
-            f"{speed[i]:.4g} m/s: faster than any person runs ({people.run_speed:g} m/s)"
+            f"moves {step[i]:.4g} m in {took[i]:.4g} s (from {t[i]:g} s), "
+            f"{step[i] / max(took[i], dt):.4g} m/s: faster than any person runs "
+            f"({people.run_speed:g} m/s, give or take {people.track_noise:g} m of tracking noise)"
         )
-    return _impossible_acceleration(t, xy, start, people)
+    return _impossible_windows(t, xy, start, people)
 
 
-def _impossible_acceleration(
+def _impossible_windows(
     t: np.ndarray, xy: np.ndarray, start: np.ndarray, people: PeopleParams
 ) -> tuple[int, str] | None:
-    """The windowed acceleration test of :func:`impossible_step` (batched over walks)."""
+    """The windowed speed and acceleration tests of :func:`impossible_step` (batched)."""
     w = people.accel_window
     run = np.cumsum(start) - 1
     first = np.flatnonzero(start)
     last = np.r_[first[1:], t.size] - 1
     t0 = t[first]
     points = np.floor((t[last] - t0) / w + 1e-9).astype(np.int64) + 1  # grid t0 + k w
-    points[points < 3] = 0  # two windows are needed for one acceleration
+    points[points < 2] = 0  # one window at least
     total = int(points.sum())
     if total == 0:
         return None
@@ -98,13 +102,25 @@ def _impossible_acceleration(
     keyq = rows * span + k * w
     grid = np.stack([np.interp(keyq, key, xy[:, 0]), np.interp(keyq, key, xy[:, 1])], axis=1)
     v = np.diff(grid, axis=0) / w  # (total - 1,) mean velocity over window [k, k + 1]
+
+    def sample(j: int, ahead: int) -> tuple[int, float]:
+        """The sample at (or after) grid point j + ahead, and the time of grid point j."""
+        r = rows[j]
+        return min(int(np.searchsorted(key, keyq[j + ahead])), int(last[r])), t0[r] + k[j] * w
+
+    speed = np.hypot(*v.T)
+    j = _first((rows[1:] == rows[:-1]) & (speed > people.run_speed))
+    if j is not None:
+        i, tk = sample(j, 1)
+        return i, (
+            f"moves at {speed[j]:.4g} m/s over the {w:g} s from {tk:g} s: faster than any "
+            f"person runs ({people.run_speed:g} m/s)"
+        )
     dv = np.hypot(*np.diff(v, axis=0).T)  # between windows [k, k + 1] and [k + 1, k + 2]
-    same = (rows[2:] == rows[:-2]) & (dv > people.max_accel * w)
-    j = _first(same)
+    j = _first((rows[2:] == rows[:-2]) & (dv > people.max_accel * w))
     if j is None:
         return None
-    r, tk = rows[j], t0[rows[j]] + k[j] * w
-    i = min(int(np.searchsorted(key, keyq[j + 2])), last[r])
+    i, tk = sample(j, 2)
     return i, (
         f"changes velocity by {dv[j]:.4g} m/s between the {w:g}-s windows from {tk:g} s: "
         f"{dv[j] / w:.4g} m/s², more than any person accelerates ({people.max_accel:g} m/s²)"
