@@ -317,6 +317,23 @@ def test_an_empty_sdd_file_is_one_line(work):
                     f"{f}: no annotations")  # fmt: skip
 
 
+def test_a_video_without_a_piece_is_skipped_with_a_warning_beside_good_ones(work):
+    _sdd(work / "sdd", GOOD_SDD)
+    bikes = work / "sdd" / "s1" / "video1"
+    bikes.mkdir()
+    (bikes / "annotations.txt").write_text(_box(0, 5, 0).replace("Pedestrian", "Biker") + "\n")
+    (work / "sdd" / "estimated_scales.yaml").write_text(
+        SCALES.format(scale="0.05") + "  video1:\n    scale: 0.05\n    certainty: 1.0\n"
+    )
+    result = run("people", "import", "-f", "sdd", work / "sdd", "-o", "out")
+    assert result.exit_code == 0, result.output
+    assert result.stderr.splitlines() == [
+        f"warning: {bikes / 'annotations.txt'}: no person is recorded long enough for a piece "
+        f"(gaps: over {1.5 / 30:g} s): skipped"
+    ]
+    assert tree(work / "out") == ["s1-video0.parquet"]
+
+
 # ----------------------------------------------------------------------------- 3. tracks
 
 
