@@ -245,6 +245,7 @@ def _peak_bytes(call) -> int:
 def test_memory_is_bounded_by_what_the_file_holds(work):
     """A 34-byte file that claims 10^6 s, and one of sparse samples just inside the largest
     gap: the peak is bounded by the samples, not by the time they claim to span."""
+    read_csv(work / "good.csv")  # first use: the readers' one-time set-up is not measured
     claim = work / "claim.csv"
     claim.write_text("time,id,x,y\n0,a,0,0\n1000000,a,1,1\n")
     assert claim.stat().st_size == 34
