@@ -13,7 +13,7 @@ the robust variant's conditions on randomised vehicles, ``passers`` with every s
 K and L environment one with passers-by (``dagger_environments``'s ``passers_by``),
 ``canopies`` with fresh C environments (trees and passers-by, the type the KL policies are
 tested on unseen) beside the fresh K and L ones, as many as the pipeline's own such row,
-``mlp3-wide-dagger-canopies`` (:data:`nasfm.stages.TAUGHT_AMONG`; ``dagger_environments``'s
+``mlp3-wide-dagger-canopies`` (a row of :data:`nasfm.stages.VARIANTS`; ``dagger_environments``'s
 ``also``: from index 1000, past C's thesis sets, below the flown 20000: a run's own row of
 that name can be flown with ``--rows``; ``--among`` sets how many per iteration); each is
 saved in a folder of its own (``FOLDER/dart``, ...) as ``policy-KL-<model>-dagger-dart.npz``,
@@ -47,7 +47,7 @@ from nasfm.pipeline.learning import (
 )
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import PRESETS
-from nasfm.stages import TAUGHT_AMONG
+from nasfm.stages import VARIANTS
 
 WIDE = "mlp3-wide"
 
@@ -60,7 +60,7 @@ def _teach(run: Path, out: Path, kind: str, args: argparse.Namespace) -> None:
     crowded = ("K", "L") if kind == "passers" else ()
     train_envs = train_environments(base)
     # trees and passers-by: as many fresh C environments per iteration as the pipeline's row
-    also = dict(TAUGHT_AMONG["mlp3-wide-dagger-canopies"].also) if kind == "canopies" else None
+    also = dict(VARIANTS["mlp3-wide-dagger-canopies"].among) if kind == "canopies" else None
     if also is not None and args.among is not None:
         also = {"C": args.among}
     specs = dagger_environments(train_envs, seed, passers_by=crowded, also=also)

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from memory_cache import memory_cache
 from nasfm.cli import app
 from nasfm.cli._common import FLIGHT_NAMES, SENSING_NAMES, WIND_NAMES
 from nasfm.control import make_controller
@@ -24,6 +23,7 @@ from nasfm.evaluation.robustness import (
     robustness_summary,
     wait_spans,
 )
+from nasfm.pipeline.runner import Runner
 from nasfm.sim import conditions
 from nasfm.sim.conditions import IDEAL, PRESETS, Conditions, Disturbances, parse_conditions
 from nasfm.sim.flight import FLIGHT_MODELS
@@ -359,7 +359,7 @@ def test_table_8_5_says_whether_the_drone_holds_while_its_person_stands(tmp_path
     assert "met by `mlp3`" in "\n".join(robustness_section(tmp_path, summary))
 
 
-def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path):
+def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path, monkeypatch):
     import deploy_models
     from nasfm.pipeline.robustness import robustness_by_stage, robustness_rows, study_controllers
 
@@ -381,14 +381,17 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     spec = visited["mlp3-dagger w/ visited-state detector + safety filter"]
     assert spec.collision == "mlp2-visited" and spec.safety
 
+    import nasfm.pipeline.robustness as study
+
     calls = []
+    fly = study._flown
 
-    def cached(stage, key, compute):
-        calls.append((stage, key["conditions"]["flight"], key["controller"]))
-        value = compute() if key["controller"] == "follow" else []
-        return value, False
+    def flown_only_follow(specs, name, build, label, test):
+        calls.append((label, name, test))
+        return fly(specs, name, build, label, test) if name == "follow" else []
 
-    flown = robustness_rows(0, models, 1, True, {}, cached, log=lambda _m: None)
+    monkeypatch.setattr(study, "_flown", flown_only_follow)
+    flown = robustness_rows(0, models, 1, True, {}, Runner(tmp_path / "cache", 1, lambda _m: 0))
     # AB, D, KL, Lab: conditions x controllers on the stage's types; AB's in the hold test
     assert len(calls) == 4 * (3 + 3 + 5 + 3) + 4 * 3
     summary = robustness_by_stage(flown)
@@ -409,25 +412,22 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
     monkeypatch.setattr(study, "HOLD_STAGE", "Lab")  # (its hold test, to keep this one short)
     monkeypatch.setattr(study, "PRESETS", {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")})
 
-    def run(workers, store):
-        cached, missing = memory_cache(store)
-        return study.robustness_rows(0, tmp_path, 1, True, {}, cached, lambda _m: None,
-                                     missing=missing, workers=workers)  # fmt: skip
+    def run(workers, cache):
+        return study.robustness_rows(0, tmp_path, 1, True, {}, Runner(cache, workers, print))
 
     def text(rows):  # NaN == NaN as text
         return json.dumps(rows, sort_keys=True)
 
-    store: dict = {}
-    alone, parallel = run(1, {}), run(2, store)
+    alone, parallel = run(1, tmp_path / "alone"), run(2, tmp_path / "parallel")
     # two conditions x expert, asfm, follow (no models here), in Lab and in the hold test
     assert len(alone) == 2 * 3 * 2 and sum(r["env_type"] == "hold" for r in alone) == 6
     assert text(parallel) == text(alone)
 
-    def boom(task):
-        raise AssertionError(f"flown again: {task}")
+    def boom(*args):
+        raise AssertionError(f"flown again: {args}")
 
-    monkeypatch.setattr(study, "_fly_row", boom)  # all cached now: nothing may fly again
-    assert text(run(2, store)) == text(alone)
+    monkeypatch.setattr(study, "_flown", boom)  # all cached now: nothing may fly again
+    assert text(run(2, tmp_path / "parallel")) == text(alone)
 
 
 def test_record_flies_under_conditions_and_keeps_them_apart(tmp_path):

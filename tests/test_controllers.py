@@ -96,12 +96,13 @@ def test_a_policy_taught_among_a_test_type_flies_beside_ours_and_is_never_chosen
     tmp_path,
 ):
     from nasfm.pipeline.closed_loop import _among, choose, ours
-    from nasfm.stages import STAGES, TAUGHT_AMONG
+    from nasfm.stages import STAGES, among_variants
 
     among = "mlp3-wide-dagger-canopies"
-    v = TAUGHT_AMONG[among]
+    v = among_variants()[among]
+    (stage,) = v.stages
     # taught among test types of its stage that it does not train on: the thesis's unseen ones
-    assert set(v.types) <= set(STAGES[v.stage].eval_types) - set(STAGES[v.stage].train_types)
+    assert set(v.types) <= set(STAGES[stage].eval_types) - set(STAGES[stage].train_types)
     rows = stage_controllers("KL", str(_folder(tmp_path, ("mlp3", "mlp3-wide-dagger", among))))
     assert [r for r in rows if r.startswith(among)] == [
         among, among + " w/o collision override", among + " + safety filter"

@@ -394,22 +394,29 @@ def test_the_variant_taught_among_a_test_type_is_checked_by_name_stage_and_netwo
     from nasfm.learn.models import ModelMismatchError, load_model, save_model
     from nasfm.pipeline.learning import Place, dagger_stage
     from nasfm.pipeline.settings import ReproduceSettings
-    from nasfm.stages import TAUGHT_AMONG
+    from nasfm.stages import VARIANTS, Variant
 
-    among = TAUGHT_AMONG["mlp3-wide-dagger-canopies"]
-    assert (among.stage, among.model, among.types) == ("KL", "mlp3-wide", ("C",))
+    among = VARIANTS["mlp3-wide-dagger-canopies"]
+    assert (among.stages, among.network, among.types) == (("KL",), "mlp3-wide", ("C",))
+    assert not among.ours and among.best is None
     model = train_all("policy", _kl_base(30), models=["mlp3-wide"], epochs=1).models["mlp3-wide"]
-    model.metadata["variant"] = among.variant
-    save_model(model, tmp_path / f"policy-KL-{among.variant}.npz")
+    model.metadata["variant"] = among.name
+    save_model(model, tmp_path / f"policy-KL-{among.name}.npz")
     # copied over the run's wide DAgger policy, it is refused by name
     wrong = save_model(model, tmp_path / "policy-KL-mlp3-wide-dagger.npz")
     with pytest.raises(ModelMismatchError, match="canopies .*name policy-KL-mlp3-wide-dagger says"):
         load_model(wrong)
     place = Place(ReproduceSettings(quick=True), tmp_path / "cache", tmp_path, print)
-    for stage, network, robust in (("D", "mlp3-wide", False), ("KL", "mlp3", False),
-                                   ("KL", "mlp3", True)):  # fmt: skip
-        with pytest.raises(ValueError, match="is stage KL's mlp3-wide policy|robust variant"):
-            dagger_stage(place, stage, None, {}, robust, None, network, among)
+    for stage in ("AB", "D", "Lab"):  # a variant of stage KL only
+        with pytest.raises(ValueError, match=f"not a DAgger variant of stage {stage}"):
+            dagger_stage(place, stage, None, {}, among)
+    with pytest.raises(ValueError, match="not a DAgger variant"):
+        dagger_stage(place, "KL", None, {}, VARIANTS["mlp3-wide"])
+    # a row that cannot be: taught among a test type is DAgger's, of one stage, never the best
+    for bad in ({"dagger": False}, {"stages": ("KL", "Lab")}, {"best": 1}):
+        with pytest.raises(ValueError, match="variant bad"):
+            Variant(**{"name": "bad", "network": "mlp3", "dagger": True, "among": (("C", 1),),
+                       "stages": ("KL",), **bad})  # fmt: skip
     assert ReproduceSettings(quick=True).among_count(35) == 2
     assert ReproduceSettings().among_count(35) == 35
 

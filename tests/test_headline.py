@@ -168,20 +168,26 @@ def test_the_dagger_section_lists_every_variant_and_iteration_with_its_condition
 
     metrics = {"train": {"skill": 0.71}, "val": {"skill": 0.42}}
     learned = {
-        "policy-KL": {"dagger": {"history": [h(1, "ideal"), h(2, "ideal")]},
-                      "dagger_robust": {"history": [h(1, "quadrotor + mocap + gusts")]},
-                      "dagger_wide": {"history": [h(1, "ideal")], "metrics": metrics,
+        "policy-KL": {"dagger": {"variant": "mlp3-dagger",
+                                 "history": [h(1, "ideal"), h(2, "ideal")]},
+                      "dagger_robust": {"variant": "mlp3-dagger-robust",
+                                        "history": [h(1, "quadrotor + mocap + gusts")]},
+                      "dagger_wide": {"variant": "mlp3-wide-dagger-dart",
+                                      "history": [h(1, "ideal")], "metrics": metrics,
                                       "samples": {"train": 1234},
                                       "file": "m/policy-KL-mlp3-wide-dagger-dart.npz"}},
         "predictor-paths": {"files": {}},
     }  # fmt: skip
-    learned["policy-KL"]["mlp3-wide-dagger-canopies"] = {"history": [h(1, "ideal")]}
+    learned["policy-KL"]["mlp3-wide-dagger-canopies"] = {
+        "variant": "mlp3-wide-dagger-canopies",
+        "history": [h(1, "ideal")],
+    }
     md = "\n".join(dagger_section(learned))
     assert "| KL | mlp3-wide-dagger-canopies | 1 | ideal | 0.500 |" in md
     assert "`mlp3-wide-dagger-canopies` (beyond the thesis's protocol)" in md
     assert "| KL | mlp3-dagger | 2 | ideal | 0.000 |" in md
     assert "| KL | mlp3-dagger-robust | 1 | quadrotor + mocap + gusts | 0.500 |" in md
-    # the wide run is named by its file; its fit: aggregate size, both skills, last contacts
+    # the wide run is named by its output; its fit: aggregate size, both skills, last contacts
     assert "| KL | mlp3-wide-dagger-dart | 1 | ideal | 0.500 |" in md
     assert "| KL | mlp3-wide-dagger-dart | 1234 | 0.710 | 0.420 | 1 |" in md
     assert dagger_section({"policy-KL": {"files": {}}}) == []

@@ -10,9 +10,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from memory_cache import memory_cache
 from nasfm.cli import app
 from nasfm.evaluation.evaluate import behaviour, summarise
+from nasfm.pipeline.runner import Runner
 from nasfm.sim.episode import Episode
 from nasfm.sim.state import Outcome
 from nasfm.world.spec import parse_env
@@ -175,22 +175,21 @@ def test_the_closed_loop_flies_its_uncached_rows_in_parallel_and_gets_the_same_r
     cheap = {n: parse_controller(n) for n in ("asfm", "follow")}  # the expert takes longer
     monkeypatch.setattr(loop, "stage_controllers", lambda stage, folder: cheap)
 
-    def run(workers, store):
-        cached, missing = memory_cache(store)
-        out = loop.closed_loop(0, tmp_path, tmp_path / f"ep{workers}", (1, 1), {}, cached,
-                               lambda _m: None, missing=missing, workers=workers)  # fmt: skip
+    def run(workers, cache):
+        runner = Runner(cache, workers, lambda _m: None)
+        out = loop.closed_loop(0, tmp_path, tmp_path / f"ep{workers}", (1, 1), {}, runner)
         return json.dumps(out["test"], sort_keys=True)  # NaN == NaN as text
 
-    store: dict = {}
-    alone, parallel = run(1, {}), run(2, store)
+    alone, parallel = run(1, tmp_path / "alone"), run(2, tmp_path / "parallel")
     assert len(json.loads(alone)) == 2  # asfm and follow on one Lab environment
     assert parallel == alone
+    assert len(list((tmp_path / "parallel").glob("evaluate-Lab-*.json"))) == 2  # test rows
 
-    def boom(task):
-        raise AssertionError(f"flown again: {task}")
+    def boom(*args, **kwargs):
+        raise AssertionError("flown again")
 
-    monkeypatch.setattr(loop, "_fly_row", boom)  # all cached now: nothing may fly again
-    assert run(2, store) == alone
+    monkeypatch.setattr(loop, "evaluate", boom)  # all cached now: nothing may fly again
+    assert run(2, tmp_path / "parallel") == alone
 
 
 def test_a_run_under_realistic_flight_records_and_evaluates_under_it(tmp_path, monkeypatch):
@@ -214,8 +213,8 @@ def test_a_run_under_realistic_flight_records_and_evaluates_under_it(tmp_path, m
     monkeypatch.setattr(loop, "stage_controllers", lambda stage, folder: cheap)
     rows = {}
     for c in (IDEAL, cond):
-        cached, _ = memory_cache({})
-        out = loop.closed_loop(0, tmp_path, tmp_path / c.flight, (1, 1), {}, cached,
-                               lambda _m: None, conditions=c)  # fmt: skip
+        runner = Runner(tmp_path / "cache" / c.flight, 1, lambda _m: None)
+        out = loop.closed_loop(0, tmp_path, tmp_path / c.flight, (1, 1), {}, runner,
+                               conditions=c)  # fmt: skip
         (rows[c.flight],) = out["test"]
     assert rows["quadrotor"]["mean_distance_m"] != rows["ideal"]["mean_distance_m"]

@@ -99,11 +99,10 @@ def test_table_8_6_compares_with_the_simulated_type(tmp_path):
 
 
 def test_the_pipeline_stage_imports_chooses_a_predictor_and_flies_table_8_6(tmp_path, monkeypatch):
-    import json
-
     import deploy_models
     from nasfm.people import study
     from nasfm.pipeline.real import real_people
+    from nasfm.pipeline.runner import Runner
     from test_people import SCALES, _walks
 
     # three SDD scenes (the study's train / val / test), two walkers each, 22 s at 30 fps
@@ -124,14 +123,8 @@ def test_the_pipeline_stage_imports_chooses_a_predictor_and_flies_table_8_6(tmp_
     sim = [("sim-train", xy) for _, xy in _walks(5, n=6)] + [("sim-val", _walks(6, n=2)[0][1])]
     monkeypatch.setattr(study, "simulated_tracks", lambda *a, **k: sim)
     models = deploy_models.train(tmp_path / "models")
-    keys = []
-
-    def cached(stage, key, compute):  # as the pipeline's: a JSON key, a JSON value
-        keys.append(json.dumps(key, sort_keys=True))
-        return json.loads(json.dumps(compute(), default=float)), False
-
-    real = real_people(root, tmp_path / "out", models, 2, True, 0, {"models": "x"}, cached,
-                       log=lambda _m: None)  # fmt: skip
+    runner = Runner(tmp_path / "cache", 1, lambda _m: None)
+    real = real_people(root, tmp_path / "out", models, 2, True, 0, {"models": "x"}, runner)
     assert len(list((tmp_path / "out" / "people").glob("*.parquet"))) == 3
     assert len(real["envs"]) == 2 and real["predictor"]["name"]
     rows = {s["controller"]: s for s in real["summary"]}

@@ -16,15 +16,19 @@ __all__ = [
     "POLICY_STAGES",
     "PREFERRED",
     "STAGES",
-    "TAUGHT_AMONG",
+    "VARIANTS",
     "ModelKind",
     "Stage",
-    "TaughtAmong",
+    "Variant",
+    "among_variants",
+    "best_order",
     "find_model_file",
     "get_stage",
     "model_filename",
     "model_stem",
+    "policy_models",
     "policy_stage",
+    "robust_variant",
     "stage_of_type",
 ]
 
@@ -87,36 +91,129 @@ POLICY_STAGES: tuple[str, ...] = tuple(n for n, s in STAGES.items() if s.kind is
 
 
 @dataclass(frozen=True)
-class TaughtAmong:
-    """A policy variant beyond the thesis's protocol: DAgger teaches a stage's policy among
-    fresh environments of types the stage is *tested* on but does not train on, beside its own
-    (e.g. stage KL among C's canopies and passers-by). The thesis keeps those types unseen, so
-    the variant's rows are never chosen as "ours" (they would no longer measure how the
-    policy carries over to an unseen type); the report shows them beside ours, on those types.
+class Variant:
+    """One policy variant: a row of the variant table :data:`VARIANTS`.
+
+    Everything else is derived from the rows: the file name (:func:`model_stem`), the rows of
+    the closed-loop tables, the DAgger runs of ``nasfm reproduce``, the candidates for "ours"
+    and for the best policy (the one flown with the ablations), the report's names.
 
     Attributes:
-        variant: the model name of its file and rows.
-        stage: the policy stage.
-        model: the network DAgger teaches, from the stage's behaviour-cloned ``model``.
-        also: (type, fresh environments per DAgger iteration) of the types it also flies.
+        name: the model name of its files and rows (``policy-<stage>-<name>.npz``).
+        network: the network (:data:`nasfm.learn.models.MODELS`); a DAgger variant starts from
+            the stage's behaviour-cloned one.
+        dagger: taught by DAgger (the pipeline's DAgger stage trains it); else trained by
+            behaviour cloning with the stage's other models.
+        dart: a DAgger variant trained only with command noise (``--dart`` > 0: True), only
+            without it (False), or either way (None).
+        robust: DAgger flown under realistic flight on randomised vehicles (trained where the
+            run's ``robust`` setting is on).
+        among: (type, fresh environments per DAgger iteration) of test types it is also taught
+            among — beyond the thesis's protocol, so never "ours" (the thesis keeps those
+            types unseen); it flies beside ours on those types.
+        stages: the policy stages that train it (empty: every one).
+        best: its preference for the best policy, which flies the ablations (lower first;
+            None: never the best).
+        entry: its key in a stage's learning results (default: its name).
     """
 
-    variant: str
-    stage: str
-    model: str
-    also: tuple[tuple[str, int], ...]
+    name: str
+    network: str
+    dagger: bool = False
+    dart: bool | None = None
+    robust: bool = False
+    among: tuple[tuple[str, int], ...] = ()
+    stages: tuple[str, ...] = ()
+    best: int | None = None
+    entry: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.dagger and (self.robust or self.among or self.dart is not None):
+            raise ValueError(f"variant {self.name}: robust, among and dart are DAgger's")
+        if self.among and len(self.stages) != 1:
+            raise ValueError(f"variant {self.name}: taught among a test type, of one stage")
+        if self.among and self.best is not None:
+            raise ValueError(f"variant {self.name}: taught among a test type, never the best")
+
+    @property
+    def ours(self) -> bool:
+        """Whether it keeps the thesis's protocol (never taught among a test type)."""
+        return not self.among
 
     @property
     def types(self) -> tuple[str, ...]:
         """The test types it is taught among."""
-        return tuple(t for t, _ in self.also)
+        return tuple(t for t, _ in self.among)
+
+    @property
+    def key(self) -> str:
+        """Its key in a stage's learning results."""
+        return self.entry or self.name
+
+    def of_stage(self, stage: str) -> bool:
+        """Whether ``stage`` trains it."""
+        return not self.stages or stage in self.stages
+
+    def trained(self, stage: str, dart: bool, robust: bool) -> bool:
+        """Whether the DAgger stage trains it for ``stage`` in a run with command noise
+        (``dart``) and the robust variants on or off (``robust``)."""
+        return (self.dagger and self.of_stage(stage) and self.dart in (None, dart)
+                and (robust or not self.robust))  # fmt: skip
 
 
-#: The variants taught among a test type, by model name.
-TAUGHT_AMONG: dict[str, TaughtAmong] = {
-    v.variant: v
-    for v in (TaughtAmong("mlp3-wide-dagger-canopies", "KL", "mlp3-wide", (("C", 35),)),)
+#: The variant table: every policy variant, in the order of the thesis's tables (the thesis's
+#: linear, 3- and 5-layer networks, then beyond it). Adding a variant is adding a row.
+VARIANTS: dict[str, Variant] = {
+    v.name: v
+    for v in (
+        Variant("linear", "linear"),
+        Variant("mlp3", "mlp3"),
+        Variant("mlp5", "mlp5", best=5),
+        Variant("mlp3-dagger", "mlp3", dagger=True, dart=False, best=4, entry="dagger"),
+        Variant("mlp3-dagger-dart", "mlp3", dagger=True, dart=True, best=3, entry="dagger"),
+        Variant("mlp3-dagger-robust", "mlp3", dagger=True, robust=True, entry="dagger_robust"),
+        Variant("mlp3-wide", "mlp3-wide"),
+        Variant(
+            "mlp3-wide-dagger", "mlp3-wide", dagger=True, dart=False, best=2, entry="dagger_wide"
+        ),  # fmt: skip
+        Variant(
+            "mlp3-wide-dagger-dart",
+            "mlp3-wide",
+            dagger=True,
+            dart=True,
+            best=1,
+            entry="dagger_wide",
+        ),  # fmt: skip
+        Variant(
+            "mlp3-wide-dagger-canopies",
+            "mlp3-wide",
+            dagger=True,
+            among=(("C", 35),),
+            stages=("KL",),
+        ),  # fmt: skip
+    )
 }
+
+
+def policy_models() -> tuple[str, ...]:
+    """Every variant's name, in table order."""
+    return tuple(VARIANTS)
+
+
+def best_order() -> tuple[str, ...]:
+    """The variants that may be the best policy, most preferred first."""
+    ranked = [v for v in VARIANTS.values() if v.best is not None]
+    return tuple(v.name for v in sorted(ranked, key=lambda v: v.best))
+
+
+def among_variants() -> dict[str, Variant]:
+    """The variants taught among a test type (beyond the thesis's protocol), by name."""
+    return {n: v for n, v in VARIANTS.items() if v.among}
+
+
+def robust_variant() -> str:
+    """The name of the variant flown under realistic flight (the robustness study shows it)."""
+    return next(n for n, v in VARIANTS.items() if v.robust)
 
 
 def get_stage(name: str) -> Stage:

@@ -19,14 +19,21 @@ from ..control.safety import SafetyFilter, SafetyParams
 from ..learn.learned import CONSTANT_VELOCITY, OFF, LearnedSpec, parse_learned
 from ..learn.options import SAFETY_SUFFIX, VISITED_DETECTOR
 from ..sim.rollout import Controller
-from ..stages import TAUGHT_AMONG, ModelKind, model_stem, policy_stage
+from ..stages import (
+    VARIANTS,
+    ModelKind,
+    among_variants,
+    best_order,
+    model_stem,
+    policy_models,
+    policy_stage,
+)
 
 __all__ = [
     "AMONG_VARIANTS",
     "BASELINES",
     "best_policy",
-    "POLICY_MODELS",
-    "VARIANTS",
+    "ROW_VARIANTS",
     "VISITED_SUFFIX",
     "BASELINE_SAFETY",
     "BaselineSpec",
@@ -42,24 +49,6 @@ __all__ = [
     "taught_among",
     "stage_controllers",
 ]
-
-#: Policy models in the order of the thesis's tables (``mlp3-dagger``: ours; ``-dart``: its
-#: DAgger rollouts flown with noise injected, ``nasfm reproduce --dart``; ``-robust``: flown
-#: under realistic flight, sensing and wind; ``mlp3-wide``: the 3-layer shape 64 units wide,
-#: beyond the thesis's sizes, and its DAgger policy; then the variants taught among a test
-#: type, :data:`~nasfm.stages.TAUGHT_AMONG`).
-POLICY_MODELS = (
-    "linear",
-    "mlp3",
-    "mlp5",
-    "mlp3-dagger",
-    "mlp3-dagger-dart",
-    "mlp3-dagger-robust",
-    "mlp3-wide",
-    "mlp3-wide-dagger",
-    "mlp3-wide-dagger-dart",
-    *TAUGHT_AMONG,
-)
 
 
 @dataclass(frozen=True)
@@ -129,14 +118,14 @@ def has_model(folder: Path, kind: str, stage: str, name: str) -> bool:
 
 def _present(folder: Path, stage: str) -> list[str]:
     """The policy models of ``stage`` in ``folder``, in table order."""
-    return [m for m in POLICY_MODELS if has_model(folder, ModelKind.POLICY, stage, m)]
+    return [m for m in policy_models() if has_model(folder, ModelKind.POLICY, stage, m)]
 
 
 #: The row suffix of a learned policy flown with the collision detector taught the states the
 #: DAgger policies visit (where the model folder has it).
 VISITED_SUFFIX = " w/ visited-state detector"
-#: Variants of the stage's best policy, beyond the thesis's method: row suffix -> options.
-VARIANTS: dict[str, dict[str, Any]] = {
+#: Ablation rows of the stage's best policy, beyond the thesis's method: row suffix -> options.
+ROW_VARIANTS: dict[str, dict[str, Any]] = {
     " w/o predictor": {"predictor": CONSTANT_VELOCITY},
     " w/o collision override": {"collision": OFF},
     SAFETY_SUFFIX: {"safety": True},
@@ -144,35 +133,30 @@ VARIANTS: dict[str, dict[str, Any]] = {
     VISITED_SUFFIX: {"collision": VISITED_DETECTOR},
     VISITED_SUFFIX + SAFETY_SUFFIX: {"collision": VISITED_DETECTOR, "safety": True},
 }
-#: The variants of a policy taught among a test type (:data:`~nasfm.stages.TAUGHT_AMONG`):
+#: The variants of a policy taught among a test type (:func:`~nasfm.stages.among_variants`):
 #: alone, as flown best by the wide DAgger policy, and over the filter.
 AMONG_VARIANTS = (" w/o collision override", SAFETY_SUFFIX)
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
 
 
-#: Which policy gets the variants, in order of preference: the wide DAgger one, the 3-layer
-#: DAgger one (each with noise injection before without), the 5-layer one.
-BEST_ORDER = ("mlp3-wide-dagger-dart", "mlp3-wide-dagger", "mlp3-dagger-dart", "mlp3-dagger",
-              "mlp5")  # fmt: skip
-
-
 def best_policy(present: list[str]) -> str:
-    """The policy that gets the variants: the first of :data:`BEST_ORDER` present, else the
-    first present."""
-    return next(m for m in (*BEST_ORDER, *present) if m in present)
+    """The policy that gets the variants: the first present of the variant table's order of
+    preference (:func:`~nasfm.stages.best_order`: the wide DAgger one, the 3-layer DAgger one,
+    each with noise injection before without, the 5-layer one), else the first present."""
+    return next(m for m in (*best_order(), *present) if m in present)
 
 
 def is_learned(row: str) -> bool:
     """Whether a row of :func:`stage_controllers` is a learned policy (any variant)."""
-    return row.partition(" ")[0] in POLICY_MODELS
+    return row.partition(" ")[0] in VARIANTS
 
 
 def taught_among(row: str) -> tuple[str, ...]:
     """The test types a learned row's policy was taught among, beyond the thesis's protocol
-    (:class:`~nasfm.stages.TaughtAmong`; empty for every other row)."""
-    among = TAUGHT_AMONG.get(row.partition(" ")[0])
-    return () if among is None else among.types
+    (:attr:`~nasfm.stages.Variant.among`; empty for every other row)."""
+    variant = VARIANTS.get(row.partition(" ")[0])
+    return () if variant is None else variant.types
 
 
 def is_filtered(row: str) -> bool:
@@ -191,11 +175,11 @@ def stage_controllers(
     The baselines; every trained policy of the stage (``policy-<stage>-<model>`` in
     ``models_dir``) flown as the thesis flew its policies — with the learned path predictor
     and the collision override, no safety filter — in a row named after the model; and for
-    the best policy (the DAgger one, else the 5-layer one) the :data:`VARIANTS`: without the
+    the best policy (the DAgger one, else the 5-layer one) the :data:`ROW_VARIANTS`: without the
     predictor, without the collision override, over the braking safety filter, both of the
     latter, and (where the folder has it) with the collision detector taught the states the
     DAgger policies visit, alone and over the filter; a policy taught among a test type
-    (:data:`~nasfm.stages.TAUGHT_AMONG`) flies the :data:`AMONG_VARIANTS` too, and is never
+    (:func:`~nasfm.stages.among_variants`) flies the :data:`AMONG_VARIANTS` too, and is never
     the best one. With ``ablations`` the expert flies over
     the filter too (:data:`FILTERED_EXPERT`), the measure of how often the filter brakes the
     behaviour the policies imitate.
@@ -213,15 +197,16 @@ def stage_controllers(
         policy = model_stem(ModelKind.POLICY, stage, model)
         return LearnedSpec(str(folder), policy=policy, name=name, **options)
 
+    among = among_variants()
     for m in present:
         out[m] = learned(m, m)
-        if ablations and m in TAUGHT_AMONG:
+        if ablations and m in among:
             for suffix in AMONG_VARIANTS:
-                out[m + suffix] = learned(m, m + suffix, **VARIANTS[suffix])
-    ours = [m for m in present if m not in TAUGHT_AMONG]
+                out[m + suffix] = learned(m, m + suffix, **ROW_VARIANTS[suffix])
+    ours = [m for m in present if m not in among]
     if ablations and ours:
         best = best_policy(ours)
-        for suffix, options in VARIANTS.items():
+        for suffix, options in ROW_VARIANTS.items():
             detector = options.get("collision")
             if detector not in (None, OFF) and not has_model(
                 folder, ModelKind.COLLISION, "collision", detector

@@ -18,15 +18,15 @@ Per policy stage (AB, D, KL, Lab) and each environment type it is scored on:
    episode files (``OUT/episodes/<env>-<row>.parquet``) for the report's
    top-down figures and replay pages — the report only reads them.
 
-Every step is cached through the ``cached`` function it is given
-(:func:`nasfm.pipeline.cache.cached_json`, keyed by the step's inputs).
+Every row is a piece of the stage runner (:class:`~nasfm.pipeline.runner.Runner`): cached,
+keyed by its inputs, and flown first in worker processes where it is missing.
 """
 
 from __future__ import annotations
 
-import json
 import re
 from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +45,13 @@ from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate, split_specs
-from .workers import in_workers
+from .cache import cached_json
+from .runner import Piece, Runner
 
 __all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "ours", "row_slug"]
 
 #: The row flown as the thesis's method: its best learned model on every type of Table 8.
 THESIS_METHOD_ROW = "mlp3"
-
-Cached = Callable[[str, Any, Callable[[], Any]], tuple[Any, bool]]
 
 
 def row_slug(row: str) -> str:
@@ -102,63 +101,33 @@ def _cache_stage(stage: str, part: str) -> str:
     return f"evaluate-{stage}-{part}" if part != "test" else f"evaluate-{stage}"
 
 
-def _fly_row(task: tuple) -> list[dict[str, Any]]:
-    """One row's episodes from plain data (a worker function: top level, picklable)."""
-    name, spec, envs, seed, conditions = task
-    specs = [generate(t, i, seed) for t, i in envs]
-    return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
+def _row(cache: Path, stage: str, part: str, key: dict, name: str, spec: ControllerSpec,
+         envs: list[tuple[str, int]], seed: int, conditions: Conditions,
+         log: Callable[[str], None]) -> list[dict[str, Any]]:  # fmt: skip
+    """A piece of the closed loop: one row's episodes on ``envs`` ((type, index) of each),
+    flown and cached (top level, picklable: a worker process may run it)."""
+
+    def fly() -> list[dict[str, Any]]:
+        specs = [generate(t, i, seed) for t, i in envs]
+        return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
+
+    rows, hit = cached_json(cache, _cache_stage(stage, part), key, fly)
+    log(f"evaluate {stage} {part}: {name} ({'cached' if hit else 'flown'})")
+    return [r | {"stage": stage, "part": part} for r in rows]
 
 
-def _evaluate_rows(
-    stage: str,
-    part: str,
-    specs: list,
-    rows: dict[str, ControllerSpec],
-    key: dict,
-    cached: Cached,
-    log,
-    flown: dict[str, list] | None = None,
-    conditions: Conditions = IDEAL,
-) -> list[dict[str, Any]]:
-    """Every row's episodes, cached; ``flown``: rows flown already (by their key's JSON)."""
-    out: list[dict[str, Any]] = []
+def _pieces(
+    runner: Runner, seed: int, stage: str, part: str, specs: list,
+    rows: dict[str, ControllerSpec], key: dict, conditions: Conditions,
+) -> list[Piece]:  # fmt: skip
+    """Every row's piece on one stage's environments of a split."""
+    envs = [(s.env_type, s.meta.index) for s in specs]
+    out = []
     for name, spec in rows.items():
         k = _row_key(key, stage, part, name, spec, specs)
-        done = (flown or {}).get(_key_text(_cache_stage(stage, part), k))
-
-        def run(spec: ControllerSpec = spec, name: str = name, done: Any = done) -> list:
-            if done is not None:
-                return done
-            return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
-
-        r, hit = cached(_cache_stage(stage, part), k, run)
-        for row in r:
-            row["stage"] = stage
-            row["part"] = part
-        out += r
-        log(f"evaluate {stage} {part}: {name} ({'cached' if hit else 'flown'})")
+        fly = partial(_row, runner.cache, stage, part, k, name, spec, envs, seed, conditions)
+        out.append(Piece(_cache_stage(stage, part), k, fly))
     return out
-
-
-def _key_text(stage: str, key: dict) -> str:
-    return json.dumps([stage, key], sort_keys=True, default=str)
-
-
-def _prefly(seed: int, plan: list[tuple], missing: Callable[[str, Any], bool],
-            workers: int, conditions: Conditions) -> dict[str, list]:  # fmt: skip
-    """Fly the rows of ``plan`` not yet cached in ``workers`` processes, before the stages
-    run in order (validation, choice, test): every row is a small batch whose time is mostly
-    per-step Python work on one core. ``plan``: (stage, part, env specs, rows, key)."""
-    todo = []
-    for stage, part, specs, rows, key in plan:
-        envs = [(s.env_type, s.meta.index) for s in specs]
-        for name, spec in rows.items():
-            k = _row_key(key, stage, part, name, spec, specs)
-            if missing(_cache_stage(stage, part), k):
-                task = (name, spec, envs, seed, conditions)
-                todo.append((_key_text(_cache_stage(stage, part), k), task))
-    done = in_workers(_fly_row, [task for _, task in todo], workers)
-    return {todo[i][0]: rows for i, rows in done.items()}
 
 
 def _showcase(
@@ -167,7 +136,7 @@ def _showcase(
     rows: dict[str, ControllerSpec],
     episodes_dir: Path,
     key: dict,
-    cached: Cached,
+    runner: Runner,
     conditions: Conditions,
 ) -> list[dict[str, Any]]:
     shown = []
@@ -187,7 +156,7 @@ def _showcase(
             "spec": cache_key(controller),
             "env": spec.meta.name,
         }
-        file, hit = cached(f"showcase-{stage}", k, fly)
+        file, hit = runner.cached(f"showcase-{stage}", k, fly)
         if hit and not Path(file).exists():
             file = fly()
         shown.append({"stage": stage, "row": row, "env": spec.meta.name, "file": file})
@@ -214,10 +183,7 @@ def closed_loop(
     episodes_dir: Path,
     counts: tuple[int | None, int | None],
     key: dict[str, Any],
-    cached: Cached,
-    log: Callable[[str], None] = print,
-    missing: Callable[[str, Any], bool] | None = None,
-    workers: int = 1,
+    runner: Runner,
     conditions: Conditions = IDEAL,
 ) -> dict[str, Any]:
     """Validation, choice, test and showcase of every stage (see the module docstring).
@@ -228,11 +194,8 @@ def closed_loop(
         episodes_dir: where the showcase episodes are written.
         counts: (validation, test) environments per type; None: the thesis's split.
         key: what the results depend on besides the stage (settings, model files).
-        cached: ``cached(stage_name, key, compute) -> (value, hit)``.
-        log: one line per step.
-        missing: ``missing(stage_name, key)`` is True where ``cached`` holds no row yet;
-            with ``workers > 1`` those rows fly first, in parallel processes.
-        workers: processes for the rows not yet cached (1: each flies in this process).
+        runner: the cache, the worker processes (every row not yet cached flies first, in
+            parallel, validation and test alike) and the log.
         conditions: the flight model, sensing and wind every row flies under (part of
             ``key`` where not ideal: the caller's).
 
@@ -247,14 +210,17 @@ def closed_loop(
     out: dict[str, Any] = {"test": [], "validation": [], "chosen": {}, "chosen_by": {},
                            "showcase": [], "specs": {}}  # fmt: skip
     plan = _stage_plan(seed, models_dir, counts, key)
-    flown: dict[str, list] = {}
-    if missing is not None:
-        rows_plan = [(st, "val", v, learned, k) for st, _, learned, k, v, _ in plan]
-        rows_plan += [(st, "test", t, rows, k) for st, rows, _, k, _, t in plan]
-        flown = _prefly(seed, rows_plan, missing, workers, conditions)
+    pieces = []
     for stage, rows, learned, stage_key, val_specs, test_specs in plan:
-        val = _evaluate_rows(stage, "val", val_specs, learned, stage_key, cached, log, flown,
-                             conditions)  # fmt: skip
+        val = _pieces(runner, seed, stage, "val", val_specs, learned, stage_key, conditions)
+        test = _pieces(runner, seed, stage, "test", test_specs, rows, stage_key, conditions)
+        pieces.append((val, test))
+    flown = iter(runner.run([p for val, test in pieces for p in (*val, *test)]))
+    for (stage, rows, _, stage_key, _, test_specs), (val_pieces, test_pieces) in zip(
+        plan, pieces, strict=True
+    ):
+        val = [r for _ in val_pieces for r in next(flown)]
+        test = [r for _ in test_pieces for r in next(flown)]
         val_summary = summarise(val)
         chosen = choose(val_summary, ours)
         out["chosen_by"][stage] = {
@@ -262,8 +228,6 @@ def closed_loop(
             "filtered": choose(val_summary, lambda r: ours(r) and is_filtered(r)),
             "among": _among(val_summary),
         }
-        test = _evaluate_rows(stage, "test", test_specs, rows, stage_key, cached, log, flown,
-                              conditions)  # fmt: skip
         out["validation"] += val
         out["test"] += test
         out["chosen"][stage] = chosen
@@ -273,6 +237,6 @@ def closed_loop(
             names = [n for n in ("expert", THESIS_METHOD_ROW, first) if n in rows]
             show = {n: rows[n] for n in dict.fromkeys(names)}
             out["showcase"] += _showcase(
-                stage, test_specs[0], show, episodes_dir, stage_key, cached, conditions
+                stage, test_specs[0], show, episodes_dir, stage_key, runner, conditions
             )
     return out

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -27,19 +28,15 @@ from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.conditions import PRESETS
 from ..sim.rollout import rollout
-from ..stages import STAGES, TaughtAmong
+from ..stages import STAGES, Variant
 from ..world.generate import generate, with_waits
 from ..world.splits import SPLITS
-from .cache import cached_files, is_cached
+from .cache import cached_files
+from .runner import Log, Piece, Runner
 from .settings import PARTS, STAGE_TYPES, ReproduceSettings, same_steps
-from .workers import in_workers
-
-#: The model name of the robust variant.
-ROBUST_VARIANT = "mlp3-dagger-robust"
 
 __all__ = [
     "ROBUST_CONDITIONS",
-    "ROBUST_VARIANT",
     "DaggerJob",
     "Place",
     "ALSO_START",
@@ -194,12 +191,12 @@ def _policy_dataset(demos: Path, stage: str, pred_path: str | None) -> Any:
     return build_policy_dataset(stage, episode_files(demos, STAGE_TYPES[stage]), predictor)
 
 
-def _policy_worker(task: tuple) -> None:
-    """One stage's policies in a worker process (top level, picklable): trains and caches."""
-    settings, cache, models, demos, stage, pred_path, key = task
-    place = Place(settings, Path(cache), Path(models), print)
-    train_stage(place, "policy", stage, lambda: _policy_dataset(Path(demos), stage, pred_path),
-                key)  # fmt: skip
+def _trained_policies(at: Place, demos: str, stage: str, pred_path: str | None, key: Any,
+                      log: Log) -> dict[str, Any]:  # fmt: skip
+    """A piece of :func:`policy_stages`: one stage's policies, trained and cached."""
+    at = replace(at, log=log)
+    return train_stage(at, "policy", stage, lambda: _policy_dataset(Path(demos), stage, pred_path),
+                       key)  # fmt: skip
 
 
 def policy_stages(
@@ -207,22 +204,15 @@ def policy_stages(
 ) -> dict[str, dict[str, Any]]:
     """Every stage's policies (:func:`train_stage`), the stages not yet cached first in
     ``workers`` parallel processes (a stage's training is one core's work)."""
-    todo = [st for st, k in keys.items() if not is_cached(at.cache, f"train-policy-{st}", k)]
-    tasks = [(at.settings, str(at.cache), str(at.models), str(demos), st, pred_path, keys[st])
-             for st in todo]  # fmt: skip
-    in_workers(_policy_worker, tasks, workers)
-    return {
-        st: train_stage(at, "policy", st, lambda st=st: _policy_dataset(demos, st, pred_path), k)
-        for st, k in keys.items()
-    }
+    bare = replace(at, log=print)
+    pieces = [Piece(f"train-policy-{st}", k, partial(_trained_policies, bare, str(demos), st,
+                                                     pred_path, k))
+              for st, k in keys.items()]  # fmt: skip
+    return dict(zip(keys, Runner(at.cache, workers, at.log).run(pieces), strict=True))
 
 
-def _dagger_cache(stage: str, robust: bool, model: str = "mlp3",
-                  among: TaughtAmong | None = None) -> str:  # fmt: skip
-    if among is not None:
-        return f"dagger-{among.variant}-{stage}"
-    head = "dagger" if model == "mlp3" else f"dagger-{model}"
-    return f"{head}-robust-{stage}" if robust else f"{head}-{stage}"
+def _dagger_cache(stage: str, variant: Variant) -> str:
+    return f"dagger-{variant.name}-{stage}"
 
 
 class DaggerJob(NamedTuple):
@@ -231,17 +221,14 @@ class DaggerJob(NamedTuple):
 
     stage: str
     key: Any
-    robust: bool
+    variant: Variant
     start: str | None
-    model: str
-    among: TaughtAmong | None
 
 
-def _dagger_worker(task: tuple) -> None:
-    """A DAgger run in a worker process (top level, picklable): trains and caches it."""
-    settings, cache, models, stage, pred_path, key, robust, start, model, among = task
-    place = Place(settings, Path(cache), Path(models), print)
-    dagger_stage(place, stage, pred_path, key, robust, start, model, among)
+def _dagger_piece(at: Place, job: DaggerJob, pred_path: str | None, log: Log) -> dict[str, Any]:
+    """A piece of :func:`dagger_stages`: one DAgger run, flown, trained and cached."""
+    return dagger_stage(replace(at, log=log), job.stage, pred_path, job.key, job.variant,
+                        job.start)  # fmt: skip
 
 
 def dagger_stages(
@@ -249,15 +236,15 @@ def dagger_stages(
 ) -> list[dict[str, Any]]:
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
     yet cached first in ``workers`` parallel processes (each run is one core's work:
-    one-thread training and small-batch flights). Returns :func:`dagger_stage`'s outputs."""
-    todo = [j for j in jobs if not is_cached(
-        at.cache, _dagger_cache(j.stage, j.robust, j.model, j.among), j.key)]  # fmt: skip
-    # the longest runs first (the larger network trains longest), so no worker idles at the end
-    todo.sort(key=lambda j: (j.among is None, j.model == "mlp3"))
-    tasks = [(at.settings, str(at.cache), str(at.models), stage, pred_path, *rest)
-             for stage, *rest in todo]  # fmt: skip
-    in_workers(_dagger_worker, tasks, workers)
-    return [dagger_stage(at, stage, pred_path, *rest) for stage, *rest in jobs]
+    one-thread training and small-batch flights), the longest first (the larger network
+    trains longest, so no worker idles at the end). Returns :func:`dagger_stage`'s outputs."""
+    bare = replace(at, log=print)
+    order = sorted(range(len(jobs)), key=lambda i: (not jobs[i].variant.among,
+                                                    jobs[i].variant.network == "mlp3"))  # fmt: skip
+    pieces = [Piece(_dagger_cache(jobs[i].stage, jobs[i].variant), jobs[i].key,
+                    partial(_dagger_piece, bare, jobs[i], pred_path)) for i in order]  # fmt: skip
+    done = dict(zip(order, Runner(at.cache, workers, at.log).run(pieces), strict=True))
+    return [done[i] for i in range(len(jobs))]
 
 
 def dagger_trainer(settings: ReproduceSettings, base: Any, model: str) -> Callable[[Any, Any], Any]:
@@ -283,27 +270,22 @@ def dagger_stage(
     stage: str,
     pred_path: str | None,
     key: Any,
-    robust: bool = False,
+    variant: Variant,
     start: str | None = None,
-    model: str = "mlp3",
-    among: TaughtAmong | None = None,
 ) -> dict[str, Any]:
-    """DAgger for the MLP policy ``model`` of a stage on its train environments (cached);
-    with ``robust`` (the 3-layer policy only), the variant ``mlp3-dagger-robust`` flown under
-    :data:`ROBUST_CONDITIONS`, each batch on its own randomised vehicle and latency
-    (:mod:`nasfm.sim.randomise`). ``start``: the stage's behaviour-cloned ``model`` file
-    (trained on the same dataset with the same settings), begun from instead of training it
-    again. ``among``: the variant taught also among fresh environments of test types
-    (:class:`~nasfm.stages.TaughtAmong`; :meth:`ReproduceSettings.among_count` of them per
-    iteration). The iterations: :meth:`ReproduceSettings.dagger_iterations_of`."""
+    """DAgger for the policy ``variant`` of a stage (a DAgger row of the variant table) on
+    its train environments (cached): from the stage's behaviour-cloned ``variant.network``
+    (``start``: its file, trained on the same dataset with the same settings, begun from
+    instead of training it again); a robust variant flown under :data:`ROBUST_CONDITIONS`,
+    each batch on its own randomised vehicle and latency (:mod:`nasfm.sim.randomise`); one
+    taught among test types also flies :meth:`ReproduceSettings.among_count` fresh
+    environments of each per iteration. The iterations:
+    :meth:`ReproduceSettings.dagger_iterations_of` its network."""
     settings, cache, models_dir, log = at.settings, at.cache, at.models, at.log
-    if robust and model != "mlp3":
-        raise ValueError(f"the robust variant is the 3-layer policy's, not {model}'s")
-    if among is not None and (robust or (among.stage, among.model) != (stage, model)):
-        raise ValueError(f"{among.variant} is stage {among.stage}'s {among.model} policy")
-    name = ROBUST_VARIANT if robust else settings.dagger_variant(model)
-    name = name if among is None else among.variant
-    also = None if among is None else settings.among_counts(among)
+    if not variant.dagger or not variant.of_stage(stage):
+        raise ValueError(f"{variant.name} is not a DAgger variant of stage {stage}")
+    name, model, robust = variant.name, variant.network, variant.robust
+    also = settings.among_counts(variant) if variant.among else None
 
     def compute() -> dict[str, Any]:
         base = load_dataset(cache.parent / "datasets" / f"policy-{stage}.npz")
@@ -328,12 +310,12 @@ def dagger_stage(
         policy.metadata["variant"] = name
         policy.metadata["dagger"] = history
         path = save_model(policy, models_dir / model_filename("policy", stage, name))
-        return {"file": str(path), "history": history, "metrics": policy.metadata["metrics"],
+        return {"variant": name, "file": str(path), "history": history,
+                "metrics": policy.metadata["metrics"],
                 "samples": data.counts(), "seconds": time.perf_counter() - t0}  # fmt: skip
 
-    out, hit = cached_files(
-        cache, _dagger_cache(stage, robust, model, among), key, compute, lambda o: [o["file"]]
-    )
+    out, hit = cached_files(cache, _dagger_cache(stage, variant), key, compute,
+                            lambda o: [o["file"]])  # fmt: skip
     log(f"{name} {stage}: {len(out['history'])} iterations ({'cached' if hit else 'flown'})")
     return out
 

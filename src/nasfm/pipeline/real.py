@@ -18,7 +18,6 @@ Without ``PATH`` the stages are skipped with one line. Each step is cached.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +30,8 @@ from ..people.predictors import CV
 from ..people.real import real_envs
 from ..people.study import run_study
 from ..people.tracks import load_people, save_recordings
-from .closed_loop import Cached
 from .robustness import study_controllers
+from .runner import Runner
 
 __all__ = ["REAL_STAGE", "real_people"]
 
@@ -54,10 +53,10 @@ def real_people(
     quick: bool,
     seed: int,
     key: dict[str, Any],
-    cached: Cached,
-    log: Callable[[str], None] = print,
+    runner: Runner,
 ) -> dict[str, Any]:
     """Run the three stages (module docstring); returns what the report needs."""
+    cached, log = runner.cached, runner.log
     folder = out / "people"
     files, _ = cached("people-import", {"people": str(people)}, lambda: _import(people, folder))
     if not any(folder.glob("*.parquet")):  # a cache without its files: import again

@@ -44,9 +44,9 @@ from ..learn.models import MODELS
 from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, STAGES, TAUGHT_AMONG
+from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant, best_order
 from ..world.generate import WAIT_RANGE
-from .cache import cached_json, file_digest, is_cached
+from .cache import file_digest
 from .closed_loop import closed_loop
 from .learning import (
     ALSO_START,
@@ -61,7 +61,8 @@ from .learning import (
 )
 from .real import real_people
 from .robustness import robustness_by_stage, robustness_rows
-from .settings import DAGGER_MODELS, STAGE_TYPES, ReproduceSettings
+from .runner import Runner
+from .settings import STAGE_TYPES, ReproduceSettings
 
 __all__ = ["ReproduceSettings", "reproduce", "summarise_by_stage"]
 
@@ -74,6 +75,8 @@ class _Run:
     def __init__(self, settings: ReproduceSettings, log: Log):
         out = settings.out
         self.place = Place(settings, out / "cache", out / "models", log)
+        self.workers = settings.workers or default_workers()
+        self.runner = Runner(out / "cache", self.workers, log)
         self.demos = out / "demos"
         self.timings: dict[str, float] = {}
         base_key = {"seed": settings.seed, "quick": settings.quick,
@@ -107,9 +110,6 @@ class _Run:
         self.timings[name] = time.perf_counter() - t0
         return value
 
-    def cached(self, stage: str, key: Any, compute: Callable[[], Any]) -> Any:
-        return cached_json(self.cache, stage, key, compute)
-
     def files_key(self, types: tuple[str, ...]) -> list[str]:
         return [f.name for f in episode_files(self.demos, types)]
 
@@ -125,7 +125,7 @@ class _Run:
             key = {f"{k[0]}-{k[1]}": digested(v["files"]) for k, v in self.learned.items()
                    if k[0] != "policy"}  # fmt: skip
             key["policy"] = digested(self.learned[("policy", stage)]["files"])
-            for extra in (*DAGGER_ENTRIES.values(), *TAUGHT_AMONG):
+            for extra in dict.fromkeys(v.key for v in VARIANTS.values() if v.dagger):
                 file = self.learned[("policy", stage)].get(extra, {}).get("file")
                 key[extra] = None if file is None else digested({extra: file})[extra]
             keys[stage] = key
@@ -134,10 +134,11 @@ class _Run:
     def dagger_files(self) -> dict[str, str]:
         """Stage -> its best DAgger policy's file (the wide one where trained; the stages that
         have one)."""
+        entries = [VARIANTS[n].key for n in best_order() if VARIANTS[n].dagger]
         out = {}
         for stage in STAGE_TYPES:
             learned = self.learned[("policy", stage)]
-            entry = next((e for e in ("dagger_wide", "dagger") if e in learned), None)
+            entry = next((e for e in entries if e in learned), None)
             if entry is not None:
                 out[stage] = learned[entry]["file"]
         return out
@@ -167,50 +168,46 @@ def _policies(run: _Run, pred_path: str | None) -> None:
     keys = {stage: {**run.learn_key, "files": run.files_key(types), "stage": stage,
                     "models": list(MODELS["policy"])}
             for stage, types in STAGE_TYPES.items()}  # fmt: skip
-    workers = run.settings.workers or default_workers()
-    for stage, out in policy_stages(run.place, run.demos, pred_path, keys, workers).items():
+    for stage, out in policy_stages(run.place, run.demos, pred_path, keys, run.workers).items():
         run.learned[("policy", stage)] = out
 
 
-#: Where a DAgger run's output goes in a stage's learned entry: (model, robust) -> key.
-DAGGER_ENTRIES = {("mlp3", False): "dagger", ("mlp3", True): "dagger_robust",
-                  ("mlp3-wide", False): "dagger_wide"}  # fmt: skip
+def _dagger_key(run: _Run, stage: str, variant: Variant) -> dict[str, Any]:
+    """The cache key of one DAgger run: what its policy depends on."""
+    settings, model = run.settings, variant.network
+    key = {**run.learn_key, "files": run.files_key(STAGE_TYPES[stage]), "stage": stage,
+           "dagger": settings.dagger_iterations_of(model), "dart": settings.dart,
+           "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
+           "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
+    if model != "mlp3":
+        key["model"] = model
+    if STAGES[stage].dagger_waits:  # every second fresh one with its companion standing
+        key["waits"] = {"types": list(STAGES[stage].dagger_waits), "s": list(WAIT_RANGE)}
+    if variant.robust:  # its labels come from the expert planning through each model
+        key |= {"planning": PLAN_WITH, "randomised": True}
+    if variant.among:
+        key |= {"among": settings.among_counts(variant), "from": ALSO_START}
+    return key
 
 
 def _dagger(run: _Run, pred_path: str | None) -> None:
-    """Stage 4b (beyond the thesis): the 3-layer and the wide policies fly, the expert labels
-    their states; the stages (and the robust variants) train in parallel processes."""
+    """Stage 4b (beyond the thesis): the DAgger rows of the variant table
+    (:meth:`ReproduceSettings.dagger_variants`) fly, the expert labels their states; the runs
+    train in parallel processes."""
     settings = run.settings
-    if settings.dagger_iterations == 0:
-        return
-    jobs = []
-    for stage, types in STAGE_TYPES.items():
-        for model in DAGGER_MODELS:
-            key = {**run.learn_key, "files": run.files_key(types), "stage": stage,
-                   "dagger": settings.dagger_iterations_of(model), "dart": settings.dart,
-                   "dagger_plan": "beta 0.5 then alone, fresh environments, warm start",
-                   "dagger_steps": f"{settings.dagger_epochs} demonstration epochs"}  # fmt: skip
-            if model != "mlp3":
-                key["model"] = model
-            if STAGES[stage].dagger_waits:  # every second fresh one with its companion standing
-                key["waits"] = {"types": list(STAGES[stage].dagger_waits), "s": list(WAIT_RANGE)}
-            start = run.learned[("policy", stage)]["files"].get(model)
-            robusts = (False, True) if settings.robust_variant and model == "mlp3" else (False,)
-            for robust in robusts:
-                # the robust variant's labels come from the expert planning through each model
-                robust_key = {**key, "planning": PLAN_WITH, "randomised": True}
-                jobs.append(DaggerJob(stage, robust_key if robust else key, robust, start, model,
-                                      None))  # fmt: skip
-            for among in TAUGHT_AMONG.values():
-                if (among.stage, among.model) != (stage, model):
-                    continue
-                among_key = {**key, "among": settings.among_counts(among), "from": ALSO_START}
-                jobs.append(DaggerJob(stage, among_key, False, start, model, among))
-    workers = settings.workers or default_workers()
-    for job, out in zip(jobs, dagger_stages(run.place, jobs, pred_path, workers), strict=True):
-        among = job.among
-        entry = DAGGER_ENTRIES[(job.model, job.robust)] if among is None else among.variant
-        run.learned[("policy", job.stage)][entry] = out
+    jobs = [
+        DaggerJob(
+            stage,
+            _dagger_key(run, stage, v),
+            v,
+            run.learned[("policy", stage)]["files"].get(v.network),
+        )  # fmt: skip
+        for stage in STAGE_TYPES
+        for v in settings.dagger_variants(stage)
+    ]
+    done = dagger_stages(run.place, jobs, pred_path, run.workers)
+    for job, out in zip(jobs, done, strict=True):
+        run.learned[("policy", job.stage)][job.variant.key] = out
 
 
 def _visited_detector(run: _Run, pred_path: str | None) -> None:
@@ -232,9 +229,7 @@ def _robustness(run: _Run, model_keys: dict[str, Any]) -> list[dict[str, Any]]:
     if settings.robustness_count == 0:
         return []
     rows = robustness_rows(settings.seed, run.models, settings.robustness_count, settings.quick,
-                           {**run.learn_key, "models": model_keys}, run.cached, run.log,
-                           missing=lambda stage, key: not is_cached(run.cache, stage, key),
-                           workers=settings.workers or default_workers())  # fmt: skip
+                           {**run.learn_key, "models": model_keys}, run.runner)  # fmt: skip
     return robustness_by_stage(rows)
 
 
@@ -248,7 +243,7 @@ def _real(run: _Run, model_keys: dict[str, Any]) -> dict[str, Any] | None:
     key = {**run.learn_key, "models": str(model_keys.get("KL"))}
     return run.timed("people", lambda: real_people(
         settings.people, settings.out, run.models, count, settings.quick, settings.seed, key,
-        run.cached, run.log,
+        run.runner,
     ))  # fmt: skip
 
 
@@ -287,9 +282,7 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
     loop = run.timed("evaluate", lambda: closed_loop(
         settings.seed, run.models, settings.out / "episodes",
         (settings.val_count(), settings.test_count()),
-        {**run.learn_key, "models": model_keys}, run.cached, log,
-        missing=lambda stage, key: not is_cached(run.cache, stage, key),
-        workers=settings.workers or default_workers(), conditions=settings.conditions,
+        {**run.learn_key, "models": model_keys}, run.runner, conditions=settings.conditions,
     ))  # fmt: skip
     robust = run.timed("robustness", lambda: _robustness(run, model_keys))
     real = _real(run, model_keys)

@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from ..evaluation.controllers import (
+    ROW_VARIANTS,
     SAFETY_SUFFIX,
-    VARIANTS,
     VISITED_SUFFIX,
     best_policy,
     cache_key,
@@ -47,12 +48,12 @@ from ..evaluation.robustness import (
 from ..learn.options import VISITED_DETECTOR
 from ..sim.conditions import PRESETS
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, STAGES, ModelKind
+from ..stages import POLICY_STAGES, STAGES, VARIANTS, ModelKind, robust_variant
 from ..world.generate import split_specs
 from ..world.splits import split_indices
-from .closed_loop import THESIS_METHOD_ROW, Cached
-from .learning import ROBUST_VARIANT
-from .workers import in_workers
+from .cache import cached_json
+from .closed_loop import THESIS_METHOD_ROW
+from .runner import Piece, Runner
 
 __all__ = ["robustness_by_stage", "robustness_rows", "study_controllers"]
 
@@ -63,18 +64,18 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
     policies = [n for n in rows if is_learned(n)]
     if quick and policies:
         best = best_policy(policies)
-        kept = (THESIS_METHOD_ROW, best, ROBUST_VARIANT)
+        kept = (THESIS_METHOD_ROW, best, robust_variant())
         policies = list(dict.fromkeys(p for p in kept if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
     visited = has_model(models_dir, ModelKind.COLLISION, "collision", VISITED_DETECTOR)
     for p in policies:
         spec, base = rows[p], p
-        if visited and "dagger" in p:  # ours fly with the detector taught their states
+        if visited and VARIANTS[p].dagger:  # ours fly with the detector taught their states
             base = p + VISITED_SUFFIX
-            spec = dataclasses.replace(spec, name=base, **VARIANTS[VISITED_SUFFIX])
+            spec = dataclasses.replace(spec, name=base, **ROW_VARIANTS[VISITED_SUFFIX])
         out[base] = spec
         name = base + SAFETY_SUFFIX
-        out[name] = dataclasses.replace(spec, name=name, **VARIANTS[SAFETY_SUFFIX])
+        out[name] = dataclasses.replace(spec, name=name, **ROW_VARIANTS[SAFETY_SUFFIX])
     return out
 
 
@@ -107,11 +108,20 @@ def _flown(specs: list, name: str, build: Any, label: str, test: str) -> list[di
     return [r | {"env_type": HOLD} for r in rows] if test == HOLD else rows
 
 
-def _fly_row(task: tuple) -> list[dict[str, Any]]:
-    """One row of the study, from plain data (a worker function: top level, picklable)."""
-    stage, label, name, models_dir, seed, count, quick, test = task
-    spec = study_controllers(stage, Path(models_dir), quick)[name]
-    return _flown(_specs_of(test, stage, seed, count), name, spec.build, label, test)
+def _study_row(cache: Path, entry: str, key: dict, stage: str, label: str, name: str,
+               models_dir: str, seed: int, count: int, quick: bool, test: str,
+               log: Callable[[str], None]) -> list[dict[str, Any]]:  # fmt: skip
+    """A piece of the study: one (test, conditions, controller) row, flown and cached (top
+    level, picklable: a worker process may run it)."""
+
+    def fly() -> list[dict[str, Any]]:
+        spec = study_controllers(stage, Path(models_dir), quick)[name]
+        return _flown(_specs_of(test, stage, seed, count), name, spec.build, label, test)
+
+    rows, hit = cached_json(cache, entry, key, fly)
+    shown = "" if test == STUDY else f" ({test} test)"
+    log(f"robustness {stage} {label}{shown}: {name} ({'cached' if hit else 'flown'})")
+    return [r | {"stage": stage} for r in rows]
 
 
 def robustness_rows(
@@ -120,25 +130,16 @@ def robustness_rows(
     count: int,
     quick: bool,
     key: dict[str, Any],
-    cached: Cached,
-    log: Callable[[str], None] = print,
-    missing: Callable[[str, Any], bool] | None = None,
-    workers: int = 1,
+    runner: Runner,
 ) -> list[dict[str, Any]]:
-    """Episode rows of the study, with ``stage`` and ``conditions``.
-
-    Args:
-        missing: ``missing(stage, key)`` is True where ``cached`` does not hold a row yet;
-            with ``workers > 1`` those rows are flown first, in parallel processes.
-        workers: processes for the rows not yet cached (1: each flies in this process).
-    """
-    jobs = []  # (cache stage, cache key, worker task, what this process flies it with)
+    """Episode rows of the study, with ``stage`` and ``conditions``; every row is a piece of
+    ``runner`` (those not yet cached fly first, in its worker processes)."""
+    pieces = []
     tests = [(st, STUDY) for st in POLICY_STAGES]
     if HOLD_STAGE in POLICY_STAGES:
         tests.append((HOLD_STAGE, HOLD))
     for stage, test in tests:
-        specs = _specs_of(test, stage, seed, count)
-        names = [s.meta.name for s in specs]
+        names = [s.meta.name for s in _specs_of(test, stage, seed, count)]
         stage_key = {**key, "models": str(key.get("models", {}).get(stage))}
         if test == HOLD:  # (the stage's own test keeps the key it had)
             stage_key["test"] = {"name": HOLD, "walk_m": HOLD_WALK_M, "wait_s": HOLD_WAIT_S,
@@ -149,25 +150,11 @@ def robustness_rows(
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": cache_key(spec), "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
-                task = (stage, label, name, str(models_dir), seed, count, quick, test)
-                jobs.append((f"robustness-{stage}", k, task, (specs, spec)))
-    flown: dict[int, list] = {}
-    if missing is not None:
-        todo = [i for i, (st, k, _, _) in enumerate(jobs) if missing(st, k)]
-        done = in_workers(_fly_row, [jobs[i][2] for i in todo], workers)
-        flown = {todo[i]: rows for i, rows in done.items()}
-    out: list[dict[str, Any]] = []
-    for i, (st, k, task, (specs, spec)) in enumerate(jobs):
-
-        def here(task: tuple = task, specs: list = specs, spec: Any = spec):
-            return _flown(specs, task[2], spec.build, task[1], task[7])
-
-        rows, hit = cached(st, k, (lambda i=i: flown[i]) if i in flown else here)
-        stage, label, name = task[:3]
-        out += [r | {"stage": stage} for r in rows]
-        test = "" if task[7] == STUDY else f" ({task[7]} test)"
-        log(f"robustness {stage} {label}{test}: {name} ({'cached' if hit else 'flown'})")
-    return out
+                entry = f"robustness-{stage}"
+                fly = partial(_study_row, runner.cache, entry, k, stage, label, name,
+                              str(models_dir), seed, count, quick, test)  # fmt: skip
+                pieces.append(Piece(entry, k, fly))
+    return [r for rows in runner.run(pieces) for r in rows]
 
 
 def robustness_by_stage(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

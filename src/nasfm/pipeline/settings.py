@@ -8,10 +8,9 @@ from typing import Any
 
 from ..config import FULL_RUN, QUICK_RUN, RunSize
 from ..sim.conditions import IDEAL, Conditions
-from ..stages import POLICY_STAGES, STAGES, TaughtAmong
+from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant
 
 __all__ = [
-    "DAGGER_MODELS",
     "PARTS",
     "STAGE_TYPES",
     "WIDE_ITERATIONS",
@@ -24,8 +23,6 @@ STAGE_TYPES: dict[str, tuple[str, ...]] = {n: STAGES[n].train_types for n in POL
 PARTS = ("train", "val", "test")
 #: DAgger iterations of the wide policy in the full run.
 WIDE_ITERATIONS = FULL_RUN.dagger_wide
-#: The MLP policies DAgger teaches, per stage: the thesis's 3-layer one and the wide one.
-DAGGER_MODELS = ("mlp3", "mlp3-wide")
 
 
 def same_steps(epochs: int, base: int, train: int) -> int:
@@ -129,18 +126,29 @@ class ReproduceSettings:
 
     def among_count(self, count: int) -> int:
         """Fresh environments per DAgger iteration of a type a variant is taught among
-        (:class:`~nasfm.stages.TaughtAmong`): its ``count``, at most the run size's cap."""
+        (:attr:`~nasfm.stages.Variant.among`): its ``count``, at most the run size's cap."""
         cap = self.size.among_cap
         return count if cap is None else min(count, cap)
 
-    def among_counts(self, among: TaughtAmong) -> dict[str, int]:
+    def among_counts(self, among: Variant) -> dict[str, int]:
         """Type -> fresh environments per DAgger iteration of the variant ``among`` flies
         beside its stage's own (:meth:`among_count` of each)."""
-        return {t: self.among_count(n) for t, n in among.also}
+        return {t: self.among_count(n) for t, n in among.among}
+
+    def dagger_variants(self, stage: str) -> list[Variant]:
+        """The variants the DAgger stage trains for ``stage`` in this run, in table order
+        (:meth:`~nasfm.stages.Variant.trained`; none without DAgger iterations)."""
+        if self.dagger_iterations == 0:
+            return []
+        dart, robust = self.dart > 0, self.robust_variant
+        return [v for v in VARIANTS.values() if v.trained(stage, dart, robust)]
 
     def dagger_variant(self, model: str = "mlp3") -> str:
-        """The DAgger policy's model name: ``<model>-dagger``, or ``<model>-dagger-dart``."""
-        return f"{model}-dagger-dart" if self.dart > 0 else f"{model}-dagger"
+        """The name of the plain DAgger policy of the network ``model`` in this run
+        (``<model>-dagger``, or with command noise ``<model>-dagger-dart``)."""
+        dart = self.dart > 0
+        return next(v.name for v in VARIANTS.values() if v.dagger and v.network == model
+                    and v.ours and not v.robust and v.dart is dart)  # fmt: skip
 
     @property
     def robust_variant(self) -> bool:

@@ -11,7 +11,7 @@ from ..config import FULL_RUN, QUICK_RUN, SimParams
 from ..control.expert import ExpertParams
 from ..evaluation.robustness import HOLD_SETTLE_S, HOLD_WAIT_S, HOLD_WALK_M, MIN_WAIT_S, SETTLE_S
 from ..sim.sensing import SensingParams
-from ..stages import TAUGHT_AMONG
+from ..stages import VARIANTS
 
 __all__ = ["GLOSSARY"]
 
@@ -153,7 +153,7 @@ GLOSSARY: tuple[tuple[str, str], ...] = (
         "mlp3-wide-dagger-canopies",
         "beyond the thesis's protocol, as its name says: stage KL's wide policy taught by "
         "DAgger like `mlp3-wide-dagger`, each fresh iteration flying also "
-        f"{dict(TAUGHT_AMONG['mlp3-wide-dagger-canopies'].also)['C']} fresh C environments "
+        f"{dict(VARIANTS['mlp3-wide-dagger-canopies'].among)['C']} fresh C environments "
         f"(trees and passers-by; {QUICK_RUN.among_cap} in a quick run; numbered past every "
         "thesis set, so none of "
         "them a validation or test one). The thesis keeps C unseen by the KL policies, so its rows "

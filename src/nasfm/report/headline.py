@@ -11,7 +11,7 @@ Per environment type, three rows scored on the *test* episodes:
   the filter overrode it, beside how often it brakes our expert itself (row
   ``expert + safety filter``): a policy that imitates the expert is not braked less than that.
 
-On a type a policy variant was also taught among (:data:`~nasfm.stages.TAUGHT_AMONG`,
+On a type a policy variant was also taught among (:func:`~nasfm.stages.among_variants`,
 beyond the thesis's protocol), a fourth row: that variant's best row without the filter.
 
 Each row gives its contacts by kind (episodes with a contact with a person, an obstacle,

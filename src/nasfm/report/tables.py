@@ -10,10 +10,9 @@ directly (SPEC §13).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
-from ..stages import STAGES, TAUGHT_AMONG, TaughtAmong
+from ..stages import STAGES, VARIANTS, Variant, among_variants
 from ..world.generate import WAIT_RANGE
 from .document import markdown_table
 from .thesis import thesis_figures
@@ -114,27 +113,24 @@ def learning_tables(
     ]
 
 
-#: A stage's DAgger runs in its learned entry, and their model names where no file says it.
-_DAGGER_RUNS = {"dagger": "mlp3-dagger", "dagger_wide": "mlp3-wide-dagger",
-                "dagger_robust": "mlp3-dagger-robust", **{v: v for v in TAUGHT_AMONG}}  # fmt: skip
+def _dagger_entries() -> tuple[str, ...]:
+    """The keys of a stage's DAgger runs in its learning results (the variant table's)."""
+    return tuple(dict.fromkeys(v.key for v in VARIANTS.values() if v.dagger))
 
 
-def _variant(entry: str, run: dict[str, Any]) -> str:
-    """A DAgger run's model name: from its file's name (``policy-AB-mlp3-dagger-dart.npz`` ->
-    ``mlp3-dagger-dart``), else the entry's."""
-    if "file" not in run:
-        return _DAGGER_RUNS[entry]
-    return Path(run["file"]).name.removesuffix(".npz").split("-", 2)[2]
+def _variant(run: dict[str, Any]) -> str:
+    """A DAgger run's variant name (its output says it)."""
+    return run["variant"]
 
 
 def _fit_lines(learned: dict[str, Any]) -> list[str]:
     """How well each DAgger policy fits what it was taught (none without the metrics)."""
     rows = [
-        [k.split("-", 1)[1], _variant(entry, v[entry]), v[entry]["samples"]["train"],
+        [k.split("-", 1)[1], _variant(v[entry]), v[entry]["samples"]["train"],
          v[entry]["metrics"]["train"]["skill"], v[entry]["metrics"]["val"]["skill"],
          v[entry]["history"][-1]["contacts"]]
         for k, v in learned.items()
-        for entry in _DAGGER_RUNS if "metrics" in v.get(entry, {}) and "samples" in v[entry]
+        for entry in _dagger_entries() if "metrics" in v.get(entry, {}) and "samples" in v[entry]
     ]  # fmt: skip
     if not rows:
         return []
@@ -156,11 +152,11 @@ def _fit_lines(learned: dict[str, Any]) -> list[str]:
 def dagger_section(learned: dict[str, Any]) -> list[str]:
     """The DAgger section: one row per stage, variant and iteration (none without DAgger)."""
     rows = [
-        [k.split("-", 1)[1], _variant(entry, v[entry]), h["iteration"],
+        [k.split("-", 1)[1], _variant(v[entry]), h["iteration"],
          h.get("conditions", "ideal"), h["beta"], h.get("noise", 0.0), h["labelled"],
          h["mean_metric"], h["contacts"]]
         for k, v in learned.items()
-        for entry in _DAGGER_RUNS if entry in v
+        for entry in _dagger_entries() if entry in v
         for h in v[entry].get("history", [])
     ]  # fmt: skip
     if not rows:
@@ -181,7 +177,7 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
         "conditions shown (Table 8.5 flies it). "
         + _waits_text()
-        + " ".join(_among_text(a) for a in TAUGHT_AMONG.values()),
+        + " ".join(_among_text(a) for a in among_variants().values()),
         "",
         markdown_table(header, rows),
         "",
@@ -203,11 +199,11 @@ def _waits_text() -> str:
             "hold test flies them). ")  # fmt: skip
 
 
-def _among_text(among: TaughtAmong) -> str:
-    also = ", ".join(f"{n} fresh {t}" for t, n in among.also)
+def _among_text(among: Variant) -> str:
+    also = ", ".join(f"{n} fresh {t}" for t, n in among.among)
     return (
-        f"`{among.variant}` (beyond the thesis's protocol) is stage {among.stage}'s "
-        f"`{among.model}` taught the same way, each fresh round flying also {also} "
+        f"`{among.name}` (beyond the thesis's protocol) is stage {among.stages[0]}'s "
+        f"`{among.network}` taught the same way, each fresh round flying also {also} "
         f"environments (test types of the stage it does not train on; none of them a "
         "validation or test one): its rows are shown beside ours, never chosen as them."
     )

@@ -1,0 +1,80 @@
+"""The variant table: every policy variant is one row, and everything else follows from it.
+
+A throw-away variant added as one row is trained by the pipeline's DAgger stage, flown as a
+closed-loop row and named in the report, with no other edit.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from nasfm import stages
+from nasfm.control.expert import ExpertController
+from nasfm.evaluation.controllers import best_policy, is_learned, stage_controllers, taught_among
+from nasfm.evaluation.evaluate import evaluate
+from nasfm.learn.datasets import build_policy_dataset, save_dataset
+from nasfm.pipeline.learning import Place, dagger_stage
+from nasfm.pipeline.settings import ReproduceSettings
+from nasfm.report.tables import dagger_section
+from nasfm.sim.rollout import rollout
+from nasfm.stages import VARIANTS, Variant, among_variants, best_order, policy_models
+from nasfm.world.generate import generate
+from nasfm.world.splits import split_indices
+
+PROBE = Variant("mlp3-dagger-probe", "mlp3", dagger=True, dart=False, stages=("AB",))
+
+
+def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
+    assert policy_models()[:3] == ("linear", "mlp3", "mlp5")
+    assert best_order() == ("mlp3-wide-dagger-dart", "mlp3-wide-dagger", "mlp3-dagger-dart",
+                            "mlp3-dagger", "mlp5")  # fmt: skip
+    assert list(among_variants()) == ["mlp3-wide-dagger-canopies"]
+    assert stages.robust_variant() == "mlp3-dagger-robust"
+    quick = ReproduceSettings(quick=True)
+    assert [v.name for v in quick.dagger_variants("AB")] == ["mlp3-dagger", "mlp3-wide-dagger"]
+    assert [v.name for v in quick.dagger_variants("KL")] == [
+        "mlp3-dagger", "mlp3-wide-dagger", "mlp3-wide-dagger-canopies"]  # fmt: skip
+    full = [v.name for v in ReproduceSettings(dart=0.5).dagger_variants("D")]
+    assert full == ["mlp3-dagger-dart", "mlp3-dagger-robust", "mlp3-wide-dagger-dart"]
+    assert ReproduceSettings(quick=True, dagger=0).dagger_variants("KL") == []
+    # one key per DAgger entry of the learning results, as results.json has always named them
+    assert {v.key for v in VARIANTS.values() if v.dagger} == {
+        "dagger", "dagger_robust", "dagger_wide", "mlp3-wide-dagger-canopies"}  # fmt: skip
+
+
+def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monkeypatch):
+    monkeypatch.setitem(VARIANTS, PROBE.name, PROBE)
+    # derived from the row: a policy model, a DAgger run of stage AB only, never the best
+    assert PROBE.name in policy_models() and is_learned(PROBE.name)
+    assert not taught_among(PROBE.name) and PROBE.name not in best_order()
+    settings = ReproduceSettings(quick=True, dagger=1, epochs=2, out=tmp_path)
+    assert PROBE in settings.dagger_variants("AB") and PROBE not in settings.dagger_variants("D")
+
+    # trained: the pipeline's DAgger stage, on a tiny stage-AB dataset
+    spec = generate("A", 0, 0)
+    (val,) = split_indices("A", "val", 1)  # the fit table reports the skill on val too
+    episodes = rollout([spec, generate("A", val, 0)], ExpertController(), max_steps=60)
+    save_dataset(build_policy_dataset("AB", episodes), tmp_path / "datasets" / "policy-AB.npz")
+    place = Place(settings, tmp_path / "cache", tmp_path / "models", lambda _: None)
+    (tmp_path / "models").mkdir()
+    out = dagger_stage(place, "AB", None, {"probe": 1}, PROBE)
+    assert out["variant"] == PROBE.name
+    assert out["file"].endswith("policy-AB-mlp3-dagger-probe.npz")
+
+    # flown: a closed-loop row of the stage, with the model folder's file
+    rows = stage_controllers("AB", str(tmp_path / "models"))
+    assert rows[PROBE.name].policy == "policy-AB-mlp3-dagger-probe"
+    assert best_policy([r for r in rows if is_learned(r)]) == PROBE.name  # the only policy
+    flown, _ = evaluate([spec], {PROBE.name: rows[PROBE.name].build})
+    assert [r["controller"] for r in flown] == [PROBE.name]
+
+    # reported: the DAgger section names its run
+    md = "\n".join(dagger_section({"policy-AB": {PROBE.key: out}}))
+    assert f"| AB | {PROBE.name} | 1 |" in md
+
+
+def test_a_row_that_cannot_be_is_refused():
+    with pytest.raises(ValueError, match="robust, among and dart are DAgger's"):
+        Variant("x", "mlp3", robust=True)
+    with pytest.raises(ValueError, match="of one stage"):
+        Variant("x", "mlp3", dagger=True, among=(("C", 2),))
