@@ -238,7 +238,7 @@ def test_exact_scan_is_the_cast_of_the_rotated_grid():
     want = origin[:, None, :] + np.where(ok, s.ranges, 0.0)[..., None] * dirs
     np.testing.assert_allclose(s.points[ok], want[ok], atol=1e-9)
     assert np.isnan(s.points[~ok]).all()
-    body = s.body_points(EXACT)
+    body = s.body_points()
     np.testing.assert_allclose(np.einsum("bij,brj->bri", rot, body)[ok],
                                (s.points - origin[:, None, :])[ok], atol=1e-9)  # fmt: skip
 

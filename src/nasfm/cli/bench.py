@@ -57,6 +57,36 @@ def flight(
     main(["--seconds", str(seconds), "--batches", *sizes, *(["--no-rotorpy"] * no_rotorpy)])
 
 
+@app.command("range")
+def range_sensor(
+    batch: int = typer.Option(1024, min=1, help="environments in the batch"),
+    steps: int = typer.Option(90, min=1, help="steps per closed-loop measurement"),
+    h_rays: int = typer.Option(64, min=1, help="rays across the horizontal field of view"),
+    v_rays: int = typer.Option(8, min=1, help="rows of rays across the vertical field"),
+    rate: float = typer.Option(10.0, min=0.01, help="scans per second, Hz"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """On-board sensing: range-sensor rays/s, and the step's speed with and without sensing."""
+    from rich.console import Console
+
+    from ..bench.range import bench_range
+    from ..sim.range_sensor import RangeSensorParams
+
+    console = Console(stderr=True)
+    sensor = RangeSensorParams(h_rays=h_rays, v_rays=v_rays, rate=rate)
+    r = bench_range(batch=batch, steps=steps, sensor=sensor, progress=lambda m: console.log(m))
+    if as_json:
+        print(json.dumps(r))
+        return
+    print(f"range sensor, {r['rays_per_scan']} rays per scan at {rate:g} Hz, "
+          f"{batch} environments, {r['threads']} thread(s):")  # fmt: skip
+    print(f"  {r['rays_per_s'] / 1e6:8.1f} M rays/s ({r['rays_per_s_exact'] / 1e6:.1f} M "
+          f"without noise and dropouts)")  # fmt: skip
+    for row in r["steps"]:
+        print(f"  {row['loop']:<5} {row['sensing']:<22}: {row['env_steps_per_s']:>10,.0f} "
+              f"env-steps/s ({row['over_no_sensing']:.2f}x without sensing)")  # fmt: skip
+
+
 @app.command("models")
 @user_errors
 def models(

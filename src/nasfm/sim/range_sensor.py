@@ -14,14 +14,16 @@ obstacles to this sensor), with its conventions: closed solids (a grazing ray hi
 from inside a solid. The true range of a ray is the distance to its first hit if it is
 ``<= max_range``, else ``+inf`` (no return). The measured range adds Gaussian noise of
 ``range_sigma + range_sigma_rel * range`` (clipped at 0) to a finite true range; with
-probability ``dropout`` a ray's return is lost: NaN. Hit points are ``origin + measured range *
-direction`` (world frame), NaN where the range is not finite (no return or a dropout).
+probability ``dropout`` a ray's return is lost: NaN. Hit points (:attr:`RangeScan.points`) are
+``origin + measured range * direction`` (world frame), NaN where the range is not finite (no
+return or a dropout).
 
-The noise is counter-based (:mod:`nasfm.noise`): ray ``i`` of environment ``b`` at control step
-``step[b]`` draws from ``(key[b], step[b], i)`` only (:func:`~nasfm.noise.normal1`,
-:func:`~nasfm.noise.uniform1`), so a scan never depends on the batch it is
-cast in. The sensor fires at ``rate`` Hz on the control clock (:func:`scan_due`); between scans
-the last one is held (:func:`update_scan`).
+The noise is counter-based (:mod:`nasfm.noise`): the scan of environment ``b`` at control step
+``step[b]`` draws from ``(key[b], step[b])`` only — ray ``i``'s normal is
+``normal1(key, step, i)``, the gaps between lost rays are geometric, the ``k``-th from
+``uniform1(key, step, k)`` — so a scan never depends on the batch it is cast in. The sensor
+fires at ``rate`` Hz on the control clock (:func:`scan_due`); between scans the last one is
+held (:func:`update_scan`).
 """
 
 from __future__ import annotations
@@ -162,17 +164,14 @@ def _direction(m, body, i):
 
 
 @njit(cache=True, inline="always")
-def _measure(t, key, step, i, sigma, sigma_rel, dropout):
-    """Ray ``i``'s measured range from its true range ``t``: Gaussian noise, or a dropout.
+def _next_dropout(i, k, key, step, log_keep, R):
+    """The ray after ``i`` whose return is lost (``>= R``: none), drawn by the ``k``-th gap.
 
-    Its normal is ``normal1(key, step, i)`` (drawn only where it has a return), its dropout
-    ``uniform1(key, step, i) < dropout``.
+    The gaps between lost rays are geometric (``P(gap >= g) = (1 - dropout) ** g``), so every
+    ray is lost independently with probability ``dropout``: ``log_keep = log(1 - dropout)``.
     """
-    if dropout > 0.0 and uniform1(key, step, i) < dropout:
-        return math.nan
-    if t == math.inf or (sigma == 0.0 and sigma_rel == 0.0):
-        return t
-    return max(t + (sigma + sigma_rel * t) * normal1(key, step, i), 0.0)
+    gap = math.log1p(-uniform1(key, step, k)) / log_keep
+    return R if gap >= R - i else i + 1 + int(math.floor(gap))
 
 
 @njit(cache=True, inline="always")
@@ -229,8 +228,8 @@ def _solid_into_row(row, dirs, kind, p, ox, oy, oz, m, g, tmax):
 
 
 @njit(cache=True, parallel=True)
-def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise, out_r, out_p):
-    """Cast every body-frame ray of every active environment, add the noise, place the points.
+def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise, out_r):
+    """Cast every body-frame ray of every active environment and add the noise.
 
     ``g``: the grid (see :func:`_solid_into_row`); ``noise`` = (range_sigma, range_sigma_rel,
     dropout); rows of inactive environments are left as they are. The floor and the bounds
@@ -238,6 +237,9 @@ def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise,
     """
     B, R = out_r.shape
     kind, param, count, bounds, has_bounds = solids
+    sigma, sigma_rel, dropout = noise[0], noise[1], noise[2]
+    noisy = sigma > 0.0 or sigma_rel > 0.0
+    log_keep = math.log1p(-dropout)
     for b in prange(B):
         if not active[b]:
             continue
@@ -255,30 +257,40 @@ def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise,
         for k in range(count[b]):
             _solid_into_row(row, dirs, kind[b, k], param[b, k], ox, oy, oz, m, g, tmax)
         key = mix64(keys[b] ^ np.uint64(SALT_RANGE))
+        step = steps[b]
+        drop, k = R, 0
+        if dropout > 0.0:
+            drop = _next_dropout(-1, 0, key, step, log_keep, R)
         for i in range(R):
             t = row[i] if row[i] <= tmax else math.inf
-            t = _measure(t, key, steps[b], i, noise[0], noise[1], noise[2])
+            if i == drop:
+                t = math.nan
+                k += 1
+                drop = _next_dropout(i, k, key, step, log_keep, R)
+            elif t != math.inf and noisy:
+                t = max(t + (sigma + sigma_rel * t) * normal1(key, step, i), 0.0)
             row[i] = t
-            s = t if math.isfinite(t) else math.nan
-            out_p[b, i, 0] = ox + s * dirs[i, 0]
-            out_p[b, i, 1] = oy + s * dirs[i, 1]
-            out_p[b, i, 2] = oz + s * dirs[i, 2]
 
 
 @dataclasses.dataclass(frozen=True)
 class RangeScan:
     """The latest scan of ``B`` drones (see the module docstring for the conventions).
 
+    Only the ranges are stored; the hit points are computed from them when asked for.
+
     Attributes:
         ranges: (B, R) m, measured; +inf for no return within ``max_range``, NaN for a dropout.
-        points: (B, R, 3) m, world frame, the measured hit points; NaN where ``ranges`` is not
-            finite.
+        origin: (B, 3) m, world frame, where each scan was taken from.
+        rotation: (B, 3, 3), the body-to-world rotation at each scan.
         step: (B,) int64, the control step each environment's scan was taken at.
+        directions: (R, 3), the rays in the body frame (:func:`body_directions`).
     """
 
     ranges: np.ndarray
-    points: np.ndarray
+    origin: np.ndarray
+    rotation: np.ndarray
     step: np.ndarray
+    directions: np.ndarray
 
     @property
     def batch_size(self) -> int:
@@ -289,15 +301,21 @@ class RangeScan:
         """(B, R) bool: the rays with a return (a finite range)."""
         return np.isfinite(self.ranges)
 
-    def body_points(self, params: RangeSensorParams) -> np.ndarray:
+    def body_points(self) -> np.ndarray:
         """(B, R, 3) m: the measured hit points in the body frame at the scan, NaN without one."""
-        with np.errstate(invalid="ignore"):
-            pts = self.ranges[..., None] * body_directions(params)
-        return np.where(self.valid[..., None], pts, np.nan)
+        r = np.where(self.valid, self.ranges, np.nan)
+        return r[..., None] * self.directions
+
+    @property
+    def points(self) -> np.ndarray:
+        """(B, R, 3) m: the measured hit points in the world frame, NaN without one."""
+        return self.origin[:, None, :] + np.einsum("bij,brj->bri", self.rotation,
+                                                   self.body_points())  # fmt: skip
 
     def take(self, index) -> RangeScan:
         """Select environments (index array or slice)."""
-        return RangeScan(self.ranges[index], self.points[index], self.step[index])
+        return RangeScan(self.ranges[index], self.origin[index], self.rotation[index],
+                         self.step[index], self.directions)  # fmt: skip
 
 
 def _batch_args(solids: Solids, origin, rotation, key, step):
@@ -312,11 +330,11 @@ def _batch_args(solids: Solids, origin, rotation, key, step):
     return o, rot, keys, steps
 
 
-def _run_scan(params, solids, o, rot, keys, steps, active, ranges, points) -> None:
+def _run_scan(params, solids, o, rot, keys, steps, active, ranges) -> None:
     noise = np.array([params.range_sigma, params.range_sigma_rel, params.dropout])
     threads_for(solids.count.shape[0])
     _scan_kernel(solids.arrays, o, rot, body_directions(params), _grid(params),
-                 float(params.max_range), keys, steps, active, noise, ranges, points)  # fmt: skip
+                 float(params.max_range), keys, steps, active, noise, ranges)  # fmt: skip
 
 
 def scan(params: RangeSensorParams, solids: Solids, origin, rotation, key, step) -> RangeScan:
@@ -332,9 +350,9 @@ def scan(params: RangeSensorParams, solids: Solids, origin, rotation, key, step)
     """
     o, rot, keys, steps = _batch_args(solids, origin, rotation, key, step)
     B, R = o.shape[0], params.ray_count
-    ranges, points = np.empty((B, R)), np.empty((B, R, 3))
-    _run_scan(params, solids, o, rot, keys, steps, np.ones(B, dtype=np.bool_), ranges, points)
-    return RangeScan(ranges, points, steps.copy())
+    ranges = np.empty((B, R))
+    _run_scan(params, solids, o, rot, keys, steps, np.ones(B, dtype=np.bool_), ranges)
+    return RangeScan(ranges, o.copy(), rot.copy(), steps.copy(), body_directions(params))
 
 
 def scan_due(params: RangeSensorParams, step, dt: float) -> np.ndarray:
@@ -368,6 +386,12 @@ def update_scan(
     if previous is None:
         return scan(params, solids, o, rot, keys, steps)
     due = np.ascontiguousarray(scan_due(params, steps, dt), dtype=np.bool_)
-    ranges, points = previous.ranges.copy(), previous.points.copy()
-    _run_scan(params, solids, o, rot, keys, steps, due, ranges, points)
-    return RangeScan(ranges, points, np.where(due, steps, previous.step))
+    if not due.any():
+        return previous
+    if due.all():
+        return scan(params, solids, o, rot, keys, steps)
+    ranges = previous.ranges.copy()
+    _run_scan(params, solids, o, rot, keys, steps, due, ranges)
+    return RangeScan(ranges, np.where(due[:, None], o, previous.origin),
+                     np.where(due[:, None, None], rot, previous.rotation),
+                     np.where(due, steps, previous.step), previous.directions)  # fmt: skip
