@@ -15,6 +15,8 @@ m/s². People's odometry: their ground position (z = 0) and velocity.
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.machinery
 import math
 import os
 import sys
@@ -27,6 +29,33 @@ from .guard import yaw_of_quaternion
 _ROS_PATH = os.environ.get("NASFM_ROS_PYTHONPATH", "/usr/lib/python3/dist-packages")
 if _ROS_PATH not in sys.path:
     sys.path.append(_ROS_PATH)
+
+
+class _Ros1Messages(importlib.abc.MetaPathFinder):
+    """ROS 1's message packages (``*_msgs`` of the Debian folder) found there first.
+
+    ROS 2's wheels (the ``ros2`` extra) install message packages of the same names
+    (``std_msgs``, ``nav_msgs``, ``rosgraph_msgs``, ...) into the environment, which comes
+    before the appended Debian folder: without this finder rospy would load ROS 2's classes.
+    """
+
+    def find_spec(self, name, path, target=None):
+        if path is not None or not name.endswith("_msgs"):
+            return None  # a submodule is found through its package's __path__
+        return importlib.machinery.PathFinder.find_spec(name, [_ROS_PATH])
+
+
+_ROS2 = sorted(
+    m
+    for m, mod in list(sys.modules.items())
+    if m == "rclpy" or (m.endswith("_msgs") and _ROS_PATH not in str(getattr(mod, "__file__", "")))
+)
+if _ROS2:
+    raise ImportError(
+        f"ROS 2 is loaded in this process ({', '.join(_ROS2)}): ROS 1 (rospy) and ROS 2 nodes "
+        "run in separate processes"
+    )
+sys.meta_path.insert(0, _Ros1Messages())
 
 try:
     import rospy  # noqa: E402 (after the path is extended)
