@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -97,6 +98,14 @@ def _summary_row(t, controller, metric, person, obstacle, braked=None):
     return s
 
 
+def _typed(results: dict) -> Any:
+    """A results mapping as the report reads it: the typed results of a quick run."""
+    from nasfm.report.results import Results
+
+    info = {"quick": True, "seed": 0, "epochs": 1, "replays": 0, "conditions": "ideal"}
+    return Results.model_validate({"settings": info, **results})
+
+
 def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind():
     from nasfm.report.headline import ALONE_KIND, FILTERED_KIND, headline, headline_rows
 
@@ -115,13 +124,13 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
     results = {"summary": summary, "validation": summary, "episodes": episodes,
                "chosen": {"AB": {"A": "mlp3-dagger + safety filter"}},
                "chosen_by": {"AB": by}}  # fmt: skip
-    rows = headline_rows(results)
+    rows = headline_rows(_typed(results))
     assert [(r["kind"], r["row"]) for r in rows] == [
         ("thesis's method", "mlp3"),
         (ALONE_KIND, "mlp3-dagger"),
         (FILTERED_KIND, "mlp3-dagger + safety filter"),
     ]
-    answer, section = headline(results)
+    answer, section = headline(_typed(results))
     assert "touched something in 2 of its 2 test episodes (a person in 2)" in answer
     assert "touched something in 1 of 2 test episodes (a person in 1)" in answer
     line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
@@ -130,10 +139,10 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
     assert "| 2 / 1 / 0 / 0 |" in line and "| – |" in line
     # With the expert flown over the filter, the filtered row shows how often it braked it.
     results["summary"] = [*summary, _summary_row("A", "expert + safety filter", 0.9, 0, 0, 0.05)]
-    _, section = headline(results)
+    _, section = headline(_typed(results))
     line = next(x for x in section.splitlines() if "`mlp3-dagger + safety filter`" in x)
     assert "12.5 % · 0.250 m/s² (expert 5.0 %) |" in line
-    assert "expert + safety filter" not in [r["row"] for r in headline_rows(results)]
+    assert "expert + safety filter" not in [r["row"] for r in headline_rows(_typed(results))]
     # a variant taught among the type (beyond the thesis's protocol) gets a row of its own
     from nasfm.report.headline import AMONG_KIND
 
@@ -150,13 +159,13 @@ def test_the_headline_shows_ours_alone_and_over_the_filter_with_contacts_by_kind
         for i in range(2)
     ]
     results["chosen_by"]["AB"]["among"] = {"A": among}
-    assert [(r["kind"], r["row"]) for r in headline_rows(results)][3] == (AMONG_KIND, among)
-    answer, _ = headline(results)
+    assert [(r["kind"], r["row"]) for r in headline_rows(_typed(results))][3] == (AMONG_KIND, among)
+    answer, _ = headline(_typed(results))
     assert "which the thesis keeps unseen (on A;" in answer
     assert answer.count("touched something in 0 of 2 test episodes") == 2  # filtered, among
     # a results file from before the two were told apart keeps its single "ours" row
     del results["chosen_by"]
-    assert [r["kind"] for r in headline_rows(results)][1:] == ["ours (best variant)"]
+    assert [r["kind"] for r in headline_rows(_typed(results))][1:] == ["ours (best variant)"]
 
 
 def test_the_dagger_section_lists_every_variant_and_iteration_with_its_conditions():
@@ -191,3 +200,28 @@ def test_the_dagger_section_lists_every_variant_and_iteration_with_its_condition
     assert "| KL | mlp3-wide-dagger-dart | 1 | ideal | 0.500 |" in md
     assert "| KL | mlp3-wide-dagger-dart | 1234 | 0.710 | 0.420 | 1 |" in md
     assert dagger_section({"policy-KL": {"files": {}}}) == []
+
+
+def test_results_round_trip_and_a_file_of_another_version_is_refused_in_one_line(tmp_path):
+    import json
+
+    from nasfm.report.results import ResultsError, load_results, save_results
+
+    results = _typed({"summary": [{"stage": "AB", "mean_metric": float("nan")}],
+                      "timings_s": {"demos": 1.5}})  # fmt: skip
+    path = save_results(results, tmp_path / "results.json")
+    back = load_results(path)
+    assert back.timings_s == {"demos": 1.5} and math.isnan(back.summary[0]["mean_metric"])
+    assert back.settings == results.settings
+    data = json.loads(path.read_text())
+    for change, field in ((("version", 0), "format/version"), (("format", "x"), "format/version"),
+                          (("settings", {"quick": True}), "settings.seed")):  # fmt: skip
+        bad = tmp_path / f"bad-{change[0]}.json"
+        bad.write_text(json.dumps({**data, change[0]: change[1]}))
+        with pytest.raises(ResultsError) as err:
+            load_results(bad)
+        message = str(err.value)
+        assert message.startswith(f"{bad}: {field}") and "\n" not in message
+    (tmp_path / "cut.json").write_text(path.read_text()[:40])
+    with pytest.raises(ResultsError, match="cut.json: not a results file"):
+        load_results(tmp_path / "cut.json")

@@ -92,7 +92,9 @@ def build_small_report(out: Path) -> Path:
             "filtered": choose(sub, lambda r: is_learned(r) and is_filtered(r)),
         }
     results = {
-        "settings": {"quick": True, "seed": 0, "epochs": 3, "replays": 1},
+        "format": "nasfm.results",
+        "version": 1,
+        "settings": {"quick": True, "seed": 0, "epochs": 3, "replays": 1, "conditions": "ideal"},
         "summary": summary,
         "validation": summary,
         "chosen": chosen,

@@ -43,6 +43,7 @@ from ..learn.datasets import VISITED_EVERY, build_collision_dataset, build_path_
 from ..learn.models import MODELS
 from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
+from ..report.results import Results, RunInfo, save_results
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant, best_order
 from ..world.generate import WAIT_RANGE
@@ -248,21 +249,20 @@ def _real(run: _Run, model_keys: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def _write(run: _Run, demo_stats, loop, robust, real) -> None:
-    """Stage 6: ``results.json``, then the report written from it alone."""
+    """Stage 6: ``results.json`` (:class:`~nasfm.report.results.Results`), then the report
+    written from it alone."""
     settings, out = run.settings, run.settings.out
-    results = {
-        "settings": {"quick": settings.quick, "seed": settings.seed,
-                     "epochs": settings.train_epochs, "replays": settings.replays,
-                     "conditions": settings.conditions.label},
-        "summary": summarise_by_stage(loop["test"], summarise),
-        "validation": summarise_by_stage(loop["validation"], summarise),
-        "chosen": loop["chosen"], "chosen_by": loop["chosen_by"], "showcase": loop["showcase"],
-        "test_envs": loop["specs"],
-        "episodes": loop["test"], "demos": demo_stats, "robustness": robust, "real": real,
-        "learning": {f"{k[0]}-{k[1]}": v for k, v in run.learned.items()},
-        "timings_s": run.timings,
-    }  # fmt: skip
-    atomic_write_text(out / "results.json", json.dumps(results, default=float, indent=1))
+    results = Results(
+        settings=RunInfo(quick=settings.quick, seed=settings.seed, epochs=settings.train_epochs,
+                         replays=settings.replays, conditions=settings.conditions.label),
+        summary=summarise_by_stage(loop["test"], summarise),
+        validation=summarise_by_stage(loop["validation"], summarise),
+        chosen=loop["chosen"], chosen_by=loop["chosen_by"], showcase=loop["showcase"],
+        test_envs=loop["specs"], episodes=loop["test"], demos=demo_stats, robustness=robust,
+        real=real, learning={f"{k[0]}-{k[1]}": v for k, v in run.learned.items()},
+        timings_s=run.timings,
+    )  # fmt: skip
+    save_results(results, out / "results.json")
     write_report(out)
 
 

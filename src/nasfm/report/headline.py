@@ -38,6 +38,7 @@ import numpy as np
 from ..evaluation.contacts import KIND_NAMES
 from ..evaluation.controllers import FILTERED_EXPERT
 from .document import fmt, markdown_table
+from .results import Results
 from .thesis import THESIS_METHOD_MODEL, thesis_closed_loop, thesis_ratio_to_expert
 
 __all__ = ["VERDICT_RULE", "headline", "ratio_interval", "verdict"]
@@ -116,12 +117,12 @@ FILTERED_KIND = "ours + safety filter"
 AMONG_KIND = "taught among it too (beyond the thesis's protocol; no safety filter)"
 
 
-def _ours(results: dict[str, Any], stage: str, t: str) -> list[tuple[str, str | None]]:
+def _ours(results: Results, stage: str, t: str) -> list[tuple[str, str | None]]:
     """Our rows of a type: the best learned row without and with the safety filter (the
     single best row of a results file written before the two were told apart)."""
-    by = results.get("chosen_by", {}).get(stage)
+    by = results.chosen_by.get(stage)
     if by is None:
-        return [("ours (best variant)", results.get("chosen", {}).get(stage, {}).get(t))]
+        return [("ours (best variant)", results.chosen.get(stage, {}).get(t))]
     out = [(ALONE_KIND, by["alone"].get(t)), (FILTERED_KIND, by["filtered"].get(t))]
     among = by.get("among", {}).get(t)
     return out + [(AMONG_KIND, among)] if among else out
@@ -149,11 +150,11 @@ def _interval(s: dict[str, Any]) -> str:
     return f"{s['mean_metric']:.3f} [{fmt(s.get('ci_low'), 2)}, {fmt(s.get('ci_high'), 2)}]"
 
 
-def headline_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
+def headline_rows(results: Results) -> list[dict[str, Any]]:
     """One dict per (type, row kind) with the figures of the headline table."""
     thesis, thesis_ratio = thesis_closed_loop(), thesis_ratio_to_expert()
-    summary = {(s["stage"], s["env_type"], s["controller"]): s for s in results["summary"]}
-    val = {(s["stage"], s["env_type"], s["controller"]): s for s in results.get("validation", [])}
+    summary = {(s["stage"], s["env_type"], s["controller"]): s for s in results.summary}
+    val = {(s["stage"], s["env_type"], s["controller"]): s for s in results.validation}
     stage_of = {t: st for st, t, _ in summary}
     out = []
     for t in thesis["expert"]:
@@ -164,7 +165,7 @@ def headline_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             s = summary.get((stage, t, row)) if row else None
             if s is None:
                 continue
-            ratio, low, high = ratio_interval(*_paired(results["episodes"], stage, t, row))
+            ratio, low, high = ratio_interval(*_paired(results.episodes, stage, t, row))
             v = val.get((stage, t, row))
             out.append(
                 {
@@ -296,7 +297,7 @@ def _answer(rows: list[dict[str, Any]], quick: bool) -> str:
     return text
 
 
-def headline(results: dict[str, Any]) -> tuple[str, str]:
+def headline(results: Results) -> tuple[str, str]:
     """(the plain-language answer, the headline section in Markdown)."""
     rows = headline_rows(results)
     experts = [
@@ -330,4 +331,4 @@ def headline(results: dict[str, Any]) -> tuple[str, str]:
         + ".",
         "",
     ]
-    return _answer(rows, bool(results.get("settings", {}).get("quick"))), "\n".join(section)
+    return _answer(rows, results.settings.quick), "\n".join(section)

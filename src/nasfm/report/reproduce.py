@@ -11,7 +11,6 @@ the figures under ``OUT/figures`` and the replay pages under ``OUT/replays``.
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ from .headline import headline
 from .real import real_section
 from .replay_3d import replay_html
 from .replay_top_down import top_down_png
+from .results import load_results
 from .robustness import robustness_section
 from .tables import dagger_section, learning_tables
 from .thesis import thesis_closed_loop, thesis_figures
@@ -327,21 +327,20 @@ def _trajectory_section(out: Path, showcase: list[dict[str, Any]], replays: int)
 
 def write_report(out: Path) -> None:
     """Write ``REPORT.md`` and ``index.html`` (and figures, replays) from ``out/results.json``."""
-    results = json.loads((out / "results.json").read_text())
-    settings, summary = results.get("settings", {}), results["summary"]
-    timings = results.get("timings_s", {})
+    results = load_results(out / "results.json")
+    settings, summary, timings = results.settings, results.summary, results.timings_s
     answer, headline_md = headline(results)
-    mode = "quick (small counts, few epochs)" if settings.get("quick") else "full (thesis counts)"
-    flown = settings.get("conditions", "ideal")
-    if flown != "ideal":  # the demonstrations, DAgger and Tables 8.1-8.4 flew under these
-        mode += f"; flown under {flown} (demonstrations, DAgger and the closed-loop tables)"
-    n_test = sum(len(v) for v in results.get("test_envs", {}).values())
+    mode = "quick (small counts, few epochs)" if settings.quick else "full (thesis counts)"
+    if settings.conditions != "ideal":  # the demonstrations, DAgger and Tables 8.1-8.4 flew so
+        mode += (f"; flown under {settings.conditions} (demonstrations, DAgger and the "
+                 "closed-loop tables)")  # fmt: skip
+    n_test = sum(len(v) for v in results.test_envs.values())
     md = [
         "# NASFM reproduction report",
         "",
         answer,
         "",
-        f"Run: {mode}; seed {settings.get('seed')}; {settings.get('epochs')} training epochs; "
+        f"Run: {mode}; seed {settings.seed}; {settings.epochs} training epochs; "
         f"{n_test} test environments; wall time {sum(timings.values()):.0f} s before the "
         "report in the invocation that wrote it (a stage taken from the cache costs only its "
         "loading). Every figure below was produced by this run; the thesis's figures are "
@@ -352,14 +351,14 @@ def write_report(out: Path) -> None:
     ]
     md += _closed_loop_section(out, summary)
     md += _social_section(out, summary)
-    alone = {st: by.get("alone", {}) for st, by in results.get("chosen_by", {}).items()}
-    md += contact_section(out, results.get("episodes", []), alone)
-    md += robustness_section(out, results.get("robustness", []))
-    md += real_section(results.get("real"), summary)
-    md += _learning_section(out, results.get("learning", {}))
-    md += ["## Demonstrations", "", markdown_table(*_demo_table(results.get("demos", []))), ""]
+    alone = {st: by.get("alone", {}) for st, by in results.chosen_by.items()}
+    md += contact_section(out, results.episodes, alone)
+    md += robustness_section(out, results.robustness)
+    md += real_section(results.real, summary)
+    md += _learning_section(out, results.learning)
+    md += ["## Demonstrations", "", markdown_table(*_demo_table(results.demos)), ""]
     md += ["## Details per stage, type and controller", "", markdown_table(*_details(summary)), ""]
-    md += _trajectory_section(out, results.get("showcase", []), int(settings.get("replays", 2)))
+    md += _trajectory_section(out, [s.model_dump() for s in results.showcase], settings.replays)
     timing_rows = [[k, v] for k, v in timings.items()]
     md += ["## Wall time per stage", "",
            "Of the invocation that wrote this report: a stage taken from the cache (a resumed or "
