@@ -179,7 +179,7 @@ def test_rays_just_past_a_surface_miss(env, origin, direction):
 
 
 def test_max_range_and_cast_ray_agree():
-    """A hit at exactly max_range counts, beyond it is no return; the scalar caster agrees."""
+    """A hit at exactly max_range counts, beyond it is no return; the scalar casters agree."""
     o = np.array([[0.0, 0.0, 2.0]])
     down = np.array([[[0.0, 0.0, -1.0]]])
     assert raycast.cast(_solids(), o, down, max_range=2.0)[0, 0] == 2.0
@@ -192,6 +192,10 @@ def test_max_range_and_cast_ray_agree():
         for i in range(50):
             t = raycast.cast_ray(solids.arrays, b, *origin[b], *dirs[b, i], 6.0)
             assert t == pytest.approx(batched[b, i], abs=1e-12)  # cast renormalises
+            for reach in (0.5, 2.0, 6.0):
+                assert raycast.blocked(solids.arrays, b, *origin[b], *dirs[b, i], reach) == (
+                    t < reach
+                )
 
 
 # ----------------------------------------------------------------------------- the sensor

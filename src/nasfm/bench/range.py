@@ -53,7 +53,7 @@ class _Sensing:
     def __init__(self, sensor: RangeSensorParams, people: bool) -> None:
         self.sensor, self.people = sensor, people
         self.detector, self.tracker = DetectorParams(), TrackerParams()
-        self.scan = self.tracks = None
+        self.scan = self.tracks = self.frame = None
 
     def __call__(self, world: WorldBatch) -> None:
         rot = yaw_rotation(np.zeros(world.batch_size))
@@ -63,10 +63,12 @@ class _Sensing:
             return
         if self.tracks is None:
             self.tracks = tracker_initial(self.tracker, world.batch_size)
-        d = detect(self.detector, world.solids, world.drone_pos, rot, world.people_pos,
-                   world.people_mask, world.noise_key, world.step)  # fmt: skip
         fresh = scan_due(self.detector, world.step, world.dt)
-        self.tracks = track_step(self.tracker, self.tracks, d, world.dt, fresh)
+        if fresh.any() or self.frame is None:  # a detector frame is taken only when due
+            self.frame = detect(self.detector, world.solids, world.drone_pos, rot,
+                                world.people_pos, world.people_mask, world.noise_key,
+                                world.step)  # fmt: skip
+        self.tracks = track_step(self.tracker, self.tracks, self.frame, world.dt, fresh)
 
 
 def _loop_seconds(
@@ -76,7 +78,7 @@ def _loop_seconds(
     ctrl = make_controller(controller) if controller else None
     hover = np.zeros((world.batch_size, 3))
     if sensing is not None:
-        sensing.scan = sensing.tracks = None
+        sensing.scan = sensing.tracks = sensing.frame = None
     w = world
     if ctrl is not None:
         ctrl.reset(w)

@@ -4,9 +4,10 @@ The ray counterpart of :mod:`nasfm.world.geometry`'s nearest-point queries, over
 packed :class:`~nasfm.world.geometry.Solids`: every primitive the generators make — boxes
 (walls, bridge beams), vertical cylinders on the floor (columns, trunks, the Lab's pole),
 spheres (canopies) — plus the floor ``z = 0`` and the inside faces of the bounds (the Lab's
-walls and ceiling). Kernels call :func:`cast_ray` per ray, or :func:`cull` once per origin and
-then :func:`cast_culled` per ray (the range sensor's many rays from one point); Python code calls
-the batched :func:`cast`.
+walls and ceiling). Kernels call :func:`cast_ray` per ray (:func:`blocked` for a line of
+sight), or :func:`cull` once per origin and then :func:`cast_culled` per ray (many rays from one
+point); Python code calls the batched :func:`cast`. The range sensor's scan has its own loop
+(:mod:`nasfm.sim.range_sensor`: each solid tested only on the rays of its grid near it).
 
 Conventions (exact; ``tests/test_range_sensor.py`` checks them against sphere tracing of
 :func:`~nasfm.world.geometry.static_nearest`):
@@ -31,6 +32,7 @@ from .._threads import threads_for
 from .geometry import BOX, CYLINDER, Solids
 
 __all__ = [
+    "blocked",
     "bounding_sphere",
     "cast",
     "cast_culled",
@@ -194,6 +196,40 @@ def cast_ray(solids, b, ox, oy, oz, dx, dy, dz, tmax):
     for k in range(count[b]):
         t = min(t, ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz))
     return t if t <= tmax else math.inf
+
+
+@njit(cache=True, inline="always")
+def _misses_sphere(cx, cy, cz, r, ox, oy, oz, dx, dy, dz, tmax):
+    """True where the ray's first ``tmax`` m surely miss the sphere (a cheap rejection)."""
+    rx, ry, rz = cx - ox, cy - oy, cz - oz
+    tca = rx * dx + ry * dy + rz * dz
+    d2 = rx * rx + ry * ry + rz * rz
+    if d2 <= r * r:
+        return False
+    if tca < 0.0:
+        return True
+    h2 = r * r - (d2 - tca * tca)
+    return h2 < 0.0 or tca - math.sqrt(h2) > tmax
+
+
+@njit(cache=True, inline="always")
+def blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax):
+    """Whether anything of env ``b``'s static world lies on the ray before ``tmax`` (for kernels).
+
+    The same as ``cast_ray(...) < tmax``, stopping at the first solid found (line of sight).
+    """
+    kind, param, count, bounds, has_bounds = solids
+    if ray_floor(oz, dz) < tmax:
+        return True
+    if has_bounds[b] and ray_bounds(ox, oy, oz, dx, dy, dz, bounds[b]) < tmax:
+        return True
+    for k in range(count[b]):
+        cx, cy, cz, r = bounding_sphere(kind[b, k], param[b, k])
+        if _misses_sphere(cx, cy, cz, r, ox, oy, oz, dx, dy, dz, tmax):
+            continue
+        if ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz) < tmax:
+            return True
+    return False
 
 
 # ----------------------------------------------------------------------------- batched casting
