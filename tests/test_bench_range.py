@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from typer.testing import CliRunner
 
 from nasfm.bench.range import _mixed, _Sensing, bench_range
+from nasfm.cli import app
 from nasfm.sim.engine import step
 from nasfm.sim.range_sensor import RangeSensorParams
 
@@ -32,3 +34,14 @@ def test_the_sensing_loop_scans_at_its_rate_and_tracks_people():
         world = step(world, np.zeros((8, 3)))
     np.testing.assert_array_equal(np.array(taken)[:, 0], [0, 0, 0, 3, 3, 3, 6])  # 10 Hz
     assert sensing.tracks.alive.any()
+
+
+def test_cli_refuses_a_bad_sensor_in_one_line():
+    for args, field in (
+        (["--h-rays", "1000", "--v-rays", "1000"], "rays"),
+        (["--rate", "0"], "rate"),
+    ):
+        r = CliRunner().invoke(app, ["bench", "range", *args])
+        assert r.exit_code == 1
+        lines = r.output.strip().splitlines()
+        assert len(lines) == 1 and "nasfm bench range" in lines[0] and field in lines[0]

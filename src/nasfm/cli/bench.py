@@ -58,27 +58,37 @@ def flight(
 
 
 @app.command("range")
+@user_errors
 def range_sensor(
     batch: int = typer.Option(1024, min=1, help="environments in the batch"),
     steps: int = typer.Option(90, min=1, help="steps per closed-loop measurement"),
-    h_rays: int = typer.Option(64, min=1, help="rays across the horizontal field of view"),
-    v_rays: int = typer.Option(8, min=1, help="rows of rays across the vertical field"),
-    rate: float = typer.Option(10.0, min=0.01, help="scans per second, Hz"),
+    h_rays: int | None = typer.Option(
+        None, help="rays across the horizontal field of view (default: the sensor's)"
+    ),
+    v_rays: int | None = typer.Option(
+        None, help="rows of rays across the vertical field (default: the sensor's)"
+    ),
+    rate: float | None = typer.Option(None, help="scans per second, Hz (default: the sensor's)"),
+    repeat: int = typer.Option(3, min=1, help="timed passes over the loops (the best counts)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
     """On-board sensing: range-sensor rays/s, and the step's speed with and without sensing."""
     from rich.console import Console
 
     from ..bench.range import bench_range
+    from ..loaders import validate
     from ..sim.range_sensor import RangeSensorParams
 
+    given = {"h_rays": h_rays, "v_rays": v_rays, "rate": rate}
+    sensor = validate(RangeSensorParams, {k: v for k, v in given.items() if v is not None},
+                      "nasfm bench range")  # fmt: skip
     console = Console(stderr=True)
-    sensor = RangeSensorParams(h_rays=h_rays, v_rays=v_rays, rate=rate)
-    r = bench_range(batch=batch, steps=steps, sensor=sensor, progress=lambda m: console.log(m))
+    r = bench_range(batch=batch, steps=steps, repeat=repeat, sensor=sensor,
+                    progress=lambda m: console.log(m))  # fmt: skip
     if as_json:
         print(json.dumps(r))
         return
-    print(f"range sensor, {r['rays_per_scan']} rays per scan at {rate:g} Hz, "
+    print(f"range sensor, {r['rays_per_scan']} rays per scan at {sensor.rate:g} Hz, "
           f"{batch} environments, {r['threads']} thread(s):")  # fmt: skip
     print(f"  {r['rays_per_s'] / 1e6:8.1f} M rays/s ({r['rays_per_s_exact'] / 1e6:.1f} M "
           f"without noise and dropouts)")  # fmt: skip

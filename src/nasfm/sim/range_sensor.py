@@ -355,11 +355,12 @@ def scan(params: RangeSensorParams, solids: Solids, origin, rotation, key, step)
     return RangeScan(ranges, o.copy(), rot.copy(), steps.copy(), body_directions(params))
 
 
-def scan_due(params: RangeSensorParams, step, dt: float) -> np.ndarray:
+def scan_due(params, step, dt: float) -> np.ndarray:
     """(B,) bool: the sensor fires at control step ``step`` (the first step and then at ``rate``).
 
     Scan ``n`` is taken at the first control step ``k`` with ``k * dt >= n / rate``; at a rate
-    of ``1 / dt`` or more, every step.
+    of ``1 / dt`` or more, every step. ``params``: any sensor's parameters with a ``rate`` in Hz
+    (:class:`RangeSensorParams`, the people detector's ``DetectorParams``).
     """
     k = np.asarray(step, dtype=np.int64)
     n_now = np.floor(k * dt * params.rate + 1e-9)
