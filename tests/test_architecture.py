@@ -16,7 +16,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "nasfm"
 CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "people", "evaluation",
          "report", "pipeline")  # fmt: skip
 FOUNDATIONS = {"config", "stages", "io_utils", "loaders", "noise", "_threads", "data", "__init__"}
-ADAPTERS = {"bench", "teleop", "gym", "cli", "deploy"}
+ADAPTERS = {"bench", "teleop", "gym", "gym_vector", "cli", "deploy"}
 
 
 def _module(path: Path) -> str:

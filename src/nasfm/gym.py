@@ -14,6 +14,9 @@ same) and ``nasfm/Companion-<TYPE>-v0`` for every generated type (``A``, ``B``, 
     import nasfm.gym  # noqa: F401  (registers the ids)
     env = gymnasium.make("nasfm/Companion-D-v0")
     # or, without the import: gymnasium.make("nasfm.gym:nasfm/Companion-D-v0")
+
+Each id's ``vector_entry_point`` is :class:`nasfm.gym_vector.CompanionVectorEnv`, the batched
+vector environment: ``gymnasium.make_vec("nasfm/Companion-K-v0", num_envs=1024)``.
 """
 
 from __future__ import annotations
@@ -178,7 +181,12 @@ def register_envs() -> None:
     """Register :data:`GYM_IDS` with Gymnasium (done on import; safe to call again)."""
     for env_id, kwargs in GYM_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point="nasfm.gym:CompanionEnv", kwargs=kwargs)
+            gymnasium.register(
+                env_id,
+                entry_point="nasfm.gym:CompanionEnv",
+                vector_entry_point="nasfm.gym_vector:CompanionVectorEnv",
+                kwargs=kwargs,
+            )
 
 
 register_envs()
