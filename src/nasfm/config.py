@@ -67,8 +67,8 @@ class PeopleParams(Frozen):
     force_tolerance: float = Field(
         1e-9,
         gt=0,
-        description="m/s², a person's push on another is dropped where it is weaker than this "
-        "(beyond person_cutoff)",
+        description="m/s², a push on a person (by a person, a solid, a side of the bounds) is "
+        "dropped where it is weaker than this: beyond person_cutoff, obstacle_cutoff",
     )
     neighbours: Literal["auto", "grid", "all_pairs"] = Field(
         "auto",
@@ -100,6 +100,16 @@ class PeopleParams(Frozen):
             return 0.0
         reach = 2.0 * self.radius + self.b_person * math.log(self.a_person / self.force_tolerance)
         return max(reach, 0.0)
+
+    @property
+    def obstacle_cutoff(self) -> float:
+        """m: a footprint or a side of the bounds this far from a person or farther pushes it not
+        at all: where ``a_obstacle exp((radius - d) / b_obstacle)`` falls to ``force_tolerance``
+        (defaults: 4.77 m)."""
+        if self.a_obstacle <= 0.0:
+            return 0.0
+        ratio = self.a_obstacle / self.force_tolerance
+        return max(self.radius + self.b_obstacle * math.log(ratio), 0.0)
 
 
 class SimParams(Frozen):

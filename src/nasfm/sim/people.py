@@ -27,17 +27,25 @@ from numba import njit
 
 from ..config import SimParams
 from ..noise import gauss2
-from ..world.geometry import solid_footprint
+from ..world.geometry import BOX, CYLINDER, solid_footprint
+from .people_grid import build_grid, neighbours
 
 __all__ = ["people_args", "people_stage"]
 
 
+#: Codes of ``PeopleParams.neighbours`` in ``pp``.
+NEIGHBOUR_CODES = {"auto": 0.0, "grid": 1.0, "all_pairs": 2.0}
+
+
 def people_args(params: SimParams) -> tuple[float, ...]:
-    """The :class:`~nasfm.config.PeopleParams` of ``params`` as the tuple ``pp`` of the kernels."""
+    """The :class:`~nasfm.config.PeopleParams` of ``params`` as the tuple ``pp`` of the kernels:
+    the physical values, then the squared ``person_cutoff``, the neighbour code and the
+    ``obstacle_cutoff``."""
     pp = params.people
     return (
         pp.tau, pp.radius, pp.height, pp.a_person, pp.b_person, pp.a_obstacle, pp.b_obstacle,
-        pp.anisotropy, pp.noise, pp.max_speed_factor, pp.goal_radius,
+        pp.anisotropy, pp.noise, pp.max_speed_factor, pp.goal_radius, pp.person_cutoff ** 2,
+        NEIGHBOUR_CODES[pp.neighbours], pp.obstacle_cutoff,
     )  # fmt: skip
 
 
@@ -54,11 +62,27 @@ def _footprint_offset(solids, b, k, x, y, ph):
 
 
 @njit(cache=True, inline="always")
-def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po):
-    """``(fx, fy)`` plus the repulsion of env b's footprints and bounds on a person at (x, y)."""
+def _beyond(solids, b, k, x, y, reach):
+    """Whether solid k of env b's footprint surely lies ``reach`` or farther from (x, y): the
+    circle around the footprint (a box's ``hx + hy``, a trunk's or a canopy's radius) does."""
+    p = solids[1][b, k]
+    kind = solids[0][b, k]
+    rho = p[3] + p[4] if kind == BOX else (p[2] if kind == CYLINDER else p[3])
+    dx = x - p[0]
+    dy = y - p[1]
+    lim = reach + rho + 1e-6  # a margin over rounding
+    return dx * dx + dy * dy > lim * lim
+
+
+@njit(cache=True, inline="always")
+def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po, cut):
+    """``(fx, fy)`` plus the repulsion of env b's footprints and bounds on a person at (x, y);
+    none from a footprint or a side face ``cut`` (``obstacle_cutoff``) or farther."""
     for k in range(solids[2][b]):
+        if _beyond(solids, b, k, x, y, cut):
+            continue
         qx, qy, d, nx, ny, nn, s = _footprint_offset(solids, b, k, x, y, ph)
-        if d == math.inf or nn < 1e-12:
+        if d >= cut or nn < 1e-12:  # d = inf: a solid people walk under
             continue
         mag = a_po * math.exp((pr - d) / b_po)
         fx += s * mag * nx / nn
@@ -69,7 +93,9 @@ def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po):
             c = x if axis == 0 else y
             dlo = c - bounds[axis]
             dhi = bounds[3 + axis] - c
-            f = a_po * (math.exp((pr - dlo) / b_po) - math.exp((pr - dhi) / b_po))
+            elo = math.exp((pr - dlo) / b_po) if dlo < cut else 0.0
+            ehi = math.exp((pr - dhi) / b_po) if dhi < cut else 0.0
+            f = a_po * (elo - ehi)
             if axis == 0:
                 fx += f
             else:
@@ -78,8 +104,30 @@ def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po):
 
 
 @njit(cache=True, inline="always")
-def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt):
-    """Social force on person p of env b (state at the start of the step) -> its new velocity."""
+def _pair(fx, fy, x, y, hx, hy, qx, qy, pr, a_pp, b_pp, lam, cut2):
+    """``(fx, fy)`` plus the push of a person at (qx, qy) on one at (x, y) heading (hx, hy);
+    none from one ``person_cutoff`` or farther (squared: ``cut2``) or at the same point."""
+    dx = x - qx
+    dy = y - qy
+    d2 = dx * dx + dy * dy
+    if d2 >= cut2:
+        return fx, fy
+    d = math.sqrt(d2)
+    if d < 1e-9:
+        return fx, fy
+    nx = dx / d
+    ny = dy / d
+    cos_phi = -(nx * hx + ny * hy)  # 1 when the other is straight ahead
+    w = lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi)
+    mag = a_pp * math.exp((2.0 * pr - d) / b_pp) * w
+    return fx + mag * nx, fy + mag * ny
+
+
+@njit(cache=True, inline="always")
+def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt, grid):
+    """Social force on person p of env b (state at the start of the step) -> its new velocity.
+
+    ``grid``: :func:`~nasfm.sim.people_grid.build_grid`'s tuple."""
     step = st[0]
     people_pos = st[1]
     people_vel = st[2]
@@ -112,22 +160,13 @@ def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt):
     else:
         hx = ex
         hy = ey
-    for q in range(P):
-        if q == p or not people_mask[b, q]:
-            continue
-        dx = x - people_pos[b, q, 0]
-        dy = y - people_pos[b, q, 1]
-        d = math.sqrt(dx * dx + dy * dy)
-        if d < 1e-9:
-            continue
-        nx = dx / d
-        ny = dy / d
-        cos_phi = -(nx * hx + ny * hy)  # 1 when the other is straight ahead
-        w = lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi)
-        mag = a_pp * math.exp((2.0 * pr - d) / b_pp) * w
-        fx += mag * nx
-        fy += mag * ny
-    fx, fy = _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po)
+    # the people within the cut-off, in increasing index (all pairs or the cell grid)
+    at = 2 * P  # where neighbours() lists them
+    for i in range(neighbours(b, p, people_pos, people_mask, pp[11], grid)):
+        q = grid[1][at + i]
+        fx, fy = _pair(fx, fy, x, y, hx, hy, people_pos[b, q, 0], people_pos[b, q, 1], pr, a_pp,
+                       b_pp, lam, pp[11])  # fmt: skip
+    fx, fy = _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po, pp[13])
     if sigma > 0.0:
         gx, gy = gauss2(noise_key[b], step[b], p)
         fx += sigma * gx
@@ -151,6 +190,8 @@ def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
     for _ in range(3):
         moved = False
         for k in range(solids[2][b]):
+            if _beyond(solids, b, k, x, y, pr):
+                continue
             qx, qy, d, nx, ny, nn, s = _footprint_offset(solids, b, k, x, y, ph)
             if d >= pr or nn < 1e-12:
                 continue
@@ -229,6 +270,7 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
     P = people_pos.shape[1]
     gi = goal_index[b]
     waiting = wait_left[b] > 0.0
+    grid = build_grid(b, people_pos, people_mask, pp)
     # forces from the state at the start of the step
     for p in range(P):
         if not people_mask[b, p] or tracked[b, p]:
@@ -238,7 +280,7 @@ def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
         else:
             tx, ty, stand = people_target[b, p, 0], people_target[b, p, 1], False
         o_pvel[b, p, 0], o_pvel[b, p, 1] = _person_force(b, p, tx, ty, stand, st, sx, solids,
-                                                         pp, dt)  # fmt: skip
+                                                         pp, dt, grid)  # fmt: skip
     # integrate, then keep every body out of the obstacles
     for p in range(P):
         if not people_mask[b, p]:
