@@ -128,7 +128,13 @@ def test_the_nodes_fly_an_environment_as_simulate_does(
         sim = subprocess.run([*CLI, *sim_args],
                              env=roscore, capture_output=True, text=True, timeout=240,
                              start_new_session=True)  # fmt: skip
-    assert sim.returncode == 0, sim.stdout + sim.stderr + (tmp_path / "controller.log").read_text()
+    log = (tmp_path / "controller.log").read_text()
+    assert sim.returncode == 0, sim.stdout + sim.stderr + log
+    # start-up: what it runs, and which parameters came from the parameter server
+    assert "nasfm controller (ROS 1) runs:" in log and "timing     lockstep (sync)" in log
+    assert (f"set        mode={mode}, max_age=5, sync=true (from the parameter server; the rest "
+            "are defaults)") in log  # fmt: skip
+    assert "timing       lockstep: each frame waits up to 1 s" in sim.stderr + sim.stdout
     summary = json.loads(sim.stdout.strip().splitlines()[-1])
     conditions = parse_conditions(flight)
     (reference,) = rollout([load_env(env_file)], _learned(str(files["models"])),

@@ -1,13 +1,16 @@
-"""``nasfm export onnx|bag``, ``nasfm import bag``, ``nasfm ros controller|sim``: deployment."""
+"""``nasfm export onnx|bag``, ``nasfm import bag``, ``nasfm ros controller|sim|bench``,
+``nasfm ros2 controller|sim|run``: deployment."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import sys
 from pathlib import Path
 
 import typer
 
+from ..deploy.node_params import BOTH_PARAMS, CONTROLLER_PARAMS, SIM_PARAMS, help_text
 from ._common import (
     conditions_of,
     fail,
@@ -24,6 +27,13 @@ ros_app = typer.Typer(
     help="ROS 1 nodes: the controller and the simulator (needs ROS 1's rospy).",
     no_args_is_help=True,
 )
+ros2_app = typer.Typer(
+    help="ROS 2 (Jazzy) nodes: the controller and the simulator (pip install 'nasfm[ros2]').",
+    no_args_is_help=True,
+)
+#: The node commands pass what they do not know to ROS (ROS 1's ``_name:=value``, ROS 2's
+#: ``--ros-args ...``).
+_ROS_ARGS = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 
 @export_app.command("onnx")
@@ -71,8 +81,8 @@ def import_bag(
     print(out)
 
 
-@ros_app.command("controller", context_settings={"allow_extra_args": True,
-                                                 "ignore_unknown_options": True})  # fmt: skip
+@ros_app.command("controller", context_settings=_ROS_ARGS,
+                 epilog=help_text(CONTROLLER_PARAMS, 1))  # fmt: skip
 @user_errors
 def ros_controller(
     ctx: typer.Context,
@@ -87,8 +97,7 @@ def ros_controller(
     main(models, env, ctx.args)
 
 
-@ros_app.command("sim", context_settings={"allow_extra_args": True,
-                                          "ignore_unknown_options": True})  # fmt: skip
+@ros_app.command("sim", context_settings=_ROS_ARGS, epilog=help_text(SIM_PARAMS, 1))
 @user_errors
 def ros_sim(
     ctx: typer.Context,
@@ -109,7 +118,7 @@ def ros_sim(
     except ImportError as exc:
         fail(str(exc))
     print(f"flown: {flown.summary}", file=sys.stderr)
-    main(env_file, out, ctx.args, flown.conditions)
+    main(env_file, out, ctx.args, flown.conditions, flown.summary)
 
 
 @ros_app.command("bench")
@@ -136,3 +145,66 @@ def ros_bench(
     else:
         for key, value in figures.items():
             print(f"{key:>22}: {value:.3f}" if isinstance(value, float) else f"{key:>22}: {value}")
+
+
+def _ros2(module: str):
+    """A ROS 2 node module, or the one line that says how to install ROS 2."""
+    try:  # the ROS 2 modules need rclpy: optional (the ros2 extra)
+        return importlib.import_module(f"nasfm.deploy.{module}")
+    except ImportError as exc:
+        fail(str(exc))
+
+
+@ros2_app.command("controller", context_settings=_ROS_ARGS,
+                  epilog=help_text(CONTROLLER_PARAMS, 2))  # fmt: skip
+@user_errors
+def ros2_controller(
+    ctx: typer.Context,
+    models: Path = typer.Option(..., "--models", help="folder of .onnx (or .npz) model files"),
+    env: Path = typer.Option(..., "--env", help="environment file: obstacles, bounds, bots"),
+) -> None:
+    """Run the controller node (parameters and remappings after --ros-args)."""
+    _ros2("ros2_controller").main(models, env, ctx.args)
+
+
+@ros2_app.command("sim", context_settings=_ROS_ARGS, epilog=help_text(SIM_PARAMS, 2))
+@user_errors
+def ros2_sim(
+    ctx: typer.Context,
+    env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
+    out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
+    flight: str | None = flight_option(file=True),
+    sensing: str | None = sensing_option(file=True),
+    wind: str | None = wind_option(file=True),
+    latency: int | None = latency_option(file=True),
+) -> None:
+    """Run this project's simulator as a ROS 2 node; print the episode's summary at the end."""
+    from ..world.spec import load_env
+
+    flown = conditions_of(flight, sensing, wind, latency, load_env(env_file), env_file)
+    module = _ros2("ros2_sim")
+    print(f"flown: {flown.summary}", file=sys.stderr)
+    module.main(env_file, out, ctx.args, flown.conditions, flown.summary)
+
+
+@ros2_app.command("run", context_settings=_ROS_ARGS,
+                  epilog=help_text(BOTH_PARAMS, 2))  # fmt: skip
+@user_errors
+def ros2_run(
+    ctx: typer.Context,
+    env_file: Path = typer.Argument(..., help="environment file (YAML)", show_default=False),
+    models: Path = typer.Option(..., "--models", help="folder of .onnx (or .npz) model files"),
+    out: Path | None = typer.Option(None, "--out", "-o", help="write the episode here"),
+    flight: str | None = flight_option(file=True),
+    sensing: str | None = sensing_option(file=True),
+    wind: str | None = wind_option(file=True),
+    latency: int | None = latency_option(file=True),
+) -> None:
+    """Run the controller and the simulator nodes together (one process, over DDS); print the
+    episode's summary at the end."""
+    from ..world.spec import load_env
+
+    flown = conditions_of(flight, sensing, wind, latency, load_env(env_file), env_file)
+    module = _ros2("ros2_sim")
+    print(f"flown: {flown.summary}", file=sys.stderr)
+    module.run(models, env_file, out, ctx.args, flown.conditions, flown.summary)

@@ -1,4 +1,6 @@
-"""The ROS 1 edge: rospy, the message types, and conversions to and from arrays.
+"""The ROS 1 edge: rospy, the message types, their conversions (:mod:`.rosmsg`'s, bound to
+ROS 1's classes) and the nodes' parameters (:mod:`.node_params`' table, read as private
+parameters).
 
 ROS 1 comes from Debian's packages (``ros-core python3-rospy python3-nav-msgs
 python3-geometry-msgs python3-visualization-msgs``), installed into the system Python's
@@ -8,23 +10,24 @@ environment's numpy and yaml win) before ``import rospy``. Only the ROS modules
 (:mod:`.ros_controller`, :mod:`.ros_sim`, :mod:`nasfm.bench.ros`) import this one; the base
 package never needs ROS. Set ``NASFM_ROS_PYTHONPATH`` to use another folder.
 
-Frames and units (REP 103): world frame x, y on the ground, z up, metres; body frame of the drone
-x forward, y left, z up; ``geometry_msgs/Twist`` velocities in m/s and rad/s, accelerations in
-m/s². People's odometry: their ground position (z = 0) and velocity.
+ROS 2's wheels (the ``ros2`` extra) install message packages under the same names
+(``std_msgs``, ``nav_msgs``, ...) into the environment; this module loads every ``*_msgs``
+package from the Debian folder first, and refuses to load in a process where ROS 2 is loaded.
+
+Frames and units: :mod:`.rosmsg` (REP 103 / 105).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.abc
 import importlib.machinery
-import math
 import os
 import sys
+from collections.abc import Iterable
 
-import numpy as np
-
-from ..world.spec import EnvSpec
-from .guard import yaw_of_quaternion
+from . import rosmsg
+from .node_params import MISSING, NodeParam, Resolved, resolve
 
 _ROS_PATH = os.environ.get("NASFM_ROS_PYTHONPATH", "/usr/lib/python3/dist-packages")
 if _ROS_PATH not in sys.path:
@@ -71,6 +74,7 @@ except ImportError as exc:  # one line for the user, not a traceback
     ) from None
 
 __all__ = [
+    "MSG",
     "AccelStamped",
     "Bool",
     "Marker",
@@ -83,12 +87,11 @@ __all__ = [
     "live_markers",
     "odometry_msg",
     "orientation_of",
-    "param",
+    "params",
     "read_odometry",
     "rospy",
     "stamp_of",
     "twist_msg",
-    "yaw_of",
 ]
 
 
@@ -97,113 +100,27 @@ def stamp_of(msg) -> float:
     return msg.header.stamp.to_sec()
 
 
-def odometry_msg(stamp: float, position, velocity, frame_id: str, child: str) -> Odometry:
-    """An ``Odometry`` at ``stamp`` s: world-frame position (m) and velocity (m/s), yaw 0.
+#: ROS 1's message classes and times, for :mod:`.rosmsg`'s conversions.
+MSG = rosmsg.Messages(Odometry, Twist, AccelStamped, Vector3, Point, ColorRGBA, Marker,
+                      MarkerArray, rospy.Time.from_sec, lambda stamp: stamp.to_sec())  # fmt: skip
+odometry_msg = functools.partial(rosmsg.odometry_msg, MSG)
+read_odometry = functools.partial(rosmsg.read_odometry, MSG)
+twist_msg = functools.partial(rosmsg.twist_msg, MSG)
+accel_msg = functools.partial(rosmsg.accel_msg, MSG)
+env_markers = functools.partial(rosmsg.env_markers, MSG)
+live_markers = functools.partial(rosmsg.live_markers, MSG)
+orientation_of = rosmsg.orientation_of
 
-    The twist is given in the world frame's axes (child frame aligned with the world: yaw 0).
+
+def params(table: Iterable[NodeParam]) -> Resolved:
+    """A node's private parameters (``_name:=value`` on the command line, or the parameter
+    server's ``~name``), each checked against its row of ``table``.
+
+    Raises:
+        ValueError: a value of the wrong type, out of range or not a choice (one line).
     """
-    msg = Odometry()
-    msg.header.stamp = rospy.Time.from_sec(stamp)
-    msg.header.frame_id = frame_id
-    msg.child_frame_id = child
-    p = msg.pose.pose.position
-    p.x, p.y, p.z = (float(v) for v in position)
-    msg.pose.pose.orientation.w = 1.0
-    t = msg.twist.twist.linear
-    t.x, t.y, t.z = (float(v) for v in velocity)
-    return msg
-
-
-def orientation_of(msg: Odometry) -> np.ndarray:
-    """(4,) the orientation quaternion ``(x, y, z, w)`` of an odometry message."""
-    q = msg.pose.pose.orientation
-    return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-
-
-def yaw_of(msg: Odometry) -> float:
-    """rad, the yaw of an odometry's orientation (rotation about z)."""
-    return yaw_of_quaternion(orientation_of(msg))
-
-
-def read_odometry(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
-    """(stamp s, world position (3,) m, world velocity (3,) m/s) of an odometry message.
-
-    REP 105 gives the twist in the child (body) frame; it is rotated into the world by the yaw
-    (roll and pitch of a multirotor at these speeds are ignored).
-    """
-    p = msg.pose.pose.position
-    t = msg.twist.twist.linear
-    c, s = math.cos(yaw_of(msg)), math.sin(yaw_of(msg))
-    vel = np.array([c * t.x - s * t.y, s * t.x + c * t.y, t.z])
-    return stamp_of(msg), np.array([p.x, p.y, p.z]), vel
-
-
-def twist_msg(body_velocity: np.ndarray) -> Twist:
-    """A ``Twist`` velocity setpoint in the body frame (x forward, y left, z up; yaw rate 0)."""
-    msg = Twist()
-    msg.linear = Vector3(*(float(v) for v in body_velocity))
-    return msg
-
-
-def accel_msg(stamp: float, accel_world: np.ndarray, frame_id: str) -> AccelStamped:
-    """An ``AccelStamped`` acceleration setpoint (world frame, m/s²), stamped like its input."""
-    msg = AccelStamped()
-    msg.header.stamp = rospy.Time.from_sec(stamp)
-    msg.header.frame_id = frame_id
-    msg.accel.linear = Vector3(*(float(v) for v in accel_world))
-    return msg
-
-
-def _marker(mid: int, kind: int, frame_id: str, rgba, pos, scale, ns: str) -> Marker:
-    m = Marker()
-    m.header.frame_id = frame_id
-    m.ns, m.id, m.type, m.action = ns, mid, kind, Marker.ADD
-    m.pose.position = Point(*(float(v) for v in pos))
-    m.pose.orientation.w = 1.0
-    m.scale = Vector3(*(float(v) for v in scale))
-    m.color = ColorRGBA(*rgba)
-    return m
-
-
-def env_markers(env: EnvSpec, frame_id: str) -> MarkerArray:
-    """The static obstacles (and the bounds' floor) of an environment, for RViz."""
-    grey, green = (0.6, 0.6, 0.6, 1.0), (0.2, 0.6, 0.2, 0.8)
-    out = MarkerArray()
-    k = 0
-    for w in env.walls:
-        m = _marker(k, Marker.CUBE, frame_id, grey, w.center, w.size, "walls")
-        m.pose.orientation.z, m.pose.orientation.w = math.sin(w.yaw / 2), math.cos(w.yaw / 2)
-        out.markers.append(m)
-        k += 1
-    for t in env.trunks:
-        centre = (t.center[0], t.center[1], t.height / 2)
-        scale = (2 * t.radius, 2 * t.radius, t.height)
-        out.markers.append(_marker(k, Marker.CYLINDER, frame_id, grey, centre, scale, "trunks"))
-        k += 1
-    for c in env.canopies:
-        scale = (2 * c.radius,) * 3
-        out.markers.append(_marker(k, Marker.SPHERE, frame_id, green, c.center, scale, "canopies"))
-        k += 1
-    return out
-
-
-def live_markers(frame_id: str, drone, predicted, accel) -> MarkerArray:
-    """The companion's predicted centre point (sphere) and the command (arrow from the drone)."""
-    out = MarkerArray()
-    if predicted is not None and np.isfinite(predicted).all():
-        pos = (predicted[0], predicted[1], 1.2)
-        out.markers.append(
-            _marker(0, Marker.SPHERE, frame_id, (0.1, 0.4, 1.0, 0.9), pos, (0.2,) * 3, "predicted")
-        )
-    arrow = _marker(1, Marker.ARROW, frame_id, (1.0, 0.3, 0.1, 1.0), (0, 0, 0), (0.05, 0.1, 0.1),
-                    "command")  # fmt: skip
-    start = np.asarray(drone, dtype=np.float64)
-    end = start + 0.3 * np.asarray(accel, dtype=np.float64)
-    arrow.points = [Point(*start.tolist()), Point(*end.tolist())]
-    out.markers.append(arrow)
-    return out
-
-
-def param(name: str, default):
-    """A private ROS parameter ``~name`` (``_name:=value`` on the command line)."""
-    return rospy.get_param(f"~{name}", default)
+    return resolve(
+        table,
+        lambda name: rospy.get_param(f"~{name}") if rospy.has_param(f"~{name}") else MISSING,
+        f" of {rospy.get_name()}",
+    )
