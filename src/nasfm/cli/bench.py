@@ -16,18 +16,37 @@ app = typer.Typer(help="Measure throughput (figures, never pass/fail).", no_args
 def sim(
     batch: int = typer.Option(1024, min=1, help="environments in the batched measurement"),
     steps: int = typer.Option(100, min=1, help="steps per batched measurement"),
+    people_only: bool = typer.Option(
+        False, "--people-only", help="only the people's forces against the crowd's size"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
 ) -> None:
-    """Environment-steps per second: one C environment alone, and a batch of mixed types."""
+    """Environment-steps per second: one C environment alone, a batch of mixed types, the cost
+    of contents, and the people's forces (before the cut-off, all pairs, the default)."""
     from rich.console import Console
 
-    from ..bench.sim import bench_sim
+    from ..bench.sim import bench_people, bench_sim
 
     console = Console(stderr=True)
-    result = bench_sim(batch=batch, steps_batched=steps, progress=lambda m: console.log(m))
+    say = console.log
+    if people_only:
+        result = {"people": bench_people(batch, progress=say)}
+    else:
+        result = bench_sim(batch=batch, steps_batched=steps, progress=say)
     if as_json:
         print(json.dumps(result))
         return
+    if not people_only:
+        _print_sim(result, batch)
+    print(f"people's forces, batch of {batch} mixed, a crowd beside each (env-steps/s):")
+    print("  bots      before   all pairs     default   default/before")
+    for row in result["people"]:
+        r = row["env_steps_per_s"]
+        print(f"  {row['bots']:>4} {r['before']:>11,.0f} {r['all_pairs']:>11,.0f} "
+              f"{r['auto']:>11,.0f}   {row['over_before']:>6.2f}x")  # fmt: skip
+
+
+def _print_sim(result: dict, batch: int) -> None:
     print(f"one C environment alone : {result['steps_per_s_alone']:>12,.0f} steps/s "
           f"({result['realtime_factor_alone']:,.0f}x real time)")  # fmt: skip
     print(f"batch of {batch:<5} mixed  : {result['env_steps_per_s_batched']:>12,.0f} env-steps/s "

@@ -2,7 +2,10 @@
 
 Per person: relaxation to the desired velocity toward its target, exponential repulsion by
 the other people with an anisotropic field of view, exponential repulsion by the footprints
-of the solids that reach below head height and by the side faces of the bounds, and seeded
+of the solids that reach below head height and by the side faces of the bounds (each push
+dropped where it is weaker than ``PeopleParams.force_tolerance``: beyond ``person_cutoff``,
+``obstacle_cutoff``; the pairs within the cut-off found over all pairs or in the cell grid of
+:mod:`nasfm.sim.people_grid`, summed in the people's order either way), and seeded
 noise (a counter-based hash of the environment's key, the frame and the person, so no
 generator state is carried); the speed is capped and a standing companion damped. Then
 every person moves and is projected out of every footprint (people never end a step inside
