@@ -12,12 +12,14 @@ import typer
 
 from ..deploy.node_params import BOTH_PARAMS, CONTROLLER_PARAMS, SIM_PARAMS, help_text
 from ._common import (
+    choice,
     conditions_of,
     fail,
     flight_option,
     latency_option,
     sensing_option,
     user_errors,
+    warn,
     wind_option,
 )
 
@@ -53,31 +55,54 @@ def export_onnx(
 @user_errors
 def export_bag(
     episode: Path = typer.Argument(..., help="episode file (Parquet)", show_default=False),
-    out: Path = typer.Option(..., "--out", "-o", help="the ROS 1 bag to write"),
+    out: Path = typer.Option(
+        ..., "--out", "-o", help="the bag to write: .bag (ROS 1) or .mcap (ROS 2, rosbag2 in MCAP)"
+    ),
+    command: str = typer.Option(
+        "acceleration",
+        "--command",
+        callback=choice(("acceleration", "velocity")),
+        metavar="acceleration|velocity",
+        help="the commands as AccelStamped (the episode's) or as Twist velocity setpoints "
+        "(what the controller's velocity mode sends)",
+    ),
+    cmd_topic: str | None = typer.Option(
+        None, "--cmd-topic", help="their topic (default: /cmd_accel or /cmd_vel)"
+    ),
 ) -> None:
-    """Write a ROS 1 bag: odometry of every agent, the commands and the obstacle markers."""
-    from ..deploy.bag import write_bag  # rosbags: optional (deploy / dev extras)
+    """Write a ROS bag: odometry of every agent, the commands and the obstacle markers."""
+    from ..deploy.bag import write_bag  # rosbags: optional (the bag extra)
     from ..episodes.store import load_episode
 
-    write_bag(load_episode(episode), out)
+    write_bag(load_episode(episode), out, command=command, cmd_topic=cmd_topic)
     print(out)
 
 
 @import_app.command("bag")
 @user_errors
 def import_bag(
-    bag: Path = typer.Argument(..., help="a ROS 1 bag", show_default=False),
+    bag: Path = typer.Argument(
+        ..., help="a ROS 1 .bag, a ROS 2 .mcap or rosbag2 folder", show_default=False
+    ),
     env: Path | None = typer.Option(
         None, "--env", help="environment file (default: the one stored in the bag)"
     ),
+    cmd_topic: str | None = typer.Option(
+        None,
+        "--cmd-topic",
+        help="the command topic: AccelStamped (acceleration) or Twist (body-frame velocity "
+        "setpoint) (default: /cmd_accel, else /cmd_vel)",
+    ),  # fmt: skip
     out: Path = typer.Option(..., "--out", "-o", help="the episode file to write (Parquet)"),
 ) -> None:
-    """Read a recorded bag (odometry of the drone and the people) back into an episode."""
-    from ..deploy.bag import read_bag  # rosbags: optional (deploy / dev extras)
+    """Read a recorded bag (odometry of the drone and the people, the commands) into an
+    episode."""
+    from ..deploy.bag_read import read_bag  # rosbags: optional (the bag extra)
     from ..episodes.store import save_episode
     from ..world.spec import load_env
 
-    save_episode(read_bag(bag, load_env(env) if env is not None else None), out)
+    given = load_env(env) if env is not None else None
+    save_episode(read_bag(bag, given, cmd_topic=cmd_topic, say=warn), out)
     print(out)
 
 

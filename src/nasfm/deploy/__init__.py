@@ -21,5 +21,6 @@ onnxruntime only (no torch, no scikit-learn, no ``onnx``: ``pip install nasfm[de
 :mod:`.ros_controller` and :mod:`.ros_sim` need ROS 1's ``rospy`` (Debian packages);
 :mod:`.ros2`, :mod:`.ros2_controller` and :mod:`.ros2_sim` need ROS 2's ``rclpy``
 (``pip install nasfm[ros2]``); the two never share a process (their message packages have the
-same names); :mod:`.bag` needs ``rosbags``.
+same names); :mod:`.bag` (export: ROS 1 ``.bag``, ROS 2 rosbag2 in MCAP ``.mcap``) and
+:mod:`.bag_read` (import, the commands as the controller publishes them) need ``rosbags``.
 """
