@@ -272,14 +272,18 @@ def test_pause_lost_and_nan_odometry_hover(dds, files, tmp_path):
     assert "ok: commands from the controller again" in said, said
 
 
-def _declared(overrides: dict):
-    """The controller's parameters declared on a node given ``overrides`` (in this process)."""
+def _declared(overrides: dict, args: tuple[str, ...] = ()):
+    """The controller's parameters declared on a node given ``overrides`` and ROS arguments
+    ``args`` (in this process)."""
     context = ros2.rclpy.Context()
     ros2.rclpy.init(context=context, domain_id=DOMAIN)
     given = [ros2.Parameter(k, value=v) for k, v in overrides.items()]
-    node = ros2.Node("nasfm_controller", context=context, parameter_overrides=given)
+    node = ros2.Node("nasfm_controller", context=context, parameter_overrides=given,
+                     cli_args=list(args))  # fmt: skip
     try:
-        return ros2.declare(node, CONTROLLER_PARAMS), node.describe_parameters(["max_age"])[0]
+        p = ros2.declare(node, CONTROLLER_PARAMS)
+        shown = (p.shown("cmd_vel"), p.shown("bot_odom", i=1))  # (remapped by the live node)
+        return p, node.describe_parameters(["max_age"])[0], shown
     finally:
         node.destroy_node()
         ros2.rclpy.try_shutdown(context=context)
@@ -293,12 +297,17 @@ def test_parameters_are_declared_with_their_ranges_and_checked(dds, files):
     assert "max_age         0.08      [0.001, 10]   s, older input: hover" in out.output
     assert "mode            velocity  velocity|acceleration" in out.output
     assert "cmd_vel         /cmd_vel         Twist" in out.output
-    p, descriptor = _declared({"max_age": 1, "mode": "acceleration"})  # an int for a float
+    p, descriptor, _ = _declared({"max_age": 1, "mode": "acceleration"})  # an int for a float
     assert p["max_age"] == 1.0 and p["mode"] == "acceleration" and p["rate"] == 30.0
     assert p.given == ("mode", "max_age")
     assert descriptor.description == "s, older input: hover"
     (span,) = descriptor.floating_point_range
     assert descriptor.read_only and (span.from_value, span.to_value) == (0.001, 10.0)
+    # a remapped topic is used under its new name, and said
+    remap = ("--ros-args", "-r", "/cmd_vel:=/drone/cmd_vel", "-r", "/bot1/odom:=/mocap/bot1")
+    p, _, shown = _declared({}, remap)
+    assert p.given == ("cmd_vel",) and shown == ("/drone/cmd_vel", "/mocap/bot1")
+    assert p.topic("cmd_vel") == "/cmd_vel"  # (what the node asks for: ROS remaps it)
     for overrides, text in (
         ({"mode": "sideways"}, "parameter mode of /nasfm_controller: 'sideways' is not one of "
                                "velocity, acceleration"),
