@@ -213,3 +213,19 @@ def test_reward_params_and_bad_arguments():
         CompanionVectorEnv(3, ("K", "C"))
     with pytest.raises(ValueError, match="NEXT_STEP or SAME_STEP"):
         CompanionVectorEnv(2, autoreset_mode=AutoresetMode.DISABLED)
+
+
+def test_nasfm_bench_vector_env_prints_its_figures_as_json():
+    import json
+
+    from typer.testing import CliRunner
+
+    from nasfm.cli import app
+
+    result = CliRunner().invoke(app, ["bench", "vector-env", "--batch", "4", "--steps", "2",
+                                      "--types", "K", "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout.strip().splitlines()[-1])
+    (row,) = out["vector"]
+    assert row["env_type"] == "K" and row["random"]["env_steps_per_s"] > 0
+    assert row["mlp"]["env_steps_per_s"] > 0 and out["sync_vector_env"]["num_envs"] == 8

@@ -116,6 +116,40 @@ def range_sensor(
               f"env-steps/s ({row['over_no_sensing']:.2f}x without sensing)")  # fmt: skip
 
 
+@app.command("vector-env")
+def vector_env(
+    batch: int = typer.Option(1024, min=1, help="environments of the vector environment"),
+    steps: int = typer.Option(100, min=1, help="steps per measurement"),
+    types: str = typer.Option("K", help="environment types, comma-separated (a row each)"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """The Gymnasium vector environment: env-steps/s with random actions and with an MLP."""
+    from rich.console import Console
+
+    from ..bench.vector_env import bench_vector_env
+
+    names = [t.strip() for t in types.split(",") if t.strip()]
+    console = Console(stderr=True)
+    r = bench_vector_env(batch=batch, steps=steps, env_types=names,
+                         progress=lambda m: console.log(m))  # fmt: skip
+    if as_json:
+        print(json.dumps(r))
+        return
+    for row in r["vector"]:
+        print(f"CompanionVectorEnv, {batch} {row['env_type']} environments: "
+              f"{row['random']['env_steps_per_s']:>10,.0f} env-steps/s random actions, "
+              f"{row['mlp']['env_steps_per_s']:>10,.0f} with an MLP, bare step "
+              f"{row['bare_step_env_steps_per_s']:,.0f}")  # fmt: skip
+    s, sb3 = r["sync_vector_env"], r["sb3_dummy_vec_env"]
+    print(f"Gymnasium SyncVectorEnv of {s['num_envs']} CompanionEnv: "
+          f"{s['env_steps_per_s']:,.0f} env-steps/s")  # fmt: skip
+    print(
+        "stable-baselines3 DummyVecEnv of the same: "
+        + (f"{sb3['env_steps_per_s']:,.0f} env-steps/s" if sb3["installed"] else "not installed")
+    )
+    print(f"load average before/after: {r['load_before']:.2f} / {r['load_after']:.2f}")
+
+
 @app.command("models")
 @user_errors
 def models(
