@@ -181,3 +181,32 @@ def test_the_checker_sees_a_cycle(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "SRC", pkg)
     with pytest.raises(pytest.fail.Exception, match="import cycle"):
         test_no_import_cycles()
+
+
+def _private_imports(root: Path) -> list[str]:
+    """``from ..x import _name`` across folders: a private name used outside its folder."""
+    found = []
+    for f in sorted(root.rglob("*.py")):
+        rel = f.relative_to(root)
+        here = rel.parts[0] if len(rel.parts) > 1 else ""
+        for node in ast.walk(ast.parse(f.read_text())):
+            if not isinstance(node, ast.ImportFrom) or node.level == 0:
+                continue
+            parts = list(rel.parent.parts)
+            parts = parts[: len(parts) - (node.level - 1)] if node.level > 1 else parts
+            target = parts + (node.module.split(".") if node.module else [])
+            there = target[0] if target and (root / target[0]).is_dir() else ""
+            for alias in node.names:
+                private = alias.name.startswith("_") and not alias.name.startswith("__")
+                if private and there != here:
+                    found.append(f"{rel}: {alias.name} from {'.'.join(target)}")
+    return found
+
+
+def test_no_module_imports_a_private_name_of_another_folder(tmp_path):
+    assert _private_imports(SRC) == []
+    # the check can fail: a private name taken across folders is found
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "m.py").write_text("from ..a.x import _secret\nfrom .y import _own\n")
+    assert _private_imports(tmp_path) == ["b/m.py: _secret from a.x"]
