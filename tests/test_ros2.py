@@ -338,3 +338,39 @@ def test_the_ros2_commands_say_in_one_line_when_rclpy_is_missing(files):
     assert out.returncode == 1 and lines[-1].startswith(
         "error: ROS 2 (rclpy) is not installed: pip install 'nasfm[ros2]'"
     ), out.stderr
+
+
+def _readme_deploy_lines() -> list[str]:
+    """The README's deploy block, as written: its export, ROS 2 run and bag lines."""
+    import re
+
+    text = (HERE.parent / "README.md").read_text()
+    section = text[text.index("## Deploy on a drone") :]
+    block = re.search(r"```bash\n(.*?)```", section, flags=re.S).group(1).replace("\\\n", " ")
+    lines = [line.split("#", 1)[0].strip() for line in block.splitlines()]
+    wanted = ("nasfm export onnx", "nasfm ros2 run", "nasfm export bag", "nasfm import bag")
+    return [line for line in lines if line.startswith(wanted)]
+
+
+def test_the_readme_deploy_commands_run_as_written(dds, files, tmp_path):
+    """In a folder with ``models/`` and ``envs/Lab-0000.yaml`` (tiny ones), the README's export,
+    software-in-the-loop, bag export and bag import lines run as written, in order."""
+    import shlex
+    import shutil
+
+    lines = _readme_deploy_lines()
+    assert [" ".join(line.split()[:3]) for line in lines] == [
+        "nasfm export onnx", "nasfm ros2 run", "nasfm export bag", "nasfm import bag"]  # fmt: skip
+    shutil.copytree(files["models"], tmp_path / "models",
+                    ignore=shutil.ignore_patterns("*.onnx"))  # fmt: skip
+    (tmp_path / "envs").mkdir()
+    shutil.copy(files["envs"]["Lab"], tmp_path / "envs" / "Lab-0000.yaml")
+    for line in lines:
+        if line.startswith("nasfm import bag"):  # the README's recorded flight: this episode's
+            shutil.copy(tmp_path / "ep.mcap", tmp_path / "flight.mcap")
+        out = subprocess.run([*CLI, *shlex.split(line)[1:]], cwd=tmp_path, env=dds,
+                             capture_output=True, text=True, timeout=180)  # fmt: skip
+        assert out.returncode == 0, f"{line}\n{out.stdout}{out.stderr}"
+    flown, back = load_episode(tmp_path / "ep.parquet"), load_episode(tmp_path / "flight.parquet")
+    assert back.frames == flown.frames and np.array_equal(back.contact, flown.contact)
+    np.testing.assert_allclose(back.drone_pos, flown.drone_pos, atol=1e-6)
