@@ -214,6 +214,8 @@ COMMAND_ARGS = {
     ("record",): ["-t", "K", "-n", "1", "-o", "{out}"],
     ("reproduce",): ["--quick", "-o", "{out}"],
     ("ros", "sim"): ["{env}"],
+    ("ros2", "sim"): ["{env}"],
+    ("ros2", "run"): ["{env}", "--models", "{out}"],
 }
 
 
