@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from nasfm._threads import limit
-from nasfm.bench.sim import _mixed, crowd_beside
+from nasfm.bench.sim import crowd_beside, mixed_env
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
 
@@ -72,7 +72,7 @@ def main() -> None:
         print("  bots     before        now   before/now")
         for n in (int(s) for s in args.sizes.split(",")):
             rng = np.random.default_rng(n)
-            specs = [crowd_beside(_mixed(i), n, rng) for i in range(args.batch)]
+            specs = [crowd_beside(mixed_env(i), n, rng) for i in range(args.batch)]
             old = _cpu_per_env_step(old_step, old_from_specs(specs))
             now = _cpu_per_env_step(step, from_specs(specs))
             print(f"  {n:>4} {old:>10.2f} {now:>10.2f}   {old / now:>6.2f}x", flush=True)

@@ -6,7 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 import nasfm.bench.sim as bench
-from nasfm.bench.sim import CROWD_DENSITY, PEOPLE_PATHS, _mixed, bench_people, crowd_beside
+from nasfm.bench.sim import CROWD_DENSITY, PEOPLE_PATHS, bench_people, crowd_beside, mixed_env
 from nasfm.cli import app
 from nasfm.config import PeopleParams
 
@@ -14,7 +14,7 @@ from nasfm.config import PeopleParams
 def test_the_crowd_is_added_beside_the_environment_at_its_density():
     rng = np.random.default_rng(0)
     for i in range(8):
-        spec = _mixed(i)
+        spec = mixed_env(i)
         out = crowd_beside(spec, 20, rng)
         assert out.bounds is None and len(out.bots) == len(spec.bots) + 20
         assert out.bots[: len(spec.bots)] == spec.bots

@@ -20,7 +20,14 @@ from ..sim.state import WorldBatch, from_specs
 from ..world.generate import generate
 from ..world.spec import EnvSpec
 
-__all__ = ["PEOPLE_PATHS", "bench_people", "bench_sim", "crowd_beside", "steps_per_second"]
+__all__ = [
+    "PEOPLE_PATHS",
+    "bench_people",
+    "bench_sim",
+    "crowd_beside",
+    "mixed_env",
+    "steps_per_second",
+]
 
 MIXED_TYPES = ("A", "B", "D", "K", "L", "M", "C", "Lab")
 _DEFAULT = SimParams()
@@ -152,7 +159,7 @@ def bench_people(
     for n in CROWD_SIZES if sizes is None else sizes:
         say(f"people: a crowd of {n} beside each of {batch} mixed environments")
         rng = np.random.default_rng(n)
-        specs = [crowd_beside(_mixed(i), n, rng) for i in range(batch)]
+        specs = [crowd_beside(mixed_env(i), n, rng) for i in range(batch)]
         starts = {
             k: from_specs(specs, params=SimParams(people=pp)) for k, pp in PEOPLE_PATHS.items()
         }
@@ -169,7 +176,7 @@ def bench_people(
     return rows
 
 
-def _mixed(i: int) -> EnvSpec:
+def mixed_env(i: int) -> EnvSpec:
     """Environment ``i`` of the mixed batch: the types in turn."""
     return generate(MIXED_TYPES[i % len(MIXED_TYPES)], i // len(MIXED_TYPES), 0)
 
@@ -195,7 +202,7 @@ def bench_sim(
     say("one C environment alone")
     alone = steps_per_second([generate("C", 0, 0)], steps_alone)
     say(f"a batch of {batch} mixed environments")
-    mixed = [_mixed(i) for i in range(batch)]
+    mixed = [mixed_env(i) for i in range(batch)]
     batched = steps_per_second(mixed, steps_batched)
     flights = []
     for name, make in FLIGHT_MODELS.items():
