@@ -150,7 +150,7 @@ def test_policy_stages_in_parallel_processes_train_the_same_models_as_one_by_one
         settings = ReproduceSettings(out=out, quick=True, epochs=2)
         place = Place(settings, out / "cache", out / "models", lambda m: None)
         keys = {st: {"stage": st} for st in ("AB", "D")}
-        result = policy_stages(place, demos, None, keys, workers)
+        result = policy_stages(place, demos, None, keys, Runner(place.cache, workers, place.log))
         assert sorted(result) == ["AB", "D"]
         weights[workers] = {
             Path(f).name: load_model(f).module.state_dict()

@@ -200,15 +200,15 @@ def _trained_policies(at: Place, demos: str, stage: str, pred_path: str | None, 
 
 
 def policy_stages(
-    at: Place, demos: Path, pred_path: str | None, keys: dict[str, Any], workers: int
+    at: Place, demos: Path, pred_path: str | None, keys: dict[str, Any], runner: Runner
 ) -> dict[str, dict[str, Any]]:
-    """Every stage's policies (:func:`train_stage`), the stages not yet cached first in
-    ``workers`` parallel processes (a stage's training is one core's work)."""
+    """Every stage's policies (:func:`train_stage`), the stages not yet cached first in the
+    ``runner``'s worker processes (a stage's training is one core's work)."""
     bare = replace(at, log=print)
     pieces = [Piece(f"train-policy-{st}", k, partial(_trained_policies, bare, str(demos), st,
                                                      pred_path, k))
               for st, k in keys.items()]  # fmt: skip
-    return dict(zip(keys, Runner(at.cache, workers, at.log).run(pieces), strict=True))
+    return dict(zip(keys, runner.run(pieces), strict=True))
 
 
 def _dagger_cache(stage: str, variant: Variant) -> str:
@@ -232,10 +232,10 @@ def _dagger_piece(at: Place, job: DaggerJob, pred_path: str | None, log: Log) ->
 
 
 def dagger_stages(
-    at: Place, jobs: list[DaggerJob], pred_path: str | None, workers: int
+    at: Place, jobs: list[DaggerJob], pred_path: str | None, runner: Runner
 ) -> list[dict[str, Any]]:
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
-    yet cached first in ``workers`` parallel processes (each run is one core's work:
+    yet cached first in the ``runner``'s worker processes (each run is one core's work:
     one-thread training and small-batch flights), the longest first (the larger network
     trains longest, so no worker idles at the end). Returns :func:`dagger_stage`'s outputs."""
     bare = replace(at, log=print)
@@ -243,7 +243,7 @@ def dagger_stages(
                                                     jobs[i].variant.network == "mlp3"))  # fmt: skip
     pieces = [Piece(_dagger_cache(jobs[i].stage, jobs[i].variant), jobs[i].key,
                     partial(_dagger_piece, bare, jobs[i], pred_path)) for i in order]  # fmt: skip
-    done = dict(zip(order, Runner(at.cache, workers, at.log).run(pieces), strict=True))
+    done = dict(zip(order, runner.run(pieces), strict=True))
     return [done[i] for i in range(len(jobs))]
 
 

@@ -76,8 +76,7 @@ class _Run:
     def __init__(self, settings: ReproduceSettings, log: Log):
         out = settings.out
         self.place = Place(settings, out / "cache", out / "models", log)
-        self.workers = settings.workers or default_workers()
-        self.runner = Runner(out / "cache", self.workers, log)
+        self.runner = Runner(out / "cache", settings.workers or default_workers(), log)
         self.demos = out / "demos"
         self.timings: dict[str, float] = {}
         base_key = {"seed": settings.seed, "quick": settings.quick,
@@ -169,7 +168,7 @@ def _policies(run: _Run, pred_path: str | None) -> None:
     keys = {stage: {**run.learn_key, "files": run.files_key(types), "stage": stage,
                     "models": list(MODELS["policy"])}
             for stage, types in STAGE_TYPES.items()}  # fmt: skip
-    for stage, out in policy_stages(run.place, run.demos, pred_path, keys, run.workers).items():
+    for stage, out in policy_stages(run.place, run.demos, pred_path, keys, run.runner).items():
         run.learned[("policy", stage)] = out
 
 
@@ -206,7 +205,7 @@ def _dagger(run: _Run, pred_path: str | None) -> None:
         for stage in STAGE_TYPES
         for v in settings.dagger_variants(stage)
     ]
-    done = dagger_stages(run.place, jobs, pred_path, run.workers)
+    done = dagger_stages(run.place, jobs, pred_path, run.runner)
     for job, out in zip(jobs, done, strict=True):
         run.learned[("policy", job.stage)][job.variant.key] = out
 
