@@ -67,6 +67,11 @@ observation; the last one is in ``info["final_obs"]`` (an object array, None els
 ``autoreset`` is True are no transitions and are masked out of the update. stable-baselines3
 wants its own ``VecEnv`` with same-step resets: ``SAME_STEP`` with ``final_obs`` as its
 ``terminal_observation`` and ``truncated`` as ``TimeLimit.truncated``.
+
+**Where it lives.** The batch, the reward and the autoreset are
+:class:`nasfm.learn.vector_env.BatchedCompanionEnv` (no Gymnasium in it, so that
+:mod:`nasfm.learn.rl` trains in it); this class adds the spaces, the metadata and Gymnasium's
+``VectorEnv`` base.
 """
 
 from __future__ import annotations
@@ -77,43 +82,18 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
-from pydantic import Field
 
-from .config import FeatureParams, Frozen, SimParams
-from .evaluation.contacts import KIND_NAMES
-from .perception.features import Layout, feature_vector, feature_width
-from .sim.engine import step
-from .sim.repack import put
-from .sim.state import Contact, Outcome, WorldBatch, from_specs
-from .world.generate import generate
-from .world.metric import proxemic_score
+from .config import FeatureParams, SimParams
+from .learn.vector_env import BatchedCompanionEnv, RewardParams
+from .perception.features import Layout
 from .world.spec import EnvSpec
 
 __all__ = ["CompanionVectorEnv", "RewardParams"]
 
-#: The contact bits of each kind of ``KIND_NAMES``, in its order.
-_KIND_BITS = np.array([int(Contact[k.upper()]) for k in KIND_NAMES], dtype=np.int8)
-_OBSTACLE_BITS = int(Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS)
-#: Highest index a reset draws (the single environment's bound).
-_INDEX_BOUND = 2**31 - 1
 
-
-class RewardParams(Frozen):
-    """The reward of :class:`CompanionVectorEnv`: the proxemic metric minus costs."""
-
-    person_cost: float = Field(10.0, ge=0, description="per frame touching a person")
-    obstacle_cost: float = Field(
-        1.0, ge=0, description="per frame touching an obstacle, the floor or the bounds"
-    )
-    command_weight: float = Field(
-        0.01, ge=0, description="times |a_t - a_(t-1)|² / a_max², the command's change"
-    )
-
-
-class CompanionVectorEnv(gymnasium.vector.VectorEnv):
+class CompanionVectorEnv(BatchedCompanionEnv, gymnasium.vector.VectorEnv):
     """``num_envs`` drones beside their companions, stepped as one batch (see the module).
 
     Args:
@@ -127,6 +107,8 @@ class CompanionVectorEnv(gymnasium.vector.VectorEnv):
         feature_params: the force features' settings.
         sim_params: the simulator's settings.
         autoreset_mode: ``NEXT_STEP`` (default) or ``SAME_STEP``.
+        **training: :class:`~nasfm.learn.vector_env.BatchedCompanionEnv`'s ``index_start``,
+            ``passers_by``, ``waits``.
     """
 
     def __init__(
@@ -141,93 +123,23 @@ class CompanionVectorEnv(gymnasium.vector.VectorEnv):
         feature_params: FeatureParams | None = None,
         sim_params: SimParams | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **training: Any,
     ) -> None:
-        if num_envs < 1:
-            raise ValueError(f"CompanionVectorEnv: num_envs must be ≥ 1, got {num_envs}")
-        types = [env_type] * num_envs if isinstance(env_type, str) else list(env_type)
-        if specs is not None:
-            types = [s.env_type for s in specs]
-        if len(types) != num_envs:
-            raise ValueError(f"CompanionVectorEnv: {len(types)} environments for {num_envs}")
-        self.specs = None if specs is None else tuple(specs)
         mode = AutoresetMode(autoreset_mode)
         if mode is AutoresetMode.DISABLED:
             raise ValueError("CompanionVectorEnv: autoreset_mode NEXT_STEP or SAME_STEP")
-        self.num_envs = num_envs
-        self.env_types = tuple(types)
-        self.gen_seed = int(seed)
-        self.layout = Layout(layout)
-        self.reward_params = reward or RewardParams()
-        self.feature_params = feature_params or FeatureParams()
-        self.sim_params = sim_params or SimParams()
+        BatchedCompanionEnv.__init__(
+            self, num_envs, env_type, specs=specs, seed=seed, layout=layout, reward=reward,
+            feature_params=feature_params, sim_params=sim_params,
+            same_step=mode is AutoresetMode.SAME_STEP, **training,
+        )  # fmt: skip
         self.metadata = {"render_modes": [], "autoreset_mode": mode}
         a = self.sim_params.a_max
-        n = feature_width(self.layout)
+        n = self.obs_width
         self.single_action_space = spaces.Box(-a, a, shape=(3,), dtype=np.float32)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
-        self._rngs: list[np.random.Generator] | None = None
-        self._world: WorldBatch | None = None
-        self.env_index = np.zeros(num_envs, dtype=np.int64)
-        self._autoreset = np.zeros(num_envs, dtype=bool)
-        self._command = np.zeros((num_envs, 3))
-        self._contact = np.zeros(num_envs, dtype=np.int8)
-        self._ep_metric = np.zeros(num_envs)
-        self._ep_frames = np.zeros(num_envs, dtype=np.int64)
-        self._ep_return = np.zeros(num_envs)
-        self._ep_contacts = np.zeros((num_envs, len(KIND_NAMES)), dtype=np.int64)
-
-    @property
-    def world(self) -> WorldBatch:
-        """The current batch (read-only)."""
-        if self._world is None:
-            raise RuntimeError("CompanionVectorEnv: call reset() first")
-        return self._world
-
-    # ------------------------------------------------------------------------- resets
-
-    def _seed(self, seed: int | Sequence[int] | None) -> None:
-        if seed is None and self._rngs is not None:
-            return
-        if seed is None or isinstance(seed, int | np.integer):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = [int(s) for s in seed]
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"reset: {len(seeds)} seeds for {self.num_envs} environments")
-        self._rngs = [seeding.np_random(s)[0] for s in seeds]
-
-    def _fresh(self, rows: np.ndarray) -> WorldBatch:
-        """The next environment of each of ``rows``, packed into one batch."""
-        assert self._rngs is not None
-        specs = []
-        for i in rows.tolist():  # one generator per environment: a loop over the resets only
-            if self.specs is not None:
-                specs.append(self.specs[i])
-                index = self.specs[i].meta.index
-                self.env_index[i] = -1 if index is None else index
-                continue
-            index = int(self._rngs[i].integers(0, _INDEX_BOUND))
-            self.env_index[i] = index
-            specs.append(generate(self.env_types[i], index, self.gen_seed))
-        return from_specs(specs, params=self.sim_params)
-
-    def _restart(self, rows: np.ndarray) -> np.ndarray:
-        """Start new episodes in ``rows``; returns their first observations (k, n)."""
-        fresh = self._fresh(rows)
-        if self._world is None or rows.size == self.num_envs:
-            self._world = fresh
-        else:
-            self._world = put(self._world, rows, fresh)
-        self._command[rows] = 0.0
-        self._contact[rows] = fresh.contact
-        self._ep_metric[rows] = self._metric(fresh)
-        self._ep_frames[rows] = 1
-        self._ep_return[rows] = 0.0
-        self._ep_contacts[rows] = 0
-        self._autoreset[rows] = False
-        return self._observe(fresh)
 
     def reset(
         self,
@@ -236,116 +148,5 @@ class CompanionVectorEnv(gymnasium.vector.VectorEnv):
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode in every environment (or in ``options["reset_mask"]``'s)."""
-        super().reset(seed=seed if isinstance(seed, int | None) else None)
-        self._seed(seed)
-        mask = (options or {}).get("reset_mask")
-        if mask is None or self._world is None:
-            rows = np.arange(self.num_envs)
-        else:
-            mask = np.asarray(mask, dtype=bool)
-            if mask.shape != (self.num_envs,):
-                raise ValueError(f"reset_mask must have shape ({self.num_envs},), {mask.shape}")
-            rows = np.flatnonzero(mask)
-        fresh_obs = self._restart(rows)
-        obs = fresh_obs if rows.size == self.num_envs else self._observe(self.world)
-        zero = np.zeros(self.num_envs)
-        reset = np.zeros(self.num_envs, dtype=bool)
-        reset[rows] = True
-        return obs, self._info(zero, zero, zero, reset)
-
-    # ------------------------------------------------------------------------- the step
-
-    def _metric(self, world: WorldBatch) -> np.ndarray:
-        xy = world.companion_pos
-        centre = np.concatenate([xy, np.full((xy.shape[0], 1), self.feature_params.centre_height)],
-                                axis=1)  # fmt: skip
-        return proxemic_score(centre, world.drone_pos)
-
-    def _observe(self, world: WorldBatch) -> np.ndarray:
-        predicted = world.companion_pos + world.companion_vel * self.feature_params.horizon
-        return feature_vector(world, predicted, self.layout, self.feature_params).astype(np.float32)
-
-    def _info(self, metric, contact_cost, command_cost, autoreset) -> dict[str, Any]:
-        w = self.world
-        return {
-            "metric": metric,
-            "contact_cost": contact_cost,
-            "command_cost": command_cost,
-            "contact": w.contact.copy(),
-            "outcome": w.outcome.copy(),
-            "time": w.time,
-            "env_index": self.env_index.copy(),
-            "autoreset": autoreset,
-        }
-
-    def _costs(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = self.reward_params
-        bits = self.world.contact.astype(np.int64)
-        contact_cost = (r.person_cost * ((bits & int(Contact.PERSON)) != 0)
-                        + r.obstacle_cost * ((bits & _OBSTACLE_BITS) != 0))  # fmt: skip
-        change = np.sum((command - self._command) ** 2, axis=1) / self.sim_params.a_max**2
-        return contact_cost, r.command_weight * change
-
-    def _episode_stats(self, done: np.ndarray, reward: np.ndarray) -> dict[str, np.ndarray]:
-        """Book the step, then the ended episodes' figures (zero where ``done`` is False)."""
-        bits = self.world.contact
-        onset = (bits[:, None] & _KIND_BITS) & ~(self._contact[:, None] & _KIND_BITS)
-        self._ep_contacts += onset != 0
-        self._contact = bits.copy()
-        self._ep_return += reward
-        stats: dict[str, np.ndarray] = {
-            "metric": np.where(done, self._ep_metric / np.maximum(self._ep_frames, 1), 0.0),
-            "outcome": np.where(done, self.world.outcome, 0).astype(np.int8),
-            "length": np.where(done, self._ep_frames - 1, 0),
-            "return": np.where(done, self._ep_return, 0.0),
-        }
-        for k, name in enumerate(KIND_NAMES):
-            stats[f"contacts_{name}"] = np.where(done, self._ep_contacts[:, k], 0)
-        return stats
-
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Fly one frame in every environment with ``actions`` (num_envs, 3) m/s²."""
-        a = self.sim_params.a_max
-        command = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 3)
-        rows = np.flatnonzero(self._autoreset)  # NEXT_STEP: these start again, unflown
-        if rows.size:
-            command = command.copy()
-            command[rows] = 0.0
-        self._world = step(self.world, command, self.sim_params)
-        command = np.clip(command, -a, a)
-        metric = self._metric(self._world)
-        contact_cost, command_cost = self._costs(command)
-        stepped = ~self._autoreset
-        for term in (metric, contact_cost, command_cost):
-            term[rows] = 0.0
-        reward = metric - contact_cost - command_cost
-        self._command = command
-        self._ep_metric += np.where(stepped, metric, 0.0)
-        self._ep_frames += stepped
-        outcome = self._world.outcome
-        terminated = stepped & ((outcome == Outcome.REACHED) | (outcome == Outcome.COLLISION))
-        truncated = stepped & (outcome == Outcome.TIMEOUT)
-        done = terminated | truncated
-        stats = self._episode_stats(done, reward)
-        obs = self._observe(self._world)
-        reset = np.zeros(self.num_envs, dtype=bool)
-        info: dict[str, Any] = {}
-        if self.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP and done.any():
-            ended = np.flatnonzero(done)
-            final_obs = np.full(self.num_envs, None, dtype=object)
-            for i in ended.tolist():  # Gymnasium's layout: one array per ended environment
-                final_obs[i] = obs[i].copy()
-            info["final_info"] = self._info(metric, contact_cost, command_cost, reset.copy())
-            info["final_info"]["episode_stats"] = stats
-            info.update(final_obs=final_obs, _final_obs=done, _final_info=done)
-            rows = ended
-        if rows.size:
-            obs[rows] = self._restart(rows)
-            reset[rows] = True
-        next_step = self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
-        self._autoreset = done if next_step else np.zeros(self.num_envs, dtype=bool)
-        info.update(self._info(metric, contact_cost, command_cost, reset))
-        info.update(episode_stats=stats, _episode_stats=done)
-        return obs, reward, terminated, truncated, info
+        gymnasium.vector.VectorEnv.reset(self, seed=seed if isinstance(seed, int | None) else None)
+        return BatchedCompanionEnv.reset(self, seed=seed, options=options)

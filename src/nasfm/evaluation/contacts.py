@@ -24,16 +24,11 @@ from scipy.spatial import cKDTree
 
 from ..config import FeatureParams, PeopleParams
 from ..sim.episode import Episode
-from ..sim.state import Contact
+from ..sim.state import CONTACT_KINDS, Contact
 
 __all__ = ["KIND_NAMES", "contact_events", "contact_summary", "coverage"]
 
-_KINDS = (
-    (Contact.PERSON, "person"),
-    (Contact.OBSTACLE, "obstacle"),
-    (Contact.FLOOR, "floor"),
-    (Contact.BOUNDS, "bounds"),
-)
+_KINDS = CONTACT_KINDS
 #: What the drone can touch, by name, in the order the tables give them.
 KIND_NAMES: tuple[str, ...] = tuple(name for _, name in _KINDS)
 

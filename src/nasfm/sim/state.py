@@ -36,6 +36,7 @@ from .flight import FlightModel, FlightState
 from .flight.ideal import IdealFlight
 
 __all__ = [
+    "CONTACT_KINDS",
     "Contact",
     "Outcome",
     "State",
@@ -67,6 +68,15 @@ class Contact(enum.IntFlag):
     FLOOR = 2
     PERSON = 4  # companion or bot
     BOUNDS = 8
+
+
+#: What the drone can touch, each kind's bit and name, in the order the tables give them.
+CONTACT_KINDS: tuple[tuple[Contact, str], ...] = (
+    (Contact.PERSON, "person"),
+    (Contact.OBSTACLE, "obstacle"),
+    (Contact.FLOOR, "floor"),
+    (Contact.BOUNDS, "bounds"),
+)
 
 
 def _take_fields(obj, index):
