@@ -17,10 +17,11 @@ from nasfm.cli import app
 from nasfm.config import SimParams
 from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.onnx import export_folder
-from nasfm.deploy.runtime import OnnxModel, load_models
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.learned import parse_learned
 from nasfm.learn.models import load_model, save_model
+from nasfm.learn.modelset import ModelSet
+from nasfm.learn.onnx_model import OnnxModel
 from nasfm.sim.engine import step
 from nasfm.sim.state import from_specs
 from nasfm.stages import find_model_file, stage_of_type
@@ -118,7 +119,7 @@ def test_a_variant_keeps_its_name_through_the_export(models, tmp_path):
     for stem, model in (("policy-KL-mlp3", plain), ("policy-KL-mlp3-dagger", variant)):
         np.testing.assert_allclose(OnnxModel(folder / f"{stem}.onnx").predict(X),
                                    FastModel(model).predict(X), rtol=0, atol=1e-6)  # fmt: skip
-    picked = load_models(folder, "onnx", policy="mlp3-dagger").policy
+    picked = ModelSet.load(folder, fmt="onnx", policy="mlp3-dagger").policy
     assert picked.path.name == "policy-KL-mlp3-dagger.onnx"
 
 
@@ -185,7 +186,7 @@ def _fly_core_beside_sim(core: ControllerCore, controller, env, frames: int):
 def test_the_core_gives_the_simulators_commands(models, env, safety):
     controller = _learned(f"{models['set']},safety={'on' if safety else 'off'}")
     params = CoreParams(area=False, safety=safety)
-    core = ControllerCore(env, load_models(models["set"], "npz"), params)
+    core = ControllerCore(env, ModelSet.load(models["set"], fmt="npz"), params)
     sim_cmd, core_cmd = _fly_core_beside_sim(core, controller, env, 90)
     assert np.abs(sim_cmd).max() > 0.1  # the models do something
     np.testing.assert_allclose(core_cmd, sim_cmd, rtol=0, atol=1e-9)
@@ -193,8 +194,8 @@ def test_the_core_gives_the_simulators_commands(models, env, safety):
 
 def test_the_core_runs_the_same_from_onnx_files(models):
     env = generate("K", 1, 0)
-    npz = ControllerCore(env, load_models(models["set"], "npz"))
-    onnx_core = ControllerCore(env, load_models(models["set"], "onnx"))
+    npz = ControllerCore(env, ModelSet.load(models["set"], fmt="npz"))
+    onnx_core = ControllerCore(env, ModelSet.load(models["set"], fmt="onnx"))
     a, b = _fly_core_beside_sim(npz, _learned(str(models["set"])), env, 60)
     c, d = _fly_core_beside_sim(onnx_core, _learned(str(models["set"])), env, 60)
     np.testing.assert_allclose(d, b, rtol=0, atol=1e-9)
@@ -202,7 +203,7 @@ def test_the_core_runs_the_same_from_onnx_files(models):
 
 def test_the_core_waits_for_every_input_then_hovers_on_stale_input(models):
     env = generate("D", 0, 0)  # bots: every one of them must be seen
-    core = ControllerCore(env, load_models(models["set"]), CoreParams(max_age=0.25))
+    core = ControllerCore(env, ModelSet.load(models["set"], fmt="onnx"), CoreParams(max_age=0.25))
     world = from_specs([env])
     assert core.people == world.people_pos.shape[1] > 2
     core.observe_drone(0.0, world.drone_pos[0], world.drone_vel[0])
@@ -227,7 +228,7 @@ def test_the_area_constraint_holds_against_a_policy_that_pulls_out(models):
     env = generate("K", 2, 0)
     hi = np.array([4.0, 4.0, 3.0])
     params = CoreParams(bounds=((-4.0, -4.0, 0.5), tuple(hi)))
-    core = ControllerCore(env, load_models(models["set"]), params)
+    core = ControllerCore(env, ModelSet.load(models["set"], fmt="onnx"), params)
     pos, vel = np.array([1.5, 0.0, 2.0]), np.array([2.0, 0.0, 0.0])
     companion = np.array([12.0, 1.0])  # far outside: the follow law pulls the drone out
     braked = 0
@@ -251,10 +252,10 @@ sys.modules["torch"] = None
 sys.modules["sklearn"] = None
 import numpy as np
 from nasfm.deploy.core import ControllerCore
-from nasfm.deploy.runtime import load_models
+from nasfm.learn.modelset import ModelSet
 from nasfm.world.generate import generate
 from nasfm.world.spec import save_env
-core = ControllerCore(generate("K", 0, 0), load_models({str(models["set"])!r}))
+core = ControllerCore(generate("K", 0, 0), ModelSet.load({str(models["set"])!r}, fmt="onnx"))
 core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
 core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
 print(json.dumps(core.command(0.0).accel.tolist()))
@@ -262,7 +263,7 @@ print(json.dumps(core.command(0.0).accel.tolist()))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr
-    core = ControllerCore(generate("K", 0, 0), load_models(models["set"], "npz"))
+    core = ControllerCore(generate("K", 0, 0), ModelSet.load(models["set"], fmt="npz"))
     core.observe_drone(0.0, [0.0, -1.5, 2.2], [0.0, 0.0, 0.0])
     core.observe_person(0, 0.0, [0.0, 0.0], [0.5, 0.0])
     np.testing.assert_allclose(json.loads(out.stdout), core.command(0.0).accel, atol=1e-9)

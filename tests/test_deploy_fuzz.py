@@ -21,9 +21,9 @@ import deploy_models
 from nasfm.cli import app
 from nasfm.config import SimParams
 from nasfm.deploy.core import ControllerCore, CoreParams
-from nasfm.deploy.modelcheck import PROPS
 from nasfm.deploy.onnx import export_folder
-from nasfm.deploy.runtime import ModelFiles, load_models
+from nasfm.learn.modelcheck import PROPS
+from nasfm.learn.modelset import ModelSet
 from nasfm.perception.features import LAYOUTS
 from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
@@ -169,11 +169,11 @@ def test_the_fuzz_never_gets_a_bad_command_out_and_every_cause_is_said(models):
     rng = np.random.default_rng(31)
     env = generate("D", 0, 0)
     world = from_specs([env])
-    files = load_models(models)
+    files = ModelSet.load(models, fmt="onnx")
     liar = Liar(files.policy, rng)
     clock = FakeClock()
     bounds = ((-25.0, -25.0, 0.2), (25.0, 25.0, 6.0))
-    core = ControllerCore(env, ModelFiles(liar, files.predictor, files.detector),
+    core = ControllerCore(env, ModelSet(files.folder, liar, files.predictor, files.detector),
                           CoreParams(bounds=bounds), clock=clock)  # fmt: skip
     liar.armed = True
     slots = len(core.names)
@@ -268,7 +268,9 @@ def test_the_fuzz_never_gets_a_bad_command_out_and_every_cause_is_said(models):
 def test_a_cause_is_said_once_and_again_at_most_every_report_period(models):
     env = generate("K", 0, 0)
     clock = FakeClock()
-    core = ControllerCore(env, load_models(models), CoreParams(report_period=2.0), clock=clock)
+    core = ControllerCore(
+        env, ModelSet.load(models, fmt="onnx"), CoreParams(report_period=2.0), clock=clock
+    )
     lines = []
     for k in range(1000):  # 10 s of the same NaN odometry at 100 Hz
         clock.t = k * 0.01
@@ -305,7 +307,7 @@ def test_lost_input_hovers_within_100_ms_on_a_fake_clock(models):
     p = CoreParams()
     assert p.max_age + 0.01 <= 0.1  # the default and the node's 100 Hz watchdog: in time
     clock = FakeClock()
-    core = ControllerCore(generate("K", 0, 0), load_models(models), p, clock=clock)
+    core = ControllerCore(generate("K", 0, 0), ModelSet.load(models, fmt="onnx"), p, clock=clock)
     last = _feed_30hz(core, clock, 60) - T0
     hovers = []
     for tick in range(1, 101):  # 1 s of watchdog ticks every 10 ms, nothing arrives
@@ -327,7 +329,7 @@ def test_lost_input_hovers_within_100_ms_on_a_fake_clock(models):
 
 def test_pause_hovers_at_once_and_resume_flies_again(models):
     clock = FakeClock()
-    core = ControllerCore(generate("K", 0, 0), load_models(models), clock=clock)
+    core = ControllerCore(generate("K", 0, 0), ModelSet.load(models, fmt="onnx"), clock=clock)
     last = _feed_30hz(core, clock, 30)
     cmd = core.pause(True)
     assert cmd.hover and cmd.reason == "paused" and cmd.stamp == last
@@ -341,7 +343,9 @@ def test_pause_hovers_at_once_and_resume_flies_again(models):
 
 def test_outside_the_area_the_command_flies_back_in_and_says_so(models):
     bounds = ((-4.0, -4.0, 0.5), (4.0, 4.0, 3.0))
-    core = ControllerCore(generate("K", 0, 0), load_models(models), CoreParams(bounds=bounds))
+    core = ControllerCore(
+        generate("K", 0, 0), ModelSet.load(models, fmt="onnx"), CoreParams(bounds=bounds)
+    )
     core.observe_drone(T0, [4.5, 0.0, 0.2], [1.0, 0.0, 0.0])  # beyond x max, below z min
     core.observe_person(0, T0, [0.0, 0.0], [0.0, 0.0])
     cmd = core.command(T0)
@@ -360,7 +364,7 @@ def test_outside_the_area_the_command_flies_back_in_and_says_so(models):
 
 
 def test_the_body_velocity_is_the_setpoint_in_the_drones_yawed_frame(models):
-    core = ControllerCore(generate("K", 0, 0), load_models(models))
+    core = ControllerCore(generate("K", 0, 0), ModelSet.load(models, fmt="onnx"))
     yaw = 0.5 * math.pi  # facing +y: world +x is the body's -y (right)
     q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
     core.observe_drone(T0, [0.0, -1.5, 2.0], [0.3, 0.0, 0.0], q)
@@ -476,7 +480,7 @@ def _policy_edits():
 
 def _refusal(folder, fmt: str, **names) -> str:
     with pytest.raises(ValueError) as err:
-        load_models(folder, fmt, **names)
+        ModelSet.load(folder, **names, fmt=fmt)
     line = str(err.value)
     assert "\n" not in line and line == line.strip(), line
     return line
@@ -607,8 +611,8 @@ def test_export_onnx_writes_nothing_when_one_model_file_is_bad(models, tmp_path)
 
 
 def test_a_policy_object_of_the_wrong_shape_is_refused_by_the_core(models):
-    """The core checks the models it is given (not only those load_models read)."""
-    files = load_models(models)
+    """The core checks the models it is given (not only those ModelSet.load read)."""
+    files = ModelSet.load(models, fmt="onnx")
 
     class FiveOut:
         def __init__(self, inner):
@@ -622,7 +626,7 @@ def test_a_policy_object_of_the_wrong_shape_is_refused_by_the_core(models):
 
     with pytest.raises(ValueError, match=r"policy-KL-mlp3\.onnx: outputs: 5 values per input, "
                                          r"a policy gives 3"):  # fmt: skip
-        ControllerCore(generate("K", 0, 0), ModelFiles(FiveOut(files.policy), None, None))
+        ControllerCore(generate("K", 0, 0), ModelSet(files.folder, FiveOut(files.policy)))
 
 
 def test_the_command_line_says_what_is_wrong_with_a_model_file(models, tmp_path):

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..deploy.core import ControllerCore
-from ..deploy.runtime import load_models
+from ..learn.modelset import ModelSet
 from ..sim.state import from_specs
 from ..stages import stage_of_type
 from ..world.spec import load_env
@@ -40,7 +40,7 @@ def bench_core(
     world = from_specs([env])
     out: dict[str, Any] = {}
     for fmt in ("onnx", "npz"):
-        files = load_models(models, fmt, policy=policy, stage=stage_of_type(env.env_type))
+        files = ModelSet.load(models, policy, stage=stage_of_type(env.env_type), fmt=fmt)
         core = ControllerCore(env, files)
         times = []
         for k in range(frames):

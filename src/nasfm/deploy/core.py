@@ -27,8 +27,8 @@ setpoint), whatever it is given:
   and bots) have been observed;
 - **pause**: hover while paused;
 - **models**: each model's every output is checked (finite, the right shape); a failure of the
-  chain gives hover; the models are checked at construction (:func:`~nasfm.deploy.runtime.
-  check_models`);
+  chain gives hover; the models are checked at construction (:meth:`~nasfm.learn.modelset.
+  ModelSet.check`);
 - **area** (the environment file's bounds or ``CoreParams.bounds``): inside, a command that
   would carry the drone out of them within its stopping distance is braked (the rule of
   :mod:`nasfm.control.safety`, per axis); outside them (the geofence), the command flies the
@@ -61,6 +61,8 @@ import numpy as np
 from ..config import FeatureParams, SimParams
 from ..control.nasfm import NASFMController
 from ..control.safety import SafetyFilter, SafetyParams
+from ..learn.modelcheck import OUTPUTS
+from ..learn.modelset import ModelSet
 from ..perception.collision import CollisionDetector
 from ..perception.predictor import ConstantVelocityPredictor
 from ..sim.state import from_specs
@@ -88,8 +90,6 @@ from .guard import (
     check_stamp,
     check_vector,
 )
-from .modelcheck import OUTPUTS
-from .runtime import ModelFiles, check_models
 
 __all__ = ["Command", "ControllerCore", "CoreParams", "ResampledPathPredictor", "observed_world"]
 
@@ -113,13 +113,13 @@ class ControllerCore:
     def __init__(
         self,
         env: EnvSpec,
-        models: ModelFiles,
+        models: ModelSet,
         params: CoreParams | None = None,
         features: FeatureParams | None = None,
         sim: SimParams | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        check_models(models)
+        models.check()
         self.env = env
         self.params = params or CoreParams()
         self.sim = sim or SimParams()

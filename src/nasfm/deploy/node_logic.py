@@ -26,6 +26,7 @@ import numpy as np
 
 from ..config import SimParams
 from ..episodes.store import episode_summary
+from ..learn.modelset import ModelSet
 from ..sim.conditions import Conditions, Disturbances
 from ..sim.engine import step
 from ..sim.episode import Episode
@@ -34,19 +35,18 @@ from ..stages import stage_of_type
 from ..world.spec import EnvSpec
 from .core import Command, ControllerCore, CoreParams
 from .node_params import HOVER_WITHIN, Resolved
-from .runtime import ModelFiles, load_models
 
 __all__ = ["ControllerLoop", "SimLoop", "controller_core", "controller_rows", "sim_rows"]
 
 
-def controller_core(models: Path, env: EnvSpec, p: Resolved) -> tuple[ControllerCore, ModelFiles]:
+def controller_core(models: Path, env: EnvSpec, p: Resolved) -> tuple[ControllerCore, ModelSet]:
     """The core a controller node runs and the models it loaded.
 
     Raises:
         ValueError: a bad model folder or file (one line naming the file and the reason).
     """
     names = {k: p[k] or None for k in ("policy", "predictor", "collision")}
-    files = load_models(models, p["format"], **names, stage=stage_of_type(env.env_type))
+    files = ModelSet.load(models, **names, stage=stage_of_type(env.env_type), fmt=p["format"])
     params = CoreParams(max_age=p["max_age"], rate=p["rate"], frame=p["frame_id"],
                         area=p["area"], safety=p["safety"])  # fmt: skip
     return ControllerCore(env, files, params), files
@@ -138,7 +138,7 @@ def _model_name(model: Any) -> str | None:
     return str(getattr(model, "path", None) or model.stem)
 
 
-def controller_rows(loop: ControllerLoop, files: ModelFiles, p: Resolved) -> list[tuple[str, str]]:
+def controller_rows(loop: ControllerLoop, files: ModelSet, p: Resolved) -> list[tuple[str, str]]:
     """What a controller node runs, for its start-up block."""
     core = loop.core
     if loop.sync:

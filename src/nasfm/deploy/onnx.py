@@ -17,11 +17,11 @@ Metadata (``metadata_props``, UTF-8 strings): ``nasfm.format`` (``"nasfm.onnx"``
 ``nasfm.format_version`` (``"1"``), ``nasfm.kind``, ``nasfm.stage``, ``nasfm.model``,
 ``nasfm.layout``, ``nasfm.feature_names`` and ``nasfm.target_names`` (JSON lists),
 ``nasfm.threshold``, and ``nasfm.metadata`` (the model file's whole JSON metadata: dataset window
-and horizon of a predictor, training, metrics). :class:`~nasfm.deploy.runtime.OnnxModel` reads
+and horizon of a predictor, training, metrics). :class:`~nasfm.learn.onnx_model.OnnxModel` reads
 them back.
 
 This module imports the training stack (torch) to read the model files; running the exported
-files needs only onnxruntime (:mod:`nasfm.deploy.runtime`).
+files needs only onnxruntime (:class:`~nasfm.learn.modelset.ModelSet` with ``fmt="onnx"``).
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from onnx import TensorProto, helper, numpy_helper
 
 from ..io_utils import atomic_path
 from ..learn.fastmlp import FastMLP, FastModel
+from ..learn.modelcheck import FORMAT, FORMAT_VERSION, check_model
 from ..learn.models import Model, ModelName, load_model
-from .modelcheck import FORMAT, FORMAT_VERSION, check_model
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "OPSET", "export_folder", "export_model", "model_graph"]
 
@@ -143,7 +143,7 @@ def export_folder(
 ) -> list[Path]:
     """Export every ``<kind>-<stage>-<model>.npz`` of ``model_dir``; returns the files written.
 
-    All or nothing: every model file is read, checked (:func:`~nasfm.deploy.modelcheck.
+    All or nothing: every model file is read, checked (:func:`~nasfm.learn.modelcheck.
     check_model`: what the deployed controller could not run is refused) and turned into its
     graph before the first file is written; a file that cannot be written removes those this
     call wrote before it.

@@ -41,7 +41,8 @@ from ..config import FeatureParams
 from ..episodes.store import StoreError, read_episode_table
 from ..io_utils import atomic_path
 from ..learn.datasets import DatasetError, load_dataset
-from ..learn.models import MODELS, check_layout, load_model, model_filename
+from ..learn.models import MODELS, check_layout
+from ..learn.modelset import models_of
 from ..world.metric import MetricParams
 from .segments import collision_segment, path_segment, policy_segment
 
@@ -87,22 +88,16 @@ _DPI = 110
 
 
 def _load_models(models_dir: PathLike | None, kind: str, stage: str, dataset: Any) -> dict:
-    """``{model name: Model}`` of one kind and stage, in the thesis's order; bad files skipped."""
-
-    if models_dir is None or not Path(models_dir).is_dir():
-        return {}
+    """``{model name: model}`` of one kind and stage, in the thesis's order (the model set's
+    reader); files that cannot be read or do not take the dataset's columns are skipped."""
     out = {}
-    for name in MODELS[kind]:
-        path = Path(models_dir) / model_filename(kind, stage, name)
-        if not path.is_file():
-            continue
+    for name, model in models_of(models_dir, kind, stage, tuple(MODELS[kind])).items():
         try:
-            model = load_model(path)
             check_layout(model, dataset)
-        except ValueError as exc:  # ModelFileError, LayoutMismatchError
+        except ValueError as exc:  # LayoutMismatchError
             log.warning("figures: skipping %s", exc)
             continue
-        out[str(name)] = model
+        out[name] = model
     return out
 
 

@@ -10,10 +10,10 @@ detector: one); and a model that, run on a few probe inputs, gives outputs of th
 or not finite (NaN weights, a hand-edited graph).
 
 :func:`onnx_weights` reads the weights (initializers) of an ONNX file with a few lines of
-protobuf wire format, so :class:`~nasfm.deploy.runtime.OnnxModel` refuses NaN or infinite
+protobuf wire format, so :class:`~nasfm.learn.onnx_model.OnnxModel` refuses NaN or infinite
 weights without the ``onnx`` package (a deployment install has onnxruntime only). The format's
 names (:data:`FORMAT`, :data:`FORMAT_VERSION`, :data:`PROPS`) live here, read by the exporter
-(:mod:`nasfm.deploy.onnx`) and the runtime alike.
+(:mod:`nasfm.deploy.onnx`) and the reader (:mod:`nasfm.learn.onnx_model`) alike.
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def check_model(model: Any, kind: str) -> None:
     """Refuse ``model`` unless the controller can run it as ``kind`` (see the module docstring).
 
     Args:
-        model: a loaded model (:class:`~nasfm.deploy.runtime.OnnxModel`,
+        model: a loaded model (:class:`~nasfm.learn.onnx_model.OnnxModel`,
             :class:`~nasfm.learn.fastmlp.FastModel`, or anything with their interface).
         kind: ``policy``, ``predictor`` or ``collision``.
 

@@ -1,35 +1,40 @@
-"""Run the exported models without torch or scikit-learn: onnxruntime and numpy only.
+"""Exported models (``.onnx``) run without torch or scikit-learn: onnxruntime and numpy only.
 
 :class:`OnnxModel` has the inference interface of :class:`~nasfm.learn.models.Model` and
 :class:`~nasfm.learn.fastmlp.FastModel` (``predict``, ``predict_proba``, ``decision``, and
 ``kind``, ``stage``, ``name``, ``layout``, ``feature_names``, ``metadata``, ``stem``,
-``threshold``), so the controller core (:mod:`nasfm.deploy.core`) runs from ``.onnx`` files
-alone. :func:`load_models` picks the policy, path predictor and collision detector of a folder
-(``.onnx`` files; ``.npz`` model files through the training stack when asked for) and checks
-each (:class:`OnnxModel`'s own checks, then :func:`~nasfm.deploy.modelcheck.check_model`): a
-model the controller could not run on every frame is refused at load, in one line naming the
-file, the field and the reason, never a traceback per frame later.
+``threshold``), so a model set (:class:`~nasfm.learn.modelset.ModelSet`) and the deployed
+controller core run from ``.onnx`` files alone. Everything is checked at load, each refusal one
+line naming the file and the field. onnxruntime is the ``deploy`` extra: it is imported when an
+``.onnx`` file is read, so the rest of the package runs without it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import onnxruntime as ort
 
-from ..stages import ModelKind, find_model_file
-from .modelcheck import FORMAT, FORMAT_VERSION, PROPS, check_model, check_onnx_weights
+from .modelcheck import FORMAT, FORMAT_VERSION, PROPS, check_onnx_weights
 
-__all__ = ["ModelFiles", "OnnxModel", "check_models", "load_models"]
+__all__ = ["MAX_ONNX_BYTES", "OnnxModel"]
 
 
 #: The largest ONNX file read, bytes (ours are a few hundred kB).
 MAX_ONNX_BYTES = 64 << 20
+
+
+def _onnxruntime(path: Path) -> Any:
+    """The onnxruntime module, or one line saying which extra gives it."""
+    try:
+        import onnxruntime  # the deploy extra: only .onnx files need it
+    except ImportError:
+        raise ValueError(f"{path}: an .onnx model needs onnxruntime: pip install "
+                         "'nasfm[deploy]'") from None  # fmt: skip
+    return onnxruntime
 
 
 def _first_line(exc: BaseException) -> str:
@@ -42,7 +47,7 @@ class OnnxModel:
 
     Everything is checked at load (each refusal one line naming the file and the field): the
     file is a readable ONNX model, every weight is finite, the metadata has every property of
-    :data:`~nasfm.deploy.modelcheck.PROPS` in its format (JSON lists of names, a JSON object,
+    :data:`~nasfm.learn.modelcheck.PROPS` in its format (JSON lists of names, a JSON object,
     a threshold), the graph takes one float64 input ``x`` of ``len(feature_names)`` columns and
     gives float64 outputs of ``len(target_names)`` columns (``logit`` and ``probability`` of
     one for a classifier).
@@ -60,6 +65,7 @@ class OnnxModel:
         if self.path.is_file() and self.path.stat().st_size > MAX_ONNX_BYTES:
             raise ValueError(f"{self.path}: larger than {MAX_ONNX_BYTES >> 20} MB: not a model")
         data = self.path.read_bytes()  # OSError: the file and the reason, one line
+        ort = _onnxruntime(self.path)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
@@ -181,79 +187,3 @@ class OnnxModel:
         if not self.is_classifier:
             raise TypeError(f"{self.stem} is a regressor: use predict()")
         return self.session.run(["probability"], {"x": self._inputs(X)})[0][:, 0]
-
-
-@dataclasses.dataclass(frozen=True)
-class ModelFiles:
-    """The models the controller runs (``predictor`` / ``detector`` None: constant velocity /
-    no collision override)."""
-
-    policy: Any
-    predictor: Any | None
-    detector: Any | None
-
-
-def _load_npz(path: Path, kind: str) -> Any:
-    # The training stack (torch) is imported only for .npz files: a deployment install that
-    # runs .onnx files never needs it.
-    from ..learn.fastmlp import FastModel
-    from ..learn.models import load_model
-
-    return FastModel(load_model(path, kind=kind))
-
-
-def _load(path: Path, kind: ModelKind) -> Any:
-    """A model file of ``kind``, refused (one line) unless the controller can run it."""
-    model = OnnxModel(path) if path.suffix == ".onnx" else _load_npz(path, kind)
-    check_model(model, kind)
-    return model
-
-
-def check_models(files: ModelFiles) -> None:
-    """Refuse a set whose models the controller cannot run (:func:`~nasfm.deploy.modelcheck.
-    check_model`: ``"<file>: <field>: <reason>"``)."""
-    for model, kind in ((files.policy, ModelKind.POLICY), (files.predictor, ModelKind.PREDICTOR),
-                        (files.detector, ModelKind.COLLISION)):  # fmt: skip
-        if model is not None:
-            check_model(model, kind)
-
-
-def load_models(
-    folder: str | os.PathLike[str],
-    fmt: str = "onnx",
-    policy: str | None = None,
-    predictor: str | None = None,
-    collision: str | None = None,
-    stage: str | None = None,
-) -> ModelFiles:
-    """The policy, path predictor and collision detector of a model folder, each checked.
-
-    Args:
-        folder: the folder of ``.onnx`` (``fmt="onnx"``) or ``.npz`` (``fmt="npz"``) files.
-        fmt: ``"onnx"`` (onnxruntime only) or ``"npz"`` (needs torch).
-        policy, predictor, collision: a model name (e.g. ``mlp3`` or the file's stem);
-            ``predictor="cv"``: constant velocity; ``collision="off"``: no override.
-        stage: the policy stage to take where several policies fit (e.g.
-            :func:`~nasfm.stages.stage_of_type` of the environment's type).
-
-    Raises:
-        ValueError: no such folder, no policy, an ambiguous choice, or a model the controller
-            cannot run (:class:`~nasfm.deploy.modelcheck.ModelRefused`; one line naming the
-            file, the field and the reason).
-    """
-    root = Path(folder)
-    if not root.is_dir():
-        raise ValueError(f"{root}: no such model folder")
-    if fmt not in ("onnx", "npz"):
-        raise ValueError(f"model format {fmt!r}: onnx or npz")
-    suffix = f".{fmt}"
-    policy_path = find_model_file(root, "policy", suffix, policy, stage)
-    if policy_path is None:
-        raise ValueError(f"{root}: no policy model (policy-<stage>-<model>{suffix})")
-    pred = None if predictor == "cv" else find_model_file(root, "predictor", suffix, predictor)
-    det = None if collision == "off" else find_model_file(root, "collision", suffix, collision)
-    return ModelFiles(
-        _load(policy_path, ModelKind.POLICY),
-        None if pred is None else _load(pred, ModelKind.PREDICTOR),
-        None if det is None else _load(det, ModelKind.COLLISION),
-    )
