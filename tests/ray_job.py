@@ -7,16 +7,25 @@ the test reports what Ray wrote. Prints one JSON object; argument: the output fo
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import sys
 import tempfile
+from pathlib import Path
 
 import ray
 
 from nasfm.episodes.executor import RayExecutor
 from nasfm.episodes.record import record
+from nasfm.pipeline.cache import cached_json
+from nasfm.pipeline.runner import Piece, Runner
+
+
+def _piece(cache: str, n: int, log) -> dict:
+    """A stage runner's piece: its output (and the process it was computed in) cached."""
+    return cached_json(Path(cache), "ray-piece", n, lambda: {"n": n * n, "pid": os.getpid()})[0]
 
 
 def main(out: str) -> None:
@@ -40,6 +49,10 @@ def main(out: str) -> None:
             error = str(e)
         (threads,) = ex.map(os.getenv, ["NUMBA_NUM_THREADS"])  # one thread per Ray task
         summary = record("A", 2, 0, None, out, executor=ex, chunk=2, progress=False)
+        cache = os.path.join(out, "cache")
+        runner = Runner(Path(cache), workers=1, log=print, executor="ray")
+        pieces = [Piece("ray-piece", n, functools.partial(_piece, cache, n)) for n in (3, 4)]
+        pieces_out = runner.run(pieces)
         still_up = ray.is_initialized()  # an instance it did not start is left running
     finally:
         ray.shutdown()
@@ -50,6 +63,8 @@ def main(out: str) -> None:
         "still_up": still_up,
         "recorded": summary.recorded,
         "skipped": summary.skipped,
+        "pieces": [p["n"] for p in pieces_out],
+        "all_elsewhere": all(p["pid"] != os.getpid() for p in pieces_out),
     }))  # fmt: skip
 
 

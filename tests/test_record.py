@@ -181,6 +181,8 @@ def test_ray_executor_runs_a_job_on_a_local_instance(job_a, tmp_path):
     assert got["threads"] == os.environ.get("NUMBA_NUM_THREADS", "1")
     assert got["still_up"]
     assert (got["recorded"], got["skipped"]) == (2, 0)
+    # the stage runner's pieces ran as Ray tasks (not in the driver), in order, cached
+    assert got["pieces"] == [9, 16] and got["all_elsewhere"]
     for i in range(2):  # the same chunk as job_a's first one: the same bits
         a = load_episode(episode_path(job_a[0], "A", i))
         b = load_episode(episode_path(tmp_path / "A", "A", i))

@@ -28,7 +28,12 @@ def reproduce(
         help="parallel workers: demonstrations, policies, DAgger, evaluation, robustness study "
         "(default: every core)",
     ),
-    executor: str = typer.Option("local", help="where the demonstrations run: local or ray"),
+    executor: str = typer.Option(
+        "local",
+        help="where the parallel pieces run (demonstrations, policies, DAgger runs, "
+        "closed-loop and study rows): local processes, or ray (a local instance; on a "
+        "cluster its workers must share the output folder)",
+    ),
     epochs: int | None = typer.Option(
         None,
         min=1,

@@ -76,7 +76,8 @@ class _Run:
     def __init__(self, settings: ReproduceSettings, log: Log):
         out = settings.out
         self.place = Place(settings, out / "cache", out / "models", log)
-        self.runner = Runner(out / "cache", settings.workers or default_workers(), log)
+        self.runner = Runner(out / "cache", settings.workers or default_workers(), log,
+                             settings.executor)  # fmt: skip
         self.demos = out / "demos"
         self.timings: dict[str, float] = {}
         base_key = {"seed": settings.seed, "quick": settings.quick,

@@ -1,9 +1,11 @@
-"""The stage runner: every cached piece of ``nasfm reproduce``, fanned out to worker processes.
+"""The stage runner: every cached piece of ``nasfm reproduce``, fanned out to worker processes
+(or Ray tasks).
 
 A pipeline stage made of independent pieces (a stage's policies, each DAgger run, each
 closed-loop and study row) hands them to :meth:`Runner.run` as :class:`Piece` values. The
 runner asks the cache which pieces are missing, computes those first in worker processes (each
-is one core's work: one-thread training, small-batch flights), then runs every piece in order
+is one core's work: one-thread training, small-batch flights; with ``executor="ray"`` they are
+Ray tasks, on this machine or a cluster), then runs every piece in order
 in this process, where each reads its output back from the cache. So the outputs come back in
 order, a rerun takes every piece from the cache, an interrupted run resumes with the pieces
 that are missing, and the choice of where pieces run is made here, once, for all of them.
@@ -58,13 +60,16 @@ class Runner:
     Attributes:
         cache: the cache folder (``OUT/cache``).
         workers: worker processes for the pieces not yet cached (1: every piece runs in this
-            process).
+            process); with Ray, the CPUs of the local instance it starts.
         log: one line per event.
+        executor: ``"local"`` (processes of this machine) or ``"ray"`` (Ray tasks; the
+            instance already started in this process, else a local one).
     """
 
     cache: Path
     workers: int = 1
     log: Callable[[str], None] = print
+    executor: str = "local"
 
     def cached(self, stage: str, key: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
         """A single piece's output through the cache: (the output, whether it was cached)."""
@@ -76,8 +81,9 @@ class Runner:
 
     def run(self, pieces: Sequence[Piece]) -> list[Any]:
         """Every piece's output, in order: the pieces not yet cached first, in worker
-        processes (where there are two or more of them and of the workers), then every piece
+        processes or Ray tasks (where there are two or more of them, and of the local
+        workers), then every piece
         here, in order, each reading its output back from the cache."""
         todo = [p.compute for p in pieces if self.missing(p)]
-        in_workers(_call, todo, self.workers)
+        in_workers(_call, todo, self.workers, self.executor)
         return [p.compute(self.log) for p in pieces]

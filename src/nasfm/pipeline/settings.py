@@ -45,7 +45,8 @@ class ReproduceSettings:
         eval_count: test environments per type in the evaluation (default: the thesis's).
         workers: parallel workers for recording and for the pieces not yet cached of the
             policies, DAgger, the closed loop and the robustness study (default: every core).
-        executor: ``local`` or ``ray``.
+        executor: where the parallel pieces run (the demonstrations, and every piece of the
+            stage runner): ``local`` processes or ``ray`` tasks.
         replays: replay pages written per stage.
         dagger: DAgger iterations of each stage's 3-layer and wide policies (0: none;
             default 2 with ``quick``, else 4 for the 3-layer policy and

@@ -1,10 +1,12 @@
-"""The pipeline's independent pieces not yet cached, run first in worker processes.
+"""The pipeline's independent pieces not yet cached, run first in worker processes or Ray tasks.
 
 A stage made of many independent pieces (a stage's policies, a DAgger run, a closed-loop or
 study row) asks its cache which pieces are missing, runs those here first, in parallel, and
 then walks all its pieces in order through the cache as before: the pieces run in workers
 are stored then, the others read back. Each piece is one core's work (one-thread training,
-small-batch flights), so the processes are what use the machine's cores.
+small-batch flights), so the processes are what use the machine's cores. With the Ray
+executor the pieces are Ray tasks, on a local instance or a cluster (whose workers must see
+the run's folder: a shared file system).
 """
 
 from __future__ import annotations
@@ -12,20 +14,26 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from ..episodes.executor import LocalExecutor
+from ..episodes.executor import ExecutorKind, make_executor
 
 __all__ = ["in_workers"]
 
 T = TypeVar("T")
 
 
-def in_workers(fn: Callable[[T], Any], tasks: Sequence[T], workers: int) -> dict[int, Any]:
-    """``{index: fn(task)}`` for every task, run in ``workers`` processes of this machine.
+def in_workers(
+    fn: Callable[[T], Any], tasks: Sequence[T], workers: int, executor: str = "local"
+) -> dict[int, Any]:
+    """``{index: fn(task)}`` for every task, run in ``workers`` processes of this machine
+    (``executor="local"``) or as Ray tasks (``"ray"``: the instance already started in this
+    process, else a local one of ``workers`` CPUs).
 
-    Empty when a pool would not help (fewer than two workers or two tasks): the caller then
-    runs each piece in this process, through its cache. ``fn`` must be a top-level function
-    and the tasks picklable.
+    Empty when a pool would not help (fewer than two tasks, or fewer than two local workers):
+    the caller then runs each piece in this process, through its cache. ``fn`` must be a
+    top-level function and the tasks picklable.
     """
-    if workers < 2 or len(tasks) < 2:
+    kind = ExecutorKind(executor)
+    if len(tasks) < 2 or (kind is ExecutorKind.local and workers < 2):
         return {}
-    return {done.index: done.result for done in LocalExecutor(workers).map(fn, list(tasks))}
+    pool = make_executor(kind, max(1, workers))
+    return {done.index: done.result for done in pool.map(fn, list(tasks))}
