@@ -106,6 +106,12 @@ def predictors(
     stride: int = typer.Option(3, min=1, help="ticks between two samples of a piece"),
     seed: int = typer.Option(0, min=0, help="seed of the scene draw and the training"),
     cross: bool = typer.Option(False, "--cross", help="also leave each scene out in turn"),
+    transfer: bool = typer.Option(
+        True,
+        "--transfer/--no-transfer",
+        help="choose the controller's predictor by the worst scene held out of training "
+        "(every scene left out in turn; shrunk toward constant velocity)",
+    ),
     model: list[str] | None = typer.Option(
         None, "--model", help="linear, mlp3, mlp5 (repeatable; default all three)"
     ),
@@ -126,9 +132,12 @@ def predictors(
         stride,
         seed=seed,
         cross=cross,
+        transfer=transfer,
         models=tuple(model or ("linear", "mlp3", "mlp5")),
         log=console.log,
     )
     c = doc["chosen"]
     print(f"chosen: {c['name']} ({c['reason']}); test scenes: {c['test_ratio']:.3f} x cv MSE")
     print(f"wrote {out / 'predictors.md'}, {out / 'predictors.json'}, {out / 'chosen.json'}")
+    if transfer:
+        print(f"every held-out scene: {out / 'transfer.md'}; chosen model: {c['file'] or 'cv'}")

@@ -4,11 +4,16 @@ Top to bottom: load the imported real pieces and split their scenes (train / val
 simulated companion paths (recorded ``Paths`` episodes, or a small set flown here); samples of
 both; the thesis's predictors (linear, 3- and 5-layer) trained on real, on simulated and on
 both, the same format over 1 s (30 increments, ``real-1s``) and the heading predictor on
-real; scores per held-out scene; the controller's choice by validation on the real val scenes
-(:func:`~nasfm.people.predictors.choose_predictor`). Writes ``predictors.md``,
-``predictors.json``, ``chosen.json`` and the trained thesis-format models
-(``predictor-<real|sim|both|real-1s>-<model>.npz``, loadable by the learned controller:
-``--controller nasfm:DIR,predictor=NAME``).
+real; scores per held-out scene; the choice by validation on the real val scenes
+(:func:`~nasfm.people.predictors.choose_predictor`, kept as ``chosen_by_val``) and, with
+``transfer`` (the default), the controller's choice by the worst scene held out of training
+(:mod:`nasfm.people.transfer`: every scene left out in turn, the model shrunk toward constant
+velocity). Writes ``predictors.md``, ``predictors.json``, ``chosen.json``, ``transfer.md`` (the
+choice on every held-out scene), the trained
+thesis-format models (``predictor-<real|sim|both|real-1s>-<model>.npz``) and the chosen one
+with its weight (``chosen/predictor-...npz``), each loadable by the learned controller
+(``--controller nasfm:DIR,predictor=NAME``; by path:
+:func:`nasfm.learn.modelset.load_path_predictor`).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +30,9 @@ import numpy as np
 from ..control import make_controller
 from ..episodes.store import load_episode
 from ..io_utils import atomic_write_text
-from ..learn.models import save_model
+from ..learn.models import Model, save_model
 from ..learn.train import TrainConfig
+from ..perception.predictor import CV_BLEND
 from ..sim.rollout import rollout
 from ..world.generate import generate
 from ..world.splits import split_indices
@@ -48,6 +54,14 @@ from .predictors import (
     train_predictors,
 )
 from .tracks import load_people
+from .transfer import (
+    blend_ratio,
+    blend_terms,
+    choose_transfer,
+    nested_check,
+    run_folds,
+    transfer_table,
+)
 
 __all__ = ["run_study", "simulated_tracks"]
 
@@ -180,11 +194,15 @@ def run_study(
     cross: bool = False,
     models: Sequence[str] = ("linear", "mlp3", "mlp5"),
     log: Any = None,
+    transfer: bool = True,
+    fold_cache: Callable[[str, Callable[[], Any]], Any] | None = None,
 ) -> dict[str, Any]:
     """Train, score and choose (see the module notes); returns the JSON document written.
 
     With ``cross``, also every leave-one-scene-out fold: each scene held out in turn, the
-    next one (in sorted order) for validation, the rest for training.
+    next one (in sorted order) for validation, the rest for training. With ``transfer``,
+    the controller's predictor is chosen by the worst held-out scene of such folds (fewer
+    predictors: the thesis format on real; ``fold_cache(scene, compute)`` may cache each).
     """
     say = log or (lambda _m: None)
     t0 = time.perf_counter()
@@ -223,6 +241,12 @@ def run_study(
         },
         "scores": scores,
     }
+    if transfer:
+        terms = run_folds(data.real, sorted(split), config, models, sim_models, fold_cache)
+        doc["transfer"] = _transfer(terms, data.of(split, "test"), predictors, margin, out)
+        doc["chosen_by_val"], doc["chosen"] = doc["chosen"], doc["transfer"]["chosen"]
+        atomic_write_text(out / "transfer.md", "\n".join(transfer_table(doc["transfer"])))
+        say(f"transfer: {doc['chosen']['reason']}")
     md_cross: list[str] = []
     if cross:
         doc["cross"] = _cross(data, split, config, sim_models, models, margin, say)
@@ -236,7 +260,8 @@ def run_study(
         f"Data: `{people}`; scenes {json.dumps(split)}. MSE per axis of the 1-s displacement; "
         "ADE/FDE in metres; × cv = MSE over constant velocity's (velocity of the last 10 ticks).",
         "",
-        f"**Chosen for the learned controller: {choice.name}** — {choice.reason}. "
+        f"**Chosen for the learned controller: {doc['chosen']['name']}** — "
+        f"{doc['chosen']['reason']}{' (every held-out scene: `transfer.md`)' * transfer}. "
         f"On the held-out test scenes it has {doc['chosen']['test_ratio']:.3f} × cv's MSE.",
         "",
         *_table(scores["test"], "Held-out test scenes"),
@@ -276,3 +301,30 @@ def _cross(
         }
         say(f"fold {scene}: chose {choice.name}, {out[scene]['chosen']['test_ratio']:.3f} x cv")
     return out
+
+
+def _transfer(
+    terms: dict[str, Any], test: Samples, predictors: list[Predictor], margin: float, out: Path
+) -> dict[str, Any]:
+    """The worst-scene choice over the folds' terms, its model file and its test-scene ratio.
+
+    The file is the main split's model of the chosen name with its weight in the metadata
+    (``cv_blend``, read by :class:`nasfm.perception.predictor.PathModel`).
+    """
+    by_name = {p.name: p for p in predictors}
+    ready = {n: n in by_name and by_name[n].controller_ready for by in terms.values() for n in by}
+    choice = choose_transfer(terms, ready, margin)
+    chosen: dict[str, Any] = {**choice.to_json(), "rule": "worst held-out scene", "file": None,
+                              "controller": "predictor=cv", "test_ratio": 1.0}  # fmt: skip
+    p = by_name.get(choice.name)
+    if p is not None and p.model is not None:
+        meta = {**p.model.metadata, CV_BLEND: {"weight": choice.weight, "window": 10}}
+        blended = Model(meta, p.model.standardisation, p.model.weights, p.model.module)
+        (out / "chosen").mkdir(parents=True, exist_ok=True)
+        path = save_model(blended, out / "chosen" / f"predictor-{p.trained_on}-{p.model.name}")
+        chosen["file"] = str(path.relative_to(out))
+        chosen["controller"] = f"predictor={path.name}"
+        t = blend_terms(p.predict(test), constant_velocity().predict(test), test)
+        chosen["test_ratio"] = blend_ratio(t, choice.weight)
+    return {"choice": choice.to_json(), "chosen": chosen, "folds": terms,
+            "nested": nested_check(terms, ready, margin)}  # fmt: skip

@@ -25,12 +25,17 @@ from ..sim.state import WorldBatch
 from ..stages import ModelKind
 
 __all__ = [
+    "CV_BLEND",
     "ConstantVelocityPredictor",
     "LearnedPathPredictor",
     "PathModel",
     "PathPredictor",
+    "blend_with_cv",
     "increment_windows",
 ]
+
+#: a path model's metadata key for its shrinkage toward constant velocity (see :class:`PathModel`)
+CV_BLEND = "cv_blend"
 
 _DEFAULT = FeatureParams()
 
@@ -85,8 +90,32 @@ def increment_windows(pos: np.ndarray, window: int) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(d, window).copy()
 
 
+def blend_with_cv(
+    disp: np.ndarray, increments: np.ndarray, weight: float, window: int, horizon_frames: int
+) -> np.ndarray:
+    """``weight * disp + (1 - weight) * cv``: a displacement shrunk toward constant velocity.
+
+    Args:
+        disp: (N,) m, the model's displacement ``horizon_frames`` ahead.
+        increments: (N, >= window) m, per-frame increments, oldest first.
+        weight: the model's share, 0-1 (0: constant velocity, 1: the model).
+        window: increments constant velocity averages (its velocity is their mean per frame).
+        horizon_frames: frames ahead.
+
+    Returns:
+        (N,) m.
+    """
+    cv = increments[:, -window:].sum(axis=1) * (horizon_frames / window)
+    return weight * disp + (1.0 - weight) * cv
+
+
 class PathModel:
     """A trained path-prediction model: increments of one axis -> displacement 1 s ahead.
+
+    A model whose metadata holds ``cv_blend: {"weight": w, "window": k}`` predicts
+    :func:`blend_with_cv` of its output (w of the model, 1 - w of the velocity over the last k
+    frames): the shrinkage toward constant velocity that the real-walker study chooses
+    (:mod:`nasfm.people.transfer`). Without it, w = 1.
 
     Args:
         model: a trained ``predictor`` model: anything with the attributes ``kind``, ``stem``,
@@ -105,6 +134,13 @@ class PathModel:
         self.window = int(dataset.get("window", len(model.feature_names)))
         self.horizon_frames = int(dataset.get("horizon_frames", 30))
         self.dt = float(dataset.get("dt", SimParams().dt))  # s, between the frames it learned
+        blend = model.metadata.get(CV_BLEND) or {}
+        self.cv_weight = float(blend.get("weight", 1.0))
+        self.cv_window = int(blend.get("window", min(10, self.window)))
+        if not 0.0 <= self.cv_weight <= 1.0 or not 1 <= self.cv_window <= self.window:
+            where = model.path or model.stem
+            raise ValueError(f"{where}: metadata {CV_BLEND}: weight must be in [0, 1] and "
+                             f"window in [1, {self.window}], got {blend}")  # fmt: skip
 
     @property
     def metadata(self) -> dict[str, Any]:
@@ -117,7 +153,10 @@ class PathModel:
 
     def predict(self, increments: np.ndarray) -> np.ndarray:
         """(N, window) m, per-frame increments (oldest first) -> (N,) m, displacement ahead."""
-        return self.model.predict(increments)[:, 0]
+        disp = self.model.predict(increments)[:, 0]
+        if self.cv_weight == 1.0:
+            return disp
+        return blend_with_cv(disp, increments, self.cv_weight, self.cv_window, self.horizon_frames)
 
 
 @njit(cache=True)

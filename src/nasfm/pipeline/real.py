@@ -3,8 +3,11 @@
 1. **import**: the Stanford Drone Dataset folder at ``PATH`` into 30 Hz recordings
    (``OUT/people``; :mod:`nasfm.people.importers`);
 2. **path predictor**: the study of :func:`nasfm.people.study.run_study` — predictors
-   trained on real, simulated and both, scored per held-out scene, one chosen on the
-   validation scenes with constant velocity as the fallback (``OUT/people-study``);
+   trained on real, simulated and both, scored per held-out scene; the controller's one
+   chosen by the worst scene held out of training, every scene left out in turn, shrunk
+   toward constant velocity (:mod:`nasfm.people.transfer`; each fold cached on its own,
+   ``people-fold``), constant velocity where no learned one beats it on every scene
+   (``OUT/people-study``);
 3. **Table 8.6**: ``Real`` environments cut out of the recordings
    (:func:`nasfm.people.real.real_envs`; at most ``count``), flown by the baselines and
    the stage-KL policies with and without the safety filter (the set of
@@ -63,9 +66,15 @@ def real_people(
         files = _import(people, folder)
     log(f"people: {len(files)} recordings of {people}")
     epochs = (QUICK_RUN if quick else FULL_RUN).real_epochs
+    base = {"people": str(people), "epochs": epochs, "seed": seed}
+
+    def fold(scene: str, compute: Any) -> Any:
+        return cached("people-fold", {**base, "held_out": scene}, compute)[0]
+
     study, hit = cached(
-        "people-study", {"people": str(people), "epochs": epochs, "seed": seed},
-        lambda: run_study(folder, out / "people-study", epochs=epochs, seed=seed, log=log),
+        "people-study", {**base, "rule": "worst held-out scene"},
+        lambda: run_study(folder, out / "people-study", epochs=epochs, seed=seed, log=log,
+                          fold_cache=fold),
     )  # fmt: skip
     chosen = study["chosen"]["name"]
     log(f"people: predictor study ({'cached' if hit else 'run'}): chosen {chosen}")
@@ -94,6 +103,7 @@ def real_people(
         "people": str(people),
         "envs": [s.meta.name for s in specs],
         "predictor": study["chosen"],
+        "predictor_folds": study.get("transfer"),
         "predictor_report": str(out / "people-study" / "predictors.md"),
         "summary": summarise(episodes),
         "learned_rows": [n for n in rows if is_learned(n)],

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from ..evaluation.controllers import is_learned
+from ..people.transfer import transfer_table
 from .document import markdown_table
 
 __all__ = ["SIM_TYPE", "real_section"]
@@ -68,6 +69,11 @@ def real_section(real: dict[str, Any] | None, summary: Sequence[dict[str, Any]])
         markdown_table(_HEADER, _rows(rows, sim)),
         "",
     ]
+    if real.get("predictor_folds"):
+        md += transfer_table(real["predictor_folds"])
+        if chosen.get("file"):
+            file = Path(real["predictor_report"]).parent / chosen["file"]
+            md += [f"The chosen model: `{file}` (its weight in the metadata, `cv_blend`).", ""]
     study = Path(real.get("predictor_report", ""))
     if study.is_file():
         text = study.read_text().replace("## Path predictor", "### Path predictor", 1)
