@@ -309,3 +309,20 @@ main()
     assert lines[0] == (
         "error: this command needs torch, which this install lacks: pip install 'nasfm[learn]'"
     )
+
+
+def test_one_model_set_flies_the_exported_files_as_the_training_files(models):
+    """``nasfm:DIR,format=onnx``: the same reader runs the .onnx files in the simulator."""
+    env = generate("K", 1, 0)
+    world = from_specs([env])
+    npz = parse_learned(str(models["set"])).build()
+    onnx_ctrl = parse_learned(f"{models['set']},format=onnx").build()
+    assert onnx_ctrl.policy.path.suffix == ".onnx"
+    npz.reset(world)
+    onnx_ctrl.reset(world)
+    for _ in range(20):
+        a = npz.act(world)
+        np.testing.assert_allclose(onnx_ctrl.act(world), a, rtol=0, atol=1e-6)
+        world = step(world, a)
+    with pytest.raises(ValueError, match="format= takes npz or onnx"):
+        parse_learned(f"{models['set']},format=pt")

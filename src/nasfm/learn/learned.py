@@ -2,7 +2,8 @@
 
 :class:`LearnedSpec` is picklable and hashable (for evaluation workers and caches);
 :func:`parse_learned` reads the command line's
-``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on]`` into one. Nothing
+``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on][,format=onnx]``
+into one (``format=onnx``: the folder's exported ``.onnx`` files, run by onnxruntime). Nothing
 of the learning stack (torch) is imported until :meth:`LearnedSpec.build` loads the models,
 so naming and listing controllers works in an install without it.
 """
@@ -32,6 +33,7 @@ class LearnedSpec:
         collision: ``None`` (the folder's), a name, or ``"off"``.
         safety: over the braking safety filter.
         name: the controller's name in episodes, tables and figures.
+        format: the model files read: ``npz`` (training's) or ``onnx`` (exported).
     """
 
     folder: str
@@ -40,6 +42,7 @@ class LearnedSpec:
     collision: str | None = None
     safety: bool = False
     name: str | None = None
+    format: str = "npz"
 
     @property
     def key(self) -> str:
@@ -51,13 +54,16 @@ class LearnedSpec:
                 parts.append(f"{k}={v}")
         if self.safety:
             parts.append("safety=on")
+        if self.format != "npz":
+            parts.append(f"format={self.format}")
         return ",".join(parts)
 
     def build(self) -> Controller:
         """Load the models and make the controller."""
         from .modelset import ModelSet  # the learning stack, only when models are loaded
 
-        models = ModelSet.load(self.folder, self.policy, self.predictor, self.collision)
+        models = ModelSet.load(self.folder, self.policy, self.predictor, self.collision,
+                               fmt=self.format)  # fmt: skip
         return models.controller(self.safety, self.name or _default_name(self, models))
 
 
@@ -79,11 +85,12 @@ def _default_name(spec: LearnedSpec, models: Any) -> str:
     return name
 
 
-_OPTIONS = ("policy", "predictor", "collision", "safety")
+_OPTIONS = ("policy", "predictor", "collision", "safety", "format")
 
 
 def parse_learned(arg: str | None) -> LearnedSpec:
-    """``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on|off]``.
+    """``DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on|off]
+    [,format=npz|onnx]``.
 
     Raises:
         ModelSetError: no folder, an unknown option or a bad ``safety`` value.
@@ -96,10 +103,13 @@ def parse_learned(arg: str | None) -> LearnedSpec:
         key, sep, value = opt.partition("=")
         if not sep or key not in _OPTIONS:
             raise ModelSetError(
-                f"nasfm:{arg}: option {opt!r} is not policy=, predictor=, collision= or safety="
+                f"nasfm:{arg}: option {opt!r} is not policy=, predictor=, collision=, safety= "
+                "or format="
             )
         opts[key] = value
     safety = opts.pop("safety", OFF)
     if safety not in ("on", OFF):
         raise ModelSetError(f"nasfm:{arg}: safety= takes on or off")
+    if opts.get("format", "npz") not in ("npz", "onnx"):
+        raise ModelSetError(f"nasfm:{arg}: format= takes npz or onnx")
     return LearnedSpec(folder, safety=safety == "on", **opts)
