@@ -52,7 +52,7 @@ def _expected(flags: dict, block: dict) -> tuple[Conditions, dict[str, str]]:
     preset = flags.get("flight") if flags.get("flight") not in (None, *FLIGHT_MODELS) else None
     if preset:
         c = PRESETS[preset]
-        mode = c.sensing.mode.value
+        mode = c.sensing.mode.value + ("+seen" if c.sensing.obstacles == "range" else "")
         for part, value in (("flight", c.flight), ("sensing", mode),
                             ("wind", c.wind.mode.value),
                             ("latency", c.sensing.command_latency)):  # fmt: skip
@@ -60,7 +60,7 @@ def _expected(flags: dict, block: dict) -> tuple[Conditions, dict[str, str]]:
     for part, value in flags.items():
         if not (part == "flight" and preset):
             names[part], sources[part] = value, "flag"
-    mode, camera = config.SENSING_NAMES[names["sensing"]]
+    mode, camera, seen = config.SENSING_NAMES[names["sensing"]]
     latency = names["latency"]
     if latency is None:
         latency = 0 if mode is config.SensingMode.EXACT else 1
@@ -68,7 +68,9 @@ def _expected(flags: dict, block: dict) -> tuple[Conditions, dict[str, str]]:
     wind = WindParams(
         mode=names["wind"], mean=STEADY_WIND if names["wind"] == "steady" else (0.0, 0.0, 0.0)
     )
-    sensing = SensingParams(mode=mode, command_latency=latency, people_frame=frame)
+    sensing = SensingParams(mode=mode, command_latency=latency, people_frame=frame,
+                            obstacles="range" if seen else "map",
+                            people="camera" if seen else "truth")  # fmt: skip
     return Conditions(flight=names["flight"], sensing=sensing, wind=wind), sources
 
 

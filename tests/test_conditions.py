@@ -25,7 +25,14 @@ from nasfm.evaluation.robustness import (
 )
 from nasfm.pipeline.runner import Runner
 from nasfm.sim import conditions
-from nasfm.sim.conditions import IDEAL, PRESETS, Conditions, Disturbances, parse_conditions
+from nasfm.sim.conditions import (
+    IDEAL,
+    PRESETS,
+    STUDY_PRESETS,
+    Conditions,
+    Disturbances,
+    parse_conditions,
+)
 from nasfm.sim.flight import FLIGHT_MODELS
 from nasfm.sim.rollout import rollout
 from nasfm.sim.sensing import PeopleFrame, SensingMode, SensingParams
@@ -66,7 +73,7 @@ def _specs(kind="K", n=2, time_limit=2.0):
 def test_the_command_line_names_are_the_models_and_presets():
     assert set(FLIGHT_NAMES) == set(FLIGHT_MODELS) | set(PRESETS)
     assert tuple(conditions.SENSING_NAMES) == SENSING_NAMES
-    assert {m for m, _ in conditions.SENSING_NAMES.values()} == set(SensingMode)
+    assert {m for m, *_ in conditions.SENSING_NAMES.values()} == set(SensingMode)
     assert tuple(m.value for m in WindMode) == WIND_NAMES
 
 
@@ -398,7 +405,7 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     assert {s["env_type"] for s in summary if s["stage"] == "AB"} == {"A", "B", "hold"}
     assert "hold" not in {s["env_type"] for s in summary if s["stage"] != "AB"}
     assert {s["stage"] for s in summary} == {"AB", "D", "KL", "Lab"}
-    assert {s["conditions"] for s in summary} == set(PRESETS)
+    assert {s["conditions"] for s in summary} == set(STUDY_PRESETS)
     assert all(s["controller"] == "follow" for s in summary)
 
 
@@ -410,7 +417,8 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
 
     monkeypatch.setattr(study, "POLICY_STAGES", ("Lab",))
     monkeypatch.setattr(study, "HOLD_STAGE", "Lab")  # (its hold test, to keep this one short)
-    monkeypatch.setattr(study, "PRESETS", {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")})
+    two = {k: PRESETS[k] for k in ("ideal", "quadrotor+mocap")}
+    monkeypatch.setattr(study, "STUDY_PRESETS", two)
 
     def run(workers, cache):
         return study.robustness_rows(0, tmp_path, 1, True, {}, Runner(cache, workers, print))

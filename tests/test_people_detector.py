@@ -1,5 +1,5 @@
 """The on-board people detector (nasfm.sim.people_detector) and the tracker
-(nasfm.perception.tracker): field of view, occlusion, rates within their binomial bounds,
+(nasfm.sim.tracker): field of view, occlusion, rates within their binomial bounds,
 batch = single, and a tracked walker followed more closely than the raw detections."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from nasfm.perception import tracker as TR
 from nasfm.sim import people_detector as PD
+from nasfm.sim import tracker as TR
 from nasfm.sim.range_sensor import scan_due, yaw_rotation
 from nasfm.world.generate import generate
 from nasfm.world.geometry import solids_of

@@ -166,10 +166,13 @@ class SensingMode(enum.StrEnum):
 
 #: The sensing names, one table for the command line (``--sensing``) and an environment file's
 #: ``flight.sensing``: name -> (how the drone's own state is measured, whether the people are
-#: seen from the drone's own camera, so that its odometry error moves them too).
-SENSING_NAMES: dict[str, tuple[SensingMode, bool]] = {
-    **{m.value: (m, False) for m in SensingMode},
-    "onboard+camera": (SensingMode.ONBOARD, True),
+#: seen from the drone's own camera, so that its odometry error moves them too, whether the
+#: drone senses the world on board: ``+seen``, the obstacles from its range sensor's local memory
+#: and the people from its camera's detector and tracker, instead of the map and the truth).
+SENSING_NAMES: dict[str, tuple[SensingMode, bool, bool]] = {
+    **{m.value: (m, False, False) for m in SensingMode},
+    "onboard+camera": (SensingMode.ONBOARD, True, False),
+    **{f"{m.value}+seen": (m, True, True) for m in SensingMode},
 }
 
 
@@ -200,11 +203,18 @@ class RunSize(Frozen):
     robust_count: int = Field(ge=0, description="test environments per type of the study")
     real_count: int | None = Field(description="Real environments flown (None: all)")
     real_epochs: int = Field(gt=0, description="training epochs of the real-people predictors")
+    fresh: int = Field(
+        ge=0,
+        description="fresh environments per type the headline's rows also fly (contact "
+        "rates on many episodes; never trained, chosen or tested on)",
+    )
 
 
 #: The full run: the thesis's counts.
 FULL_RUN = RunSize(per_split=None, epochs=400, dagger=4, dagger_wide=8, among_cap=None,
-                   robust=True, robust_count=8, real_count=None, real_epochs=30)  # fmt: skip
+                   robust=True, robust_count=8, real_count=None, real_epochs=30,
+                   fresh=100)  # fmt: skip
 #: ``--quick``: small counts and few epochs (minutes instead of the full run).
 QUICK_RUN = RunSize(per_split=(8, 3, 3), epochs=30, dagger=2, dagger_wide=2, among_cap=2,
-                    robust=False, robust_count=1, real_count=8, real_epochs=10)  # fmt: skip
+                    robust=False, robust_count=1, real_count=8, real_epochs=10,
+                    fresh=3)  # fmt: skip

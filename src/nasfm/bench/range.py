@@ -17,11 +17,11 @@ import numpy as np
 
 from .._threads import threads_for
 from ..control import make_controller
-from ..perception.tracker import TrackerParams, track_step, tracker_initial
 from ..sim.engine import step
 from ..sim.people_detector import DetectorParams, detect
 from ..sim.range_sensor import RangeSensorParams, scan, scan_due, update_scan, yaw_rotation
 from ..sim.state import WorldBatch, from_specs
+from ..sim.tracker import TrackerParams, track_step, tracker_initial
 from ..world.generate import generate
 from .sim import MIXED_TYPES
 

@@ -78,11 +78,12 @@ def metavar(values: tuple[str, ...] | list[str]) -> str:
     return "|".join(values)
 
 
-#: ``--flight`` values: the flight models and the robustness study's presets
-#: (:data:`nasfm.sim.flight.FLIGHT_MODELS`, :data:`nasfm.sim.conditions.PRESETS`; written
-#: out so that ``--help`` does not import the simulator — a test keeps them equal).
+#: ``--flight`` values: the flight models and the presets (the robustness study's and those
+#: sensed on board; :data:`nasfm.sim.flight.FLIGHT_MODELS`, :data:`nasfm.sim.conditions.PRESETS`;
+#: written out so that ``--help`` does not import the simulator — a test keeps them equal).
 FLIGHT_NAMES = ("ideal", "quadrotor", "ardrone", "quadrotor+mocap", "quadrotor+mocap+gusts",
-                "ardrone+onboard")  # fmt: skip
+                "ardrone+onboard", "quadrotor+mocap+gusts+seen",
+                "ardrone+onboard+seen")  # fmt: skip
 #: ``--sensing`` values: the one table an environment file's ``flight.sensing`` reads too.
 SENSING_NAMES = tuple(config.SENSING_NAMES)
 WIND_NAMES = tuple(m.value for m in config.WindMode)

@@ -3,7 +3,7 @@
 Per policy stage, the baselines, every learned policy (as the thesis flew it) and each
 of them over the braking safety filter fly the first ``count`` test environments of each
 type the stage is scored on, under every conditions of
-:data:`~nasfm.sim.conditions.PRESETS` — the thesis's simulator (``ideal``), a quadrotor
+:data:`~nasfm.sim.conditions.STUDY_PRESETS` — the thesis's simulator (``ideal``), a quadrotor
 with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry.
 With ``quick``, only the thesis's method (``mlp3``), the stage's best policy and the
 robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. The DAgger
@@ -46,7 +46,7 @@ from ..evaluation.robustness import (
     robustness_summary,
 )
 from ..learn.options import VISITED_DETECTOR
-from ..sim.conditions import PRESETS
+from ..sim.conditions import PRESETS, STUDY_PRESETS
 from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES, STAGES, VARIANTS, ModelKind, robust_variant
 from ..world.generate import split_specs
@@ -145,7 +145,7 @@ def robustness_rows(
             stage_key["test"] = {"name": HOLD, "walk_m": HOLD_WALK_M, "wait_s": HOLD_WAIT_S,
                                  "settle_s": HOLD_SETTLE_S}  # fmt: skip
         controllers = study_controllers(stage, models_dir, quick)
-        for label, cond in PRESETS.items():
+        for label, cond in STUDY_PRESETS.items():
             for name, spec in controllers.items():
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": cache_key(spec), "envs": names,

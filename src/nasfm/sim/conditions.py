@@ -10,8 +10,9 @@ One :class:`Conditions` value names all three parts of SPEC §13's realistic fli
   command arrives (:class:`~nasfm.sim.sensing.SensingParams`);
 * ``wind`` — still air, a steady wind or Dryden gusts (:class:`~nasfm.sim.wind.WindParams`).
 
-:func:`~nasfm.sim.rollout.rollout` takes one (``conditions=``). :data:`PRESETS` holds the
-four conditions of the robustness study (the report's Table 8.5). :func:`resolve_conditions`
+:func:`~nasfm.sim.rollout.rollout` takes one (``conditions=``). :data:`PRESETS` holds named
+conditions: the four of the robustness study (:data:`STUDY_PRESETS`, the report's Table 8.5)
+and two with the world sensed on board (``+seen``). :func:`resolve_conditions`
 is the one rule by which the command line's ``--flight/--sensing/--wind/--latency`` and an
 environment file's ``flight:`` block combine (field by field, the command line first); it
 says where each part came from (:class:`Flown`).
@@ -28,8 +29,11 @@ from ..config import SENSING_NAMES as _SENSING_TABLE
 from ..config import Frozen
 from ..world.spec import EnvSpec, FlightBlock
 from .flight import FLIGHT_MODELS, FlightModel
+from .onboard import Onboard
 from .sensing import (
+    ObstacleSource,
     PeopleFrame,
+    PeopleSource,
     SensingMode,
     SensingParams,
     delay_command,
@@ -46,6 +50,7 @@ __all__ = [
     "PRESETS",
     "SENSING_NAMES",
     "STEADY_WIND",
+    "STUDY_PRESETS",
     "ConditionFlags",
     "Conditions",
     "Disturbances",
@@ -120,7 +125,11 @@ class Conditions(Frozen):
             parts.append(self.wind.mode.value)
         if self.sensing.command_latency:
             parts.append(f"{self.sensing.command_latency}-step latency")
-        if self.sensing.people_frame is PeopleFrame.DRONE:
+        if self.sensing.obstacles is ObstacleSource.RANGE:
+            parts.append("range sensor")
+        if self.sensing.people is PeopleSource.CAMERA:
+            parts.append("people tracked")
+        elif self.sensing.people_frame is PeopleFrame.DRONE:
             parts.append("camera")
         if self.sensing.people_sigma:
             parts.append(f"people ± {self.sensing.people_sigma:g} m")
@@ -137,12 +146,24 @@ class Conditions(Frozen):
 
 
 #: ``--sensing`` and ``flight.sensing`` names (one table, :data:`nasfm.config.SENSING_NAMES`):
-#: how the drone's own state is measured, and where the people are seen from
-#: (``onboard+camera``: on-board odometry, the people seen by the drone's own camera).
-SENSING_NAMES: dict[str, tuple[SensingMode, PeopleFrame]] = {
-    name: (mode, PeopleFrame.DRONE if camera else PeopleFrame.WORLD)
-    for name, (mode, camera) in _SENSING_TABLE.items()
+#: how the drone's own state is measured, where the people are seen from (``onboard+camera``:
+#: on-board odometry, the people seen by the drone's own camera), and whether the obstacles and
+#: the people are sensed on board (``+seen``: the range sensor's local memory instead of the
+#: map, the camera's tracks instead of the true people; :mod:`nasfm.sim.onboard`).
+SENSING_NAMES: dict[str, tuple[SensingMode, PeopleFrame, bool]] = {
+    name: (mode, PeopleFrame.DRONE if camera else PeopleFrame.WORLD, seen)
+    for name, (mode, camera, seen) in _SENSING_TABLE.items()
 }
+
+
+def _sensing(mode: SensingMode, frame: PeopleFrame, seen: bool, latency: int) -> SensingParams:
+    """The sensing a name of :data:`SENSING_NAMES` gives, with ``latency`` control steps."""
+    return SensingParams(
+        mode=mode, command_latency=latency, people_frame=frame,
+        obstacles=ObstacleSource.RANGE if seen else ObstacleSource.MAP,
+        people=PeopleSource.CAMERA if seen else PeopleSource.TRUTH,
+    )  # fmt: skip
+
 
 #: the thesis's simulator: the ideal point mass, exact state, still air
 IDEAL = Conditions()
@@ -169,6 +190,21 @@ PRESETS: dict[str, Conditions] = {
         flight="ardrone",
         sensing=SensingParams(mode=SensingMode.ONBOARD, command_latency=_LINK),
     ),
+    # on-board sensing: obstacles from the range sensor's memory, people from the camera
+    "quadrotor+mocap+gusts+seen": Conditions(
+        flight="quadrotor",
+        sensing=_sensing(SensingMode.MOCAP, PeopleFrame.DRONE, True, _LINK),
+        wind=WindParams(mode=WindMode.GUSTS),
+    ),
+    "ardrone+onboard+seen": Conditions(
+        flight="ardrone", sensing=_sensing(SensingMode.ONBOARD, PeopleFrame.DRONE, True, _LINK)
+    ),
+}
+
+#: The conditions of the robustness study (the report's Table 8.5), in its order.
+STUDY_PRESETS: dict[str, Conditions] = {
+    name: PRESETS[name]
+    for name in ("ideal", "quadrotor+mocap", "quadrotor+mocap+gusts", "ardrone+onboard")
 }
 
 #: The parts of the conditions a command line or a file names, and their file fields.
@@ -207,8 +243,9 @@ class Flown(NamedTuple):
 
 def _sensing_name(sensing: SensingParams) -> str:
     """The name of a preset's sensing in :data:`SENSING_NAMES`."""
-    pair = (sensing.mode, sensing.people_frame)
-    return next(name for name, named in SENSING_NAMES.items() if named == pair)
+    seen = sensing.obstacles is ObstacleSource.RANGE and sensing.people is PeopleSource.CAMERA
+    key = (sensing.mode, sensing.people_frame, seen)
+    return next(name for name, named in SENSING_NAMES.items() if named == key)
 
 
 def _check_names(flight: str, sensing: str, wind: str, where: dict[str, str]) -> None:
@@ -293,14 +330,14 @@ def resolve_conditions(
     """
     names, sources, where = _merge(flags, block, file)
     _check_names(names["flight"], names["sensing"], names["wind"], where)
-    mode, frame = SENSING_NAMES[names["sensing"]]
+    mode, frame, seen = SENSING_NAMES[names["sensing"]]
     if names["latency"] is None:
         names["latency"] = 0 if mode is SensingMode.EXACT else _LINK
     if names["flight"] == "ideal" and names["wind"] != "none":
         _refuse_wind_without_drag(names["wind"], sources, where)
     conditions = Conditions(
         flight=names["flight"],
-        sensing=SensingParams(mode=mode, command_latency=names["latency"], people_frame=frame),
+        sensing=_sensing(mode, frame, seen, names["latency"]),
         wind=WindParams(
             mode=WIND_MODES[names["wind"]],
             mean=STEADY_WIND if names["wind"] == "steady" else (0, 0, 0),
@@ -339,7 +376,8 @@ def parse_conditions(
         flight: a flight model (``ideal``, ``quadrotor``, ``ardrone``; default ideal) or a
             preset name of :data:`PRESETS` (the other names then override its parts).
         sensing: ``exact`` (the default), ``mocap``, ``onboard`` (the documented default noise
-            levels) or ``onboard+camera`` (on-board odometry, the people seen from the drone).
+            levels), ``onboard+camera`` (on-board odometry, the people seen from the drone), or
+            any of the first three with ``+seen`` (the obstacles and people sensed on board).
         wind: ``none`` (the default), ``steady`` (:data:`STEADY_WIND`) or ``gusts`` (Dryden
             turbulence of the documented intensity, no mean wind).
         latency: command latency, control steps (default: 0 with exact sensing, else one
@@ -366,9 +404,16 @@ class Disturbances:
         s = conditions.sensing
         self._sensor = sensing_initial(s, world.drone_pos, world.drone_vel, self.dt)
         self._gusts = wind_initial(conditions.wind, world.drone_pos, world.noise_key)
+        #: the on-board perception (``+seen``), else None
+        self.onboard = Onboard(s, world.batch_size) if s.on_board else None
 
     def seen(self, world: WorldBatch) -> WorldBatch:
-        """``world`` with the drone and the people as measured now (the truth if exact)."""
+        """``world`` with the drone and the people as measured now (the truth if exact), and
+        the obstacles and people as sensed on board where the sensing says so."""
+        measured = self._measured(world)
+        return measured if self.onboard is None else self.onboard.sense(world, measured)
+
+    def _measured(self, world: WorldBatch) -> WorldBatch:
         s = self.conditions.sensing
         if s.mode is SensingMode.EXACT and s.people_sigma == 0.0:
             return world

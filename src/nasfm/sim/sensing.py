@@ -31,7 +31,12 @@ batch axis first) configured by a frozen :class:`SensingParams`:
   shifts them with it and the relative geometry stays true);
 * :func:`delay_command` — the command reaches the drone ``command_latency``
   control steps late (a shift register of the last N commands; zero — hover
-  — before the first N).
+  — before the first N);
+* ``obstacles`` and ``people`` — what the controller's world holds: the map and the true
+  people (``map``, ``truth``), or what the drone senses on board (``range``: the obstacles
+  its range sensor has seen, kept in a short local memory; ``camera``: the people its camera's
+  detector sees, tracked, the companion by its own tag fix measured from the drone);
+  :mod:`nasfm.sim.onboard` builds that world with the parameters held here.
 
 All noise is counter-based (:mod:`nasfm.noise`): a value is a function of
 ``(key[b], step[b], channel)`` only, so an environment's observations never
@@ -48,15 +53,21 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .._threads import threads_for
 from ..config import Frozen, SensingMode
 from ..noise import gauss2, mix64
+from .local_map import LocalMapParams
+from .people_detector import DetectorParams
+from .range_sensor import RangeSensorParams
+from .tracker import TrackerParams
 
 __all__ = [
     "SENSING_MODES",
+    "ObstacleSource",
     "PeopleFrame",
+    "PeopleSource",
     "SensingMode",
     "SensingParams",
     "SensorState",
@@ -73,6 +84,20 @@ class PeopleFrame(enum.StrEnum):
 
     WORLD = "world"
     DRONE = "drone"
+
+
+class ObstacleSource(enum.StrEnum):
+    """Where the controller's obstacles come from."""
+
+    MAP = "map"  # the environment's solids, world frame (privileged)
+    RANGE = "range"  # the range sensor's returns in the local memory, odometry frame
+
+
+class PeopleSource(enum.StrEnum):
+    """Where the controller's people come from."""
+
+    TRUTH = "truth"  # every person, as observe_people measures them
+    CAMERA = "camera"  # the companion's tag fix, then the camera's tracks (nasfm.sim.onboard)
 
 
 class VelocitySource(enum.StrEnum):
@@ -118,6 +143,32 @@ class SensingParams(Frozen):
         description="people seen by a world-frame tracker (world) or from the drone (drone)",
     )
     command_latency: int = Field(0, ge=0, le=64, description="command delay, control steps")
+    obstacles: ObstacleSource = Field(
+        ObstacleSource.MAP, description="the controller's obstacles: map or range (sensed)"
+    )
+    people: PeopleSource = Field(
+        PeopleSource.TRUTH, description="the controller's people: truth or camera (tracked)"
+    )
+    range_sensor: RangeSensorParams = Field(
+        RangeSensorParams(), description="the range sensor (obstacles range)"
+    )
+    memory: LocalMapParams = Field(
+        LocalMapParams(), description="the local memory of sensed cells (obstacles range)"
+    )
+    detector: DetectorParams = Field(DetectorParams(), description="the camera (people camera)")
+    tracker: TrackerParams = Field(TrackerParams(), description="its tracker (people camera)")
+
+    @model_validator(mode="after")
+    def _camera_on_the_drone(self) -> SensingParams:
+        if self.people is PeopleSource.CAMERA and self.people_frame is not PeopleFrame.DRONE:
+            raise ValueError("people camera: the camera is on the drone, so people_frame must "
+                             "be drone")  # fmt: skip
+        return self
+
+    @property
+    def on_board(self) -> bool:
+        """True when the controller's obstacles or people are sensed on board."""
+        return self.obstacles is ObstacleSource.RANGE or self.people is PeopleSource.CAMERA
 
 
 @dataclasses.dataclass(frozen=True)
