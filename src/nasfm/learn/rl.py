@@ -1,0 +1,320 @@
+"""Reinforcement-learning fine-tuning of a trained policy: PPO in the batched environment.
+
+A short PPO in the style of cleanrl's ``ppo_continuous_action.py``, over
+:class:`~nasfm.learn.vector_env.BatchedCompanionEnv` (``num_envs`` environments in one batch,
+Gymnasium's next-step autoreset: a transition whose ``info["autoreset"]`` is True is no
+transition and is masked out). The policy is :class:`~nasfm.learn.rl_policy.ResidualActorCritic`:
+the frozen base policy's command plus a residual that starts at zero, so update 0 flies the base
+policy exactly; the loss adds ``residual_weight * mean(|residual|² / a_max²)``, a price for
+leaving the base. Actions are clipped to the drone's limits (``SimParams.a_max``) when flown;
+the log-probabilities are those of the unclipped draws, as in cleanrl.
+
+**Where it trains** (:func:`training_env`): the stage's own train types
+(:data:`nasfm.stages.STAGES`), environment ``i`` of type ``train_types[i % k]``; every second
+environment of a type generated with passers-by crossing the companion's path, and of the
+stage's ``dagger_waits`` types every second one with its companion standing at its goals;
+indices drawn from ``[RL_INDEX_START, 2³¹ − 1)`` at the run's generator seed, past every thesis
+set (:data:`~nasfm.world.splits.SPLITS`), DAgger's fresh environments and the experiments' ones:
+never a validation or test environment.
+
+**Seeded**: ``torch.manual_seed(seed)``, a torch generator of ``seed`` for the action noise, a
+numpy generator of ``seed`` for the minibatches, the environments reset with ``seed``; one
+torch thread, deterministic algorithms (restored afterwards). Same seed, same weights.
+
+**Per update** one record (:func:`train_ppo`'s curve, and a line to ``log``): env-steps so far,
+the mean return, metric and contact rates of the episodes that ended in it (None if none did),
+the fraction of flown frames touching anything and touching a person, the mean reward per
+frame, the residual's RMS, wall seconds so far.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from ..config import Frozen, SimParams
+from ..sim.state import Contact
+from ..stages import policy_stage
+from ..world.spec import EnvSpec
+from .models import Model
+from .rl_policy import ResidualActorCritic, fold
+from .vector_env import KIND_NAMES, BatchedCompanionEnv, RewardParams
+
+__all__ = ["RL_INDEX_START", "PPOConfig", "evaluate", "train_ppo", "training_env"]
+
+#: The least generator index of an RL training environment: past every thesis set (< 1000),
+#: DAgger's fresh environments and the experiments' (from 20000).
+RL_INDEX_START = 1_000_000
+
+
+class PPOConfig(Frozen):
+    """PPO's settings (cleanrl's defaults where they fit a few seconds of training)."""
+
+    steps: int = Field(200_000, ge=1, description="environment-steps to train, in all")
+    num_envs: int = Field(64, ge=1, description="environments in the batch")
+    rollout: int = Field(64, ge=1, description="steps per environment per update")
+    epochs: int = Field(4, ge=1, description="passes over each rollout")
+    minibatches: int = Field(4, ge=1, description="minibatches per pass")
+    lr: float = Field(3e-4, gt=0, description="Adam's learning rate")
+    gamma: float = Field(0.99, gt=0, le=1, description="discount per step")
+    gae_lambda: float = Field(0.95, ge=0, le=1, description="GAE's lambda")
+    clip: float = Field(0.2, gt=0, description="PPO's ratio clip")
+    vf_coef: float = Field(0.5, ge=0, description="weight of the value loss")
+    ent_coef: float = Field(0.0, ge=0, description="weight of the entropy bonus")
+    max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
+    residual_weight: float = Field(0.1, ge=0, description="times mean |residual|² / a_max²")
+    init_std: float = Field(0.5, gt=0, description="initial action noise, m/s²")
+    hidden: tuple[int, ...] = Field((64, 64), description="residual's and critic's widths")
+    seed: int = Field(0, ge=0, description="torch, noise, minibatches and environment resets")
+    env_seed: int = Field(0, ge=0, description="the environments' generator seed")
+    threads: int = Field(1, ge=1, description="torch threads (a fixed count: deterministic)")
+    reward: RewardParams = RewardParams()
+
+
+@contextlib.contextmanager
+def _torch_session(threads: int) -> Iterator[None]:
+    """Deterministic algorithms and a fixed thread count, restored on exit."""
+    prev = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.use_deterministic_algorithms(prev[1])
+        torch.set_num_threads(prev[0])
+
+
+def training_env(
+    stage: str, config: PPOConfig, sim: SimParams | None = None
+) -> BatchedCompanionEnv:
+    """The batch a stage's policy fine-tunes in (see the module)."""
+    s = policy_stage(stage)
+    k = len(s.train_types)
+    n = config.num_envs
+    types = [s.train_types[i % k] for i in range(n)]
+    second = [(i // k) % 2 == 1 for i in range(n)]
+    waits = [second[i] and types[i] in s.dagger_waits for i in range(n)]
+    return BatchedCompanionEnv(n, types, seed=config.env_seed, layout=s.layout,
+                               reward=config.reward, sim_params=sim,
+                               index_start=RL_INDEX_START, passers_by=second,
+                               waits=waits)  # fmt: skip
+
+
+def _record(steps: int, t0: float, frames: np.ndarray, ended: dict[str, list], reward: float,
+            residual: float) -> dict[str, Any]:  # fmt: skip
+    """One update's line of the learning curve."""
+    n = len(ended["return"])
+    any_contact = [c > 0 for c in ended["contacts"]]
+    return {
+        "env_steps": steps,
+        "episodes": n,
+        "return": float(np.mean(ended["return"])) if n else None,
+        "metric": float(np.mean(ended["metric"])) if n else None,
+        "contact_rate": float(np.mean(any_contact)) if n else None,
+        "person_rate": float(np.mean([p > 0 for p in ended["person"]])) if n else None,
+        "contact_frames": float(frames[0]),
+        "person_frames": float(frames[1]),
+        "reward_per_frame": reward,
+        "residual_rms": residual,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _say(r: dict[str, Any]) -> str:
+    def f(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    return (f"{r['env_steps']:>9,} env-steps  return {f(r['return'], '8.2f')}  metric "
+            f"{f(r['metric'], '.3f')}  contact rate {f(r['contact_rate'], '.3f')} "
+            f"({r['episodes']} episodes; frames {r['contact_frames']:.4f})  "
+            f"{r['wall_s']:.1f} s")  # fmt: skip
+
+
+def _gae(rew, val, term, done, valid, gamma: float, lam: float) -> np.ndarray:
+    """Advantages (T, N): ``val`` (T + 1, N), the value after the last step included."""
+    T = rew.shape[0]
+    adv = np.zeros_like(rew)
+    last = np.zeros(rew.shape[1])
+    for t in range(T - 1, -1, -1):
+        delta = rew[t] + gamma * val[t + 1] * (1.0 - term[t]) - val[t]
+        last = np.where(valid[t], delta + gamma * lam * (1.0 - done[t]) * last, 0.0)
+        adv[t] = last
+    return adv
+
+
+class _Rollout:
+    """The buffers of one rollout: ``T`` steps of ``N`` environments, allocated once."""
+
+    def __init__(self, T: int, N: int, F: int) -> None:
+        self.T = T
+        self.obs = np.zeros((T, N, F), np.float32)
+        self.base = np.zeros((T, N, 3), np.float32)
+        self.act = np.zeros((T, N, 3), np.float32)
+        self.logp = np.zeros((T, N), np.float32)
+        self.val = np.zeros((T + 1, N))  # the value after the last step included
+        self.rew, self.term, self.done, self.valid = (np.zeros((T, N)) for _ in range(4))
+
+    def collect(self, ac, env, obs: np.ndarray, noise: torch.Generator):
+        """Fly ``T`` steps; the last observation, the (any, person) contact frames, the ended
+        episodes' figures."""
+        a_max = env.sim_params.a_max
+        ended: dict[str, list] = {"return": [], "metric": [], "contacts": [], "person": []}
+        frames = np.zeros(2)
+        for t in range(self.T):
+            base = ac.base_command(obs).astype(np.float32)
+            o, b = torch.from_numpy(obs), torch.from_numpy(base)
+            with torch.no_grad():
+                dist, _ = ac.dist(o, b)
+                act = dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=noise)
+                self.logp[t] = dist.log_prob(act).sum(1).numpy()
+                self.val[t] = ac.value(o).numpy()
+            self.obs[t], self.base[t], self.act[t] = obs, base, act.numpy()
+            obs, r, te, tr, info = env.step(np.clip(act.numpy(), -a_max, a_max))
+            self.rew[t], self.term[t], self.done[t] = r, te, te | tr
+            self.valid[t] = ~info["autoreset"]
+            bits = info["contact"][~info["autoreset"]].astype(np.int64)
+            frames += [np.count_nonzero(bits), np.count_nonzero(bits & int(Contact.PERSON))]
+            stats, mask = info["episode_stats"], info["_episode_stats"]
+            ended["return"] += stats["return"][mask].tolist()
+            ended["metric"] += stats["metric"][mask].tolist()
+            ended["contacts"] += sum(stats[f"contacts_{k}"][mask] for k in KIND_NAMES).tolist()
+            ended["person"] += stats["contacts_person"][mask].tolist()
+        with torch.no_grad():
+            self.val[self.T] = ac.value(torch.from_numpy(obs)).numpy()
+        return obs, frames, ended
+
+    def batch(self, gamma: float, lam: float) -> dict[str, torch.Tensor]:
+        """The valid transitions, flat, with their advantages and returns."""
+        adv = _gae(self.rew, self.val, self.term, self.done, self.valid, gamma, lam)
+        keep = self.valid.reshape(-1) > 0
+        n = keep.size
+
+        def flat(a: np.ndarray) -> torch.Tensor:
+            return torch.from_numpy(np.ascontiguousarray(a.reshape(n, *a.shape[2:])[keep]))
+
+        return {"obs": flat(self.obs), "base": flat(self.base), "act": flat(self.act),
+                "logp": flat(self.logp), "adv": flat(adv.astype(np.float32)),
+                "ret": flat((adv + self.val[: self.T]).astype(np.float32))}  # fmt: skip
+
+
+def _update(ac, optim, batch: dict[str, torch.Tensor], config: PPOConfig, a_max: float,
+            rng: np.random.Generator) -> float:  # fmt: skip
+    """PPO's epochs over one rollout (valid transitions only); the residual's RMS, m/s²."""
+    n = batch["obs"].shape[0]
+    size = max(1, n // config.minibatches)
+    for _ in range(config.epochs):
+        order = torch.from_numpy(rng.permutation(n))
+        for start in range(0, n, size):
+            idx = order[start : start + size]
+            dist, residual = ac.dist(batch["obs"][idx], batch["base"][idx])
+            logp = dist.log_prob(batch["act"][idx]).sum(1)
+            ratio = (logp - batch["logp"][idx]).exp()
+            adv = batch["adv"][idx]
+            adv = (adv - adv.mean()) / (adv.std(unbiased=False) + 1e-8)
+            pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - config.clip, 1 + config.clip))
+            v_loss = 0.5 * ((ac.value(batch["obs"][idx]) - batch["ret"][idx]) ** 2).mean()
+            leave = (residual**2).sum(1).mean() / a_max**2
+            loss = (pg.mean() + config.vf_coef * v_loss - config.ent_coef * dist.entropy().sum(1)
+                    .mean() + config.residual_weight * leave)  # fmt: skip
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(ac.parameters(), config.max_grad_norm)
+            optim.step()
+    with torch.no_grad():
+        _, residual = ac.dist(batch["obs"], batch["base"])
+    return float(residual.pow(2).sum(1).mean().sqrt())
+
+
+def train_ppo(
+    base: Model,
+    stage: str,
+    config: PPOConfig | None = None,
+    env: BatchedCompanionEnv | None = None,
+    log: Callable[[str], None] | None = None,
+) -> tuple[Model, ResidualActorCritic, list[dict[str, Any]]]:
+    """Fine-tune ``base`` by PPO for ``config.steps`` env-steps (see the module).
+
+    Args:
+        base: the trained policy (a tanh MLP of the stage's layout), e.g. the DAgger one.
+        stage: the policy stage whose train types it trains among.
+        config: PPO's settings.
+        env: instead of :func:`training_env`, this batch (``num_envs`` is then its size).
+        log: called with one line per update.
+
+    Returns:
+        The folded policy model (:func:`~nasfm.learn.rl_policy.fold`; its metadata's
+        ``rl`` holds the settings and the curve), the actor-critic, the learning curve.
+    """
+    config = config or PPOConfig()
+    env = env or training_env(stage, config)
+    if env.obs_width != len(base.feature_names):
+        raise ValueError(f"{base.path or base.stem}: layout {base.layout!r}, the environments "
+                         f"give {env.obs_width} features")  # fmt: skip
+    N, T, a_max = env.num_envs, config.rollout, env.sim_params.a_max
+    updates = max(1, -(-config.steps // (N * T)))
+    curve: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    with _torch_session(config.threads):
+        torch.manual_seed(config.seed)
+        noise = torch.Generator().manual_seed(config.seed)
+        rng = np.random.default_rng(config.seed)
+        ac = ResidualActorCritic(base, config.hidden, config.init_std)
+        optim = torch.optim.Adam(ac.parameters(), lr=config.lr, eps=1e-5)
+        obs, _ = env.reset(seed=config.seed)
+        roll = _Rollout(T, N, obs.shape[1])
+        for u in range(updates):
+            obs, frames, ended = roll.collect(ac, env, obs, noise)
+            batch = roll.batch(config.gamma, config.gae_lambda)
+            residual = _update(ac, optim, batch, config, a_max, rng)
+            flown = roll.valid.sum()
+            reward = float((roll.rew * roll.valid).sum() / max(flown, 1))
+            curve.append(_record((u + 1) * N * T, t0, frames / max(flown, 1), ended, reward,
+                                 residual))  # fmt: skip
+            if log is not None:
+                log(_say(curve[-1]))
+    record = {"method": "ppo", "stage": stage, "config": config.model_dump(mode="json"),
+              "curve": curve, "wall_s": time.perf_counter() - t0}  # fmt: skip
+    return fold(ac, {"rl": record}), ac, curve
+
+
+def evaluate(
+    act: Callable[[np.ndarray], np.ndarray],
+    specs: list[EnvSpec],
+    layout: str,
+    sim: SimParams | None = None,
+) -> dict[str, Any]:
+    """Fly one episode in each of ``specs`` with ``act`` (features (N, F) -> (N, 3) m/s²).
+
+    Returns:
+        ``episodes``, ``with_contact`` and ``with_person`` (episodes with a contact of any kind
+        / with a person), ``contact_rate``, ``person_rate``, ``metric`` (the mean of the
+        episodes' mean proxemic scores), ``contact_frames`` (the fraction of frames touching
+        anything).
+    """
+    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim)
+    obs, _ = env.reset(seed=0)
+    a = env.sim_params.a_max
+    open_ = np.ones(len(specs), dtype=bool)
+    metric, contacts, person = (np.zeros(len(specs)) for _ in range(3))
+    frames = touching = 0
+    while open_.any():
+        obs, _, te, tr, info = env.step(np.clip(act(obs), -a, a))
+        frames += int(open_.sum())
+        touching += int(np.count_nonzero(info["contact"][open_]))
+        ended = open_ & (te | tr)
+        stats = info["episode_stats"]
+        metric[ended] = stats["metric"][ended]
+        contacts[ended] = sum(stats[f"contacts_{k}"][ended] for k in KIND_NAMES)
+        person[ended] = stats["contacts_person"][ended]
+        open_ &= ~ended
+    n = len(specs)
+    return {"episodes": n, "with_contact": int((contacts > 0).sum()),
+            "with_person": int((person > 0).sum()), "contact_rate": float((contacts > 0).mean()),
+            "person_rate": float((person > 0).mean()), "metric": float(metric.mean()),
+            "contact_frames": touching / max(frames, 1)}  # fmt: skip

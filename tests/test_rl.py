@@ -1,0 +1,109 @@
+"""PPO fine-tuning of a policy (nasfm.learn.rl): it starts as the base policy, is seeded, learns.
+
+The base is a tiny policy fitted in a second to a follow law that aims 0.3 m beside and above
+the companion's predicted centre (deploy_models' law with a short offset): it touches its
+person in most frames near it. A short PPO run in K environments of 6 s must touch less.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import deploy_models
+from nasfm.learn.fastmlp import FastModel
+from nasfm.learn.models import load_model, save_model
+from nasfm.learn.rl import RL_INDEX_START, PPOConfig, evaluate, train_ppo, training_env
+from nasfm.learn.rl_policy import ResidualActorCritic, fold
+from nasfm.learn.train import TrainConfig, fit
+from nasfm.learn.vector_env import BatchedCompanionEnv
+from nasfm.world.generate import generate
+from nasfm.world.splits import SPLITS
+
+SHORT = 6.0  # s, the episodes' time limit here
+
+
+@pytest.fixture(scope="module")
+def base():
+    law = deploy_models.OFFSET
+    deploy_models.OFFSET = np.array([0.0, -0.3, 0.3])
+    try:
+        data = deploy_models.datasets(n=1500)["policy"]
+    finally:
+        deploy_models.OFFSET = law
+    return fit("policy", "mlp3", data, TrainConfig(epochs=15, lr=5e-3, batch_size=256))
+
+
+def _specs(seed: int, n: int) -> list:
+    return [generate("K", i, seed).model_copy(update={"time_limit": SHORT}) for i in range(n)]
+
+
+def _train(base, steps: int, n: int = 64, seed: int = 0):
+    env = BatchedCompanionEnv(n, specs=_specs(3, n), layout="full")
+    config = PPOConfig(steps=steps, num_envs=n, rollout=30, lr=3e-3, epochs=10, minibatches=8,
+                       seed=seed)  # fmt: skip
+    return train_ppo(base, "KL", config, env=env)
+
+
+def test_update_zero_flies_the_base_policy_exactly(base):
+    ac = ResidualActorCritic(base)
+    env = BatchedCompanionEnv(8, specs=_specs(5, 8), layout="full")
+    obs, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs, *_ = env.step(FastModel(base).predict(obs))
+    cmd = ac.base_command(obs)
+    assert np.abs(cmd).max() > 0.1  # a command that says something
+    b = torch.from_numpy(cmd.astype(np.float32))
+    dist, residual = ac.dist(torch.from_numpy(obs), b)
+    assert torch.equal(residual, torch.zeros_like(residual))
+    assert torch.equal(dist.mean, b)  # bit for bit
+    folded = FastModel(fold(ac)).predict(obs)
+    np.testing.assert_allclose(folded, cmd, rtol=0, atol=1e-5)
+
+
+def test_same_seed_same_weights_and_the_folded_file_flies_the_mean(base, tmp_path):
+    model_a, ac_a, curve_a = _train(base, 16 * 30 * 2, n=16)
+    model_b, ac_b, curve_b = _train(base, 16 * 30 * 2, n=16)
+    _, ac_c, _ = _train(base, 16 * 30, n=16, seed=1)
+    for (name, a), b in zip(ac_a.state_dict().items(), ac_b.state_dict().values(), strict=True):
+        assert torch.equal(a, b), name
+    assert not torch.equal(ac_a.residual[0].weight, ac_c.residual[0].weight)
+    assert [r["contact_frames"] for r in curve_a] == [r["contact_frames"] for r in curve_b]
+    assert len(curve_a) == 2 and curve_a[-1]["env_steps"] == 16 * 30 * 2
+    # the folded model, saved and loaded as any policy, commands the actor's mean
+    path = save_model(model_a, tmp_path / "policy-KL-mlp3-rl.npz")
+    loaded = load_model(path, kind="policy", stage="KL", layout="full")
+    assert loaded.metadata["rl"]["curve"] == curve_a
+    obs, _ = BatchedCompanionEnv(8, specs=_specs(6, 8), layout="full").reset(seed=0)
+    base_cmd = ac_a.base_command(obs).astype(np.float32)
+    mean, residual = ac_a.dist(torch.from_numpy(obs), torch.from_numpy(base_cmd))
+    assert residual.abs().max() > 1e-3  # it has left the base
+    np.testing.assert_allclose(FastModel(loaded).predict(obs), mean.mean.detach().numpy(),
+                               rtol=0, atol=1e-4)  # fmt: skip
+
+
+def test_training_touches_people_less_on_fresh_environments(base):
+    model, _, curve = _train(base, 64 * 30 * 12)
+    assert curve[-1]["residual_rms"] > 0
+    before, after = FastModel(base), FastModel(model)
+    ratios = []
+    for seed in (11, 12, 13):  # generator seeds the training never saw
+        specs = _specs(seed, 16)
+        b = evaluate(before.predict, specs, "full")
+        a = evaluate(after.predict, specs, "full")
+        assert b["contact_frames"] > 0.05  # the base does touch
+        assert a["contact_frames"] < b["contact_frames"]
+        ratios.append(a["contact_frames"] / b["contact_frames"])
+    assert np.mean(ratios) < 0.8, ratios  # measured: 0.49, 0.85, 0.62
+
+
+def test_training_environments_are_the_stages_types_past_every_thesis_set():
+    env = training_env("KL", PPOConfig(num_envs=8, env_seed=4))
+    env.reset(seed=0)
+    assert set(env.env_types) == {"K", "L"} and env.passers_by.tolist() == [0, 0, 1, 1] * 2
+    assert (env.env_index >= RL_INDEX_START).all() and max(
+        s.count for s in SPLITS.values()
+    ) < RL_INDEX_START
+    ab = training_env("AB", PPOConfig(num_envs=4))
+    assert ab.waits.tolist() == [False, False, True, True]  # the stage's dagger_waits types
