@@ -56,6 +56,10 @@ class DAggerLabeller:
         noise: standard deviation of the Gaussian noise added to the command flown, m/s² per
             axis (0: none); drawn from ``seed``, so a labeller flies the same twice.
         seed: the noise's seed.
+        groups: the batch as consecutive groups of environments, each with its own noise
+            stream: (seed, size) per group, sizes summing to the batch (None: one group of
+            ``seed``). A group draws what it would draw flown alone in a batch of its size, so
+            one batch of all groups flies each environment as the groups one by one would.
     """
 
     name = "dagger"
@@ -67,6 +71,7 @@ class DAggerLabeller:
         beta: float,
         noise: float = 0.0,
         seed: int | Sequence[int] = 0,
+        groups: Sequence[tuple[int | Sequence[int], int]] | None = None,
     ) -> None:
         if not noise >= 0.0:
             raise ValueError(f"noise: {noise!r} m/s² is not a standard deviation >= 0")
@@ -75,7 +80,8 @@ class DAggerLabeller:
         self.beta = beta
         self.noise = float(noise)
         self.seed = seed
-        self.rng = np.random.default_rng(seed)
+        self.groups = None if groups is None else [(g, int(n)) for g, n in groups]
+        self._rngs = self._streams()
         self.X: list[np.ndarray] = []
         self.Y: list[np.ndarray] = []
         self.env: list[np.ndarray] = []
@@ -85,44 +91,71 @@ class DAggerLabeller:
         """The expert plans through the flight model flown (see the rollout's ``Controller``)."""
         self.expert.plan_with(flight)
 
+    def _streams(self) -> list[tuple[np.random.Generator, int | None]]:
+        """One noise generator per group, fresh (with its size; None: the whole batch)."""
+        if self.groups is None:
+            return [(np.random.default_rng(self.seed), None)]
+        return [(np.random.default_rng(g), n) for g, n in self.groups]
+
+    def _kick(self, shape: tuple[int, int]) -> np.ndarray:
+        """This frame's noise (B, 3), each group's rows from its own stream."""
+        if self.groups is None:
+            return self._rngs[0][0].normal(0.0, self.noise, size=shape)
+        if sum(n for _, n in self.groups) != shape[0]:
+            raise ValueError(f"groups: sizes {[n for _, n in self.groups]} do not sum to the "
+                             f"batch of {shape[0]}")  # fmt: skip
+        return np.concatenate([rng.normal(0.0, self.noise, size=(n, shape[1]))
+                               for rng, n in self._rngs])  # fmt: skip
+
     def reset(self, world: WorldBatch) -> None:
         self.learner.reset(world)
         self.expert.reset(world)
-        self.rng = np.random.default_rng(self.seed)
+        self._rngs = self._streams()
+
+    def _own(self, world: WorldBatch, x: np.ndarray) -> np.ndarray:
+        """The learner's command from the features ``x`` of this frame (computed once)."""
+        learner = self.learner
+        if learner.detector is not None:  # its override needs the obstacle force: its own act
+            return learner.act(world)  # its predictor ignores a second call in the same frame
+        return np.clip(np.asarray(learner.policy.predict(x), dtype=np.float64),
+                       -learner.sim.a_max, learner.sim.a_max)  # fmt: skip
 
     def act(self, world: WorldBatch) -> np.ndarray:
         label = self.expert.act(world)
         predicted = self.learner.predictor.predict(world)
         x = feature_vector(world, predicted, self.learner.policy.layout, self.learner.features)
-        own = self.learner.act(world)  # its predictor ignores a second call in the same frame
+        own = self._own(world, x)
         running = ~world.done
         self.X.append(x[running])
         self.Y.append(label[running])
         self.env.append(np.flatnonzero(running))
         command = self.beta * label + (1.0 - self.beta) * own
         if self.noise > 0.0:
-            kick = self.rng.normal(0.0, self.noise, size=command.shape)
+            kick = self._kick(command.shape)
             self.kicks.append(kick[running])
             command = command + kick
         return command
 
 
 def _labelled(
-    labellers: list[DAggerLabeller], episodes: list, batch: int, i: int
+    labellers: list[DAggerLabeller], episodes: list, sizes: list[int], i: int
 ) -> tuple[np.ndarray, np.ndarray, list[Source]]:
-    """The states and labels of iteration ``i``, one source per episode (in batch order)."""
+    """The states and labels of iteration ``i``, one source per episode (in batch order);
+    labeller ``k`` flew the next ``sizes[k]`` episodes."""
     xs, ys, sources = [], [], []
-    for k, lab in enumerate(labellers):
+    first = 0
+    for lab, size in zip(labellers, sizes, strict=True):
         x = np.concatenate(lab.X)
         y = np.concatenate(lab.Y)
         env = np.concatenate(lab.env)
-        for j, ep in enumerate(episodes[k * batch : (k + 1) * batch]):
+        for j, ep in enumerate(episodes[first : first + size]):
             sel = env == j
             meta = ep.env.meta
             sources.append(Source(f"dagger{i}-{meta.name}", "", meta.type, int(meta.index),
                                   "train", ep.frames, int(sel.sum())))  # fmt: skip
             xs.append(x[sel])
             ys.append(y[sel])
+        first += size
     return np.concatenate(xs), np.concatenate(ys), sources
 
 
@@ -154,19 +187,31 @@ def aggregate(base: Dataset, X: np.ndarray, Y: np.ndarray, sources: Sequence[Sou
     )
 
 
-def _fly(flown: list, factory: Callable[[], DAggerLabeller], batch: int, cond: Conditions,
-         draw_seed: tuple[int, int] | None) -> tuple[list, list[str]]:  # fmt: skip
-    """One iteration's episodes, ``batch`` environments (one labeller) at a time; with
-    ``draw_seed`` = (seed, i), each batch ``k`` flies its own draw of ``cond`` (seed, i, k).
-    Returns the episodes and the label of what each batch flew."""
-    episodes, draws = [], []
-    for k in range(0, len(flown), batch):
+def _fly(flown: list, make: Callable[[list[tuple[int, int]]], DAggerLabeller], batch: int,
+         cond: Conditions, draw_seed: tuple[int, int] | None, together: bool
+         ) -> tuple[list, list[str], list[DAggerLabeller], list[int]]:  # fmt: skip
+    """One iteration's episodes. Every ``batch`` environments ``k`` (0, 1, ...) share a noise
+    stream (``make``'s groups: (k, size) each); with ``draw_seed`` = (seed, i) each batch
+    flies its own draw of ``cond`` (seed, i, first environment) and so its own rollout; else
+    all batches fly ``together`` in one rollout (one labeller of all the groups: the same
+    episodes as one rollout per batch, padding and masking exact, in fewer, larger steps).
+    Returns the episodes, the label of what each rollout flew, its labeller and its size."""
+    starts = list(range(0, len(flown), batch))
+    groups = [(k, len(flown[s : s + batch])) for k, s in enumerate(starts)]
+    if draw_seed is None and together:
+        labeller = make(groups)
+        episodes = rollout(flown, labeller, batch_size=max(len(flown), 1), conditions=cond)
+        return episodes, [cond.label], [labeller], [len(flown)]
+    episodes, draws, labellers = [], [], []
+    for group, first in zip(groups, starts, strict=True):
         drawn = cond
         if draw_seed is not None:
-            drawn = randomised(cond, np.random.default_rng((*draw_seed, k)))
+            drawn = randomised(cond, np.random.default_rng((*draw_seed, first)))
         draws.append(drawn.label)
-        episodes += rollout(flown[k : k + batch], factory, batch_size=batch, conditions=drawn)
-    return episodes, draws
+        labellers.append(make([group]))
+        chunk = flown[first : first + batch]
+        episodes += rollout(chunk, labellers[-1], batch_size=batch, conditions=drawn)
+    return episodes, draws, labellers, [n for _, n in groups]
 
 
 def _record(i: int, beta: float, noise: float, labelled: int, episodes: list, cond: Conditions,
@@ -193,6 +238,8 @@ def dagger(
     start: Any = None,
     randomise: bool = False,
     name: str = "dagger",
+    batch: int = 64,
+    together: bool = True,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -223,6 +270,9 @@ def dagger(
             parameters and the command latency; seeded by ``(seed, i, k)``): domain
             randomisation, so that the policy is taught on many vehicles instead of one.
         name: what the log lines call the run (``"<name> <stage> <i>: ..."``).
+        batch: environments that share a noise stream (and, randomised, a vehicle draw).
+        together: fly all of an iteration's batches as one rollout (not randomised; the same
+            episodes and labels as one rollout per batch, ``False``, in fewer steps).
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
@@ -236,21 +286,17 @@ def dagger(
     for i in range(1, iterations + 1):
         b = _share(beta, i)
 
-        def make(k: int, policy: Any = policy, b: float = b, i: int = i) -> DAggerLabeller:
+        def make(groups: list[tuple[int, int]], policy: Any = policy, b: float = b,
+                 i: int = i) -> DAggerLabeller:  # fmt: skip
             learner = NASFMController(FastModel(policy), predictor())
-            return DAggerLabeller(learner, ExpertController(), b, noise, (seed, i, k))
+            streams = [((seed, i, k), n) for k, n in groups]
+            return DAggerLabeller(learner, ExpertController(), b, noise, streams[0][0], streams)
 
-        labellers: list[DAggerLabeller] = []
-
-        def factory(labellers: list[DAggerLabeller] = labellers) -> DAggerLabeller:
-            labellers.append(make(len(labellers)))
-            return labellers[-1]
-
-        batch = 64
         flown = list(specs(i) if callable(specs) else specs)
         cond = every[(i - 1) % len(every)]
-        episodes, draws = _fly(flown, factory, batch, cond, (seed, i) if randomise else None)
-        X, Y, sources = _labelled(labellers, episodes, batch, i)
+        drawn = (seed, i) if randomise else None
+        episodes, draws, labellers, sizes = _fly(flown, make, batch, cond, drawn, together)
+        X, Y, sources = _labelled(labellers, episodes, sizes, i)
         data = aggregate(data, X, Y, sources)
         history.append(_record(i, b, noise, len(X), episodes, cond, draws if randomise else None))
         log(f"{name} {base.stage} {i}: beta {b:.2f}, {cond.label}, {len(X)} labelled states, "
