@@ -12,6 +12,7 @@ from collections.abc import Callable
 from ..sim.rollout import Controller
 from .asfm import ASFMController, load_params
 from .expert import ExpertController
+from .sensed import SensedExpertController
 from .simple import FollowController, StraightController
 
 __all__ = ["CONTROLLERS", "Controller", "make_controller"]
@@ -21,6 +22,7 @@ CONTROLLERS: dict[str, Callable[[str | None], Controller]] = {
     "follow": lambda arg: FollowController(),
     "straight": lambda arg: StraightController(),
     "expert": lambda arg: ExpertController(),
+    "expert-sensed": lambda arg: SensedExpertController(),
     "asfm": lambda arg: _asfm(arg),
 }
 
