@@ -20,12 +20,13 @@ from ._common import (
 #: The controllers ``--controller`` takes (nasfm.control.CONTROLLERS; literal so --help is fast).
 CONTROLLER_HELP = (
     "controller: follow (fixed offset, no avoidance), straight (the Collision flights), "
-    "expert (privileged MPPI planner), asfm or asfm:PARAMS.yaml (Aerial Social Force Model), "
+    "expert (privileged MPPI planner), expert-sensed (the expert on what the drone senses: "
+    "fly it with --sensing ...+seen), asfm or asfm:PARAMS.yaml (Aerial Social Force Model), "
     "each with ,safety=on over the braking safety filter (expert,safety=on), "
     "nasfm:MODEL_DIR[,policy=NAME][,predictor=NAME|cv][,collision=NAME|off][,safety=on] "
     "(the learned controller)"
 )
-CONTROLLER_NAMES = ("follow", "straight", "expert", "asfm", "nasfm")
+CONTROLLER_NAMES = ("follow", "straight", "expert", "expert-sensed", "asfm", "nasfm")
 
 
 def print_summary(summary: dict[str, Any]) -> None:
