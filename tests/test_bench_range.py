@@ -17,7 +17,7 @@ def test_bench_range_gives_every_row():
     r = bench_range(batch=8, steps=3, repeat=1, sensor=SMALL)
     assert r["rays_per_s"] > 0 and r["rays_per_s_exact"] > 0 and r["rays_per_scan"] == 32
     rows = {(row["loop"], row["sensing"]): row for row in r["steps"]}
-    sensing = ("no sensing", "range sensor", "range sensor + people")
+    sensing = ("no sensing", "range sensor", "range sensor + people", "sensed world")
     assert set(rows) == {(loop, s) for loop in ("step", "asfm") for s in sensing}
     for loop in ("step", "asfm"):
         assert rows[(loop, "no sensing")]["over_no_sensing"] == 1.0

@@ -2,9 +2,11 @@
 
 Figures: rays per second of one range-sensor scan over a batch of mixed environments (with
 its noise and without), and environment-steps per second of the simulator's step alone, with
-the range sensor at its rate, and with the range sensor, the people detector and the tracker
-— bare (``engine.step``) and in closed loop under the ASFM controller. Nothing here is
-asserted: benchmarks report, tests check.
+the range sensor at its rate, with the range sensor, the people detector and the tracker, and
+with the whole sensed world (``--sensing ...+seen``: the sensors, the local memory and the
+tracks laid out as the world the controller sees, :class:`~nasfm.sim.onboard.Onboard`) — bare
+(``engine.step``) and in closed loop under the ASFM controller (which then plans on the sensed
+world). Nothing here is asserted: benchmarks report, tests check.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ import numpy as np
 from .._threads import threads_for
 from ..control import make_controller
 from ..sim.engine import step
+from ..sim.onboard import Onboard
 from ..sim.people_detector import DetectorParams, detect
 from ..sim.range_sensor import RangeSensorParams, scan, scan_due, update_scan, yaw_rotation
+from ..sim.sensing import SensingParams
 from ..sim.state import WorldBatch, from_specs
 from ..sim.tracker import TrackerParams, track_step, tracker_initial
 from ..world.generate import generate
@@ -55,6 +59,9 @@ class _Sensing:
         self.detector, self.tracker = DetectorParams(), TrackerParams()
         self.scan = self.tracks = self.frame = None
 
+    def reset(self) -> None:
+        self.scan = self.tracks = self.frame = None
+
     def __call__(self, world: WorldBatch) -> None:
         rot = yaw_rotation(np.zeros(world.batch_size))
         self.scan = update_scan(self.sensor, self.scan, world.solids, world.drone_pos, rot,
@@ -71,22 +78,41 @@ class _Sensing:
         self.tracks = track_step(self.tracker, self.tracks, self.frame, world.dt, fresh)
 
 
+class _Sensed:
+    """The sensed world of one closed loop (:class:`~nasfm.sim.onboard.Onboard`, exact state):
+    what the controller is shown."""
+
+    def __init__(self, sensor: RangeSensorParams) -> None:
+        self.sensing = SensingParams(obstacles="range", people="camera", people_frame="drone",
+                                     range_sensor=sensor)  # fmt: skip
+        self.onboard: Onboard | None = None
+
+    def reset(self) -> None:
+        self.onboard = None
+
+    def __call__(self, world: WorldBatch) -> WorldBatch:
+        if self.onboard is None:
+            self.onboard = Onboard(self.sensing, world.batch_size)
+        return self.onboard.sense(world, world)
+
+
 def _loop_seconds(
-    world: WorldBatch, steps: int, sensing: _Sensing | None, controller: str | None
+    world: WorldBatch, steps: int, sensing: _Sensing | _Sensed | None, controller: str | None
 ) -> float:
-    """Seconds of ``steps`` steps from ``world`` (the drone hovers without a controller)."""
+    """Seconds of ``steps`` steps from ``world`` (the drone hovers without a controller); the
+    controller acts on the sensed world where ``sensing`` makes one."""
     ctrl = make_controller(controller) if controller else None
     hover = np.zeros((world.batch_size, 3))
     if sensing is not None:
-        sensing.scan = sensing.tracks = sensing.frame = None
+        sensing.reset()
     w = world
     if ctrl is not None:
         ctrl.reset(w)
     t0 = time.perf_counter()
     for _ in range(steps):
-        if sensing is not None:
-            sensing(w)
-        w = step(w, ctrl.act(w) if ctrl is not None else hover)
+        shown = sensing(w) if sensing is not None else None
+        shown = w if shown is None else shown
+        w = step(w, ctrl.act(shown) if ctrl is not None else hover)
     return time.perf_counter() - t0
 
 
@@ -119,6 +145,7 @@ def bench_range(
         settings.append((controller, "no sensing", None))
         settings.append((controller, "range sensor", _Sensing(sensor, people=False)))
         settings.append((controller, "range sensor + people", _Sensing(sensor, people=True)))
+        settings.append((controller, "sensed world", _Sensed(sensor)))
     best = [np.inf] * len(settings)
     for rep in range(repeat + 1):  # interleaved, so a change of the machine's load hits all alike
         say(f"closed loops, pass {rep + 1} of {repeat + 1} (the first warms up)")
@@ -128,7 +155,7 @@ def bench_range(
                 best[i] = min(best[i], seconds)
     rows = []
     for i, (controller, name, _) in enumerate(settings):
-        base = best[i - i % 3]  # the same loop without sensing
+        base = best[i - i % 4]  # the same loop without sensing
         rows.append({"loop": controller or "step", "sensing": name,
                      "env_steps_per_s": steps * batch / best[i],
                      "over_no_sensing": base / best[i]})  # fmt: skip
