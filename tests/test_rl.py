@@ -7,11 +7,17 @@ person in most frames near it. A short PPO run in K environments of 6 s must tou
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
+from typer.testing import CliRunner
 
 import deploy_models
+from nasfm.cli import app
+from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_STEPS
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model, save_model
 from nasfm.learn.rl import RL_INDEX_START, PPOConfig, evaluate, train_ppo, training_env
@@ -107,3 +113,28 @@ def test_training_environments_are_the_stages_types_past_every_thesis_set():
     ) < RL_INDEX_START
     ab = training_env("AB", PPOConfig(num_envs=4))
     assert ab.waits.tolist() == [False, False, True, True]  # the stage's dagger_waits types
+
+
+def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
+    assert (PPOConfig().steps, PPOConfig().num_envs) == (RL_DEFAULT_STEPS, RL_DEFAULT_ENVS)
+    src = save_model(base, tmp_path / "policy-KL-mlp3.npz")
+    run = CliRunner().invoke(app, ["learn", "rl", "--model", str(src), "--stage", "KL",
+                                   "--steps", "64", "--envs", "4", "--out", str(tmp_path),
+                                   "--json"])  # fmt: skip
+    assert run.exit_code == 0, run.output
+    out = json.loads(run.output)
+    assert out["model"] == str(tmp_path / "policy-KL-mlp3-rl.npz") and out["env_steps"] == 128
+    curve = json.loads(Path(out["curve"]).read_text())
+    assert [r["env_steps"] for r in curve["curve"]] == [128]
+    assert load_model(out["model"], stage="KL").metadata["variant"] == "mlp3-rl"
+    bad = [  # one line each, naming what is wrong, no traceback
+        (["--model", str(tmp_path / "none.npz"), "--stage", "KL"], "none.npz"),
+        (["--model", str(src), "--stage", "AB"], "stage 'AB'"),
+        (["--model", str(src), "--stage", "KL", "--out", str(tmp_path / "policy-KL-x.npz")],
+         "policy-KL-mlp3-rl.npz"),
+    ]  # fmt: skip
+    for args, said in bad:
+        args = args if "--out" in args else [*args, "--out", str(tmp_path / "o.npz")]
+        run = CliRunner().invoke(app, ["learn", "rl", *args, "--steps", "8", "--envs", "2"])
+        assert run.exit_code == 1 and said in run.output, run.output
+        assert "Traceback" not in run.output and run.output.count("\n") == 1, run.output

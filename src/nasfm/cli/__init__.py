@@ -30,6 +30,7 @@ app = typer.Typer(
 app.add_typer(_env.app, name="env")
 app.add_typer(_bench.app, name="bench")
 app.add_typer(_learn.dataset_app, name="dataset")
+app.add_typer(_learn.learn_app, name="learn")
 app.add_typer(_tables.app, name="tables")
 app.add_typer(_tune.app, name="tune")
 app.add_typer(_deploy.export_app, name="export")

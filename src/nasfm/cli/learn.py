@@ -1,4 +1,5 @@
-"""``nasfm dataset build`` and ``nasfm train``: demonstrations -> datasets -> models."""
+"""``nasfm dataset build``, ``nasfm train`` and ``nasfm learn rl``: demonstrations -> datasets
+-> models -> models fine-tuned by reinforcement learning."""
 
 from __future__ import annotations
 
@@ -12,15 +13,24 @@ from ..stages import STAGES as _STAGES
 from ..stages import get_stage
 from ._common import choice, metavar, user_errors
 
-__all__ = ["dataset_app", "train"]
+__all__ = ["dataset_app", "learn_app", "train"]
 
 dataset_app = typer.Typer(
     help="Build learning datasets (policy, path predictor, collision) from episode files.",
     no_args_is_help=True,
 )
 
+learn_app = typer.Typer(
+    help="Fine-tune trained models: reinforcement learning in the batched simulator.",
+    no_args_is_help=True,
+)
+
 #: ``--stage`` choices.
 STAGES = tuple(_STAGES)
+#: ``nasfm learn rl --stage`` choices (PPOConfig's defaults kept literal: --help needs no torch).
+POLICY_STAGES = tuple(n for n, s in _STAGES.items() if s.kind == "policy")
+RL_DEFAULT_STEPS = 200_000
+RL_DEFAULT_ENVS = 256
 KINDS = ("policy", "predictor", "collision")
 #: TrainConfig().epochs (kept literal so --help needs no torch; a test checks they agree).
 DEFAULT_EPOCHS = 400
@@ -196,3 +206,37 @@ def _print_table(report: dict[str, Any]) -> None:
             values = [f"{get(p, 'mse'):.5g}" for p in parts] + [f"{get('test', 'skill'):.4f}"]
         table.add_row(name, str(row["parameters"]), f"{row['wall_time_s']:.1f}", *values)
     Console().print(table)
+
+
+@learn_app.command("rl")
+@user_errors
+def rl(
+    model: Path = typer.Option(..., "--model", "-m", help="a trained policy model file (.npz)"),
+    stage: str = typer.Option(
+        ...,
+        "--stage",
+        "-s",
+        callback=choice(POLICY_STAGES),
+        metavar=metavar(POLICY_STAGES),
+        help="the policy stage: it trains among the stage's train types",
+    ),
+    steps: int = typer.Option(RL_DEFAULT_STEPS, "--steps", min=1, help="environment-steps"),
+    envs: int = typer.Option(RL_DEFAULT_ENVS, "--envs", min=1, help="environments in the batch"),
+    seed: int = typer.Option(0, "--seed", min=0, help="seed of the weights, noise and resets"),
+    env_seed: int = typer.Option(0, "--env-seed", min=0, help="the environments' generator seed"),
+    out: Path = typer.Option(
+        ..., "--out", "-o", help="the model file to write, or a folder; the curve beside it"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print the result as one JSON object"),
+) -> None:
+    """Fine-tune a policy by PPO: base + residual, saved as one policy model and its curve."""
+    from ..io_utils import check_output
+    from ..learn.rl import PPOConfig, fine_tune_file
+
+    check_output(out, folder=out.is_dir())
+    config = PPOConfig(steps=steps, num_envs=envs, seed=seed, env_seed=env_seed)
+    log = None if as_json else print
+    path, curve_path, curve = fine_tune_file(model, stage, out, config, log=log)
+    result = {"model": str(path), "curve": str(curve_path), "updates": len(curve),
+              "env_steps": curve[-1]["env_steps"], "wall_s": curve[-1]["wall_s"]}  # fmt: skip
+    print(json.dumps(result) if as_json else f"wrote {path} and {curve_path}")

@@ -30,8 +30,11 @@ frame, the residual's RMS, wall seconds so far.
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,26 +42,38 @@ import torch
 from pydantic import Field
 
 from ..config import Frozen, SimParams
+from ..io_utils import atomic_write_text
 from ..sim.state import Contact
-from ..stages import policy_stage
+from ..stages import model_stem, policy_stage
 from ..world.spec import EnvSpec
-from .models import Model
+from .models import Model, load_model, save_model
 from .rl_policy import ResidualActorCritic, fold
 from .vector_env import KIND_NAMES, BatchedCompanionEnv, RewardParams
 
-__all__ = ["RL_INDEX_START", "PPOConfig", "evaluate", "train_ppo", "training_env"]
+__all__ = [
+    "RL_INDEX_START",
+    "RL_SUFFIX",
+    "PPOConfig",
+    "evaluate",
+    "fine_tune_file",
+    "train_ppo",
+    "training_env",
+]
 
 #: The least generator index of an RL training environment: past every thesis set (< 1000),
 #: DAgger's fresh environments and the experiments' (from 20000).
 RL_INDEX_START = 1_000_000
+
+#: What fine-tuning adds to the base's variant name (``mlp3-dagger`` -> ``mlp3-dagger-rl``).
+RL_SUFFIX = "-rl"
 
 
 class PPOConfig(Frozen):
     """PPO's settings (cleanrl's defaults where they fit a few seconds of training)."""
 
     steps: int = Field(200_000, ge=1, description="environment-steps to train, in all")
-    num_envs: int = Field(64, ge=1, description="environments in the batch")
-    rollout: int = Field(64, ge=1, description="steps per environment per update")
+    num_envs: int = Field(256, ge=1, description="environments in the batch")
+    rollout: int = Field(32, ge=1, description="steps per environment per update")
     epochs: int = Field(4, ge=1, description="passes over each rollout")
     minibatches: int = Field(4, ge=1, description="minibatches per pass")
     lr: float = Field(3e-4, gt=0, description="Adam's learning rate")
@@ -318,3 +333,45 @@ def evaluate(
             "with_person": int((person > 0).sum()), "contact_rate": float((contacts > 0).mean()),
             "person_rate": float((person > 0).mean()), "metric": float(metric.mean()),
             "contact_frames": touching / max(frames, 1)}  # fmt: skip
+
+
+def fine_tune_file(
+    model: str | os.PathLike[str],
+    stage: str,
+    out: str | os.PathLike[str],
+    config: PPOConfig | None = None,
+    log: Callable[[str], None] | None = None,
+) -> tuple[Path, Path, list[dict[str, Any]]]:
+    """``nasfm learn rl``: fine-tune a policy file, write the model and its learning curve.
+
+    Args:
+        model: a trained policy model file of ``stage`` (e.g. ``policy-KL-mlp3-dagger.npz``).
+        stage: the policy stage.
+        out: the model file to write, or a folder (then ``policy-<stage>-<variant>-rl.npz``);
+            the curve goes beside it as ``<stem>.curve.json``.
+        config: PPO's settings.
+        log: called with one line per update.
+
+    Returns:
+        The model file, the curve file, the curve.
+
+    Raises:
+        ValueError: one line: a file that is no policy of the stage, not a tanh MLP, or an
+            output named as another model's file.
+    """
+    base = load_model(model, kind="policy", stage=policy_stage(stage).name)
+    variant = str(base.metadata.get("variant", base.name)) + RL_SUFFIX
+    stem = model_stem("policy", stage, variant)
+    out = Path(out)
+    path = out / f"{stem}.npz" if out.is_dir() else out.with_suffix(".npz")
+    if path.name.startswith("policy-") and path.stem != stem:
+        raise ValueError(f"{out}: a policy file of this model is named {stem}.npz "
+                         f"(or give a folder, or a name not starting with policy-)")  # fmt: skip
+    tuned, _, curve = train_ppo(base, stage, config, log=log)
+    tuned.metadata["variant"] = variant
+    tuned.metadata["rl"]["base_file"] = str(base.path)
+    written = save_model(tuned, path)
+    curve_path = written.with_name(f"{written.stem}.curve.json")
+    atomic_write_text(curve_path, json.dumps({"model": str(written), **tuned.metadata["rl"]},
+                                             indent=1))  # fmt: skip
+    return written, curve_path, curve
