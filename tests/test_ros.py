@@ -111,19 +111,23 @@ def _node(args, env, log: Path, **kw):
 
 
 @pytest.mark.parametrize(
-    ("kind", "mode", "flight"),
-    [("K", "velocity", "ideal"), ("Lab", "acceleration", "ideal"),
-     ("Lab", "acceleration", "quadrotor+mocap+gusts")],
+    ("kind", "mode", "flight", "area"),
+    [("K", "velocity", "ideal", "true"), ("Lab", "acceleration", "ideal", "false"),
+     ("Lab", "acceleration", "quadrotor+mocap+gusts", "true")],
 )  # fmt: skip
 def test_the_nodes_fly_an_environment_as_simulate_does(
-    roscore, files, tmp_path, kind, mode, flight
+    roscore, files, tmp_path, kind, mode, flight, area
 ):
+    """The path over ROS is simulate's under the same conditions. ``simulate`` has no area
+    brake: where its flight touches the bounds (Lab, ideal) the node runs with ``_area:=false``
+    and touches them too; elsewhere the area is on and never reached."""
     env_file = files["envs"][kind]
     ep_file = tmp_path / "ep.parquet"
     sim_args = ["ros", "sim", str(env_file), "--out", str(ep_file), "--flight", flight,
                 "_lockstep:=true"]  # fmt: skip
     ctrl_args = ["ros", "controller", "--models", str(files["models"]), "--env", str(env_file),
-                 f"_mode:={mode}", "_sync:=true", "_max_age:=5.0"]  # fmt: skip
+                 f"_mode:={mode}", "_sync:=true", "_max_age:=5.0",
+                 f"_area:={area}"]  # (parameters persist on the master: say all)  # fmt: skip
     with _node(ctrl_args, roscore, tmp_path / "controller.log"):
         sim = subprocess.run([*CLI, *sim_args],
                              env=roscore, capture_output=True, text=True, timeout=240,
@@ -132,8 +136,8 @@ def test_the_nodes_fly_an_environment_as_simulate_does(
     assert sim.returncode == 0, sim.stdout + sim.stderr + log
     # start-up: what it runs, and which parameters came from the parameter server
     assert "nasfm controller (ROS 1) runs:" in log and "timing     lockstep (sync)" in log
-    assert (f"set        mode={mode}, max_age=5, sync=true (from the parameter server; the rest "
-            "are defaults)") in log  # fmt: skip
+    assert (f"set        mode={mode}, max_age=5, sync=true, area={area} (from the parameter "
+            "server; the rest are defaults)") in log  # fmt: skip
     assert "timing       lockstep: each frame waits up to 1 s" in sim.stderr + sim.stdout
     summary = json.loads(sim.stdout.strip().splitlines()[-1])
     conditions = parse_conditions(flight)
@@ -146,14 +150,18 @@ def test_the_nodes_fly_an_environment_as_simulate_does(
     assert summary["outcome"] == expected["outcome"]
     assert abs(summary["mean_metric"] - expected["mean_metric"]) <= 0.05
     episode = load_episode(ep_file)
+    # the path flown over ROS is simulate's under the same conditions, and so are its contacts
+    assert np.abs(episode.drone_pos - reference.drone_pos).max() < 0.05  # m
+    np.testing.assert_array_equal(episode.contact, reference.contact)
     if not conditions.is_ideal:  # flown under the conditions: their path, not the ideal one
         (ideal,) = rollout([load_env(env_file)], _learned(str(files["models"])))
-        assert np.abs(episode.drone_pos - reference.drone_pos).max() < 0.05  # m (0.01 here)
         assert np.abs(episode.drone_pos - ideal.drone_pos).max() > 0.2  # m (0.47 here)
     assert episode.frames == 121 and episode_summary(episode)["mean_metric"] == pytest.approx(
         summary["mean_metric"]
     )
-    if kind == "Lab":  # the area constraint: never at the room's bounds
+    if area == "false":  # simulate's flight reaches the room's bounds, and so does this one
+        assert np.any(episode.contact & Contact.BOUNDS)
+    elif kind == "Lab":  # the area constraint: never at the room's bounds
         assert not np.any(episode.contact & Contact.BOUNDS)
         lo, hi = (np.array(v) for v in (episode.env.bounds.min, episode.env.bounds.max))
         assert np.all(episode.drone_pos > lo) and np.all(episode.drone_pos < hi)

@@ -26,17 +26,46 @@ import numpy as np
 
 from ..config import SimParams
 from ..episodes.store import episode_summary
-from ..learn.modelset import ModelSet
+from ..learn.modelset import ModelSet, find_model
 from ..sim.conditions import Conditions, Disturbances
 from ..sim.engine import step
 from ..sim.episode import Episode
 from ..sim.state import Outcome, from_specs
-from ..stages import stage_of_type
+from ..stages import ModelKind, stage_of_type
 from ..world.spec import EnvSpec
 from .core import Command, ControllerCore, CoreParams
 from .node_params import HOVER_WITHIN, Resolved
 
-__all__ = ["ControllerLoop", "SimLoop", "controller_core", "controller_rows", "sim_rows"]
+__all__ = [
+    "ControllerLoop",
+    "SimLoop",
+    "controller_core",
+    "controller_rows",
+    "node_models",
+    "sim_rows",
+]
+
+
+def node_models(
+    models: Path,
+    env: EnvSpec,
+    fmt: str,
+    policy: str | None = None,
+    predictor: str | None = None,
+    collision: str | None = None,
+) -> ModelSet:
+    """The model set a controller node flies in ``env``: among several policies the one of
+    the environment type's stage (a hint: a folder of one stage's policies, or a policy named,
+    flies any environment), each model checked.
+
+    Raises:
+        ValueError: a bad model folder or file (one line naming the file and the reason).
+    """
+    if Path(models).is_dir():
+        stage = stage_of_type(env.env_type)
+        chosen = find_model(Path(models), ModelKind.POLICY, policy, stage, fmt)
+        policy = policy if chosen is None else chosen.name
+    return ModelSet.load(models, policy, predictor, collision, fmt=fmt)
 
 
 def controller_core(models: Path, env: EnvSpec, p: Resolved) -> tuple[ControllerCore, ModelSet]:
@@ -46,7 +75,7 @@ def controller_core(models: Path, env: EnvSpec, p: Resolved) -> tuple[Controller
         ValueError: a bad model folder or file (one line naming the file and the reason).
     """
     names = {k: p[k] or None for k in ("policy", "predictor", "collision")}
-    files = ModelSet.load(models, **names, stage=stage_of_type(env.env_type), fmt=p["format"])
+    files = node_models(models, env, p["format"], **names)
     params = CoreParams(max_age=p["max_age"], rate=p["rate"], frame=p["frame_id"],
                         area=p["area"], safety=p["safety"])  # fmt: skip
     return ControllerCore(env, files, params), files
