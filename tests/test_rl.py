@@ -20,7 +20,8 @@ from nasfm.cli import app
 from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_STEPS
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model, save_model
-from nasfm.learn.rl import RL_INDEX_START, PPOConfig, evaluate, train_ppo, training_env
+from nasfm.learn.rl import RL_INDEX_START, PPOConfig, train_ppo, training_env
+from nasfm.learn.rl_eval import evaluate, wilson
 from nasfm.learn.rl_policy import ResidualActorCritic, fold
 from nasfm.learn.train import TrainConfig, fit
 from nasfm.learn.vector_env import BatchedCompanionEnv
@@ -138,3 +139,10 @@ def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
         run = CliRunner().invoke(app, ["learn", "rl", *args, "--steps", "8", "--envs", "2"])
         assert run.exit_code == 1 and said in run.output, run.output
         assert "Traceback" not in run.output and run.output.count("\n") == 1, run.output
+
+
+def test_wilson_interval_of_a_rate():
+    lo, hi = wilson(0, 100)
+    assert lo == 0.0 and 0.03 < hi < 0.04  # the rule of three's neighbourhood: 3.7 %
+    lo, hi = wilson(15, 100)
+    assert lo < 0.15 < hi and hi - lo < 0.15

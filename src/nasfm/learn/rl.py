@@ -45,7 +45,6 @@ from ..config import Frozen, SimParams
 from ..io_utils import atomic_write_text
 from ..sim.state import Contact
 from ..stages import model_stem, policy_stage
-from ..world.spec import EnvSpec
 from .models import Model, load_model, save_model
 from .rl_policy import ResidualActorCritic, fold
 from .vector_env import KIND_NAMES, BatchedCompanionEnv, RewardParams
@@ -54,7 +53,6 @@ __all__ = [
     "RL_INDEX_START",
     "RL_SUFFIX",
     "PPOConfig",
-    "evaluate",
     "fine_tune_file",
     "train_ppo",
     "training_env",
@@ -296,43 +294,6 @@ def train_ppo(
     record = {"method": "ppo", "stage": stage, "config": config.model_dump(mode="json"),
               "curve": curve, "wall_s": time.perf_counter() - t0}  # fmt: skip
     return fold(ac, {"rl": record}), ac, curve
-
-
-def evaluate(
-    act: Callable[[np.ndarray], np.ndarray],
-    specs: list[EnvSpec],
-    layout: str,
-    sim: SimParams | None = None,
-) -> dict[str, Any]:
-    """Fly one episode in each of ``specs`` with ``act`` (features (N, F) -> (N, 3) m/s²).
-
-    Returns:
-        ``episodes``, ``with_contact`` and ``with_person`` (episodes with a contact of any kind
-        / with a person), ``contact_rate``, ``person_rate``, ``metric`` (the mean of the
-        episodes' mean proxemic scores), ``contact_frames`` (the fraction of frames touching
-        anything).
-    """
-    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim)
-    obs, _ = env.reset(seed=0)
-    a = env.sim_params.a_max
-    open_ = np.ones(len(specs), dtype=bool)
-    metric, contacts, person = (np.zeros(len(specs)) for _ in range(3))
-    frames = touching = 0
-    while open_.any():
-        obs, _, te, tr, info = env.step(np.clip(act(obs), -a, a))
-        frames += int(open_.sum())
-        touching += int(np.count_nonzero(info["contact"][open_]))
-        ended = open_ & (te | tr)
-        stats = info["episode_stats"]
-        metric[ended] = stats["metric"][ended]
-        contacts[ended] = sum(stats[f"contacts_{k}"][ended] for k in KIND_NAMES)
-        person[ended] = stats["contacts_person"][ended]
-        open_ &= ~ended
-    n = len(specs)
-    return {"episodes": n, "with_contact": int((contacts > 0).sum()),
-            "with_person": int((person > 0).sum()), "contact_rate": float((contacts > 0).mean()),
-            "person_rate": float((person > 0).mean()), "metric": float(metric.mean()),
-            "contact_frames": touching / max(frames, 1)}  # fmt: skip
 
 
 def fine_tune_file(
