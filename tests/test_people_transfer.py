@@ -24,7 +24,7 @@ from nasfm.people.transfer import (
 from nasfm.report.real import real_section
 
 
-def _circles(seed: int, scenes: int = 4, per: int = 3, T: int = 150):
+def _circles(seed: int, scenes: int = 4, per: int = 3, T: int = 150, noise: float = 0.002):
     """``(scene, xy)`` walks round circles (1.2 m/s, radius 3 m): a linear model beats cv."""
     rng = np.random.default_rng(seed)
     out = []
@@ -33,7 +33,7 @@ def _circles(seed: int, scenes: int = 4, per: int = 3, T: int = 150):
         phase, turn = rng.uniform(0, 2 * np.pi), rng.choice([-1.0, 1.0])
         a = phase + turn * 0.4 * t  # 0.4 rad/s x 3 m = 1.2 m/s
         xy = rng.uniform(-5, 5, 2) + 3.0 * np.stack([np.cos(a), np.sin(a)], -1)
-        out.append((f"sc{k % scenes}", xy + rng.normal(0, 0.002, xy.shape)))
+        out.append((f"sc{k % scenes}", xy + rng.normal(0, noise, xy.shape)))
     return out
 
 
@@ -167,3 +167,24 @@ def test_a_bad_blend_weight_is_one_line_naming_the_file(tmp_path):
     _, xy = _circles(8, 1, 1)[0]
     got = pred.predict_track(xy, np.zeros_like(xy))
     np.testing.assert_allclose(got[10:] - xy[10:], (xy[10:] - xy[:-10]) * 3.0, atol=1e-12)
+
+
+def test_tracker_estimate_without_noise_is_the_recording_and_noise_costs():
+    from nasfm.people.tracked import KALMAN, track_pieces, tracked_scores
+    from nasfm.sim.people_detector import DetectorParams
+
+    walks = _circles(9, scenes=2, per=2, T=200, noise=0.0)
+    exact = DetectorParams(rate=30.0, sigma=0.0, sigma_rel=0.0, p_max=1.0, half_range=100.0)
+    pos, vel, start = track_pieces([xy for _, xy in walks], exact)
+    for (_, xy), p, t0 in zip(walks, pos, start, strict=True):
+        assert t0 == 2  # confirmed on its third detector frame
+        assert np.isnan(p[:t0]).all() and np.abs(p[t0:] - xy[t0:]).max() < 1e-9
+    preds = [constant_velocity(), constant_velocity(30, name="cv-1s")]
+    clean = tracked_scores(walks, preds, detector=exact)
+    assert set(clean) == {"sc0", "sc1", "all"}
+    for name in ("cv", "cv-1s"):
+        assert clean["all"][name]["ratio"] == pytest.approx(1.0, abs=1e-9)
+    noisy = tracked_scores(walks, preds)  # the default camera at 3 m: 0.11 m, 15 Hz, misses
+    assert noisy["all"]["cv"]["ratio"] > 1.0
+    assert noisy["all"]["cv"]["ratio"] > noisy["all"]["cv-1s"]["ratio"]  # a longer mean helps
+    assert np.isfinite(noisy["all"][KALMAN]["tracked_mse"])

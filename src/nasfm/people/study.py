@@ -53,6 +53,7 @@ from .predictors import (
     score_by_scene,
     train_predictors,
 )
+from .tracked import tracked_scores, tracked_table
 from .tracks import load_people
 from .transfer import (
     blend_ratio,
@@ -64,6 +65,14 @@ from .transfer import (
 )
 
 __all__ = ["run_study", "simulated_tracks"]
+
+TRACKED_NOTE = (
+    "Every recorded walker seen by the on-board camera at 3 m (the detector's defaults: 15 Hz, "
+    "0.11 m noise per axis, 7 % of frames missed) and followed by the constant-velocity Kalman "
+    "tracker; the predictors read its positions, scored on the true position 1 s ahead. "
+    "'ratio': MSE on the tracker's estimate over the same predictor's on the exact recording; "
+    "`kalman`: the tracker's own velocity kept for 1 s, over cv on the exact recording."
+)
 
 
 def simulated_tracks(
@@ -195,6 +204,7 @@ def run_study(
     models: Sequence[str] = ("linear", "mlp3", "mlp5"),
     log: Any = None,
     transfer: bool = True,
+    tracked: bool = True,
     fold_cache: Callable[[str, Callable[[], Any]], Any] | None = None,
 ) -> dict[str, Any]:
     """Train, score and choose (see the module notes); returns the JSON document written.
@@ -203,6 +213,8 @@ def run_study(
     next one (in sorted order) for validation, the rest for training. With ``transfer``,
     the controller's predictor is chosen by the worst held-out scene of such folds (fewer
     predictors: the thesis format on real; ``fold_cache(scene, compute)`` may cache each).
+    With ``tracked``, cv and the chosen predictor also read the tracker's estimate of every
+    walker seen by the on-board camera (:mod:`nasfm.people.tracked`).
     """
     say = log or (lambda _m: None)
     t0 = time.perf_counter()
@@ -243,10 +255,17 @@ def run_study(
     }
     if transfer:
         terms = run_folds(data.real, sorted(split), config, models, sim_models, fold_cache)
-        doc["transfer"] = _transfer(terms, data.of(split, "test"), predictors, margin, out)
+        doc["transfer"], used = _transfer(terms, data.of(split, "test"), predictors, margin, out)
         doc["chosen_by_val"], doc["chosen"] = doc["chosen"], doc["transfer"]["chosen"]
         atomic_write_text(out / "transfer.md", "\n".join(transfer_table(doc["transfer"])))
         say(f"transfer: {doc['chosen']['reason']}")
+    md_tracked: list[str] = []
+    if tracked:
+        seen = [constant_velocity(), constant_velocity(30, name="cv-1s"), *([used] if transfer
+                else [p for p in predictors if p.name == doc["chosen"]["name"]])]  # fmt: skip
+        doc["tracked"] = tracked_scores(recording_tracks(recordings), seen, stride)
+        md_tracked = tracked_table(doc["tracked"], TRACKED_NOTE)
+        say(f"tracked: {doc['tracked']['all']}")
     md_cross: list[str] = []
     if cross:
         doc["cross"] = _cross(data, split, config, sim_models, models, margin, say)
@@ -267,6 +286,7 @@ def run_study(
         *_table(scores["test"], "Held-out test scenes"),
         *_table(scores["val"], "Validation scenes (selection)"),
         *_table({"sim-val": scores["sim-val"]["all"]}, "Simulated validation paths"),
+        *md_tracked,
         *md_cross,
     ]
     atomic_write_text(out / "predictors.md", "\n".join(md))
@@ -305,8 +325,9 @@ def _cross(
 
 def _transfer(
     terms: dict[str, Any], test: Samples, predictors: list[Predictor], margin: float, out: Path
-) -> dict[str, Any]:
-    """The worst-scene choice over the folds' terms, its model file and its test-scene ratio.
+) -> tuple[dict[str, Any], Predictor]:
+    """The worst-scene choice over the folds' terms, its model file and its test-scene ratio,
+    and the chosen predictor.
 
     The file is the main split's model of the chosen name with its weight in the metadata
     (``cv_blend``, read by :class:`nasfm.perception.predictor.PathModel`).
@@ -326,5 +347,13 @@ def _transfer(
         chosen["controller"] = f"predictor={path.name}"
         t = blend_terms(p.predict(test), constant_velocity().predict(test), test)
         chosen["test_ratio"] = blend_ratio(t, choice.weight)
-    return {"choice": choice.to_json(), "chosen": chosen, "folds": terms,
-            "nested": nested_check(terms, ready, margin)}  # fmt: skip
+    doc = {"choice": choice.to_json(), "chosen": chosen, "folds": terms,
+           "nested": nested_check(terms, ready, margin)}  # fmt: skip
+    if p is None:
+        return doc, constant_velocity(name=CV)
+    cv, w = constant_velocity(), choice.weight
+
+    def predict(s: Samples) -> np.ndarray:
+        return w * p.predict(s) + (1.0 - w) * cv.predict(s)
+
+    return doc, Predictor(f"{w:.2f} x {p.name} + cv", predict, p.trained_on)

@@ -49,6 +49,9 @@ __all__ = [
 WEIGHTS = tuple(float(w) for w in np.linspace(0.0, 1.0, 21))
 #: the training sets of the folds (controller-ready, thesis format) and their input windows
 FOLD_DATASETS: dict[str, int | None] = {"real": None, "real-1s": 30}
+#: a fold trains on every FOLD_THIN-th sample (neighbours 0.1 s apart say nearly the same; this
+#: halves the folds' cost) and scores on every sample of its held-out scene
+FOLD_THIN = 2
 
 
 def loso_splits(scenes: Sequence[str]) -> dict[str, dict[str, str]]:
@@ -86,7 +89,8 @@ def fold_terms(
     ``shared``: predictors trained elsewhere on no real scene (the simulated ones), scored too.
     """
     held = real.take(np.isin(real.scene, [s for s, q in split.items() if q == "test"]))
-    datasets = {k: thesis_dataset(real, split, k, window=w) for k, w in FOLD_DATASETS.items()}
+    thin = real.take(np.arange(real.count) % FOLD_THIN == 0)
+    datasets = {k: thesis_dataset(thin, split, k, window=w) for k, w in FOLD_DATASETS.items()}
     trained = train_predictors(datasets, models, config)
     cv = constant_velocity().predict(held)
     return {p.name: blend_terms(p.predict(held), cv, held) for p in [*shared, *trained]}
