@@ -150,6 +150,100 @@ def _sample_costs(pts, times, people_future, people_mask, heading, walking, soli
             out[b, n] = total
 
 
+@njit(cache=True, parallel=True)
+def _sequences(field, nominal, guide, vel, noise, share, brake_time, a_max, out):
+    """The sampled plans (B, N, K, 3) m/s², elementwise in one pass (the numpy of before, bit
+    for bit): noise ``field`` * ``noise`` * ``share`` (B, K) (less where the companion stands),
+    smoothed once along the knots (0.6 this knot + 0.4 the one before), on the warm-started
+    ``nominal`` (B, K, 3); sample 0 the nominal itself, 1 the ``guide`` (B, 3) held, 2 the brake
+    (-``vel`` / ``brake_time``), 3 zero; clipped to ``a_max``."""
+    B, N, K, _ = field.shape
+    for b in prange(B):
+        for n in range(N):
+            for k in range(K):
+                for d in range(3):
+                    if n == 0:
+                        v = nominal[b, k, d]
+                    elif n == 1:
+                        v = guide[b, d]
+                    elif n == 2:
+                        v = -vel[b, d] / brake_time
+                    elif n == 3:
+                        v = 0.0
+                    else:
+                        e = field[b, n, k, d] * noise * share[b, k]
+                        if k > 0:
+                            e = 0.6 * e + 0.4 * (field[b, n, k - 1, d] * noise * share[b, k - 1])
+                        v = nominal[b, k, d] + e
+                    out[b, n, k, d] = min(max(v, -a_max), a_max)
+
+
+@njit(cache=True, inline="always")
+def _numpy_sum(a, n):
+    """``a[:n].sum()`` in numpy's order (its pairwise sum: eight running sums below 128
+    terms), so that the fused costs equal the numpy of before bit for bit."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit(cache=True, parallel=True)
+def _effort_costs(seqs, hold, pts, start, moved, standing, w, total):
+    """Adds to ``total`` (B, N) the effort, smoothness and rest terms of every plan, one pass:
+    ``w[0] |a|^2``, ``w[1] |a_k - a_{k-1}|^2`` (a_{-1}: the held command ``hold`` (B, 3)) and,
+    at knots where the companion is ``standing`` (B, K), ``w[2]`` times the squared horizontal
+    velocity of the drone relative to it over the knot: its points ``pts`` (B, N, K, 3) m from
+    ``start`` (B, 2) m against the companion's ``moved`` (B, K, 2) m per knot of ``w[3]`` s.
+    Each sum in numpy's order (:func:`_numpy_sum`): the same bits as the numpy of before."""
+    B, N, K, _ = seqs.shape
+    assert K * 3 <= 128  # noqa: S101 (numpy's pairwise sum splits beyond; knots are ~20)
+    for b in prange(B):
+        buf = np.empty(K * 3)
+        for n in range(N):
+            for k in range(K):
+                for d in range(3):
+                    buf[3 * k + d] = seqs[b, n, k, d] ** 2
+            effort = _numpy_sum(buf, 3 * K)
+            for k in range(1, K):
+                for d in range(3):
+                    buf[3 * (k - 1) + d] = (seqs[b, n, k, d] - seqs[b, n, k - 1, d]) ** 2
+            smooth = _numpy_sum(buf, 3 * (K - 1))
+            first = 0.0
+            for d in range(3):
+                first += (seqs[b, n, 0, d] - hold[b, d]) ** 2
+            for k in range(K):
+                rx = ((pts[b, n, k, 0] - (start[b, 0] if k == 0 else pts[b, n, k - 1, 0]))
+                      - moved[b, k, 0]) / w[3]  # fmt: skip
+                ry = ((pts[b, n, k, 1] - (start[b, 1] if k == 0 else pts[b, n, k - 1, 1]))
+                      - moved[b, k, 1]) / w[3]  # fmt: skip
+                buf[k] = (rx * rx + ry * ry) * (1.0 if standing[b, k] else 0.0)
+            rest = _numpy_sum(buf, K)
+            total[b, n] += w[0] * effort
+            total[b, n] += w[1] * smooth
+            total[b, n] += w[1] * first
+            if w[2] != 0.0:
+                total[b, n] += w[2] * rest
+
+
 class ExpertController:
     """Privileged MPPI expert (see the module docstring). ``B`` environments at once."""
 
@@ -243,20 +337,24 @@ class ExpertController:
         cv = np.concatenate([h * speed[:, :1], np.zeros((world.batch_size, 1))], axis=1)
         return 1.5 * (target - world.drone_pos) + 2.0 * (cv - world.drone_vel)
 
+    def _moved(self, world: WorldBatch, frames: np.ndarray) -> np.ndarray:
+        """(B, K, 2) m, how far the companion moves over each knot (to the given frames)."""
+        b = np.arange(world.batch_size)
+        comp = self._future[frames, b[:, None], 0]  # (B, K, 2) the companion at the knots
+        now = self._future[self._frame(world, [0])[:, 0], b, 0]
+        return np.diff(comp, axis=1, prepend=now[:, None])
+
     def _rest_cost(self, world: WorldBatch, pts, frames, standing) -> np.ndarray:
         """(B, N) sum over the knots where the companion stands of the squared horizontal
-        velocity of the drone relative to the companion over the knot, (m/s)²."""
-        B = world.batch_size
-        b = np.arange(B)
-        comp = self._future[frames, b[:, None], 0]  # (B, K, 2)
-        now = self._future[self._frame(world, [0])[:, 0], b, 0]
-        dc = np.diff(comp, axis=1, prepend=now[:, None])  # (B, K, 2)
-        xy = pts[..., :2]
-        start = np.broadcast_to(world.drone_pos[:, None, None, :2], (B, xy.shape[1], 1, 2))
-        rel = (np.diff(xy, axis=2, prepend=start) - dc[:, None]) / (
-            self.params.knot_frames * self.sim.dt
-        )
-        return ((rel**2).sum(axis=3) * standing[:, None]).sum(axis=2)
+        velocity of the drone relative to the companion over the knot, (m/s)² (the rest term
+        of :func:`_effort_costs` alone)."""
+        B, N, K, _ = pts.shape
+        total = np.zeros((B, N))
+        w = np.array([0.0, 0.0, 1.0, self.params.knot_frames * self.sim.dt])
+        _effort_costs(np.zeros((B, N, K, 3)), np.zeros((B, 3)), np.ascontiguousarray(pts),
+                      world.drone_pos[:, :2].copy(), self._moved(world, frames),
+                      np.asarray(standing, dtype=np.bool_), w, total)  # fmt: skip
+        return total
 
     # ------------------------------------------------------------------ control
     def act(self, world: WorldBatch) -> np.ndarray:
@@ -281,17 +379,12 @@ class ExpertController:
         heading, speed = self._heading(world, frames)
         walking = speed > WALKING_SPEED
         # counter-based: an environment's noise depends on its own key and frame only
-        eps = normal_field(self._keys, world.step, N, K) * p.noise
-        if p.rest_noise < 1.0:
-            eps *= np.where(walking, 1.0, p.rest_noise)[:, None, :, None]
-        eps[:, :, 1:] = 0.6 * eps[:, :, 1:] + 0.4 * eps[:, :, :-1]  # some smoothness
-        seqs = nominal[:, None] + eps
-        seqs[:, 0] = nominal
-        guide = self._guide(world)
-        seqs[:, 1] = guide[:, None, :]
-        seqs[:, 2] = -world.drone_vel[:, None, :] / (R * sim.dt)  # brake
-        seqs[:, 3] = 0.0
-        seqs = np.clip(seqs, -sim.a_max, sim.a_max)
+        field = normal_field(self._keys, world.step, N, K)
+        share = np.where(walking, 1.0, p.rest_noise) if p.rest_noise < 1.0 else np.ones((B, K))
+        seqs = np.empty((B, N, K, 3))
+        threads_for(B * N)
+        _sequences(field, nominal, self._guide(world), world.drone_vel, p.noise, share,
+                   R * sim.dt, sim.a_max, seqs)  # fmt: skip
 
         # the simulator's own flight model, frame by frame, for every sample
         drones = world.state.drone.take(np.repeat(np.arange(B), N))  # (B * N) drones
@@ -303,11 +396,9 @@ class ExpertController:
         threads_for(B * N)
         _sample_costs(pts, frames, self._future, world.people_mask, heading, walking,
                       world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
-        total += p.w_accel * (seqs**2).sum(axis=(2, 3))
-        total += p.w_smooth * (np.diff(seqs, axis=2) ** 2).sum(axis=(2, 3))
-        total += p.w_smooth * ((seqs[:, :, 0] - self._hold[:, None]) ** 2).sum(axis=2)
-        if p.w_rest:
-            total += p.w_rest * self._rest_cost(world, pts, frames, ~walking)
+        w = np.array([p.w_accel, p.w_smooth, p.w_rest, R * sim.dt])
+        _effort_costs(seqs, self._hold, np.ascontiguousarray(pts), world.drone_pos[:, :2].copy(),
+                      self._moved(world, frames), ~walking, w, total)  # fmt: skip
 
         best = total.min(axis=1, keepdims=True)
         weights = np.exp(-(total - best) / p.temperature)
