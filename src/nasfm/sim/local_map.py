@@ -36,7 +36,15 @@ from .._threads import threads_for
 from ..config import Frozen
 from ..world.geometry import BOX, PARAM_WIDTH, Solids
 
-__all__ = ["LocalMap", "LocalMapParams", "body_points", "map_initial", "map_solids", "map_update"]
+__all__ = [
+    "LocalMap",
+    "LocalMapParams",
+    "body_points",
+    "map_initial",
+    "map_solids",
+    "map_update",
+    "scan_points",
+]
 
 
 class LocalMapParams(Frozen):
@@ -145,21 +153,23 @@ def _update_kernel(cells, stamp, valid, points, pos, rot, now, fresh, f):
         for j in range(M):
             age[j] = -math.inf if not valid[b, j] else stamp[b, j]
         order = np.argsort(age, kind="mergesort")
-        dist = np.full(R, math.inf)
+        dist = np.empty(R)
+        taken = np.empty(R, dtype=np.int64)
+        count = 0
         m = rot[b]
-        for i in range(R):
+        for i in range(R):  # the returns kept (finite, off the floor, within keep_range)
             bx, by, bz = points[b, i, 0], points[b, i, 1], points[b, i, 2]
             if math.isfinite(bx) and math.isfinite(by) and math.isfinite(bz):
                 d = math.sqrt(bx * bx + by * by + bz * bz)
                 wz = m[2, 0] * bx + m[2, 1] * by + m[2, 2] * bz + pz
                 if d <= keep and wz >= ground:
-                    dist[i] = d
-        nearest = np.argsort(dist, kind="mergesort")
+                    dist[count] = d
+                    taken[count] = i
+                    count += 1
+        nearest = np.argsort(dist[:count], kind="mergesort")  # stable: ray order on ties
         cursor = 0
-        for n in range(R):
-            i = nearest[n]
-            if dist[i] == math.inf:
-                break
+        for n in range(count):
+            i = taken[nearest[n]]
             bx, by, bz = points[b, i, 0], points[b, i, 1], points[b, i, 2]
             wx = m[0, 0] * bx + m[0, 1] * by + m[0, 2] * bz + px
             wy = m[1, 0] * bx + m[1, 1] * by + m[1, 2] * bz + py
@@ -240,6 +250,35 @@ def map_update(
     return LocalMap(cells, stamps, valid)
 
 
+@njit(cache=True, parallel=True)
+def _scan_points_kernel(ranges, dirs, fresh, out):
+    B, R = ranges.shape
+    for b in prange(B):
+        if not fresh[b]:
+            continue
+        for i in range(R):
+            r = ranges[b, i]
+            if not math.isfinite(r):
+                r = math.nan
+            for a in range(3):
+                out[b, i, a] = r * dirs[i, a]
+
+
+def scan_points(ranges, directions, fresh) -> np.ndarray:
+    """(B, R, 3) m: a range scan's returns in the body frame, ``range * direction`` (NaN without
+    a return), in the environments ``fresh`` (B,) only (the others are not read: left NaN).
+
+    Args:
+        ranges: (B, R) m (``RangeScan.ranges``); directions: (R, 3) unit body-frame rays.
+    """
+    r = np.ascontiguousarray(ranges, dtype=np.float64)
+    out = np.full((*r.shape, 3), np.nan)
+    threads_for(r.shape[0])
+    _scan_points_kernel(r, np.ascontiguousarray(directions, dtype=np.float64),
+                        np.ascontiguousarray(fresh, dtype=np.bool_), out)  # fmt: skip
+    return out
+
+
 def body_points(memory: LocalMap, position, rotation) -> np.ndarray:
     """(B, M, 3) m: the remembered cells in the body frame of the pose ``(position, rotation)``
     (``Rᵀ (c - p)``); NaN in slots not held."""
@@ -250,20 +289,29 @@ def body_points(memory: LocalMap, position, rotation) -> np.ndarray:
     return np.where(memory.valid[..., None], body, np.nan)
 
 
+@njit(cache=True, parallel=True)
+def _boxes_kernel(cells, valid, half, out):
+    """Each environment's held cells, in slot order, as box rows of ``out`` (zero beyond)."""
+    B, M, _ = cells.shape
+    for b in prange(B):
+        n = 0
+        for j in range(M):
+            if valid[b, j]:
+                out[b, n, 0], out[b, n, 1], out[b, n, 2] = cells[b, j, 0], cells[b, j, 1], \
+                    cells[b, j, 2]  # fmt: skip
+                out[b, n, 3], out[b, n, 4], out[b, n, 5] = half, half, half
+                out[b, n, 6] = 1.0
+                n += 1
+
+
 def map_solids(params: LocalMapParams, memory: LocalMap) -> Solids:
     """The memory as the batch's obstacles: one box of edge ``voxel`` per cell, held cells
     first in slot order, padded to the fullest environment; no bounds (odometry frame)."""
     B = memory.batch_size
-    order = np.argsort(~memory.valid, axis=1, kind="stable")
     count = memory.count
     N = max(1, int(count.max(initial=0)))
-    order = order[:, :N]
-    held = np.take_along_axis(memory.valid, order, axis=1)
-    centre = np.take_along_axis(memory.cells, order[..., None], axis=1)
     param = np.zeros((B, N, PARAM_WIDTH))
-    param[..., :3] = centre
-    param[..., 3:6] = 0.5 * params.voxel
-    param[..., 6] = 1.0
-    param[~held] = 0.0
+    threads_for(B)
+    _boxes_kernel(memory.cells, memory.valid, 0.5 * params.voxel, param)
     kind = np.full((B, N), BOX, dtype=np.int8)
     return Solids(kind, param, count, np.zeros((B, 6)), np.zeros(B, dtype=bool))

@@ -28,7 +28,8 @@ import dataclasses
 
 import numpy as np
 
-from .local_map import LocalMap, map_initial, map_solids, map_update
+from ..world.geometry import Solids
+from .local_map import LocalMap, map_initial, map_solids, map_update, scan_points
 from .people_detector import Detections, detect
 from .range_sensor import RangeScan, scan_due, update_scan, yaw_rotation
 from .sensing import ObstacleSource, PeopleSource, SensingParams
@@ -73,6 +74,7 @@ class Onboard:
         self.sensing = sensing
         self.scan: RangeScan | None = None
         self.memory: LocalMap = map_initial(sensing.memory, batch)
+        self._solids: Solids = map_solids(sensing.memory, self.memory)
         self.frame: Detections | None = None
         self.tracks: TrackState = tracker_initial(sensing.tracker, batch)
 
@@ -87,9 +89,12 @@ class Onboard:
             due = scan_due(s.range_sensor, truth.step, truth.dt) | (self.scan is None)
             self.scan = update_scan(s.range_sensor, self.scan, truth.solids, truth.drone_pos, rot,
                                     truth.noise_key, truth.step, truth.dt)  # fmt: skip
-            self.memory = map_update(s.memory, self.memory, self.scan.body_points(),
-                                     measured.drone_pos, rot, truth.time, due)  # fmt: skip
-            statics = dataclasses.replace(world.statics, solids=map_solids(s.memory, self.memory))
+            if due.any():  # the memory changes only with a scan
+                points = scan_points(self.scan.ranges, self.scan.directions, due)
+                self.memory = map_update(s.memory, self.memory, points, measured.drone_pos, rot,
+                                         truth.time, due)  # fmt: skip
+                self._solids = map_solids(s.memory, self.memory)
+            statics = dataclasses.replace(world.statics, solids=self._solids)
             world = world.replace(statics=statics)
         if s.people is PeopleSource.CAMERA:
             fresh = scan_due(s.detector, truth.step, truth.dt)
