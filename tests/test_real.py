@@ -132,3 +132,10 @@ def test_the_pipeline_stage_imports_chooses_a_predictor_and_flies_table_8_6(tmp_
     assert all(s["episodes"] == 2 and s["env_type"] == "Real" for s in rows.values())
     assert real["learned_rows"] == ["mlp3", "mlp3 + safety filter"]
     assert Path(real["predictor_report"]).is_file()
+    # the predictor chosen by the worst of every scene held out, each fold cached on its own
+    per_scene = real["predictor_folds"]["choice"]["per_scene"]
+    assert sorted(per_scene) == ["s1", "s2", "s3"]
+    assert max(r["ratio"] for r in per_scene.values()) <= 1.0
+    assert real["predictor"]["rule"] == "worst held-out scene"
+    folds = [f for f in (tmp_path / "cache").glob("people-fold-*.json") if "sha256" not in f.name]
+    assert len(folds) == 3
