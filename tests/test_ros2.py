@@ -374,3 +374,20 @@ def test_the_readme_deploy_commands_run_as_written(dds, files, tmp_path):
     flown, back = load_episode(tmp_path / "ep.parquet"), load_episode(tmp_path / "flight.parquet")
     assert back.frames == flown.frames and np.array_equal(back.contact, flown.contact)
     np.testing.assert_allclose(back.drone_pos, flown.drone_pos, atol=1e-6)
+
+
+def test_ros2_bench_times_the_node_over_dds(dds, files, tmp_path):
+    """``nasfm ros2 bench``: the node answers the odometry it is sent, and the figures say so
+    (their size is the machine's: asserted only to be what they are)."""
+    cmd = [*CLI, "ros2", "bench", "--models", str(files["models"]), "--env",
+           str(files["envs"]["K"]), "--rate", "100", "--seconds", "1", "--domain", str(DOMAIN),
+           "--json"]  # fmt: skip
+    out = subprocess.run(cmd, env=dds, capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stdout + out.stderr
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    assert figures["published_hz"] == 100.0 and 150 <= figures["sent"] <= 201  # 2 s at 100 Hz
+    assert figures["sent"] // 2 <= figures["commands"] <= figures["sent"]  # one per odometry
+    assert 0.0 < figures["latency_median_ms"] <= figures["latency_p99_ms"] < 1000.0
+    assert 50.0 <= figures["sustained_hz"] <= 110.0
+    assert 0.0 < figures["core_onnx_median_us"] <= figures["core_onnx_p99_us"]
+    assert "core_npz_median_us" not in figures  # the vehicle's files: .onnx only

@@ -24,23 +24,27 @@ from typing import Any
 import numpy as np
 
 from ..deploy.core import ControllerCore
-from ..learn.modelset import ModelSet
+from ..deploy.node_logic import node_models
 from ..sim.state import from_specs
-from ..stages import stage_of_type
 from ..world.spec import load_env
 
-__all__ = ["bench_core", "bench_ros", "roscore"]
+__all__ = ["bench_core", "bench_ros", "latency_figures", "roscore"]
 
 
 def bench_core(
-    models: Path, env_file: Path, frames: int = 600, policy: str | None = None
+    models: Path,
+    env_file: Path,
+    frames: int = 600,
+    policy: str | None = None,
+    formats: tuple[str, ...] = ("onnx", "npz"),
 ) -> dict[str, Any]:
-    """Median and 99th percentile of one ``command`` call, µs, per model format."""
+    """Median and 99th percentile of one ``command`` call, µs, per model format (``npz``
+    needs the training stack; a vehicle's install times ``onnx`` alone)."""
     env = load_env(env_file)
     world = from_specs([env])
     out: dict[str, Any] = {}
-    for fmt in ("onnx", "npz"):
-        files = ModelSet.load(models, policy, stage=stage_of_type(env.env_type), fmt=fmt)
+    for fmt in formats:
+        files = node_models(models, env, fmt, policy)  # the models the node would fly
         core = ControllerCore(env, files)
         times = []
         for k in range(frames):
@@ -84,6 +88,22 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
+def latency_figures(got: list[tuple[float, float]], rate: float) -> dict[str, Any]:
+    """Figures of ``(arrival s, stamp answered s)`` pairs (wall clock), the first tenth left
+    out (warm-up): latency median and 99th percentile (ms) and the sustained rate (Hz, by the
+    stamps answered)."""
+    rows = np.array(got[len(got) // 10 :]) if got else np.zeros((0, 2))
+    lat = (rows[:, 0] - rows[:, 1]) * 1e3
+    span = rows[-1, 1] - rows[0, 1] if len(rows) > 1 else float("nan")
+    return {
+        "published_hz": rate,
+        "commands": int(len(got)),
+        "latency_median_ms": float(np.median(lat)) if len(lat) else float("nan"),
+        "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
+        "sustained_hz": float((len(rows) - 1) / span) if len(rows) > 1 else 0.0,
+    }
+
+
 def _measure(env, rate: float, seconds: float) -> dict[str, Any]:
     """In this process (a rospy node): publish odometry at ``rate``, time the answers."""
     from ..deploy import ros  # rospy: ROS 1 from Debian, optional
@@ -114,16 +134,7 @@ def _measure(env, rate: float, seconds: float) -> dict[str, Any]:
         sent += 1
         time.sleep(max(start + sent * period - time.monotonic(), 0.0))
     time.sleep(0.5)
-    rows = np.array(got[len(got) // 10 :]) if got else np.zeros((0, 2))
-    lat = (rows[:, 0] - rows[:, 1]) * 1e3
-    span = rows[-1, 1] - rows[0, 1] if len(rows) > 1 else float("nan")
-    return {
-        "published_hz": rate,
-        "commands": int(len(got)),
-        "latency_median_ms": float(np.median(lat)) if len(lat) else float("nan"),
-        "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
-        "sustained_hz": float((len(rows) - 1) / span) if len(rows) > 1 else 0.0,
-    }
+    return latency_figures(got, rate)
 
 
 def bench_ros(models: Path, env_file: Path, rate: float = 100.0, seconds: float = 10.0,

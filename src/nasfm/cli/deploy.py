@@ -1,5 +1,5 @@
 """``nasfm export onnx|bag``, ``nasfm import bag``, ``nasfm ros controller|sim|bench``,
-``nasfm ros2 controller|sim|run``: deployment."""
+``nasfm ros2 controller|sim|run|bench``: deployment."""
 
 from __future__ import annotations
 
@@ -165,6 +165,10 @@ def ros_bench(
         **bench_core(models, env, policy=policy),
         **bench_ros(models, env, rate, seconds, policy=policy),
     }
+    _print_figures(figures, as_json)
+
+
+def _print_figures(figures: dict, as_json: bool) -> None:
     if as_json:
         print(json.dumps(figures))
     else:
@@ -233,3 +237,31 @@ def ros2_run(
     module = _ros2("ros2_sim")
     print(f"flown: {flown.summary}", file=sys.stderr)
     module.run(models, env_file, out, ctx.args, flown.conditions, flown.summary)
+
+
+@ros2_app.command("bench")
+@user_errors
+def ros2_bench(
+    models: Path = typer.Option(..., "--models", help="folder of .onnx model files"),
+    env: Path = typer.Option(..., "--env", help="environment file"),
+    rate: float = typer.Option(200.0, "--rate", help="odometry rate published, Hz"),
+    seconds: float = typer.Option(10.0, "--seconds", help="measured time, s"),
+    policy: str = typer.Option(
+        None, "--policy", help="the policy's name or file stem (default: the env type's stage's)"
+    ),
+    domain: int = typer.Option(
+        None, "--domain", min=0, max=101, help="DDS domain (default: 10 + pid % 90)"
+    ),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Time the controller: the core in process (.onnx), and the ROS 2 node end to end over
+    DDS on the loopback (odometry in, command out)."""
+    from ..bench.ros import bench_core
+    from ..bench.ros2 import bench_ros2
+
+    _ros2("ros2")  # rclpy is there, or the one line that says how to install it
+    figures = {
+        **bench_core(models, env, policy=policy, formats=("onnx",)),
+        **bench_ros2(models, env, rate, seconds, policy=policy, domain=domain),
+    }
+    _print_figures(figures, as_json)
