@@ -4,7 +4,7 @@ what fine-tuning changes on fresh environments.
 ``python benchmarks/bench_rl.py speed --model M --stage KL [--steps N] [--envs B]``: env-steps/s
 of training (rollouts and updates) of :func:`nasfm.learn.rl.train_ppo` and of
 stable-baselines3's PPO (if installed) through a ``VecEnv`` adapter over the same batched
-environment (same batch, rollout, epochs, minibatches, 64x64 networks, one torch thread),
+environment (same batch, rollout, epochs, minibatches, two hidden layers of 64, one torch thread),
 interleaved ``--repeat`` times in this process; the ratio of the medians.
 
 ``python benchmarks/bench_rl.py fresh --model M --tuned T --stage KL [--n 100]``: the base and
@@ -26,6 +26,7 @@ from nasfm.gym_vector import CompanionVectorEnv
 from nasfm.learn.models import load_model
 from nasfm.learn.rl import PPOConfig, train_ppo, training_env
 from nasfm.learn.rl_eval import EVAL_SEED, compare_fresh
+from nasfm.learn.rl_policy import RESIDUAL_WIDTH
 from nasfm.stages import policy_stage
 
 try:  # stable-baselines3 is optional: its row is left out without it
@@ -94,9 +95,10 @@ def _sb3(stage: str, config: PPOConfig) -> float:
                              index_start=core.index_start, passers_by=core.passers_by,
                              waits=core.waits)  # fmt: skip
     batch = config.num_envs * config.rollout // config.minibatches
+    arch = list(config.hidden or (RESIDUAL_WIDTH,) * 2)
     model = PPO("MlpPolicy", SB3Adapter(env), n_steps=config.rollout, batch_size=batch,
                 n_epochs=config.epochs, learning_rate=config.lr, seed=config.seed,
-                policy_kwargs={"net_arch": list(config.hidden)}, device="cpu",
+                policy_kwargs={"net_arch": arch}, device="cpu",
                 verbose=0)  # fmt: skip
     t0 = time.perf_counter()
     model.learn(total_timesteps=config.steps)

@@ -146,3 +146,11 @@ def test_wilson_interval_of_a_rate():
     assert lo == 0.0 and 0.03 < hi < 0.04  # the rule of three's neighbourhood: 3.7 %
     lo, hi = wilson(15, 100)
     assert lo < 0.15 < hi and hi - lo < 0.15
+
+
+def test_a_residual_that_cannot_fold_is_refused_before_training(base):
+    with pytest.raises(ValueError, match="2 hidden layers; the residual must have as many"):
+        ResidualActorCritic(base, hidden=(32,))
+    linear = deploy_models.datasets(n=300)["policy"]
+    with pytest.raises(ValueError, match="tanh MLP policy"):
+        ResidualActorCritic(fit("policy", "linear", linear))

@@ -83,7 +83,9 @@ class PPOConfig(Frozen):
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
     residual_weight: float = Field(0.1, ge=0, description="times mean |residual|² / a_max²")
     init_std: float = Field(0.5, gt=0, description="initial action noise, m/s²")
-    hidden: tuple[int, ...] = Field((64, 64), description="residual's and critic's widths")
+    hidden: tuple[int, ...] | None = Field(
+        None, description="residual's and critic's widths (default: 64 per base hidden layer)"
+    )
     seed: int = Field(0, ge=0, description="torch, noise, minibatches and environment resets")
     env_seed: int = Field(0, ge=0, description="the environments' generator seed")
     threads: int = Field(1, ge=1, description="torch threads (a fixed count: deterministic)")

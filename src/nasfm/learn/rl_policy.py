@@ -31,7 +31,10 @@ from .fastmlp import FastModel
 from .models import Model
 from .models.architectures import MLP, Architecture
 
-__all__ = ["ResidualActorCritic", "fold"]
+__all__ = ["RESIDUAL_WIDTH", "ResidualActorCritic", "fold"]
+
+#: Units per hidden layer of the residual and of the critic (as many layers as the base's).
+RESIDUAL_WIDTH = 64
 
 
 def _mlp(n_in: int, hidden: Sequence[int], n_out: int) -> nn.Sequential:
@@ -53,15 +56,24 @@ class ResidualActorCritic(nn.Module):
 
     Args:
         base: a trained MLP policy model (tanh hidden layers), frozen.
-        hidden: the residual's and the critic's hidden widths.
+        hidden: the residual's and the critic's hidden widths, as many as the base's hidden
+            layers (default: :data:`RESIDUAL_WIDTH` each).
         init_std: the action noise's initial standard deviation, m/s² (every axis).
     """
 
-    def __init__(self, base: Model, hidden: Sequence[int] = (64, 64), init_std: float = 0.5):
+    def __init__(
+        self, base: Model, hidden: Sequence[int] | None = None, init_std: float = 0.5
+    ) -> None:
         super().__init__()
         arch = base.metadata.get("architecture", {})
+        where = base.path or base.stem
         if base.kind != "policy" or arch.get("type") != "mlp" or arch.get("activation") != "tanh":
-            raise ValueError(f"{base.path or base.stem}: RL fine-tunes a tanh MLP policy model")
+            raise ValueError(f"{where}: RL fine-tunes a tanh MLP policy model")
+        depth = len(arch["hidden"])
+        hidden = (RESIDUAL_WIDTH,) * depth if hidden is None else hidden
+        if len(hidden) != depth:
+            raise ValueError(f"{where}: {depth} hidden layers; the residual must have as many "
+                             f"to fold into one network, not {len(hidden)}")  # fmt: skip
         self.base = base
         self.fast_base = FastModel(base)
         std = base.standardisation
