@@ -42,7 +42,7 @@ if "rospy" in sys.modules:
 try:
     import rclpy
     from builtin_interfaces.msg import Time
-    from geometry_msgs.msg import AccelStamped, Point, Twist, Vector3
+    from geometry_msgs.msg import AccelStamped, Point, Pose, PoseArray, Twist, Vector3
     from nav_msgs.msg import Odometry
     from rcl_interfaces.msg import (
         FloatingPointRange,
@@ -53,6 +53,7 @@ try:
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import LaserScan, PointCloud2, PointField
     from std_msgs.msg import Bool, ColorRGBA, String
     from visualization_msgs.msg import Marker, MarkerArray
 except ImportError as exc:  # one line for the user, not a traceback
@@ -69,10 +70,13 @@ __all__ = [
     "AccelStamped",
     "SingleThreadedExecutor",
     "Bool",
+    "LaserScan",
     "MarkerArray",
     "Node",
     "Odometry",
     "Parameter",
+    "PointCloud2",
+    "PoseArray",
     "String",
     "Twist",
     "declare",
@@ -109,7 +113,8 @@ def seconds(stamp: Time) -> float:
 
 #: ROS 2's message classes and times, for :mod:`.rosmsg`'s conversions.
 MSG = rosmsg.Messages(Odometry, Twist, AccelStamped, Vector3, Point, ColorRGBA, Marker,
-                      MarkerArray, time_msg, seconds)  # fmt: skip
+                      MarkerArray, time_msg, seconds, PointCloud2=PointCloud2,
+                      PointField=PointField, PoseArray=PoseArray, Pose=Pose)  # fmt: skip
 
 
 def _descriptor(p: NodeParam) -> ParameterDescriptor:

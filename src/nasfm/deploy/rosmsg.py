@@ -20,18 +20,30 @@ from typing import Any
 
 import numpy as np
 
+from ..sim.range_sensor import MAX_RAYS
 from ..world.spec import EnvSpec
 from .guard import yaw_of_quaternion
 
+#: The most points (beams, returns, people) a message may carry: a range scan's most rays.
+MAX_POINTS = MAX_RAYS
+#: ``sensor_msgs/PointField`` datatypes read as coordinates (FLOAT32, FLOAT64).
+_FLOATS = {7: "f4", 8: "f8"}
+
 __all__ = [
     "Messages",
+    "MAX_POINTS",
     "accel_msg",
+    "cloud_msg",
     "env_markers",
     "live_markers",
     "odometry_msg",
     "orientation_of",
+    "poses_msg",
     "read_accel",
+    "read_cloud",
     "read_odometry",
+    "read_poses",
+    "read_scan",
     "read_twist",
     "twist_msg",
 ]
@@ -56,6 +68,10 @@ class Messages:
     MarkerArray: Any
     time: Callable[[float], Any]
     seconds: Callable[[Any], float]
+    PointCloud2: Any = None
+    PointField: Any = None
+    PoseArray: Any = None
+    Pose: Any = None
 
 
 def _vec(M: Messages, values) -> Any:
@@ -175,3 +191,110 @@ def live_markers(M: Messages, frame_id: str, drone, predicted, accel) -> Any:
     arrow.points = [_point(M, start), _point(M, end)]
     out.append(arrow)
     return M.MarkerArray(markers=out)
+
+
+def read_scan(msg: Any) -> np.ndarray:
+    """(R, 3) m, a ``sensor_msgs/LaserScan``'s returns in its (body) frame: beam ``i`` at
+    ``angle_min + i * angle_increment`` in the x-y plane; a range outside
+    ``[range_min, range_max]`` or not finite is no return (NaN), as the message defines.
+
+    Raises:
+        ValueError: more than :data:`MAX_POINTS` beams, or angles that are not finite (one
+            line naming the field).
+    """
+    ranges = np.asarray(msg.ranges, dtype=np.float64).reshape(-1)
+    if ranges.size > MAX_POINTS:
+        raise ValueError(f"ranges: {ranges.size} beams, more than {MAX_POINTS}")
+    fields = {k: float(getattr(msg, k)) for k in ("angle_min", "angle_increment", "range_min",
+                                                   "range_max")}  # fmt: skip
+    bad = [k for k, v in fields.items() if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"{bad[0]}: {fields[bad[0]]!r} is not finite")
+    a = fields["angle_min"] + fields["angle_increment"] * np.arange(ranges.size)
+    keep = np.isfinite(ranges) & (ranges >= fields["range_min"]) & (ranges <= fields["range_max"])
+    r = np.where(keep, ranges, np.nan)
+    return np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r) * r], axis=1)
+
+
+def read_cloud(msg: Any) -> np.ndarray:
+    """(R, 3) m, the ``x, y, z`` of a ``sensor_msgs/PointCloud2`` (FLOAT32 or FLOAT64 fields,
+    either byte order, any point step); a point with a coordinate that is not finite is no
+    return (NaN).
+
+    Raises:
+        ValueError: no ``x``, ``y``, ``z`` float fields, a layout that does not fit its data,
+            or more than :data:`MAX_POINTS` points (one line naming the field).
+    """
+    fields = {f.name: f for f in msg.fields}
+    missing = [k for k in "xyz" if k not in fields]
+    if missing:
+        raise ValueError(f"fields: no {missing[0]!r} field")
+    order = ">" if msg.is_bigendian else "<"
+    names, formats, offsets = [], [], []
+    for k in "xyz":
+        f = fields[k]
+        if f.datatype not in _FLOATS or f.count not in (0, 1):
+            raise ValueError(f"fields: {k!r} is datatype {f.datatype} x {f.count}, not one float")
+        names.append(k)
+        formats.append(order + _FLOATS[f.datatype])
+        offsets.append(int(f.offset))
+    n, step, row = int(msg.width) * int(msg.height), int(msg.point_step), int(msg.row_step)
+    data = bytes(msg.data)
+    if n > MAX_POINTS:
+        raise ValueError(f"width x height: {n} points, more than {MAX_POINTS}")
+    ends = [o + np.dtype(f).itemsize for o, f in zip(offsets, formats, strict=True)]
+    if n and (step < max(ends) or row < step * int(msg.width) or len(data) < row * int(msg.height)):
+        raise ValueError(f"point_step {step}, row_step {row}: do not fit {len(data)} bytes of "
+                         f"{n} points")  # fmt: skip
+    if n == 0:
+        return np.zeros((0, 3))
+    kind = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
+    rows = [np.frombuffer(data, kind, int(msg.width), r * row) for r in range(int(msg.height))]
+    flat = np.concatenate(rows)
+    pts = np.stack([flat[k].astype(np.float64) for k in "xyz"], axis=1)
+    pts[~np.isfinite(pts).all(axis=1)] = np.nan
+    return pts
+
+
+def cloud_msg(M: Messages, stamp: float, frame_id: str, points: np.ndarray) -> Any:
+    """A ``sensor_msgs/PointCloud2`` of ``points`` (R, 3) m: one row, FLOAT32 ``x, y, z``,
+    little-endian, NaN where a beam has no return (``is_dense`` false)."""
+    pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
+    msg = M.PointCloud2()
+    msg.header.stamp = M.time(stamp)
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = 1, int(pts.shape[0])
+    msg.fields = [M.PointField(name=k, offset=4 * i, datatype=7, count=1)
+                  for i, k in enumerate("xyz")]  # fmt: skip
+    msg.is_bigendian, msg.point_step, msg.row_step = False, 12, 12 * int(pts.shape[0])
+    msg.data = pts.tobytes()
+    msg.is_dense = bool(np.isfinite(pts).all())
+    return msg
+
+
+def poses_msg(M: Messages, stamp: float, frame_id: str, positions: np.ndarray) -> Any:
+    """A ``geometry_msgs/PoseArray`` of people detected at ground ``positions`` (N, 2) m
+    (z 0, no rotation)."""
+    msg = M.PoseArray()
+    msg.header.stamp = M.time(stamp)
+    msg.header.frame_id = frame_id
+    poses = []
+    for x, y in np.asarray(positions, dtype=np.float64).reshape(-1, 2):
+        pose = M.Pose()
+        pose.position = _point(M, (x, y, 0.0))
+        pose.orientation.w = 1.0
+        poses.append(pose)
+    msg.poses = poses
+    return msg
+
+
+def read_poses(msg: Any) -> np.ndarray:
+    """(N, 2) m, the ground positions of a ``geometry_msgs/PoseArray`` (z ignored).
+
+    Raises:
+        ValueError: more than :data:`MAX_POINTS` poses (one line).
+    """
+    if len(msg.poses) > MAX_POINTS:
+        raise ValueError(f"poses: {len(msg.poses)} people, more than {MAX_POINTS}")
+    return np.array([(p.position.x, p.position.y) for p in msg.poses],
+                    dtype=np.float64).reshape(-1, 2)  # fmt: skip
