@@ -13,7 +13,9 @@ import math
 import numpy as np
 import pytest
 
+import deploy_models
 from nasfm.deploy import ros2
+from nasfm.deploy.core import ControllerCore, CoreParams
 from nasfm.deploy.rosmsg import (
     MAX_POINTS,
     cloud_msg,
@@ -23,6 +25,7 @@ from nasfm.deploy.rosmsg import (
     read_scan,
 )
 from nasfm.deploy.sensed import SensedInputs, check_detections, check_returns
+from nasfm.learn.modelset import ModelSet
 from nasfm.sim.range_sensor import RangeSensorParams, body_directions, scan, yaw_rotation
 from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
@@ -136,3 +139,45 @@ def test_sensed_inputs_remember_the_scan_and_track_the_people():
     np.testing.assert_array_equal(seen.people_pos[0, 0], companion)  # (the camera's companion
     # detection is left out: it is the companion)
     assert sensed.stamps.tolist() == [1.0, 1.0 + 2 / 15]
+
+
+@pytest.fixture(scope="module")
+def model_set(tmp_path_factory):
+    """Tiny trained models (numpy inference)."""
+    return ModelSet.load(deploy_models.train(tmp_path_factory.mktemp("models")), fmt="npz")
+
+
+def test_the_core_flies_on_sensed_inputs_and_hovers_without_them(model_set):
+    """A core whose obstacles are a scan and whose bots are detections: it waits for both,
+    flies on them, hovers when either is stale or refused; the bots' odometry is not needed."""
+    env = generate("D", 0, 0)
+    assert env.bots  # (open ground: the scan sees the floor only, and the memory stays empty)
+    world = from_specs([env])
+    core = ControllerCore(env, model_set, CoreParams(max_age=0.5), sensed=SensedInputs())
+    assert core.people == 1 and core.names == ("drone", "companion", "scan", "people")
+    drone, companion = world.drone_pos[0], world.people_pos[0, 0]
+
+    def odometry(t):
+        core.observe_drone(t, drone, np.zeros(3))
+        core.observe_person(0, t, companion, np.zeros(2))
+
+    odometry(0.0)
+    assert core.command(0.0).reason == "waiting for: scan, people"
+    assert core.observe_scan(0.0, _scan_of(env, drone), frame="drone") is None
+    bots = world.people_pos[0, 1 : 1 + len(env.bots)]
+    assert core.observe_people(0.0, bots, frame="world") is None
+    cmd = core.command(0.0)
+    assert not cmd.hover and np.isfinite(cmd.accel).all() and np.abs(cmd.accel).max() <= 3.0
+    np.testing.assert_array_equal(core.stamps, [0.0, 0.0])  # (the odometry's, for sync)
+    # the odometry goes on, the scan and the detections do not: hover, the scan said first
+    odometry(0.3)
+    late = core.command(0.3)
+    assert late.hover and late.reason == "stale: scan (0.300 s)"
+    assert core.observe_scan(0.3, _scan_of(env, drone), frame="drone") is None
+    assert core.command(0.3).reason == "stale: people (0.300 s)"
+    # a detection that is not finite: refused, hover until the next good message
+    assert core.observe_people(0.3, [[math.nan, 1.0]], frame="world") is not None
+    assert core.command(0.3).reason == "people: person 0 at (nan, 1) is not finite"
+    assert core.observe_people(0.31, bots, frame="world") is None
+    assert not core.command(0.31).hover
+    assert "refused: people: person 0 at (nan, 1) is not finite" in core.pop_reports()

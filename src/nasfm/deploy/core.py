@@ -25,6 +25,10 @@ setpoint), whatever it is given:
   ``max_age``, gives hover;
 - **clean start**: hover until the drone and every person of the environment file (companion
   and bots) have been observed;
+- **sensed inputs** (``sensed``, :mod:`.sensed`): obstacles from range scans
+  (:meth:`~ControllerCore.observe_scan`) instead of the file's, bots from detections
+  (:meth:`~ControllerCore.observe_people`) instead of their odometry; each checked, each an
+  input that must have arrived and be fresh (its own ``max_age``), else hover;
 - **pause**: hover while paused;
 - **models**: each model's every output is checked (finite, the right shape); a failure of the
   chain gives hover; the models are checked at construction (:meth:`~nasfm.learn.modelset.
@@ -90,6 +94,7 @@ from .guard import (
     check_stamp,
     check_vector,
 )
+from .sensed import SensedInputs
 
 __all__ = ["Command", "ControllerCore", "CoreParams", "ResampledPathPredictor", "observed_world"]
 
@@ -118,15 +123,24 @@ class ControllerCore:
         features: FeatureParams | None = None,
         sim: SimParams | None = None,
         clock: Callable[[], float] = time.monotonic,
+        sensed: SensedInputs | None = None,
     ) -> None:
         models.check()
         self.env = env
         self.params = params or CoreParams()
         self.sim = sim or SimParams()
         self.clock = clock
+        self.sensed = sensed
+        sensed_names = () if sensed is None else sensed.names
+        if "people" in sensed_names:  # the bots are detected, not observed by their odometry
+            env = env.model_copy(update={"bots": []})
         self.static = from_specs([env])
         self.people = 1 + len(env.bots)
-        self.names = ("drone", "companion", *(f"bot {i}" for i in range(1, self.people)))
+        self.names = ("drone", "companion", *(f"bot {i}" for i in range(1, self.people)),
+                      *sensed_names)  # fmt: skip
+        self._max_ages = np.full(len(self.names), self.params.max_age)
+        if sensed is not None:
+            self._max_ages[len(self.names) - len(sensed_names) :] = sensed.max_ages
         self.predictor = None
         if models.predictor is not None:
             predictor = CheckedModel(models.predictor, "predictor", OUTPUTS["predictor"])
@@ -161,6 +175,8 @@ class ControllerCore:
         self._yaw = 0.0
         self._people = np.zeros((2, self.people, 2))  # positions, velocities
         self._step = 0
+        if self.sensed is not None:
+            self.sensed.reset()
         if self.predictor is not None:
             self.predictor.reset()
         self.controller.overrides = 0
@@ -232,6 +248,30 @@ class ControllerCore:
             self.predictor.add(t, pos)
         return None
 
+    def _observed(self, name: str, stamp, fault: Fault | None) -> Fault | None:
+        """Record a sensed input's message (checked by :attr:`sensed`): refused or fresh."""
+        slot = self.names.index(name)
+        self._faults[slot] = fault
+        if fault is not None:
+            self.reporter.event(fault, "refused: ")
+            return fault
+        self._stamps[slot] = float(stamp)
+        self._received[slot] = self.clock()
+        return None
+
+    def observe_scan(self, stamp: float, points, frame: str | None = None) -> Fault | None:
+        """A range scan's returns (R, 3) m in the drone's body frame at ``stamp`` s, placed at
+        the drone's last accepted pose (with ``sensed`` obstacles; see :mod:`.sensed`)."""
+        fault = self.sensed.observe_scan(stamp, points, self._drone[0], self._yaw, frame)
+        return self._observed("scan", stamp, fault)
+
+    def observe_people(self, stamp: float, positions, frame: str | None = None) -> Fault | None:
+        """People detected at ground ``positions`` (N, 2) m at ``stamp`` s, world frame (with
+        ``sensed`` people; see :mod:`.sensed`)."""
+        fault = self.sensed.observe_people(stamp, positions, self._drone[0], frame,
+                                           self.params.frame)  # fmt: skip
+        return self._observed("people", stamp, fault)
+
     # --- state
     @property
     def drone_position(self) -> np.ndarray:
@@ -241,8 +281,8 @@ class ControllerCore:
     @property
     def stamps(self) -> np.ndarray:
         """(1 + people,) s: the accepted stamp of the drone, the companion, the bots (NaN:
-        none yet)."""
-        return self._stamps.copy()
+        none yet); the sensed inputs' are not among them."""
+        return self._stamps[: 1 + self.people].copy()
 
     @property
     def refused(self) -> bool:
@@ -293,8 +333,8 @@ class ControllerCore:
             return fault
         self._last_now = t
         ages = t - self._stamps
-        worst = int(np.argmax(ages))
-        if ages[worst] > self.params.max_age:
+        worst = int(np.argmax(ages - self._max_ages))
+        if ages[worst] > self._max_ages[worst]:
             name = self.names[worst]
             return Fault(f"stale: {name}", f"stale: {name} ({ages[worst]:.3f} s)")
         first = int(np.argmin(ages))
@@ -341,8 +381,8 @@ class ControllerCore:
         if not seen.any():
             return None
         ages = np.where(seen, now - self._received, -np.inf)
-        worst = int(np.argmax(ages))
-        if ages[worst] <= self.params.max_age or now - self._last_hover < 1.0 / self.params.rate:
+        worst = int(np.argmax(ages - self._max_ages))
+        if ages[worst] <= self._max_ages[worst] or now - self._last_hover < 1 / self.params.rate:
             return None
         name = self.names[worst]
         text = f"lost: no {name} input for {ages[worst]:.3f} s"
@@ -368,6 +408,8 @@ class ControllerCore:
                 return back
         people = self._people
         world = observed_world(self.static, pos, vel, people[0], people[1], self._step)
+        if self.sensed is not None:
+            world = self.sensed.world(world, now)
         self._step += 1
         before = self.controller.overrides
         accel = np.asarray(self.controller.act(world), dtype=np.float64)
