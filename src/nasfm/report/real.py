@@ -51,9 +51,10 @@ def real_section(real: dict[str, Any] | None, summary: Sequence[dict[str, Any]])
         f"Data: `{real['people']}`. {len(real['envs'])} `Real` environments: a recorded walker "
         "is the companion, the people recorded around it the bots, everyone moving exactly "
         "along the recording (nobody saw a drone), no obstacles (the scenes carry no map). "
-        f"The learned rows use the path predictor chosen on real validation scenes: "
-        f"**{chosen['name']}** ({chosen['reason']}). 'ratio to L' is the row's metric over the "
-        f"same row's on the simulated type {SIM_TYPE} (people, no obstacles).",
+        f"The path predictor chosen on real scenes by the {chosen.get('rule', 'validation')}: "
+        f"**{chosen['name']}** ({chosen['reason']}); the learned rows fly with it if it is "
+        "constant velocity, else with their model folder's. 'ratio to L' is the row's metric "
+        f"over the same row's on the simulated type {SIM_TYPE} (people, no obstacles).",
         "",
     ]
     good = [r[0] for r in _rows(rows, sim)
