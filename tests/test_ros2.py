@@ -391,3 +391,23 @@ def test_ros2_bench_times_the_node_over_dds(dds, files, tmp_path):
     assert 50.0 <= figures["sustained_hz"] <= 110.0
     assert 0.0 < figures["core_onnx_median_us"] <= figures["core_onnx_p99_us"]
     assert "core_npz_median_us" not in figures  # the vehicle's files: .onnx only
+
+
+def test_the_vehicles_install_flies_onnx_files_without_torch(dds, files, tmp_path):
+    """``pip install 'nasfm[deploy,ros2]'`` has no torch nor scikit-learn: ``nasfm ros2 run``
+    flies a folder of .onnx files alone with both unimportable (checked once in a fresh venv:
+    docs/deploy.md)."""
+    import shutil
+
+    onnx = tmp_path / "models"
+    onnx.mkdir()
+    for f in files["models"].glob("*.onnx"):
+        shutil.copy(f, onnx)
+    script = ("import sys\nsys.modules['torch'] = sys.modules['sklearn'] = None\n"
+              "from nasfm.cli import main\nmain()")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", script, "ros2", "run", str(files["envs"]["K"]),
+                          "--models", str(onnx), "--out", str(tmp_path / "ep.parquet")],
+                         env=dds, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == 121 and summary["missed_commands"] == 0
