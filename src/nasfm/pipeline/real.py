@@ -1,7 +1,8 @@
 """The real-people stages of ``nasfm reproduce --people PATH`` (beyond the thesis).
 
 1. **import**: the Stanford Drone Dataset folder at ``PATH`` into 30 Hz recordings
-   (``OUT/people``; :mod:`nasfm.people.importers`);
+   (``OUT/people``; :mod:`nasfm.people.importers`; a video it refuses, e.g. for a step no
+   person can make, is skipped with one line naming it);
 2. **path predictor**: the study of :func:`nasfm.people.study.run_study` — predictors
    trained on real, simulated and both, scored per held-out scene; the controller's one
    chosen by the worst scene held out of training, every scene left out in turn, shrunk
@@ -32,7 +33,7 @@ from ..people.importers import find_sdd_files, read_sdd
 from ..people.predictors import CV
 from ..people.real import real_envs
 from ..people.study import run_study
-from ..people.tracks import load_people, save_recordings
+from ..people.tracks import PeopleFileError, load_people, save_recordings
 from .robustness import study_controllers
 from .runner import Runner
 
@@ -42,10 +43,18 @@ __all__ = ["REAL_STAGE", "real_people"]
 REAL_STAGE = "KL"
 
 
-def _import(people: Path, folder: Path) -> list[str]:
-    files = find_sdd_files([people])
-    save_recordings([read_sdd(f) for f in files], folder)  # pedestrians, as `people import`
-    return sorted(str(f) for f in files)
+def _import(people: Path, folder: Path, log: Any) -> list[str]:
+    """Pedestrians, as ``people import``; a video the importer refuses is skipped, said once."""
+    recordings, kept = [], []
+    for f in find_sdd_files([people]):  # one per video
+        try:
+            recordings.append(read_sdd(f))
+        except PeopleFileError as exc:
+            log(f"people: {exc}: skipped")
+            continue
+        kept.append(str(f))
+    save_recordings(recordings, folder)
+    return sorted(kept)
 
 
 def real_people(
@@ -61,9 +70,10 @@ def real_people(
     """Run the three stages (module docstring); returns what the report needs."""
     cached, log = runner.cached, runner.log
     folder = out / "people"
-    files, _ = cached("people-import", {"people": str(people)}, lambda: _import(people, folder))
+    files, _ = cached("people-import", {"people": str(people)},
+                      lambda: _import(people, folder, log))  # fmt: skip
     if not any(folder.glob("*.parquet")):  # a cache without its files: import again
-        files = _import(people, folder)
+        files = _import(people, folder, log)
     log(f"people: {len(files)} recordings of {people}")
     epochs = (QUICK_RUN if quick else FULL_RUN).real_epochs
     base = {"people": str(people), "epochs": epochs, "seed": seed}
