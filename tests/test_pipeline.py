@@ -63,7 +63,7 @@ def test_summarise_aggregates_per_type_and_controller():
 def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     out = tmp_path / "report"
     args = ["reproduce", "--quick", "--per-split", "2,1,1", "--epochs", "3", "--workers", "1",
-            "--out", str(out)]  # fmt: skip
+            "--fresh", "1", "--out", str(out)]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     md = (out / "REPORT.md").read_text()
@@ -119,6 +119,13 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     assert (t, "mlp3-wide-dagger w/ visited-state detector") in evaluated
     assert "mlp3-wide-dagger" in md and "mlp3-wide" in md.split("Table 6.1")[1]
     assert "taught the states the policies visit" in md
+    # the headline's rows on one fresh environment per type, with their contact rates
+    fresh = {(r["stage"], r["env_type"], r["controller"]): r for r in results["fresh"]}
+    for stage, types in (("AB", "AB"), ("D", "D"), ("KL", "LMC"), ("Lab", ["Lab"])):
+        for t in types:
+            for row in ("expert", "mlp3", results["chosen_by"][stage]["alone"][t]):
+                assert fresh[(stage, t, row)]["episodes"] == 1, (stage, t, row)
+    assert "Contact rates on fresh environments" in md and (out / "fresh_contacts.png").is_file()
     assert (out / "index.html").read_text().count("<table>") >= 8
     assert list((out / "replays").glob("*.html"))
     again = CliRunner().invoke(app, args)

@@ -82,6 +82,12 @@ def reproduce(
         help="test environments per type of the robustness study (Table 8.5; "
         f"default: {FULL_RUN.robust_count}, or {QUICK_RUN.robust_count} with --quick; 0: none)",
     ),
+    fresh: int | None = typer.Option(
+        None,
+        min=0,
+        help="fresh environments per type the headline's rows also fly, for contact rates with "
+        f"95 % intervals (default: {FULL_RUN.fresh}, or {QUICK_RUN.fresh} with --quick; 0: none)",
+    ),
     flight: str | None = flight_option(),
     sensing: str | None = sensing_option(),
     wind: str | None = wind_option(),
@@ -100,7 +106,8 @@ def reproduce(
     settings = ReproduceSettings(
         out=out, quick=quick, seed=seed, per_split=split, epochs=epochs, eval_count=eval_count,
         workers=workers, executor=executor, dagger=dagger, dart=dart, robust=robust,
-        robust_count=robust_count, people=people, real_count=real_count, conditions=conditions,
+        robust_count=robust_count, people=people, real_count=real_count, fresh=fresh,
+        conditions=conditions,
     )  # fmt: skip
     # said at once: the first stage's own line comes only when its episodes are recorded
     pool = "one worker per core" if workers is None else f"{workers} worker(s)"

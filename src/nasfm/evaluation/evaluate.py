@@ -29,7 +29,7 @@ from ..world.spec import EnvSpec
 from .contacts import contact_events
 from .social import SOCIAL_KEYS, social_metrics
 
-__all__ = ["ROW_FORMAT", "behaviour", "episode_rows", "evaluate", "summarise"]
+__all__ = ["ROW_FORMAT", "behaviour", "episode_rows", "evaluate", "rate_interval", "summarise"]
 
 
 def behaviour(ep: Episode, min_speed: float = 0.3) -> dict[str, float]:
@@ -127,6 +127,15 @@ def _ci95(x: np.ndarray) -> float:
     if len(x) < 2:
         return float("nan")
     return float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def rate_interval(k: int, n: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a rate of ``k`` events in ``n`` episodes (NaN, NaN
+    for none): the interval a rate of episodes with a contact is reported with."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    ci = stats.binomtest(int(k), int(n)).proportion_ci(0.95, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:

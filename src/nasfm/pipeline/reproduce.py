@@ -49,6 +49,7 @@ from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant, best_order
 from ..world.generate import WAIT_RANGE
 from .cache import file_digest
 from .closed_loop import closed_loop
+from .fresh import fresh_rows
 from .learning import (
     ALSO_START,
     DaggerJob,
@@ -248,7 +249,7 @@ def _real(run: _Run, model_keys: dict[str, Any]) -> dict[str, Any] | None:
     ))  # fmt: skip
 
 
-def _write(run: _Run, demo_stats, loop, robust, real) -> None:
+def _write(run: _Run, demo_stats, loop, robust, real, fresh) -> None:
     """Stage 6: ``results.json`` (:class:`~nasfm.report.results.Results`), then the report
     written from it alone."""
     settings, out = run.settings, run.settings.out
@@ -259,7 +260,8 @@ def _write(run: _Run, demo_stats, loop, robust, real) -> None:
         validation=summarise_by_stage(loop["validation"], summarise),
         chosen=loop["chosen"], chosen_by=loop["chosen_by"], showcase=loop["showcase"],
         test_envs=loop["specs"], episodes=loop["test"], demos=demo_stats, robustness=robust,
-        real=real, learning={f"{k[0]}-{k[1]}": v for k, v in run.learned.items()},
+        fresh=summarise_by_stage(fresh, summarise), real=real,
+        learning={f"{k[0]}-{k[1]}": v for k, v in run.learned.items()},
         timings_s=run.timings,
     )  # fmt: skip
     save_results(results, out / "results.json")
@@ -284,9 +286,13 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
         (settings.val_count(), settings.test_count()),
         {**run.learn_key, "models": model_keys}, run.runner, conditions=settings.conditions,
     ))  # fmt: skip
+    fresh = run.timed("fresh", lambda: fresh_rows(
+        settings.seed, settings.fresh_count, run.models, loop["chosen_by"],
+        {**run.learn_key, "models": model_keys}, run.runner, settings.conditions,
+    ))  # fmt: skip
     robust = run.timed("robustness", lambda: _robustness(run, model_keys))
     real = _real(run, model_keys)
-    run.timed("report", lambda: _write(run, demo_stats, loop, robust, real))
+    run.timed("report", lambda: _write(run, demo_stats, loop, robust, real, fresh))
     atomic_write_text(settings.out / "timings.json", json.dumps(run.timings, indent=1))
     log(f"report: {settings.out / 'REPORT.md'} and {settings.out / 'index.html'}")
     return {

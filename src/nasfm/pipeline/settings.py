@@ -69,6 +69,8 @@ class ReproduceSettings:
             default 1 with ``quick``, else 8; 0: no study).
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
             the predictor on real walkers); None skips them.
+        fresh: fresh environments per type the headline's rows also fly (default 3 with
+            ``quick``, else 100; 0: none; :mod:`nasfm.pipeline.fresh`).
         real_count: Real environments flown (default 8 with ``quick``, else all).
         conditions: the flight model, sensing and wind of the whole run — the
             demonstrations, DAgger and the closed-loop tables (``--flight``; default: the
@@ -90,6 +92,7 @@ class ReproduceSettings:
     robust_count: int | None = None
     people: Path | None = None
     real_count: int | None = None
+    fresh: int | None = None
     conditions: Conditions = IDEAL
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -163,6 +166,11 @@ class ReproduceSettings:
     def real_environments(self) -> int | None:
         """Real environments flown (None: all)."""
         return self.real_count if self.real_count is not None else self.size.real_count
+
+    @property
+    def fresh_count(self) -> int:
+        """Fresh environments per type the headline's rows also fly (0: none)."""
+        return self.fresh if self.fresh is not None else self.size.fresh
 
     def test_count(self) -> int | None:
         if self.eval_count is not None:

@@ -24,6 +24,7 @@ from .charts import metric_chart, summary_chart
 from .contacts import contact_section
 from .document import fmt, markdown_table, render_html
 from .figures import learning_figures
+from .fresh import fresh_section
 from .glossary import GLOSSARY
 from .headline import headline
 from .real import real_section
@@ -353,6 +354,7 @@ def write_report(out: Path) -> None:
     md += _social_section(out, summary)
     alone = {st: by.get("alone", {}) for st, by in results.chosen_by.items()}
     md += contact_section(out, results.episodes, alone)
+    md += fresh_section(out, results.fresh, summary)
     md += robustness_section(out, results.robustness)
     md += real_section(results.real, summary)
     md += _learning_section(out, results.learning)

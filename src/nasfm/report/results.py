@@ -81,6 +81,10 @@ class Results(_Model):
     episodes: list[Row] = Field(default_factory=list, description="test episode rows")
     demos: list[Row] = Field(default_factory=list, description="demonstration sets")
     robustness: list[Row] = Field(default_factory=list, description="Table 8.5's rows")
+    fresh: list[Row] = Field(
+        default_factory=list,
+        description="summary rows of the headline's rows on fresh environments (contact rates)",
+    )
     real: dict[str, Any] | None = Field(None, description="Table 8.6, or None: skipped")
     learning: dict[str, dict[str, Any]] = Field(
         default_factory=dict, description="<kind>-<stage> -> what its learning stage gave"

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["SPLITS", "Split", "split_indices"]
+__all__ = ["FRESH_START", "SPLITS", "Split", "fresh_indices", "split_indices"]
 
 
 @dataclass(frozen=True)
@@ -58,3 +58,17 @@ def split_indices(env_type: str, part: str, limit: int | None = None) -> list[in
         raise ValueError(f"unknown split {part!r}: one of train, val, test")
     idx = list(split.indices(part))
     return idx if limit is None else idx[:limit]
+
+
+#: The first index of the *fresh* environments of a type: past every split and every
+#: environment a learning stage generates (DAgger's fresh ones start past the split, its
+#: taught-among ones at 1,000), so no stage trains, chooses or tests on them. The headline's
+#: rows fly them to measure contact rates on many environments (``nasfm reproduce``).
+FRESH_START = 1_000_000
+
+
+def fresh_indices(count: int) -> list[int]:
+    """The indices of ``count`` fresh environments of a type (:data:`FRESH_START` on)."""
+    if count < 0:
+        raise ValueError(f"fresh environments: {count} is not a count")
+    return list(range(FRESH_START, FRESH_START + count))
