@@ -265,7 +265,8 @@ def run_study(
                 else [p for p in predictors if p.name == doc["chosen"]["name"]])]  # fmt: skip
         doc["tracked"] = tracked_scores(recording_tracks(recordings), seen, stride)
         md_tracked = tracked_table(doc["tracked"], TRACKED_NOTE)
-        say(f"tracked: {doc['tracked']['all']}")
+        ratios = ", ".join(f"{n} {r['ratio']:.2f}" for n, r in doc["tracked"]["all"].items())
+        say(f"tracked / exact MSE: {ratios}")
     md_cross: list[str] = []
     if cross:
         doc["cross"] = _cross(data, split, config, sim_models, models, margin, say)
