@@ -1,4 +1,4 @@
-"""Stages 3 and 4 of the step: the drone's contacts, then the episode's bookkeeping.
+"""Phases 3 and 4 of the step: the drone's contacts, then the episode's bookkeeping.
 
 Contacts (SPEC §2): after the flight model has moved the drone, its collision sphere
 (``collision_radius``) is pushed out of the people (cylinders), then the solids, in order,
@@ -17,7 +17,7 @@ from numba import njit
 from ..world.geometry import env_bounds_nearest, solid_nearest, surface_normal, trunk_nearest
 from .state import Contact, Outcome
 
-__all__ = ["bookkeeping_stage", "contact_stage"]
+__all__ = ["bookkeeping_phase", "contact_phase"]
 
 _OBSTACLE = np.int8(Contact.OBSTACLE)
 _FLOOR = np.int8(Contact.FLOOR)
@@ -54,12 +54,12 @@ def _bounds_contact(b, x, y, z, vx, vy, vz, solids, rc):
 
 
 @njit(cache=True, inline="always")
-def contact_stage(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc):
-    """Stage 3 for running env b: push the drone's sphere out of people, solids, floor, bounds.
+def contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc):
+    """Phase 3 for running env b: push the drone's sphere out of people, solids, floor, bounds.
 
     Args:
-        x, y, z, vx, vy, vz: the drone after the flight stage, m and m/s.
-        people_pos: (B, P, 2) m, the people after the people stage.
+        x, y, z, vx, vy, vz: the drone after the flight phase, m and m/s.
+        people_pos: (B, P, 2) m, the people after the people phase.
 
     Returns:
         (x, y, z, vx, vy, vz, bits): the corrected drone and its :class:`Contact` bits.
@@ -111,8 +111,8 @@ def contact_stage(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, p
 
 
 @njit(cache=True, inline="always")
-def bookkeeping_stage(b, bits, reached_last, bk, o_bk):
-    """Stage 4 for running env b: contact counters, time, done and outcome.
+def bookkeeping_phase(b, bits, reached_last, bk, o_bk):
+    """Phase 4 for running env b: contact counters, time, done and outcome.
 
     ``bk`` = (step, contact, n_contacts, contact_frames, max_steps, end_on_contact) at time t;
     ``o_bk`` = (step, done, outcome, contact, n_contacts, contact_frames), written.

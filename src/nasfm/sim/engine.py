@@ -1,20 +1,20 @@
 """The step: people walk, the drone flies its command, contacts are resolved, books are kept.
 
 ``step(world, accel, params, flight) -> world`` is a pure function over a
-:class:`~nasfm.sim.state.WorldBatch`; it reads as four stages, each its own function:
+:class:`~nasfm.sim.state.WorldBatch`; it reads as four phases, each its own function:
 
-1. **people** (:func:`nasfm.sim.people.people_stage`, SPEC §4): the social force model on
+1. **people** (:func:`nasfm.sim.people.people_phase`, SPEC §4): the social force model on
    the ground plane, then the companion's goal cursor and waits;
 2. **drone** (SPEC §2): the flight model (:mod:`nasfm.sim.flight`) flies the command; the
    default is the ideal point mass;
-3. **contacts** (:func:`nasfm.sim.contacts.contact_stage`): the drone's collision sphere is
+3. **contacts** (:func:`nasfm.sim.contacts.contact_phase`): the drone's collision sphere is
    pushed out of people, obstacles, the floor and the bounds;
-4. **bookkeeping** (:func:`nasfm.sim.contacts.bookkeeping_stage`): counters, time, done and
+4. **bookkeeping** (:func:`nasfm.sim.contacts.bookkeeping_phase`): counters, time, done and
    outcome.
 
-Two paths run these stages. With the ideal point mass the step is one fused numba kernel,
-parallel over environments, that inlines the four stage functions (speed). Any other flight
-model takes the staged path: people kernel -> ``flight.integrate`` -> contacts kernel ->
+Two paths run these phases. With the ideal point mass the step is one fused numba kernel,
+parallel over environments, that inlines the four phase functions (speed). Any other flight
+model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
 bookkeeping kernel; both paths give bit-identical batches for the ideal model (tested).
 Each environment is computed by the same sequential code whatever batch it sits in, so a
 batch of N environments gives exactly the episodes of N runs of one; padded entries are
@@ -32,10 +32,10 @@ from numba import njit, prange
 
 from .._threads import threads_for
 from ..config import SimParams
-from .contacts import bookkeeping_stage, contact_stage
+from .contacts import bookkeeping_phase, contact_phase
 from .flight import FlightModel, FlightState
 from .flight.ideal import IdealFlight, ideal_step
-from .people import people_args, people_stage
+from .people import people_args, people_phase
 from .state import State, WorldBatch
 
 __all__ = ["step", "step_people"]
@@ -71,7 +71,7 @@ def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
 @njit(cache=True, parallel=True)
 def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
                   o_bk):  # fmt: skip
-    """The whole step with the ideal point mass: the four stages inlined, per environment."""
+    """The whole step with the ideal point mass: the four phases inlined, per environment."""
     pos = drone[0]
     vel = drone[1]
     o_dpos = o_drone[0]
@@ -91,23 +91,23 @@ def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_peo
             o_dacc[b, i] = 0.0
         if done[b]:
             continue
-        reached = people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
+        reached = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
                                o_goal_index, o_wait_left)  # fmt: skip
         x, y, z, vx, vy, vz, ax, ay, az = ideal_step(
             pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
             accel[b, 0], accel[b, 1], accel[b, 2], dt, a_max, v_max,
         )  # fmt: skip
         o_dacc[b, 0], o_dacc[b, 1], o_dacc[b, 2] = ax, ay, az
-        x, y, z, vx, vy, vz, bits = contact_stage(b, x, y, z, vx, vy, vz, o_ppos, sx[0], solids,
+        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_ppos, sx[0], solids,
                                                   pp[1], pp[2], rc)  # fmt: skip
         o_dpos[b, 0], o_dpos[b, 1], o_dpos[b, 2] = x, y, z
         o_dvel[b, 0], o_dvel[b, 1], o_dvel[b, 2] = vx, vy, vz
-        bookkeeping_stage(b, bits, reached, bk, o_bk)
+        bookkeeping_phase(b, bits, reached, bk, o_bk)
 
 
 @njit(cache=True, parallel=True)
 def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
-    """Stage 1 of the staged path (with the copy-through of every output)."""
+    """Phase 1 of the phased path (with the copy-through of every output)."""
     o_ppos = o_people[0]
     o_pvel = o_people[1]
     o_ptarget = o_people[2]
@@ -117,14 +117,14 @@ def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_
         _copy_through(b, st, bk, o_people, o_bk, done, outcome)
         o_reached[b] = False
         if not done[b]:
-            o_reached[b] = people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
+            o_reached[b] = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
                                         o_goal_index, o_wait_left)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
 def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc, o_pos, o_vel,
                     o_bits):  # fmt: skip
-    """Stage 3 of the staged path."""
+    """Phase 3 of the phased path."""
     for b in prange(pos.shape[0]):
         o_bits[b] = 0
         for i in range(3):
@@ -132,7 +132,7 @@ def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc,
             o_vel[b, i] = vel[b, i]
         if done[b]:
             continue
-        x, y, z, vx, vy, vz, bits = contact_stage(b, pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0],
+        x, y, z, vx, vy, vz, bits = contact_phase(b, pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0],
                                                   vel[b, 1], vel[b, 2], people_pos, people_mask,
                                                   solids, pr, ph, rc)  # fmt: skip
         o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
@@ -142,10 +142,10 @@ def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc,
 
 @njit(cache=True, parallel=True)
 def _bookkeeping_kernel(done, bits, reached, bk, o_bk):
-    """Stage 4 of the staged path."""
+    """Phase 4 of the phased path."""
     for b in prange(done.shape[0]):
         if not done[b]:
-            bookkeeping_stage(b, bits[b], reached[b], bk, o_bk)
+            bookkeeping_phase(b, bits[b], reached[b], bk, o_bk)
 
 
 # ----------------------------------------------------------------------------- the step
@@ -220,11 +220,11 @@ def step(
                       o_people, o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
-        drone = _staged(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk)
+        drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk)
     return WorldBatch(world.statics, _new_state(drone, o_people, o_bk))
 
 
-def _staged(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk):
+def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk):
     """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel."""
     s = world.state
     reached = np.empty(world.batch_size, dtype=np.bool_)

@@ -1,4 +1,4 @@
-"""Stage 1 of the step, the people: a social force model on the ground plane (SPEC §4).
+"""Phase 1 of the step, the people: a social force model on the ground plane (SPEC §4).
 
 Per person: relaxation to the desired velocity toward its target, exponential repulsion by
 the other people with an anisotropic field of view, exponential repulsion by the footprints
@@ -14,7 +14,7 @@ advance. A *tracked* person (a recorded walk, :class:`~nasfm.world.spec.Track`) 
 force and moves exactly to its recording's next frame; the others still avoid it. A tracked
 companion is home (the episode a success) on the frame its recording ends.
 
-:func:`people_stage` is a scalar numba function of one environment, inlined into the
+:func:`people_phase` is a scalar numba function of one environment, inlined into the
 engine's kernels. Its tuples: ``st`` = (step, people_pos, people_vel, people_target,
 goal_index, wait_left) at time t; ``sx`` = (people_mask, people_speed, bot_home, bot_away,
 goals, goals_mask, goals_wait, noise_key, tracked, track, track_end); ``pp`` =
@@ -33,7 +33,7 @@ from ..noise import gauss2
 from ..world.geometry import BOX, CYLINDER, solid_footprint
 from .people_grid import build_grid, neighbours
 
-__all__ = ["people_args", "people_stage"]
+__all__ = ["people_args", "people_phase"]
 
 
 #: Codes of ``PeopleParams.neighbours`` in ``pp``.
@@ -250,8 +250,8 @@ def _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_w
 
 
 @njit(cache=True, inline="always")
-def people_stage(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_index, o_wait_left):
-    """Stage 1 for running env b: move every person; returns whether the companion is home.
+def people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_index, o_wait_left):
+    """Phase 1 for running env b: move every person; returns whether the companion is home.
 
     ``st`` = (step, people_pos, people_vel, people_target, goal_index, wait_left) at time t;
     ``sx`` = (people_mask, people_speed, bot_home, bot_away, goals, goals_mask, goals_wait,

@@ -1,4 +1,4 @@
-"""Flight models: the drone stage of the step (see :mod:`nasfm.sim.flight.base`)."""
+"""Flight models: the drone phase of the step (see :mod:`nasfm.sim.flight.base`)."""
 
 from .ardrone import ARDroneFlight, ARDroneState
 from .base import FlightModel, FlightState

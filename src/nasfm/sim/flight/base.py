@@ -1,12 +1,12 @@
-"""The drone stage of the step: one interface for every flight model.
+"""The drone phase of the step: one interface for every flight model.
 
 A flight model turns the controller's command — an acceleration in the world
 frame, m/s², shape ``(B, 3)`` — into the drone's motion over one control step
 of ``dt`` seconds (1/30 s by default). It may run sub-steps of its own inside
 ``dt`` (a rigid-body quadrotor integrates at >= 200 Hz) and carry state of its
 own (attitude, body rates, rotor speeds, inner-loop integrators) in its
-:class:`FlightState` subclass. The people stage comes before it and the
-contact stage after it; neither knows which flight model flies.
+:class:`FlightState` subclass. The people phase comes before it and the
+contact phase after it; neither knows which flight model flies.
 
 Contract of :meth:`FlightModel.integrate`:
 
@@ -18,7 +18,7 @@ Contract of :meth:`FlightModel.integrate`:
   step, ``(vel_new - vel_old) / dt``, m/s² (what the episode records);
 * deterministic: any randomness is counter-based on ``(key, step, ...)``.
 
-After the contact stage has moved the drone out of an obstacle it calls
+After the contact phase has moved the drone out of an obstacle it calls
 :meth:`FlightModel.after_contact` with the corrected position and velocity,
 so a model with more state (e.g. rotor speeds) can keep it consistent.
 """
@@ -123,7 +123,7 @@ class FlightModel(abc.ABC):
         return self
 
     def after_contact(self, state: FlightState, pos: np.ndarray, vel: np.ndarray) -> FlightState:
-        """The state with the contact stage's corrected position and velocity."""
+        """The state with the contact phase's corrected position and velocity."""
         return state.replace(pos=pos, vel=vel)
 
     def fly_plan(
