@@ -326,3 +326,23 @@ def test_one_model_set_flies_the_exported_files_as_the_training_files(models):
         world = step(world, a)
     with pytest.raises(ValueError, match="format= takes npz or onnx"):
         parse_learned(f"{models['set']},format=pt")
+
+
+def test_a_predictor_shrunk_toward_constant_velocity_is_deployed_as_simulated(models, tmp_path):
+    """A path model with ``cv_blend`` (the real-walker study's choice) predicts the same blend
+    in the deployed core as in the simulator, from .npz and from its .onnx export."""
+    folder = tmp_path / "blend"
+    shutil.copytree(models["set"], folder)
+    pred = load_model(folder / "predictor-paths-mlp3.npz")
+    pred.metadata["cv_blend"] = {"weight": 0.5, "window": 10}
+    save_model(pred, folder / "predictor-paths-mlp3.npz")
+    export_folder(folder, folder)
+    env = generate("K", 0, 0)
+    plain, _ = _fly_core_beside_sim(
+        ControllerCore(env, ModelSet.load(models["set"], fmt="npz"), CoreParams(area=False)),
+        _learned(str(models["set"])), env, 90)  # fmt: skip
+    for fmt in ("npz", "onnx"):
+        core = ControllerCore(env, ModelSet.load(folder, fmt=fmt), CoreParams(area=False))
+        sim_cmd, core_cmd = _fly_core_beside_sim(core, _learned(str(folder)), env, 90)
+        np.testing.assert_allclose(core_cmd, sim_cmd, rtol=0, atol=1e-6 if fmt == "onnx" else 1e-9)
+    assert np.abs(sim_cmd - plain).max() > 1e-4  # the blend changes what the drone does

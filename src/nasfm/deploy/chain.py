@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import Field
 
 from ..config import CONTROL_RATE, Frozen, SimParams
+from ..perception.predictor import PathModel
 from ..sim.state import WorldBatch
 from .guard import Fault
 
@@ -191,7 +192,9 @@ class ResampledPathPredictor:
     A :class:`~nasfm.perception.predictor.PathPredictor` for B = 1 whose history is fed by
     :meth:`add` (stamped positions at any rate) instead of the frames it is called in. Until the
     track spans ``window`` frames it predicts constant velocity, as the simulator's
-    :class:`~nasfm.perception.predictor.LearnedPathPredictor` does.
+    :class:`~nasfm.perception.predictor.LearnedPathPredictor` does; the model's output goes
+    through :class:`~nasfm.perception.predictor.PathModel`, as there (a model shrunk toward
+    constant velocity, metadata ``cv_blend``, predicts the same blend).
 
     Args:
         model: a predictor model (``predict((N, window)) -> (N, 1)`` m, any backend), whose
@@ -202,10 +205,10 @@ class ResampledPathPredictor:
 
     def __init__(self, model) -> None:
         self.model = model
-        dataset = model.metadata.get("dataset", {})
-        self.dt = float(dataset.get("dt", SimParams().dt))  # s, between the frames it learned
-        self.window = int(dataset.get("window", len(model.feature_names)))
-        self.horizon = int(dataset.get("horizon_frames", 30)) * self.dt
+        self.path = PathModel(model)  # the window, the horizon, the blend: the simulator's
+        self.dt = self.path.dt  # s, between the frames it learned
+        self.window = self.path.window
+        self.horizon = self.path.horizon
         self._track: collections.deque[tuple[float, float, float]] = collections.deque()
 
     def reset(self, world: WorldBatch | None = None) -> None:
@@ -234,7 +237,7 @@ class ResampledPathPredictor:
         xs = np.interp(t, track[:, 0], track[:, 1])
         ys = np.interp(t, track[:, 0], track[:, 2])
         inc = np.stack([np.diff(xs), np.diff(ys)])  # (2, window): x row, y row
-        disp = np.asarray(self.model.predict(inc), dtype=np.float64).reshape(2)
+        disp = np.asarray(self.path.predict(inc), dtype=np.float64).reshape(2)
         return track[-1, 1:][None, :] + disp[None, :]
 
 
