@@ -16,7 +16,7 @@ import yaml
 from nasfm.config import PeopleParams
 from nasfm.learn.datasets import Dataset, Source, Standardisation, save_dataset
 from nasfm.people import real
-from nasfm.people.importers import read_csv
+from nasfm.people.importers import read_csv, read_sdd
 from nasfm.people.tracks import MAX_GAP_S, Recording, load_recording, save_recording
 from nasfm.world.spec import MAX_COORD, parse_env
 from test_bad_input import assert_one_line, run
@@ -291,6 +291,25 @@ SDD_CASES = {
     "py-1e15": (_box(2, 5, 5, y=10**15), "line 61: y (the box centre at 0.05 m/px) -5e+13 m"),
     "jump": (_box(0, 100 + 30 + 5000, 30), "line 61: person 0 moves 250.1 m in 0.03333 s"),
 }
+
+
+def test_a_box_that_jumps_cuts_its_walk_where_asked_and_nothing_is_interpolated(work):
+    """An id swap: person 0's box jumps 249 m between two frames. Refused by default; with
+    ``split_jumps`` the walk is cut there, as at a gap: two pieces, each the boxes' centres."""
+    after = [_box(0, 5100 + k, 30 + k) for k in range(30)]
+    f = _sdd(work / "sdd", GOOD_SDD + after)
+    with pytest.raises(ValueError, match="line 61: person 0 moves 248.6 m"):
+        read_sdd(f)
+    rec = read_sdd(f, split_jumps=True)
+    assert rec.info["cut_at_jumps"] == 1
+    mine = rec.person == "0"
+    assert sorted(set(rec.piece[mine])) == [0, 1] and rec.pieces == 3  # person 1: one piece
+    for p, x0, frames in ((0, 100, range(0, 30)), (1, 5100, range(30, 60))):
+        sel = mine & (rec.piece == p)
+        assert list(rec.frame[sel]) == list(frames)  # no tick across the jump
+        np.testing.assert_allclose(rec.xy[sel, 0], (x0 + 5 + np.arange(30)) * 0.05, atol=1e-9)
+    out = run("people", "import", "-f", "sdd", str(work / "sdd"), "-o", "out", "--split-jumps")
+    assert out.exit_code == 0, out.output
 
 
 @pytest.mark.parametrize("case", sorted(SDD_CASES))

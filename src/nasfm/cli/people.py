@@ -37,6 +37,12 @@ def import_(
         "--max-gap",
         help="CSV: s between samples that counts as a gap (default 1.5 x median, capped)",
     ),
+    split_jumps: bool = typer.Option(
+        False,
+        "--split-jumps",
+        help="SDD: cut a walk where its box jumps faster than any person runs (an id swap in "
+        "the annotations), as at a gap, instead of refusing the video",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the summary as one JSON object"),
 ) -> None:
     """Import recorded walkers: 30 Hz pieces (gaps kept), one Parquet file per input file."""
@@ -52,7 +58,7 @@ def import_(
         check_max_gap(max_gap, "--max-gap")
     if fmt.value == "sdd":
         labels = tuple(label or ("Pedestrian",))
-        recs = [read_sdd(f, labels) for f in find_sdd_files(paths)]
+        recs = [read_sdd(f, labels, split_jumps=split_jumps) for f in find_sdd_files(paths)]
     else:
         missing = [p for p in paths if not p.is_file()]
         if missing:

@@ -234,6 +234,7 @@ def read_sdd(
     labels: Sequence[str] = ("Pedestrian",),
     scale: float | None = None,
     min_ticks: int = 2,
+    split_jumps: bool = False,
 ) -> Recording:
     """One SDD video's annotations -> a 30 Hz :class:`Recording` (see the module notes).
 
@@ -242,6 +243,9 @@ def read_sdd(
         labels: the labels kept.
         scale: m per pixel; default: the video's entry in ``estimated_scales.yaml``.
         min_ticks: pieces shorter than this are dropped.
+        split_jumps: a box that jumps where no person could (SDD's annotations swap ids now
+            and then) cuts its walk there, as a gap, instead of refusing the video; the cuts
+            are counted in the recording's ``info["cut_at_jumps"]``.
     """
     path = Path(path)
     unknown = sorted(set(labels) - set(SDD_LABELS))
@@ -296,9 +300,13 @@ def read_sdd(
         where = f"{name} (the box centre at {scale:g} m/px)"
         _check_range(path, kept, where, v, -MAX_COORD, MAX_COORD, " m")
     t = col["frame"][keep] / SDD_FPS
+    cuts: list[int] | None = [] if split_jumps else None
     person, piece, frame, xy = _check_walks(path, kept, lambda: resample(
-        col["id"][keep], t, np.stack([cx, cy], axis=1), 1.5 / SDD_FPS, min_ticks=min_ticks
+        col["id"][keep], t, np.stack([cx, cy], axis=1), 1.5 / SDD_FPS, min_ticks=min_ticks,
+        splits=cuts,
     ))  # fmt: skip
+    if cuts is not None:
+        info["cut_at_jumps"] = len(cuts)
     info |= {
         "scale_m_per_px": scale,
         "labels": list(labels),

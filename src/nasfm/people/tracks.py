@@ -8,7 +8,8 @@ Each contiguous run is a *piece*; a piece holds every 30 Hz tick ``k / 30`` s th
 its run (the ticks of one piece are consecutive integers, so ``diff(frame) == 1`` within it).
 A gap is at most :data:`MAX_GAP_S`: nobody is interpolated across longer, which also bounds
 the ticks (and the memory) by the samples the input really holds. A run no person could
-walk (:func:`nasfm.world.walks.impossible_step`) is refused.
+walk (:func:`nasfm.world.walks.impossible_step`) is refused, or cut there as at a gap where
+the caller asks (:func:`split_at_jumps`: an annotation that jumps).
 
 On disk a recording is ONE Parquet file (written atomically), one row per tick, columns
 ``person`` (string, the id in the input), ``piece`` (int64, 0..P-1 in the file, rows of one
@@ -50,6 +51,7 @@ __all__ = [
     "load_recording",
     "people_files",
     "resample",
+    "split_at_jumps",
     "save_recording",
     "save_recordings",
 ]
@@ -153,6 +155,33 @@ class Recording:
 # ----------------------------------------------------------------------------- resampling
 
 
+def split_at_jumps(t: np.ndarray, xy: np.ndarray, start: np.ndarray) -> list[int]:
+    """Cut every walk where no person could have moved so (:func:`~nasfm.world.walks.
+    impossible_step`), in place: ``start[i]`` becomes True at each cut. Returns the cuts.
+
+    Each pass finds the first impossible step (or, where no step is impossible, window) from
+    the walk the last cut was in on, and starts a new walk at the sample that ends it — never a
+    walk's first sample, so every pass cuts and the passes end; a last pass over everything
+    confirms that every walk is possible.
+    """
+    cuts: list[int] = []
+    lo = 0
+    while True:
+        bad = impossible_step(t[lo:], xy[lo:], start[lo:])
+        if bad is None:
+            if lo == 0:
+                return cuts
+            lo = 0  # a step is looked for before a window: once the rest is clean, all again
+            continue
+        i = lo + bad[0]
+        if start[i]:  # cannot happen: a step or window ends past its walk's first sample
+            raise RuntimeError(f"split_at_jumps: sample {i} already starts a walk")
+        start[i] = True
+        cuts.append(i)
+        lo = int(np.flatnonzero(start[:i])[-1])  # the walk that was cut: checked again
+    return cuts
+
+
 def resample(
     person: np.ndarray,
     t: np.ndarray,
@@ -160,6 +189,7 @@ def resample(
     max_gap_s: float,
     rate_hz: float = RATE_HZ,
     min_ticks: int = 2,
+    splits: list[int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Resample people's samples onto a ``rate_hz`` clock, keeping the gaps (batched, no loop).
 
@@ -172,6 +202,10 @@ def resample(
             :data:`MAX_GAP_S`.
         rate_hz: the output clock.
         min_ticks: pieces with fewer ticks are dropped.
+        splits: None: a step no person could make is refused (:class:`SampleError`); a list:
+            the walk is cut there instead, as at a gap (nothing interpolated across it), and
+            the input row of each cut is appended (an annotation that jumps, e.g. when two
+            people's boxes swap ids: :func:`split_at_jumps`).
 
     Returns:
         ``(person, piece, frame, xy)`` of the output rows: (M,), (M,) int64 piece 0..P-1 in
@@ -200,6 +234,8 @@ def resample(
             int(i), f"person {str(p[dup[0]])} has two samples at {float(ts[dup[0]]):g} s"
         )
     start = np.r_[True, ~same | (dt > max_gap_s)]
+    if splits is not None:
+        splits += [int(order[i]) for i in split_at_jumps(ts, pos, start)]
     bad = impossible_step(ts, pos, start)
     if bad is not None:
         raise SampleError(int(order[bad[0]]), f"person {str(p[bad[0]])} {bad[1]}")

@@ -44,14 +44,18 @@ REAL_STAGE = "KL"
 
 
 def _import(people: Path, folder: Path, log: Any) -> list[str]:
-    """Pedestrians, as ``people import``; a video the importer refuses is skipped, said once."""
+    """Pedestrians, as ``people import --split-jumps``: a walk whose box jumps where no person
+    could is cut there (said per video); a video the importer refuses is skipped, said once."""
     recordings, kept = [], []
     for f in find_sdd_files([people]):  # one per video
         try:
-            recordings.append(read_sdd(f))
+            recordings.append(read_sdd(f, split_jumps=True))
         except PeopleFileError as exc:
             log(f"people: {exc}: skipped")
             continue
+        if recordings[-1].info.get("cut_at_jumps"):
+            log(f"people: {f}: {recordings[-1].info['cut_at_jumps']} walk(s) cut where a box "
+                "jumps faster than any person runs")  # fmt: skip
         kept.append(str(f))
     save_recordings(recordings, folder)
     return sorted(kept)
