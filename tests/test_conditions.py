@@ -372,9 +372,11 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
 
     models = deploy_models.train(tmp_path / "models")
     rows = study_controllers("KL", models, quick=True)
-    assert list(rows) == ["expert", "asfm", "follow", "mlp3", "mlp3 + safety filter"]
+    assert list(rows) == ["expert", "asfm", "follow", "mlp3", "mlp3 + safety filter",
+                          "expert-sensed"]  # fmt: skip
     assert rows["mlp3 + safety filter"].safety and not rows["mlp3"].safety
-    assert list(study_controllers("AB", models, quick=True)) == ["expert", "asfm", "follow"]
+    assert list(study_controllers("AB", models, quick=True)) == ["expert", "asfm", "follow",
+                                                                 "expert-sensed"]  # fmt: skip
     ours = tmp_path / "ours"
     shutil.copytree(models, ours)
     shutil.copy(ours / "policy-KL-mlp3.npz", ours / "policy-KL-mlp3-dagger.npz")
@@ -383,7 +385,7 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     visited = study_controllers("KL", ours, quick=True)
     ours_row = "mlp3-dagger w/ visited-state detector"
     assert list(visited)[3:] == ["mlp3", "mlp3 + safety filter", ours_row,
-                                 ours_row + " + safety filter"]  # fmt: skip
+                                 ours_row + " + safety filter", "expert-sensed"]  # fmt: skip
     assert visited["mlp3"].collision is None  # the thesis's method keeps the thesis's detector
     spec = visited["mlp3-dagger w/ visited-state detector + safety filter"]
     assert spec.collision == "mlp2-visited" and spec.safety
@@ -399,8 +401,10 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
 
     monkeypatch.setattr(study, "_flown", flown_only_follow)
     flown = robustness_rows(0, models, 1, True, {}, Runner(tmp_path / "cache", 1, lambda _m: 0))
-    # AB, D, KL, Lab: conditions x controllers on the stage's types; AB's in the hold test
-    assert len(calls) == 4 * (3 + 3 + 5 + 3) + 4 * 3
+    # AB, D, KL, Lab: conditions x controllers on the stage's types; AB's in the hold test;
+    # the sensed expert under the on-board presets and ideal only
+    n, sensed = len(STUDY_PRESETS), 1 + sum(c.sensing.on_board for c in STUDY_PRESETS.values())
+    assert len(calls) == n * (3 + 3 + 5 + 3) + n * 3 + sensed * (4 + 1)
     summary = robustness_by_stage(flown)
     assert {s["env_type"] for s in summary if s["stage"] == "AB"} == {"A", "B", "hold"}
     assert "hold" not in {s["env_type"] for s in summary if s["stage"] != "AB"}
@@ -427,8 +431,9 @@ def test_the_study_flies_its_uncached_rows_in_parallel_and_gets_the_same_rows(
         return json.dumps(rows, sort_keys=True)
 
     alone, parallel = run(1, tmp_path / "alone"), run(2, tmp_path / "parallel")
-    # two conditions x expert, asfm, follow (no models here), in Lab and in the hold test
-    assert len(alone) == 2 * 3 * 2 and sum(r["env_type"] == "hold" for r in alone) == 6
+    # two conditions x expert, asfm, follow (no models here) and the sensed expert in ideal, in
+    # Lab and in the hold test
+    assert len(alone) == (2 * 3 + 1) * 2 and sum(r["env_type"] == "hold" for r in alone) == 7
     assert text(parallel) == text(alone)
 
     def boom(*args):

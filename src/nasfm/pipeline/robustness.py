@@ -4,7 +4,9 @@ Per policy stage, the baselines, every learned policy (as the thesis flew it) an
 of them over the braking safety filter fly the first ``count`` test environments of each
 type the stage is scored on, under every conditions of
 :data:`~nasfm.sim.conditions.STUDY_PRESETS` — the thesis's simulator (``ideal``), a quadrotor
-with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry.
+with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry, and the
+last two with the world sensed on board (``+seen``: obstacles from the range sensor, people
+from the camera), where the expert that plans on the sensed world (``expert-sensed``) flies too.
 With ``quick``, only the thesis's method (``mlp3``), the stage's best policy and the
 robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. The DAgger
 policies fly with the collision detector taught the states they visit, where the run trained
@@ -29,6 +31,7 @@ from ..evaluation.controllers import (
     ROW_VARIANTS,
     SAFETY_SUFFIX,
     VISITED_SUFFIX,
+    BaselineSpec,
     best_policy,
     cache_key,
     has_model,
@@ -58,6 +61,11 @@ from .runner import Piece, Runner
 __all__ = ["robustness_by_stage", "robustness_rows", "study_controllers"]
 
 
+#: The study's row of the expert on the sensed world, flown under the on-board presets and in
+#: the ideal simulator (the reference of its ratio) only.
+SENSED_EXPERT = "expert-sensed"
+
+
 def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, Any]:
     """Row name -> controller spec of the study (module docstring)."""
     rows = stage_controllers(stage, str(models_dir), ablations=False)
@@ -76,6 +84,7 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
         out[base] = spec
         name = base + SAFETY_SUFFIX
         out[name] = dataclasses.replace(spec, name=name, **ROW_VARIANTS[SAFETY_SUFFIX])
+    out[SENSED_EXPERT] = BaselineSpec(SENSED_EXPERT)  # flown where the world is sensed (and ideal)
     return out
 
 
@@ -147,6 +156,8 @@ def robustness_rows(
         controllers = study_controllers(stage, models_dir, quick)
         for label, cond in STUDY_PRESETS.items():
             for name, spec in controllers.items():
+                if name == SENSED_EXPERT and not (cond.sensing.on_board or cond.is_ideal):
+                    continue  # (in the ideal simulator too: its ratio's reference)
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": cache_key(spec), "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip

@@ -26,7 +26,8 @@ DRIFT_TARGET_M = 0.3
 
 #: (conditions, the share of its ``ideal`` metric the best learned controller must keep) —
 #: with no episode with contact, on every type (the realistic-flight issue's targets)
-TARGETS = (("quadrotor+mocap+gusts", 0.90), ("ardrone+onboard", 0.80))
+TARGETS = (("quadrotor+mocap+gusts", 0.90), ("ardrone+onboard", 0.80),
+           ("quadrotor+mocap+gusts+seen", 0.90), ("ardrone+onboard+seen", 0.80))  # fmt: skip
 
 _HEADER = ["type", "controller", "conditions", "episodes", "metric", "±95%", "ratio to ideal",
            "w/ contact", "in C", "mean dist. m", "height err. m", "wait drift m",
@@ -157,10 +158,14 @@ def robustness_section(out: Path, summary: Sequence[dict[str, Any]]) -> list[str
         "The thesis's policies failed where physics began (§8.2): slower and oscillating in "
         "Gazebo, a wrong height, a constant drift while the person stood still and no "
         "obstacle avoided on the real AR.Drone. Here the same controllers fly the same test "
-        "environments under four conditions: `ideal` (the thesis's simulator), a quadrotor "
+        "environments under these conditions: `ideal` (the thesis's simulator), a quadrotor "
         "behind a cascaded autopilot with motion capture (`quadrotor+mocap`), the same in "
         "Dryden gusts, and the AR.Drone's velocity interface on drifting on-board odometry "
-        "(`ardrone+onboard`); every realistic condition delays the command by one control "
+        "(`ardrone+onboard`); and the last two with the world sensed on board (`+seen`: the "
+        "obstacles from a range sensor's short local memory instead of the map, the people "
+        "from the camera's tracks, the companion by its tag), where `expert-sensed` (the "
+        "expert planning on the sensed world) flies too; every realistic condition delays "
+        "the command by one control "
         f"step. Episodes per row: {', '.join(str(v) for v in sorted(n))}. The last three "
         "columns measure the thesis's real-drone symptoms (see the glossary).",
         "",

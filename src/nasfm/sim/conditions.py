@@ -11,8 +11,8 @@ One :class:`Conditions` value names all three parts of SPEC §13's realistic fli
 * ``wind`` — still air, a steady wind or Dryden gusts (:class:`~nasfm.sim.wind.WindParams`).
 
 :func:`~nasfm.sim.rollout.rollout` takes one (``conditions=``). :data:`PRESETS` holds named
-conditions: the four of the robustness study (:data:`STUDY_PRESETS`, the report's Table 8.5)
-and two with the world sensed on board (``+seen``). :func:`resolve_conditions`
+conditions, all of them the robustness study's (:data:`STUDY_PRESETS`, the report's Table
+8.5): four with the map, two with the world sensed on board (``+seen``). :func:`resolve_conditions`
 is the one rule by which the command line's ``--flight/--sensing/--wind/--latency`` and an
 environment file's ``flight:`` block combine (field by field, the command line first); it
 says where each part came from (:class:`Flown`).
@@ -204,7 +204,14 @@ PRESETS: dict[str, Conditions] = {
 #: The conditions of the robustness study (the report's Table 8.5), in its order.
 STUDY_PRESETS: dict[str, Conditions] = {
     name: PRESETS[name]
-    for name in ("ideal", "quadrotor+mocap", "quadrotor+mocap+gusts", "ardrone+onboard")
+    for name in (
+        "ideal",
+        "quadrotor+mocap",
+        "quadrotor+mocap+gusts",
+        "ardrone+onboard",
+        "quadrotor+mocap+gusts+seen",
+        "ardrone+onboard+seen",
+    )  # fmt: skip
 }
 
 #: The parts of the conditions a command line or a file names, and their file fields.

@@ -36,7 +36,7 @@ from .sensing import ObstacleSource, PeopleSource, SensingParams
 from .state import WorldBatch
 from .tracker import TrackState, track_step, tracker_initial, with_companion
 
-__all__ = ["COMPANION_EXCLUDE", "Onboard", "with_people"]
+__all__ = ["COMPANION_EXCLUDE", "Onboard", "sensed_world", "with_people"]
 
 #: m: a confirmed track this close to the companion's tag fix is the camera seeing the companion
 COMPANION_EXCLUDE = 0.6
@@ -61,6 +61,16 @@ def with_people(world: WorldBatch, pos, vel, mask) -> WorldBatch:
     statics = dataclasses.replace(statics, **resized)
     return world.replace(statics=statics, people_pos=pos, people_vel=np.where(mask3, vel, 0.0),
                          people_target=pos.copy())  # fmt: skip
+
+
+def sensed_world(world: WorldBatch, solids: Solids | None = None, people=None) -> WorldBatch:
+    """``world`` (the drone as estimated) with its obstacles replaced by ``solids`` (e.g.
+    :func:`~nasfm.sim.local_map.map_solids` of a memory) and its people by ``people`` =
+    ``(pos, vel, mask)`` (e.g. :func:`~nasfm.sim.tracker.with_companion` of the tracks); None
+    keeps that part. What a deployed controller fed by a scan and detected people is shown."""
+    if solids is not None:
+        world = world.replace(statics=dataclasses.replace(world.statics, solids=solids))
+    return world if people is None else with_people(world, *people)
 
 
 class Onboard:
@@ -94,8 +104,7 @@ class Onboard:
                 self.memory = map_update(s.memory, self.memory, points, measured.drone_pos, rot,
                                          truth.time, due)  # fmt: skip
                 self._solids = map_solids(s.memory, self.memory)
-            statics = dataclasses.replace(world.statics, solids=self._solids)
-            world = world.replace(statics=statics)
+            world = sensed_world(world, solids=self._solids)
         if s.people is PeopleSource.CAMERA:
             fresh = scan_due(s.detector, truth.step, truth.dt)
             if self.frame is None:
@@ -107,5 +116,5 @@ class Onboard:
             self.tracks = track_step(s.tracker, self.tracks, self.frame, truth.dt, fresh)
             fix, fix_vel = measured.people_pos[:, 0], measured.people_vel[:, 0]
             pos, vel, mask = with_companion(self.tracks, fix, fix_vel, COMPANION_EXCLUDE)
-            world = with_people(world, pos, vel, mask)
+            world = sensed_world(world, people=(pos, vel, mask))
         return world
