@@ -411,3 +411,30 @@ def test_the_vehicles_install_flies_onnx_files_without_torch(dds, files, tmp_pat
     assert out.returncode == 0, out.stdout + out.stderr
     summary = json.loads(out.stdout.strip().splitlines()[-1])
     assert summary["frames"] == 121 and summary["missed_commands"] == 0
+
+
+def test_ros2_run_flies_on_sensed_obstacles_and_people(dds, files, tmp_path):
+    """The simulator publishes its range returns (PointCloud2) and the people it detects
+    (PoseArray); the controller flies on them instead of the map and the bots' odometry."""
+    env_file = tmp_path / "C.yaml"
+    save_env(generate("C", 0, 0).model_copy(update={"time_limit": 4.0}), env_file)
+    ep_file = tmp_path / "ep.parquet"
+    args = ["sensed:=true", "obstacles:=points", "people:=detections", "scan_max_age:=5",
+            "people_max_age:=5"]  # fmt: skip
+    ros_args = ["--ros-args", *(w for a in args for w in ("-p", a))]
+    out = subprocess.run([*CLI, "ros2", "run", str(env_file), "--models", str(files["models"]),
+                          "--out", str(ep_file), *ros_args],
+                         env=dds, capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads(out.stdout.strip().splitlines()[-1])
+    assert summary["frames"] == 121 and summary["missed_commands"] == 0
+    controller = out.stderr.split("nasfm controller (ROS 2) runs:")[1]
+    assert (
+        "sensed     obstacles from PointCloud2 on /nasfm/points (frame 'drone', stale after "
+        "5 s), not the map; bots from PoseArray on /nasfm/people (tracked"
+    ) in controller
+    assert "/bot1/odom" not in controller.split("  set ")[0]  # (bots: detected only)
+    assert "refused: " not in out.stderr and "hover: stale" not in out.stderr
+    assert "no controller connected" not in out.stderr  # (the sim waits for no bot's odometry)
+    episode = load_episode(ep_file)
+    assert np.linalg.norm(episode.drone_pos[-1] - episode.drone_pos[0]) > 0.1  # it flew

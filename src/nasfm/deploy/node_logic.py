@@ -30,11 +30,14 @@ from ..learn.modelset import ModelSet, find_model
 from ..sim.conditions import Conditions, Disturbances
 from ..sim.engine import step
 from ..sim.episode import Episode
+from ..sim.people_detector import detect
+from ..sim.range_sensor import scan, scan_due, yaw_rotation
 from ..sim.state import Outcome, from_specs
 from ..stages import ModelKind, stage_of_type
 from ..world.spec import EnvSpec
 from .core import Command, ControllerCore, CoreParams
 from .node_params import HOVER_WITHIN, Resolved
+from .sensed import SensedInputs, SensedParams
 
 __all__ = [
     "ControllerLoop",
@@ -78,7 +81,13 @@ def controller_core(models: Path, env: EnvSpec, p: Resolved) -> tuple[Controller
     files = node_models(models, env, p["format"], **names)
     params = CoreParams(max_age=p["max_age"], rate=p["rate"], frame=p["frame_id"],
                         area=p["area"], safety=p["safety"])  # fmt: skip
-    return ControllerCore(env, files, params), files
+    sensed = None
+    use_scan, use_people = p["obstacles"] != "map", p["people"] == "detections"
+    if use_scan or use_people:
+        checks = SensedParams(scan_max_age=p["scan_max_age"], people_max_age=p["people_max_age"],
+                              body_frame=p["body_frame"])  # fmt: skip
+        sensed = SensedInputs(scan=use_scan, people=use_people, params=checks)
+    return ControllerCore(env, files, params, sensed=sensed), files
 
 
 class ControllerLoop:
@@ -125,6 +134,18 @@ class ControllerLoop:
         """Person ``index``'s odometry (0 companion, 1.. bots)."""
         refused = self.core.observe_person(index, stamp, position, velocity, frame)
         return self._answer() if self.sync or refused is not None else None
+
+    def points(self, stamp, points, frame) -> Command | None:
+        """A range scan's returns (R, 3) m, body frame (None: a message that could not be
+        read); the hover to publish at once when refused."""
+        refused = self.core.observe_scan(stamp, points, frame)
+        return self._answer() if refused is not None else None
+
+    def detections(self, stamp, positions, frame) -> Command | None:
+        """People detected at ground ``positions`` (N, 2) m (None: a message that could not be
+        read); the hover to publish at once when refused."""
+        refused = self.core.observe_people(stamp, positions, frame)
+        return self._answer() if refused is not None else None
 
     def pause(self, paused: bool) -> Command | None:
         """Pause (the hover to publish now) or resume."""
@@ -185,7 +206,7 @@ def controller_rows(loop: ControllerLoop, files: ModelSet, p: Resolved) -> list[
     area = "none (no bounds)" if core.bounds is None else (
         f"{core.bounds[0].tolist()} .. {core.bounds[1].tolist()} m (brake at the bounds, "
         "fly back in from outside)")  # fmt: skip
-    return [
+    rows = [
         ("timing", timing),
         ("policy", _model_name(files.policy) or "?"),
         ("predictor", _model_name(files.predictor) or "constant velocity"),
@@ -199,6 +220,19 @@ def controller_rows(loop: ControllerLoop, files: ModelSet, p: Resolved) -> list[
         ("area", area + ("; safety filter on" if p["safety"] else "; safety filter off")),
         ("status", f"{p.shown('status')} (why it hovers), pause on {p.shown('pause')}"),
     ]  # fmt: skip
+    if core.sensed is not None:
+        said = []
+        if "scan" in core.sensed.names:
+            kind = "PointCloud2" if p["obstacles"] == "points" else "LaserScan"
+            said.append(
+                f"obstacles from {kind} on {p.shown(p['obstacles'])} (frame "
+                f"'{p['body_frame']}', stale after {p['scan_max_age']:g} s), not the map"
+            )
+        if "people" in core.sensed.names:
+            said.append(f"bots from PoseArray on {p.shown('detections')} (tracked; stale after "
+                        f"{p['people_max_age']:g} s)")  # fmt: skip
+        rows.insert(5, ("sensed", "; ".join(said)))
+    return rows
 
 
 class SimLoop:
@@ -272,6 +306,23 @@ class SimLoop:
                 f"person{i}") for i in range(self.people)]  # fmt: skip
         out.append((w.drone_pos[0].copy(), w.drone_vel[0].copy(), "drone"))
         return out
+
+    def sensed(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """This frame's range returns ((R, 3) m, body frame = world axes: yaw 0) and people
+        detected ((N, 2) m, where the drone's estimate places them), each None when its
+        sensor is not due (the sensors' rates: ``conditions.sensing``)."""
+        s, w = self.conditions.sensing, self.world
+        rot = yaw_rotation(np.zeros(1))
+        points = detected = None
+        if scan_due(s.range_sensor, w.step, w.dt)[0]:
+            got = scan(s.range_sensor, w.solids, w.drone_pos, rot, w.noise_key, w.step)
+            points = got.body_points()[0]
+        if scan_due(s.detector, w.step, w.dt)[0]:
+            seen = self.senses.seen(w)
+            frame = detect(s.detector, w.solids, w.drone_pos, rot, w.people_pos, w.people_mask,
+                           w.noise_key, w.step, reference=seen.drone_pos)  # fmt: skip
+            detected = frame.pos[0][frame.valid[0]]
+        return points, detected
 
     def _exchange(self, publish: Callable[[float], None], stamp: float, deadline: float,
                   stop: Callable[[], bool]) -> tuple[str, np.ndarray]:  # fmt: skip

@@ -22,6 +22,7 @@ from typing import Any
 
 from ..config import CONTROL_RATE
 from .chain import CoreParams
+from .sensed import SensedParams
 
 __all__ = [
     "BOTH_PARAMS",
@@ -121,6 +122,7 @@ def _topic(name: str, default: str, type_: str, help: str) -> NodeParam:
 
 
 _CORE = CoreParams()
+_SENSED = SensedParams()
 ODOMETRY = "nav_msgs/Odometry"
 #: The topics both nodes share (the simulator publishes what the controller reads).
 SHARED_TOPICS = (
@@ -129,6 +131,8 @@ SHARED_TOPICS = (
     _topic("bot_odom", "/bot{i}/odom", ODOMETRY, "bot i = 1.. ({i} replaced)"),
     _topic("cmd_vel", "/cmd_vel", "geometry_msgs/Twist", "velocity setpoint, body frame"),
     _topic("cmd_accel", "/cmd_accel", "geometry_msgs/AccelStamped", "acceleration, world frame"),
+    _topic("points", "/nasfm/points", "sensor_msgs/PointCloud2", "range returns, body frame"),
+    _topic("detections", "/nasfm/people", "geometry_msgs/PoseArray", "people detected, world"),
 )
 _FRAME = NodeParam("frame_id", _CORE.frame or "world", "the frame of every odometry")
 
@@ -153,6 +157,15 @@ CONTROLLER_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("collision", "", "name (off: none)"),
     NodeParam("area", _CORE.area, "brake at bounds; outside, fly back"),
     NodeParam("safety", _CORE.safety, "add the braking safety filter"),
+    _topic("scan", "/scan", "sensor_msgs/LaserScan", "range returns, body frame"),
+    NodeParam("obstacles", "map", "env file's, or sensed (points, scan)",
+              choices=("map", "points", "scan")),
+    NodeParam("people", "odometry", "bots by odometry or detections",
+              choices=("odometry", "detections")),
+    NodeParam("body_frame", _SENSED.body_frame, "the frame of the range returns"),
+    NodeParam("scan_max_age", _SENSED.scan_max_age, "s, older returns: hover", 1e-3, 10.0),
+    NodeParam("people_max_age", _SENSED.people_max_age, "s, older detections: hover",
+              1e-3, 10.0),
 )  # fmt: skip
 
 SIM_PARAMS: tuple[NodeParam, ...] = (
@@ -165,6 +178,7 @@ SIM_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("start_timeout", 60.0, "s to wait for a controller", 0.0, 3600.0),
     NodeParam("start_delay", 0.5, "s more, for the last connections", 0.0, 60.0),
     NodeParam("controller_name", "ros", "the episode's controller name"),
+    NodeParam("sensed", False, "publish range returns and detections"),
 )
 
 

@@ -47,7 +47,10 @@ from .rosmsg import (
     env_markers,
     live_markers,
     orientation_of,
+    read_cloud,
     read_odometry,
+    read_poses,
+    read_scan,
     twist_msg,
 )
 
@@ -83,7 +86,25 @@ class ControllerNode:
         for i, topic in enumerate(topics):
             self.subs.append(node.create_subscription(
                 ros2.Odometry, topic, lambda msg, i=i: self._person(msg, i), odom_qos))  # fmt: skip
-        self.timer = node.create_timer(loop.watchdog_period, self._watchdog)
+        if p["obstacles"] == "points":
+            self.subs.append(
+                node.create_subscription(
+                    ros2.PointCloud2, p["points"], lambda m: self._sensed(m, read_cloud), odom_qos
+                )
+            )
+        elif p["obstacles"] == "scan":
+            self.subs.append(
+                node.create_subscription(
+                    ros2.LaserScan, p["scan"], lambda m: self._sensed(m, read_scan), odom_qos
+                )
+            )
+        if p["people"] == "detections":
+            self.subs.append(
+                node.create_subscription(
+                    ros2.PoseArray, p["detections"], lambda m: self._sensed(m, read_poses), odom_qos
+                )
+            )
+        self.timer = node.create_timer(loop.watchdog_period, self._watchdog)  # fmt: skip
 
     # --- inputs
     def _drone(self, msg) -> None:
@@ -96,6 +117,18 @@ class ControllerNode:
         stamp, pos, vel = read_odometry(_M, msg)
         with self.lock:
             self._publish(self.loop.person(index, stamp, pos, vel, msg.header.frame_id))
+
+    def _sensed(self, msg, read) -> None:
+        """A scan, a point cloud or detected people: read (None: a malformed message, which
+        the core refuses), then given to the loop."""
+        try:
+            values = read(msg)
+        except ValueError:
+            values = None
+        stamp, frame = ros2.seconds(msg.header.stamp), msg.header.frame_id
+        take = self.loop.detections if read is read_poses else self.loop.points
+        with self.lock:
+            self._publish(take(stamp, values, frame))
 
     def _pause(self, msg) -> None:
         with self.lock:

@@ -34,7 +34,7 @@ from ..world.spec import EnvSpec, load_env
 from . import ros2, ros2_controller
 from .node_logic import SimLoop, sim_rows
 from .node_params import CONTROLLER_PARAMS, SIM_PARAMS, Resolved, startup_lines
-from .rosmsg import odometry_msg, read_accel, read_twist
+from .rosmsg import cloud_msg, odometry_msg, poses_msg, read_accel, read_twist
 
 __all__ = ["SimNode", "lockstep_defaults", "main", "run"]
 
@@ -52,6 +52,12 @@ class SimNode:
         topics += [p.topic("bot_odom", i=i) for i in range(1, loop.people)]
         self.people_pubs = [node.create_publisher(ros2.Odometry, t, ros2.LOCKSTEP) for t in topics]
         self.drone_pub = node.create_publisher(ros2.Odometry, p["drone_odom"], ros2.LOCKSTEP)
+        self.sensed_pubs = None
+        if p["sensed"]:  # the range returns and the people detected, at their sensors' rates
+            self.sensed_pubs = (
+                node.create_publisher(ros2.PointCloud2, p["points"], ros2.LOCKSTEP),
+                node.create_publisher(ros2.PoseArray, p["detections"], ros2.LOCKSTEP),
+            )
         self.subs = [
             node.create_subscription(ros2.Twist, p["cmd_vel"],
                                      lambda m: loop.offer_twist(read_twist(m)), ros2.COMMAND),
@@ -63,9 +69,14 @@ class SimNode:
         """Wait until every odometry topic has a subscriber and a command topic a publisher."""
         end = time.monotonic() + timeout
         while ros2.rclpy.ok() and time.monotonic() < end:
-            pubs = [self.drone_pub, *self.people_pubs]
-            if all(p.get_subscription_count() > 0 for p in pubs) and any(
-                s.get_publisher_count() > 0 for s in self.subs
+            bots = all(p.get_subscription_count() > 0 for p in self.people_pubs[1:]) or (
+                self.sensed_pubs is not None and self.sensed_pubs[1].get_subscription_count() > 0
+            )  # (a controller on detections reads no bot's odometry)
+            pubs = [self.drone_pub, self.people_pubs[0]]
+            if (
+                bots
+                and all(p.get_subscription_count() > 0 for p in pubs)
+                and any(s.get_publisher_count() > 0 for s in self.subs)
             ):
                 return True
             time.sleep(0.05)
@@ -77,6 +88,12 @@ class SimNode:
         *people, drone = self.loop.odometry()
         for pub, (pos, vel, child) in zip(self.people_pubs, people, strict=True):
             pub.publish(odometry_msg(_M, stamp, pos, vel, self.frame, child))
+        if self.sensed_pubs is not None:  # (before the drone's odometry, which is answered)
+            points, detected = self.loop.sensed()
+            if points is not None:
+                self.sensed_pubs[0].publish(cloud_msg(_M, stamp, drone[2], points))
+            if detected is not None:
+                self.sensed_pubs[1].publish(poses_msg(_M, stamp, self.frame, detected))
         self.drone_pub.publish(odometry_msg(_M, stamp, *drone[:2], self.frame, drone[2]))
 
     def fly(self) -> Episode:
