@@ -102,28 +102,31 @@ class ExpertParams(Frozen):
 
 
 @njit(cache=True, parallel=True)
-def _sample_costs(pts, times, people_future, people_mask, heading, walking, solids, zones, w, out):
+def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, solids, zones, w,
+               out):  # fmt: skip
     """Every sampled plan's cost summed over its knots, one fused pass (the terms of the module
     docstring, per point; the effort and smoothness terms are added by the caller).
 
-    pts (B, N, K, 3) m; times (B, K) frame index into people_future (Tf, B, P, 2) (person 0
-    is the companion); heading (B, K, 2) its walking direction and walking (B, K) whether it
-    walks; zones = (d_c, d_b, d_a, d_r, centre height) m; w = (w_metric, w_distance,
-    w_behind, w_height, cruise height, w_obstacle, w_contact, contact radius, margin,
-    person radius, person height). Writes out (B, N).
+    rows (M,): the environments planned for (row i of every (M, ...) array is environment
+    rows[i] of the batch); pts (M, N, K, 3) m; times (M, K) frame index into people_future
+    (Tf, B, P, 2) (person 0 is the companion); heading (M, K, 2) its walking direction and
+    walking (M, K) whether it walks; zones = (d_c, d_b, d_a, d_r, centre height) m;
+    w = (w_metric, w_distance, w_behind, w_height, cruise height, w_obstacle, w_contact,
+    contact radius, margin, person radius, person height). Writes out (M, N).
     """
-    B, N, K, _ = pts.shape
+    M, N, K, _ = pts.shape
     P = people_mask.shape[1]
     rc, margin, pr, ph = w[7], w[8], w[9], w[10]
     reach = rc + margin
-    for b in prange(B):
+    for i in prange(M):
+        b = rows[i]
         for n in range(N):
             total = 0.0
             for k in range(K):
-                x = pts[b, n, k, 0]
-                y = pts[b, n, k, 1]
-                z = pts[b, n, k, 2]
-                t = times[b, k]
+                x = pts[i, n, k, 0]
+                y = pts[i, n, k, 1]
+                z = pts[i, n, k, 2]
+                t = times[i, k]
                 dx = x - people_future[t, b, 0, 0]
                 dy = y - people_future[t, b, 0, 1]
                 dz = z - zones[4]
@@ -131,8 +134,8 @@ def _sample_costs(pts, times, people_future, people_mask, heading, walking, soli
                 dist = np.sqrt(rn * rn + dz * dz)
                 c = w[0] * (1.0 - proxemic_at(dist, zones[0], zones[1], zones[2], zones[3]))
                 c += w[1] * max(0.0, dist - zones[1])
-                if walking[b, k]:
-                    cosb = (dx * heading[b, k, 0] + dy * heading[b, k, 1]) / max(rn, 1e-9)
+                if walking[i, k]:
+                    cosb = (dx * heading[i, k, 0] + dy * heading[i, k, 1]) / max(rn, 1e-9)
                     c += w[2] * max(0.0, -cosb - 0.35) ** 2
                 c += w[3] * (z - w[4]) ** 2
                 best = static_nearest(solids, b, x, y, z)[3]
@@ -147,7 +150,14 @@ def _sample_costs(pts, times, people_future, people_mask, heading, walking, soli
                     if best < rc + 0.02:
                         c += w[6]
                 total += c
-            out[b, n] = total
+            out[i, n] = total
+
+
+def _sample_costs(pts, times, people_future, people_mask, heading, walking, solids, zones, w, out):
+    """:func:`_row_costs` of every environment of the batch (rows 0 .. B - 1)."""
+    every = np.arange(pts.shape[0])
+    _row_costs(every, pts, times, people_future, people_mask, heading, walking, solids, zones, w,
+               out)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
@@ -263,7 +273,7 @@ class ExpertController:
         #: m, height of the companion's centre point (the metric's point)
         self.centre_height = FeatureParams().centre_height
         p, sim, m = self.params, self.sim, self.metric
-        # the constants of the fused sample cost (_sample_costs), packed once
+        # the constants of the fused sample cost (_row_costs), packed once
         self._zones = np.array([m.d_c, m.d_b, m.d_a, m.d_r, self.centre_height])
         self._terms = np.array([p.w_metric, p.w_distance, p.w_behind, p.w_height,
                                 p.cruise_height, p.w_obstacle, p.w_contact, sim.collision_radius,
@@ -304,10 +314,11 @@ class ExpertController:
         idx = (world.step - self._start)[:, None] + np.asarray(ahead)[None, :]
         return np.minimum(idx, self._future.shape[0] - 1)
 
-    def _heading(self, world: WorldBatch, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Companion walking direction (B, K, 2) and speed (B, K) at the given frames."""
-        B = world.batch_size
-        b = np.arange(B)[:, None]
+    def _heading(self, world: WorldBatch, frames: np.ndarray, rows: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Companion walking direction (B, K, 2) and speed (B, K) at the given frames (B, K)
+        (of the environments ``rows`` only: (M, ...), frames (M, K))."""
+        b = (np.arange(world.batch_size) if rows is None else rows)[:, None]
         nxt = np.minimum(frames + 3, self._future.shape[0] - 1)
         d = (self._future[nxt, b, 0] - self._future[frames, b, 0]) / (3 * self.sim.dt)
         speed = np.linalg.norm(d, axis=-1)
@@ -337,11 +348,13 @@ class ExpertController:
         cv = np.concatenate([h * speed[:, :1], np.zeros((world.batch_size, 1))], axis=1)
         return 1.5 * (target - world.drone_pos) + 2.0 * (cv - world.drone_vel)
 
-    def _moved(self, world: WorldBatch, frames: np.ndarray) -> np.ndarray:
-        """(B, K, 2) m, how far the companion moves over each knot (to the given frames)."""
-        b = np.arange(world.batch_size)
+    def _moved(self, world: WorldBatch, frames: np.ndarray, rows: np.ndarray | None = None
+               ) -> np.ndarray:  # fmt: skip
+        """(B, K, 2) m, how far the companion moves over each knot (to the given frames (B, K));
+        of the environments ``rows`` only: (M, K, 2), frames (M, K)."""
+        b = np.arange(world.batch_size) if rows is None else rows
         comp = self._future[frames, b[:, None], 0]  # (B, K, 2) the companion at the knots
-        now = self._future[self._frame(world, [0])[:, 0], b, 0]
+        now = self._future[self._frame(world, [0])[b, 0], b, 0]
         return np.diff(comp, axis=1, prepend=now[:, None])
 
     def _rest_cost(self, world: WorldBatch, pts, frames, standing) -> np.ndarray:
@@ -368,40 +381,50 @@ class ExpertController:
         return self._hold.copy()
 
     def _replan(self, world: WorldBatch) -> None:
+        """Plan again in every running environment (a finished one's plan is never flown
+        again; each environment's plan depends on its own row only, so leaving the finished
+        ones out changes no other)."""
         p, sim = self.params, self.sim
-        B, N, K, R = world.batch_size, p.samples, p.knots, p.knot_frames
+        N, K, R = p.samples, p.knots, p.knot_frames
         # warm start: drop the knots already flown
         nominal = self._plan
         while self._into_knot >= R:
             nominal = np.concatenate([nominal[:, 1:], nominal[:, -1:]], axis=1)
             self._into_knot -= R
-        frames = self._frame(world, (np.arange(K) + 1) * R)  # (B, K)
-        heading, speed = self._heading(world, frames)
+        self._plan = nominal
+        rows = np.flatnonzero(~world.done)
+        if rows.size == 0:
+            return
+        M = rows.size
+        frames = self._frame(world, (np.arange(K) + 1) * R)[rows]  # (M, K)
+        heading, speed = self._heading(world, frames, rows)
         walking = speed > WALKING_SPEED
         # counter-based: an environment's noise depends on its own key and frame only
-        field = normal_field(self._keys, world.step, N, K)
-        share = np.where(walking, 1.0, p.rest_noise) if p.rest_noise < 1.0 else np.ones((B, K))
-        seqs = np.empty((B, N, K, 3))
-        threads_for(B * N)
-        _sequences(field, nominal, self._guide(world), world.drone_vel, p.noise, share,
-                   R * sim.dt, sim.a_max, seqs)  # fmt: skip
+        field = normal_field(self._keys[rows], world.step[rows], N, K)
+        share = np.where(walking, 1.0, p.rest_noise) if p.rest_noise < 1.0 else np.ones((M, K))
+        seqs = np.empty((M, N, K, 3))
+        threads_for(M * N)
+        _sequences(field, nominal[rows], self._guide(world)[rows], world.drone_vel[rows],
+                   p.noise, share, R * sim.dt, sim.a_max, seqs)  # fmt: skip
 
         # the simulator's own flight model, frame by frame, for every sample
-        drones = world.state.drone.take(np.repeat(np.arange(B), N))  # (B * N) drones
-        hold = np.repeat(self._hold, N, axis=0)  # (B * N, 3)
-        flat = seqs.reshape(B * N, K, 3)
-        pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(B, N, K, 3)
+        drones = world.state.drone.take(np.repeat(rows, N))  # (M * N) drones
+        hold = np.repeat(self._hold[rows], N, axis=0)  # (M * N, 3)
+        flat = seqs.reshape(M * N, K, 3)
+        pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(M, N, K, 3)
 
-        total = np.empty((B, N))
-        threads_for(B * N)
-        _sample_costs(pts, frames, self._future, world.people_mask, heading, walking,
+        total = np.empty((M, N))
+        threads_for(M * N)
+        _row_costs(rows, pts, frames, self._future, world.people_mask, heading, walking,
                       world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
         w = np.array([p.w_accel, p.w_smooth, p.w_rest, R * sim.dt])
-        _effort_costs(seqs, self._hold, np.ascontiguousarray(pts), world.drone_pos[:, :2].copy(),
-                      self._moved(world, frames), ~walking, w, total)  # fmt: skip
+        _effort_costs(seqs, self._hold[rows], np.ascontiguousarray(pts),
+                      world.drone_pos[rows, :2].copy(), self._moved(world, frames, rows),
+                      ~walking, w, total)  # fmt: skip
 
         best = total.min(axis=1, keepdims=True)
         weights = np.exp(-(total - best) / p.temperature)
         weights /= weights.sum(axis=1, keepdims=True)
-        self._plan = np.einsum("bn,bnkd->bkd", weights, seqs)
-        self._command = np.clip(self._plan[:, 0], -sim.a_max, sim.a_max)
+        self._plan = nominal.copy()
+        self._plan[rows] = np.einsum("bn,bnkd->bkd", weights, seqs)
+        self._command[rows] = np.clip(self._plan[rows, 0], -sim.a_max, sim.a_max)
