@@ -1,9 +1,10 @@
 """One DAgger labelling round against the code before, side by side in one run, on one thread:
-``python benchmarks/bench_dagger.py [--before REV] [--envs 80] [--seconds 4] [--type D]``.
+``python benchmarks/bench_dagger.py [--before REV] [--envs 80] [--seconds S] [--type D]``.
 
 ``REV``'s package (default: the commit before the batched DAgger, 81e36c3) is extracted with
 ``git archive`` as ``nasfm_before`` (``bench_crowd``'s way); both fly the same round: ``--envs``
-environments of ``--type`` cut to ``--seconds`` s, a linear learner with the expert mixed in
+environments of ``--type`` (whole episodes, ragged as DAgger flies them, or each cut to
+``--seconds`` s), a linear learner with the expert mixed in
 at one half and command noise, labelled by the expert (``dagger``, one iteration, no
 retraining). Interleaved, best of ``--runs``, each figure the thread's CPU time on ONE numba
 thread (a DAgger run is one worker's work in ``nasfm reproduce``). Prints ms per labelled
@@ -40,7 +41,9 @@ def _package(name: str):
 def _round(mod, env_type: str, envs: int, seconds: float):
     """A ``dagger`` of one iteration ready to fly: a call returns its dataset."""
     gen = mod["world.generate"].generate
-    specs = [gen(env_type, i, 0).model_copy(update={"time_limit": seconds}) for i in range(envs)]
+    specs = [gen(env_type, i, 0) for i in range(envs)]
+    if seconds is not None:
+        specs = [s.model_copy(update={"time_limit": seconds}) for s in specs]
     expert = mod["control.expert"].ExpertController
     demo = mod["sim.rollout"].rollout(specs[:1], expert(), max_steps=30)
     stage = "D" if env_type == "D" else "KL"
@@ -60,7 +63,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", default=BEFORE, help="the git revision to compare with")
     parser.add_argument("--envs", type=int, default=80, help="environments (64 + 16: 2 batches)")
-    parser.add_argument("--seconds", type=float, default=4.0, help="each episode's length, s")
+    parser.add_argument("--seconds", type=float, default=None, help="episodes cut to, s")
     parser.add_argument("--type", default="D", help="environment type")
     parser.add_argument("--runs", type=int, default=2, help="runs of each, best taken")
     args = parser.parse_args()
@@ -83,8 +86,9 @@ def main() -> None:
                 data[k] = out
         old, now = data["nasfm_before"], data["nasfm"]
         same = np.array_equal(old.X, now.X) and np.array_equal(old.Y, now.Y)
-        print(f"one thread, CPU ms per labelled state, {args.envs} {args.type} environments of "
-              f"{args.seconds} s; before = {args.before}")  # fmt: skip
+        length = "whole episodes" if args.seconds is None else f"{args.seconds} s each"
+        print(f"one thread, CPU ms per labelled state, {args.envs} {args.type} environments "
+              f"({length}); before = {args.before}")  # fmt: skip
         print(
             f"  before {best['nasfm_before']:.3f}  now {best['nasfm']:.3f}  "
             f"before/now {best['nasfm_before'] / best['nasfm']:.2f}x  same labels: {same}"
