@@ -112,7 +112,9 @@ def sensing_option(file: bool = False) -> Any:
     return _choice_option("--sensing", SENSING_NAMES,
                           "what the controller sees of the drone: exact, mocap (Optitrack-like: "
                           "mm noise, 10 ms, dropouts), onboard (drifting odometry) or "
-                          "onboard+camera (the same, the people seen from the drone) "
+                          "onboard+camera (the same, the people seen from the drone); +seen: "
+                          "the obstacles from the drone's range sensor and the people from "
+                          "its camera instead of the map and the truth "
                           + _default("exact", "sensing", file))  # fmt: skip
 
 
