@@ -46,10 +46,10 @@ def _specs(seed: int, n: int) -> list:
     return [generate("K", i, seed).model_copy(update={"time_limit": SHORT}) for i in range(n)]
 
 
-def _train(base, steps: int, n: int = 64, seed: int = 0):
+def _train(base, steps: int, n: int = 64, seed: int = 0, warmup: int = 2):
     env = BatchedCompanionEnv(n, specs=_specs(3, n), layout="full")
     config = PPOConfig(steps=steps, num_envs=n, rollout=30, lr=3e-3, epochs=10, minibatches=8,
-                       seed=seed)  # fmt: skip
+                       seed=seed, warmup=warmup)  # fmt: skip
     return train_ppo(base, "KL", config, env=env)
 
 
@@ -70,9 +70,9 @@ def test_update_zero_flies_the_base_policy_exactly(base):
 
 
 def test_same_seed_same_weights_and_the_folded_file_flies_the_mean(base, tmp_path):
-    model_a, ac_a, curve_a = _train(base, 16 * 30 * 2, n=16)
-    model_b, ac_b, curve_b = _train(base, 16 * 30 * 2, n=16)
-    _, ac_c, _ = _train(base, 16 * 30, n=16, seed=1)
+    model_a, ac_a, curve_a = _train(base, 16 * 30 * 2, n=16, warmup=1)
+    model_b, ac_b, curve_b = _train(base, 16 * 30 * 2, n=16, warmup=1)
+    _, ac_c, _ = _train(base, 16 * 30, n=16, seed=1, warmup=1)
     for (name, a), b in zip(ac_a.state_dict().items(), ac_b.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
     assert not torch.equal(ac_a.residual[0].weight, ac_c.residual[0].weight)
@@ -102,7 +102,7 @@ def test_training_touches_people_less_on_fresh_environments(base):
         assert b["contact_frames"] > 0.05  # the base does touch
         assert a["contact_frames"] < b["contact_frames"]
         ratios.append(a["contact_frames"] / b["contact_frames"])
-    assert np.mean(ratios) < 0.8, ratios  # measured: 0.49, 0.85, 0.62
+    assert np.mean(ratios) < 0.8, ratios  # measured: 0.48, 0.86, 0.78
 
 
 def test_training_environments_are_the_stages_types_past_every_thesis_set():

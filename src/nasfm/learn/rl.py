@@ -7,7 +7,9 @@ transition and is masked out). The policy is :class:`~nasfm.learn.rl_policy.Resi
 the frozen base policy's command plus a residual that starts at zero, so update 0 flies the base
 policy exactly; the loss adds ``residual_weight * mean(|residual|² / a_max²)``, a price for
 leaving the base. Actions are clipped to the drone's limits (``SimParams.a_max``) when flown;
-the log-probabilities are those of the unclipped draws, as in cleanrl.
+the log-probabilities are those of the unclipped draws, as in cleanrl. The first ``warmup``
+updates train the critic alone (its advantages are noise before), and the critic's output is
+scaled by ``1 / (1 - gamma)``, the size of a return, so it starts near the right scale.
 
 **Where it trains** (:func:`training_env`): the stage's own train types
 (:data:`nasfm.stages.STAGES`), environment ``i`` of type ``train_types[i % k]``; every second
@@ -81,7 +83,8 @@ class PPOConfig(Frozen):
     vf_coef: float = Field(0.5, ge=0, description="weight of the value loss")
     ent_coef: float = Field(0.0, ge=0, description="weight of the entropy bonus")
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    residual_weight: float = Field(0.1, ge=0, description="times mean |residual|² / a_max²")
+    residual_weight: float = Field(1.0, ge=0, description="times mean |residual|² / a_max²")
+    warmup: int = Field(2, ge=0, description="first updates that train the critic alone")
     init_std: float = Field(0.5, gt=0, description="initial action noise, m/s²")
     hidden: tuple[int, ...] | None = Field(
         None, description="residual's and critic's widths (default: 64 per base hidden layer)"
@@ -219,8 +222,9 @@ class _Rollout:
 
 
 def _update(ac, optim, batch: dict[str, torch.Tensor], config: PPOConfig, a_max: float,
-            rng: np.random.Generator) -> float:  # fmt: skip
-    """PPO's epochs over one rollout (valid transitions only); the residual's RMS, m/s²."""
+            rng: np.random.Generator, actor: bool) -> float:  # fmt: skip
+    """PPO's epochs over one rollout (valid transitions only; the critic alone where ``actor``
+    is False); the residual's RMS, m/s²."""
     n = batch["obs"].shape[0]
     size = max(1, n // config.minibatches)
     for _ in range(config.epochs):
@@ -235,8 +239,9 @@ def _update(ac, optim, batch: dict[str, torch.Tensor], config: PPOConfig, a_max:
             pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - config.clip, 1 + config.clip))
             v_loss = 0.5 * ((ac.value(batch["obs"][idx]) - batch["ret"][idx]) ** 2).mean()
             leave = (residual**2).sum(1).mean() / a_max**2
-            loss = (pg.mean() + config.vf_coef * v_loss - config.ent_coef * dist.entropy().sum(1)
-                    .mean() + config.residual_weight * leave)  # fmt: skip
+            act_loss = (pg.mean() - config.ent_coef * dist.entropy().sum(1).mean()
+                        + config.residual_weight * leave)  # fmt: skip
+            loss = config.vf_coef * v_loss + (act_loss if actor else 0.0)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(ac.parameters(), config.max_grad_norm)
@@ -279,14 +284,14 @@ def train_ppo(
         torch.manual_seed(config.seed)
         noise = torch.Generator().manual_seed(config.seed)
         rng = np.random.default_rng(config.seed)
-        ac = ResidualActorCritic(base, config.hidden, config.init_std)
+        ac = ResidualActorCritic(base, config.hidden, config.init_std, 1.0 / (1.0 - config.gamma))
         optim = torch.optim.Adam(ac.parameters(), lr=config.lr, eps=1e-5)
         obs, _ = env.reset(seed=config.seed)
         roll = _Rollout(T, N, obs.shape[1])
         for u in range(updates):
             obs, frames, ended = roll.collect(ac, env, obs, noise)
             batch = roll.batch(config.gamma, config.gae_lambda)
-            residual = _update(ac, optim, batch, config, a_max, rng)
+            residual = _update(ac, optim, batch, config, a_max, rng, u >= config.warmup)
             flown = roll.valid.sum()
             reward = float((roll.rew * roll.valid).sum() / max(flown, 1))
             curve.append(_record((u + 1) * N * T, t0, frames / max(flown, 1), ended, reward,

@@ -59,10 +59,16 @@ class ResidualActorCritic(nn.Module):
         hidden: the residual's and the critic's hidden widths, as many as the base's hidden
             layers (default: :data:`RESIDUAL_WIDTH` each).
         init_std: the action noise's initial standard deviation, m/s² (every axis).
+        value_scale: the critic's output times this is the value (returns of ~``1 / (1 -
+            gamma)`` frames: the network's outputs stay near 1).
     """
 
     def __init__(
-        self, base: Model, hidden: Sequence[int] | None = None, init_std: float = 0.5
+        self,
+        base: Model,
+        hidden: Sequence[int] | None = None,
+        init_std: float = 0.5,
+        value_scale: float = 1.0,
     ) -> None:
         super().__init__()
         arch = base.metadata.get("architecture", {})
@@ -86,6 +92,7 @@ class ResidualActorCritic(nn.Module):
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
         self.critic = _mlp(n_in, self.hidden, 1)
+        self.value_scale = float(value_scale)
         self.log_std = nn.Parameter(torch.full((n_out,), math.log(init_std)))
 
     def base_command(self, obs: np.ndarray) -> np.ndarray:
@@ -98,7 +105,7 @@ class ResidualActorCritic(nn.Module):
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         """(N, F) raw features -> (N,) the critic's value."""
-        return self.critic(self.features(obs))[:, 0]
+        return self.critic(self.features(obs))[:, 0] * self.value_scale
 
     def dist(
         self, obs: torch.Tensor, base: torch.Tensor
