@@ -247,3 +247,16 @@ def test_pause_hovers_and_lost_odometry_hovers_within_100_ms(roscore, files, tmp
             assert any(text.startswith("hover: lost: no ") for text in said), said
         finally:
             _stop(probe_proc)
+
+
+def test_sensed_inputs_are_refused_by_the_ros1_node_in_one_line(roscore, files):
+    """The ROS 1 node reads no scan nor detections: asked to, it says so and exits 1 (under
+    another node name, so that the parameter it leaves on the master reaches no other test)."""
+    cmd = [*CLI, "ros", "controller", "--models", str(files["models"]), "--env",
+           str(files["envs"]["K"]), "__name:=nasfm_sensed", "_obstacles:=points"]  # fmt: skip
+    out = subprocess.run(cmd, env=roscore, capture_output=True, text=True, timeout=120,
+                         start_new_session=True)  # fmt: skip
+    errors = [s for s in out.stderr.splitlines() if s.startswith("error")]
+    assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr
+    assert errors == ["error: parameter obstacles of /nasfm_sensed: 'points': sensed inputs "
+                      "need the ROS 2 node (nasfm ros2 controller)"]  # fmt: skip

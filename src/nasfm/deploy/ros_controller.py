@@ -120,6 +120,10 @@ def main(models: Path, env_file: Path, args: list[str]) -> None:
     env = load_env(env_file)
     rospy.init_node("nasfm_controller", argv=["nasfm", *args], disable_signals=False)
     p = ros.params(CONTROLLER_PARAMS)
+    for name, alone in (("obstacles", "map"), ("people", "odometry")):
+        if p[name] != alone:  # (the ROS 1 node subscribes no scan nor detections)
+            raise ValueError(f"parameter {name} of {rospy.get_name()}: {p[name]!r}: sensed "
+                             f"inputs need the ROS 2 node (nasfm ros2 controller)")  # fmt: skip
     core, files = controller_core(models, env, p)
     loop = ControllerLoop(core, p)
     node = ControllerNode(loop, p)
