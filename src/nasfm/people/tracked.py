@@ -23,11 +23,12 @@ from ..sim.people_detector import DetectorParams, detection_probability
 from ..sim.tracker import TrackerParams, track_step, tracker_initial
 from .paths import Samples, build_samples
 from .predictors import Predictor, score
+from .tracks import RATE_HZ
 
 __all__ = ["KALMAN", "track_pieces", "tracked_samples", "tracked_scores", "tracked_table"]
 
 KALMAN = "kalman"
-_DT = 1.0 / 30.0  # s, the recordings' clock (tracks.RATE_HZ)
+_DT = 1.0 / RATE_HZ  # s, the recordings' clock
 
 
 class _Frame:
