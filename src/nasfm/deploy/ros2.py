@@ -7,8 +7,9 @@ message packages of the same names, so they never share a process.
 
 QoS, per topic (:data:`SENSOR`, :data:`LOCKSTEP`, :data:`COMMAND`, :data:`LATCHED`):
 
-- odometry in: best effort, keep last 5 (sensor data: the newest counts, a lost one is not
-  sent again); with ``sync`` (lockstep with the simulator, which answers every frame) reliable;
+- odometry in: best effort, keep last 1 (sensor data: the newest counts, a lost one is not
+  sent again, an old one is not answered); with ``sync`` (lockstep with the simulator, which
+  answers every frame) reliable;
 - odometry out (the simulator): reliable, keep last 5 (matches both kinds of subscriber);
 - commands, pause: reliable, keep last 10;
 - status, the obstacles' markers: reliable, transient local (a late subscriber gets the last
@@ -86,8 +87,10 @@ __all__ = [
     "time_msg",
 ]
 
-#: Odometry in (sensor data): best effort, keep last 5.
-SENSOR = qos_profile_sensor_data
+#: Odometry in (sensor data): best effort, keep last 1 (the newest counts: an overloaded node
+#: answers the latest odometry, never a queue of old ones).
+SENSOR = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability,
+                    durability=qos_profile_sensor_data.durability)  # fmt: skip
 #: Odometry in lockstep and the simulator's odometry out: reliable, keep last 5.
 LOCKSTEP = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 #: Commands and pause: reliable, keep last 10.
