@@ -59,16 +59,18 @@ MAX_RAYS = 65_536
 
 
 class RangeSensorParams(Frozen):
-    """The range sensor (see the module docstring). Defaults: a 360° 3-D scanner, 64 x 8 rays."""
+    """The range sensor (see the module docstring). Defaults: a 360° 3-D scanner, 64 x 10 rays
+    over ±60° (a narrower ±30° leaves a ceiling close above the drone unseen: it rose into the
+    Lab's ceiling on the sensed world, ``experiments/onboard_sensing.py``)."""
 
     h_fov: float = Field(
         360.0, gt=0, le=360, description="horizontal field of view, degrees (360: all round)"
     )
     v_fov: float = Field(
-        60.0, ge=0, le=180, description="vertical field of view, degrees, centred on the horizon"
+        120.0, ge=0, le=180, description="vertical field of view, degrees, centred on the horizon"
     )
     h_rays: int = Field(64, ge=1, description="rays across the horizontal field of view, count")
-    v_rays: int = Field(8, ge=1, description="rows of rays across the vertical field, count")
+    v_rays: int = Field(10, ge=1, description="rows of rays across the vertical field, count")
     max_range: float = Field(8.0, gt=0, le=1000, description="maximum range, m")
     rate: float = Field(10.0, gt=0, description="scans per second, Hz (held between scans)")
     range_sigma: float = Field(0.02, ge=0, description="range noise std at any range, m")
