@@ -14,6 +14,8 @@ from nasfm.evaluation.controllers import best_policy, is_learned, stage_controll
 from nasfm.evaluation.evaluate import evaluate
 from nasfm.learn.datasets import build_policy_dataset, save_dataset
 from nasfm.pipeline.learning import Place, dagger_stage
+from nasfm.pipeline.rl import rl_stage
+from nasfm.pipeline.runner import Runner
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.report.tables import dagger_section
 from nasfm.sim.rollout import rollout
@@ -22,6 +24,7 @@ from nasfm.world.generate import generate
 from nasfm.world.splits import split_indices
 
 PROBE = Variant("mlp3-dagger-probe", "mlp3", dagger=True, dart=False, stages=("AB",))
+PROBE_RL = Variant("mlp3-dagger-probe-rl", "mlp3", rl_of=PROBE.name, stages=("AB",))
 
 
 def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
@@ -30,6 +33,9 @@ def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
                             "mlp3-dagger", "mlp5")  # fmt: skip
     assert list(among_variants()) == ["mlp3-wide-dagger-canopies"]
     assert stages.robust_variant() == "mlp3-dagger-robust"
+    rl = stages.rl_variants()["mlp3-dagger-rl"]  # fine-tunes the run's DAgger policy; ours
+    assert list(stages.rl_variants()) == ["mlp3-dagger-rl"] and rl.rl_of == "mlp3-dagger"
+    assert rl.ours and not rl.dagger and rl.staged and rl.key == "rl"
     quick = ReproduceSettings(quick=True)
     assert [v.name for v in quick.dagger_variants("AB")] == ["mlp3-dagger", "mlp3-wide-dagger"]
     assert [v.name for v in quick.dagger_variants("KL")] == [
@@ -44,10 +50,12 @@ def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
 
 def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monkeypatch):
     monkeypatch.setitem(VARIANTS, PROBE.name, PROBE)
+    monkeypatch.setitem(VARIANTS, PROBE_RL.name, PROBE_RL)
     # derived from the row: a policy model, a DAgger run of stage AB only, never the best
     assert PROBE.name in policy_models() and is_learned(PROBE.name)
     assert not taught_among(PROBE.name) and PROBE.name not in best_order()
-    settings = ReproduceSettings(quick=True, dagger=1, epochs=2, out=tmp_path)
+    settings = ReproduceSettings(quick=True, dagger=1, epochs=2, out=tmp_path, rl_steps=32,
+                                 rl_envs=4)  # fmt: skip
     assert PROBE in settings.dagger_variants("AB") and PROBE not in settings.dagger_variants("D")
 
     # trained: the pipeline's DAgger stage, on a tiny stage-AB dataset
@@ -60,13 +68,22 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
     out = dagger_stage(place, "AB", None, {"probe": 1}, PROBE)
     assert out["variant"] == PROBE.name
     assert out["file"].endswith("policy-AB-mlp3-dagger-probe.npz")
+    # its RL fine-tuning: the pipeline's RL stage, from the DAgger file, beside it
+    learned = {("policy", "AB"): {PROBE.key: out}}
+    rl_stage(place, learned, Runner(tmp_path / "cache", workers=1, log=lambda _: None))
+    tuned = learned[("policy", "AB")][PROBE_RL.key]
+    assert tuned["file"].endswith("policy-AB-mlp3-dagger-probe-rl.npz")
+    assert [r["env_steps"] for r in tuned["curve"]] == [4 * 32] and tuned["base_file"] == out[
+        "file"
+    ]
 
     # flown: a closed-loop row of the stage, with the model folder's file
     rows = stage_controllers("AB", str(tmp_path / "models"))
     assert rows[PROBE.name].policy == "policy-AB-mlp3-dagger-probe"
-    assert best_policy([r for r in rows if is_learned(r)]) == PROBE.name  # the only policy
-    flown, _ = evaluate([spec], {PROBE.name: rows[PROBE.name].build})
-    assert [r["controller"] for r in flown] == [PROBE.name]
+    assert rows[PROBE_RL.name].policy == "policy-AB-mlp3-dagger-probe-rl"
+    assert best_policy([r for r in rows if is_learned(r)]) == PROBE.name  # the best's order
+    flown, _ = evaluate([spec], {n: rows[n].build for n in (PROBE.name, PROBE_RL.name)})
+    assert [r["controller"] for r in flown] == [PROBE.name, PROBE_RL.name]
 
     # reported: the DAgger section names its run
     md = "\n".join(dagger_section({"policy-AB": {PROBE.key: out}}))
@@ -78,3 +95,5 @@ def test_a_row_that_cannot_be_is_refused():
         Variant("x", "mlp3", robust=True)
     with pytest.raises(ValueError, match="of one stage"):
         Variant("x", "mlp3", dagger=True, among=(("C", 2),))
+    with pytest.raises(ValueError, match="RL or taught by DAgger, not both"):
+        Variant("x", "mlp3", dagger=True, rl_of="mlp3-dagger")

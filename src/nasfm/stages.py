@@ -28,6 +28,7 @@ __all__ = [
     "model_stem",
     "policy_models",
     "policy_stage",
+    "rl_variants",
     "robust_variant",
     "stage_of_type",
 ]
@@ -115,6 +116,8 @@ class Variant:
         best: its preference for the best policy, which flies the ablations (lower first;
             None: never the best).
         entry: its key in a stage's learning results (default: its name).
+        rl_of: the variant it is the reinforcement-learning fine-tuning of (the pipeline's RL
+            stage trains it from that variant's file, :mod:`nasfm.pipeline.rl`); empty: none.
     """
 
     name: str
@@ -126,10 +129,13 @@ class Variant:
     stages: tuple[str, ...] = ()
     best: int | None = None
     entry: str = ""
+    rl_of: str = ""
 
     def __post_init__(self) -> None:
         if not self.dagger and (self.robust or self.among or self.dart is not None):
             raise ValueError(f"variant {self.name}: robust, among and dart are DAgger's")
+        if self.rl_of and self.dagger:
+            raise ValueError(f"variant {self.name}: fine-tuned by RL or taught by DAgger, not both")
         if self.among and len(self.stages) != 1:
             raise ValueError(f"variant {self.name}: taught among a test type, of one stage")
         if self.among and self.best is not None:
@@ -149,6 +155,12 @@ class Variant:
     def key(self) -> str:
         """Its key in a stage's learning results."""
         return self.entry or self.name
+
+    @property
+    def staged(self) -> bool:
+        """Whether a stage after behaviour cloning trains it (DAgger or RL): its file is an
+        entry of the stage's learning results."""
+        return self.dagger or bool(self.rl_of)
 
     def of_stage(self, stage: str) -> bool:
         """Whether ``stage`` trains it."""
@@ -191,8 +203,14 @@ VARIANTS: dict[str, Variant] = {
             among=(("C", 35),),
             stages=("KL",),
         ),  # fmt: skip
+        Variant("mlp3-dagger-rl", "mlp3", entry="rl", rl_of="mlp3-dagger"),
     )
 }
+
+
+def rl_variants() -> dict[str, Variant]:
+    """The variants fine-tuned by reinforcement learning (:attr:`Variant.rl_of`), by name."""
+    return {n: v for n, v in VARIANTS.items() if v.rl_of}
 
 
 def policy_models() -> tuple[str, ...]:

@@ -88,6 +88,12 @@ def reproduce(
         help="fresh environments per type the headline's rows also fly, for contact rates with "
         f"95 % intervals (default: {FULL_RUN.fresh}, or {QUICK_RUN.fresh} with --quick; 0: none)",
     ),
+    rl_steps: int | None = typer.Option(
+        None,
+        min=0,
+        help="env-steps of each stage's RL fine-tuning of mlp3-dagger (the row mlp3-dagger-rl; "
+        f"default: {FULL_RUN.rl_steps:,}, or {QUICK_RUN.rl_steps:,} with --quick; 0: none)",
+    ),
     flight: str | None = flight_option(),
     sensing: str | None = sensing_option(),
     wind: str | None = wind_option(),
@@ -107,7 +113,7 @@ def reproduce(
         out=out, quick=quick, seed=seed, per_split=split, epochs=epochs, eval_count=eval_count,
         workers=workers, executor=executor, dagger=dagger, dart=dart, robust=robust,
         robust_count=robust_count, people=people, real_count=real_count, fresh=fresh,
-        conditions=conditions,
+        rl_steps=rl_steps, conditions=conditions,
     )  # fmt: skip
     # said at once: the first stage's own line comes only when its episodes are recorded
     pool = "one worker per core" if workers is None else f"{workers} worker(s)"

@@ -61,8 +61,9 @@ __all__ = [
 ]
 
 #: The least generator index of an RL training environment: past every thesis set (< 1000),
-#: DAgger's fresh environments and the experiments' (from 20000).
-RL_INDEX_START = 1_000_000
+#: DAgger's fresh environments, the experiments' (from 20000) and the fresh environments the
+#: report's headline rows fly (:data:`~nasfm.world.splits.FRESH_START`, 1,000,000 on).
+RL_INDEX_START = 2_000_000
 
 #: What fine-tuning adds to the base's variant name (``mlp3-dagger`` -> ``mlp3-dagger-rl``).
 RL_SUFFIX = "-rl"

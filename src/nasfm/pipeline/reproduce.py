@@ -62,6 +62,7 @@ from .learning import (
     visited_detector_stage,
 )
 from .real import real_people
+from .rl import rl_stage
 from .robustness import robustness_by_stage, robustness_rows
 from .runner import Runner
 from .settings import STAGE_TYPES, ReproduceSettings
@@ -127,7 +128,7 @@ class _Run:
             key = {f"{k[0]}-{k[1]}": digested(v["files"]) for k, v in self.learned.items()
                    if k[0] != "policy"}  # fmt: skip
             key["policy"] = digested(self.learned[("policy", stage)]["files"])
-            for extra in dict.fromkeys(v.key for v in VARIANTS.values() if v.dagger):
+            for extra in dict.fromkeys(v.key for v in VARIANTS.values() if v.staged):
                 file = self.learned[("policy", stage)].get(extra, {}).get("file")
                 key[extra] = None if file is None else digested({extra: file})[extra]
             keys[stage] = key
@@ -279,6 +280,7 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
     pred_path = run.learned[("predictor", "paths")]["files"].get("mlp5")
     run.timed("policies", lambda: _policies(run, pred_path))
     run.timed("dagger", lambda: _dagger(run, pred_path))
+    run.timed("rl", lambda: rl_stage(run.place, run.learned, run.runner))
     run.timed("visited detector", lambda: _visited_detector(run, pred_path))
     model_keys = run.model_keys()
     loop = run.timed("evaluate", lambda: closed_loop(

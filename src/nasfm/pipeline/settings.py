@@ -72,6 +72,10 @@ class ReproduceSettings:
         fresh: fresh environments per type the headline's rows also fly (default 3 with
             ``quick``, else 100; 0: none; :mod:`nasfm.pipeline.fresh`).
         real_count: Real environments flown (default 8 with ``quick``, else all).
+        rl_steps: env-steps of each stage's RL fine-tuning of its ``mlp3-dagger`` policy (the
+            variant ``mlp3-dagger-rl``; :mod:`nasfm.pipeline.rl`; default: the run size's;
+            0: no RL stage).
+        rl_envs: environments in the RL fine-tuning's batch (default: the run size's).
         conditions: the flight model, sensing and wind of the whole run — the
             demonstrations, DAgger and the closed-loop tables (``--flight``; default: the
             thesis's ideal simulator). The robustness study flies its own four.
@@ -93,6 +97,8 @@ class ReproduceSettings:
     people: Path | None = None
     real_count: int | None = None
     fresh: int | None = None
+    rl_steps: int | None = None
+    rl_envs: int | None = None
     conditions: Conditions = IDEAL
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -171,6 +177,16 @@ class ReproduceSettings:
     def fresh_count(self) -> int:
         """Fresh environments per type the headline's rows also fly (0: none)."""
         return self.fresh if self.fresh is not None else self.size.fresh
+
+    @property
+    def rl_steps_count(self) -> int:
+        """Env-steps of each stage's RL fine-tuning (0: no RL stage)."""
+        return self.rl_steps if self.rl_steps is not None else self.size.rl_steps
+
+    @property
+    def rl_envs_count(self) -> int:
+        """Environments in the RL fine-tuning's batch."""
+        return self.rl_envs if self.rl_envs is not None else self.size.rl_envs
 
     def test_count(self) -> int | None:
         if self.eval_count is not None:
