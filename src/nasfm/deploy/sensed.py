@@ -26,7 +26,6 @@ gives the core each input's last stamp, for its freshness checks (a scan older t
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -34,7 +33,7 @@ from pydantic import Field
 
 from ..config import Frozen
 from ..sim.local_map import map_initial, map_solids, map_update
-from ..sim.onboard import COMPANION_EXCLUDE, with_people
+from ..sim.onboard import COMPANION_EXCLUDE, sensed_world
 from ..sim.people_detector import Detections
 from ..sim.range_sensor import yaw_rotation
 from ..sim.sensing import SensingParams
@@ -133,6 +132,7 @@ class SensedInputs:
     def reset(self) -> None:
         """Forget every scan and detection."""
         self.memory = map_initial(self.sensing.memory, 1)
+        self._solids = map_solids(self.sensing.memory, self.memory)
         self.tracks = tracker_initial(self.sensing.tracker, 1)
         self._order = {n: StampOrder(n, self.params.restart_after) for n in self.names}
         self._stamps = dict.fromkeys(self.names, math.nan)
@@ -165,6 +165,7 @@ class SensedInputs:
         pos = np.asarray(drone_pos, dtype=np.float64).reshape(1, 3)
         rot = yaw_rotation(np.array([float(yaw)]))
         self.memory = map_update(self.sensing.memory, self.memory, pts[None], pos, rot, [t])
+        self._solids = map_solids(self.sensing.memory, self.memory)  # (changes with a scan)
         self._stamps["scan"] = t
         return None
 
@@ -195,13 +196,12 @@ class SensedInputs:
         """``world`` (B = 1, the observed one) as sensed: the memory's cells its obstacles
         (with a scan), the companion and the confirmed tracks, predicted to ``now`` s, its
         people (with detections)."""
-        if "scan" in self.names:
-            solids = map_solids(self.sensing.memory, self.memory)
-            world = world.replace(statics=dataclasses.replace(world.statics, solids=solids))
+        solids = self._solids if "scan" in self.names else None
+        people = None
         if "people" in self.names:
             ahead = 0.0 if math.isnan(self._stamps["people"]) else now - self._stamps["people"]
             pos, vel, mask = with_companion(self.tracks, world.people_pos[:, 0],
                                             world.people_vel[:, 0], COMPANION_EXCLUDE)  # fmt: skip
             pos[:, 1:] += vel[:, 1:] * max(ahead, 0.0)
-            world = with_people(world, pos, vel, mask)
-        return world
+            people = (pos, vel, mask)
+        return sensed_world(world, solids, people)
