@@ -34,7 +34,7 @@ from ..people.predictors import CV
 from ..people.real import real_envs
 from ..people.study import run_study
 from ..people.tracks import PeopleFileError, load_people, save_recordings
-from .robustness import study_controllers
+from .robustness import SENSED_EXPERT, study_controllers
 from .runner import Runner
 
 __all__ = ["REAL_STAGE", "real_people"]
@@ -94,6 +94,7 @@ def real_people(
     log(f"people: predictor study ({'cached' if hit else 'run'}): chosen {chosen}")
     specs = real_envs(load_people(folder), count=count)
     rows = study_controllers(REAL_STAGE, models_dir, quick)
+    rows.pop(SENSED_EXPERT)  # Table 8.6 flies the ideal simulator: the expert sees all anyway
     if chosen == CV:
         rows = {n: dataclasses.replace(s, predictor="cv") if isinstance(s, LearnedSpec) else s
                 for n, s in rows.items()}  # fmt: skip
