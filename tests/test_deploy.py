@@ -346,3 +346,15 @@ def test_a_predictor_shrunk_toward_constant_velocity_is_deployed_as_simulated(mo
         sim_cmd, core_cmd = _fly_core_beside_sim(core, _learned(str(folder)), env, 90)
         np.testing.assert_allclose(core_cmd, sim_cmd, rtol=0, atol=1e-6 if fmt == "onnx" else 1e-9)
     assert np.abs(sim_cmd - plain).max() > 1e-4  # the blend changes what the drone does
+
+
+def test_an_exported_file_never_lands_outside_its_folder(models, tmp_path):
+    """A model whose name (read from its metadata) would be a path is refused in one line."""
+    from nasfm.deploy.onnx import export_model
+
+    model = load_model(models["all"] / "policy-KL-mlp3.npz")
+    model.path = None
+    model.metadata["stage"] = "../../outside"  # as a hand-edited file could say
+    with pytest.raises(ValueError, match=r"\.\./\.\./outside"):  # refused, one line
+        export_model(model, tmp_path / "out")
+    assert not (tmp_path / "outside").exists() and not list(tmp_path.rglob("*.onnx"))

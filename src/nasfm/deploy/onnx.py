@@ -34,7 +34,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from ..io_utils import atomic_path
+from ..io_utils import atomic_path, safe_child
 from ..learn.fastmlp import FastMLP, FastModel
 from ..learn.modelcheck import FORMAT, FORMAT_VERSION, check_model
 from ..learn.models import Model, ModelName, load_model
@@ -122,6 +122,12 @@ def _stem(model: Model) -> str:
     return Path(model.path).name.removesuffix(".npz") if model.path else model.stem
 
 
+def _target(model: Model, out_dir: str | os.PathLike[str]) -> Path:
+    """``<out_dir>/<stem>.onnx``, refused unless it lies directly inside ``out_dir`` (a stem
+    read from a hand-made file's metadata never writes elsewhere)."""
+    return safe_child(out_dir, _stem(model), f"{model.path or model.stem}: model name", ".onnx")
+
+
 def _write(proto: onnx.ModelProto, path: Path) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(proto.SerializeToString())
@@ -135,7 +141,7 @@ def export_model(model: Model, out_dir: str | os.PathLike[str]) -> Path:
         ModelRefused: a model the deployed controller could not run (one line).
     """
     check_model(FastModel(model), model.kind)
-    return _write(model_graph(model), Path(out_dir) / f"{_stem(model)}.onnx")
+    return _write(model_graph(model), _target(model, out_dir))
 
 
 def export_folder(
@@ -166,7 +172,7 @@ def export_folder(
         if skip_naive and model.name == ModelName.NAIVE:
             continue
         check_model(FastModel(model), model.kind)
-        graphs.append((model_graph(model), Path(out_dir) / f"{_stem(model)}.onnx"))
+        graphs.append((model_graph(model), _target(model, out_dir)))
     written: list[Path] = []
     try:
         for proto, path in graphs:
