@@ -17,10 +17,11 @@ from typer.testing import CliRunner
 
 import deploy_models
 from nasfm.cli import app
-from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_STEPS
+from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_HANDOVER, RL_DEFAULT_STEPS
+from nasfm.config import CONTROL_RATE
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model, save_model
-from nasfm.learn.rl import RL_INDEX_START, PPOConfig, train_ppo, training_env
+from nasfm.learn.rl import RL_INDEX_START, PPOConfig, _handover, train_ppo, training_env
 from nasfm.learn.rl_eval import evaluate, wilson
 from nasfm.learn.rl_policy import ResidualActorCritic, fold
 from nasfm.learn.train import TrainConfig, fit
@@ -46,10 +47,10 @@ def _specs(seed: int, n: int) -> list:
     return [generate("K", i, seed).model_copy(update={"time_limit": SHORT}) for i in range(n)]
 
 
-def _train(base, steps: int, n: int = 64, seed: int = 0, warmup: int = 2):
+def _train(base, steps: int, n: int = 32, seed: int = 0, warmup: int = 2, handover: float = 0.0):
     env = BatchedCompanionEnv(n, specs=_specs(3, n), layout="full")
     config = PPOConfig(steps=steps, num_envs=n, rollout=30, lr=3e-3, epochs=10, minibatches=8,
-                       seed=seed, warmup=warmup)  # fmt: skip
+                       seed=seed, warmup=warmup, hidden=(16, 16), handover_s=handover)  # fmt: skip
     return train_ppo(base, "KL", config, env=env)
 
 
@@ -70,9 +71,9 @@ def test_update_zero_flies_the_base_policy_exactly(base):
 
 
 def test_same_seed_same_weights_and_the_folded_file_flies_the_mean(base, tmp_path):
-    model_a, ac_a, curve_a = _train(base, 16 * 30 * 2, n=16, warmup=1)
-    model_b, ac_b, curve_b = _train(base, 16 * 30 * 2, n=16, warmup=1)
-    _, ac_c, _ = _train(base, 16 * 30, n=16, seed=1, warmup=1)
+    model_a, ac_a, curve_a = _train(base, 16 * 30 * 2, n=16, warmup=1, handover=2.0)
+    model_b, ac_b, curve_b = _train(base, 16 * 30 * 2, n=16, warmup=1, handover=2.0)
+    _, ac_c, _ = _train(base, 16 * 30, n=16, seed=1, warmup=1, handover=2.0)
     for (name, a), b in zip(ac_a.state_dict().items(), ac_b.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
     assert not torch.equal(ac_a.residual[0].weight, ac_c.residual[0].weight)
@@ -91,7 +92,7 @@ def test_same_seed_same_weights_and_the_folded_file_flies_the_mean(base, tmp_pat
 
 
 def test_training_touches_people_less_on_fresh_environments(base):
-    model, _, curve = _train(base, 64 * 30 * 12)
+    model, _, curve = _train(base, 32 * 30 * 10)
     assert curve[-1]["residual_rms"] > 0
     before, after = FastModel(base), FastModel(model)
     ratios = []
@@ -102,7 +103,22 @@ def test_training_touches_people_less_on_fresh_environments(base):
         assert b["contact_frames"] > 0.05  # the base does touch
         assert a["contact_frames"] < b["contact_frames"]
         ratios.append(a["contact_frames"] / b["contact_frames"])
-    assert np.mean(ratios) < 0.8, ratios  # measured: 0.48, 0.86, 0.78
+    assert np.mean(ratios) < 0.8, ratios  # measured: 0.52, 0.89, 0.70
+
+
+def test_the_handover_spreads_the_batch_over_its_episodes(base):
+    ac = ResidualActorCritic(base)
+    env = BatchedCompanionEnv(16, specs=_specs(7, 16), layout="full")
+    obs, _ = env.reset(seed=0)
+    obs, flown = _handover(ac, env, obs, SHORT, np.random.default_rng(0))
+    t = env.world.time
+    K = round(flown / 16)  # the frames flown: the latest start's, all environments stepped
+    assert flown == K * 16 and 0.8 * SHORT * CONTROL_RATE < K <= SHORT * CONTROL_RATE
+    assert t.min() < 1.0 and t.max() > SHORT - 1.5 and len(np.unique(t)) > 8  # spread
+    np.testing.assert_array_equal(obs, env._observe(env.world))
+    env2 = BatchedCompanionEnv(16, specs=_specs(7, 16), layout="full")
+    obs2, _ = env2.reset(seed=0)
+    assert _handover(ac, env2, obs2, 0.0, np.random.default_rng(0))[1] == 0  # off: all at t = 0
 
 
 def test_training_environments_are_the_stages_types_past_every_thesis_set():
@@ -117,16 +133,18 @@ def test_training_environments_are_the_stages_types_past_every_thesis_set():
 
 
 def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
-    assert (PPOConfig().steps, PPOConfig().num_envs) == (RL_DEFAULT_STEPS, RL_DEFAULT_ENVS)
+    default = PPOConfig()
+    assert (default.steps, default.num_envs, default.handover_s) == (
+        RL_DEFAULT_STEPS, RL_DEFAULT_ENVS, RL_DEFAULT_HANDOVER)  # fmt: skip
     src = save_model(base, tmp_path / "policy-KL-mlp3.npz")
     run = CliRunner().invoke(app, ["learn", "rl", "--model", str(src), "--stage", "KL",
                                    "--steps", "64", "--envs", "4", "--out", str(tmp_path),
-                                   "--json"])  # fmt: skip
+                                   "--handover", "1", "--json"])  # fmt: skip
     assert run.exit_code == 0, run.output
     out = json.loads(run.output)
     assert out["model"] == str(tmp_path / "policy-KL-mlp3-rl.npz") and out["env_steps"] == 128
     curve = json.loads(Path(out["curve"]).read_text())
-    assert [r["env_steps"] for r in curve["curve"]] == [128]
+    assert [r["env_steps"] for r in curve["curve"]] == [128] and curve["handover_env_steps"] > 0
     assert load_model(out["model"], stage="KL").metadata["variant"] == "mlp3-rl"
     bad = [  # one line each, naming what is wrong, no traceback
         (["--model", str(tmp_path / "none.npz"), "--stage", "KL"], "none.npz"),

@@ -31,6 +31,7 @@ STAGES = tuple(_STAGES)
 POLICY_STAGES = tuple(n for n, s in _STAGES.items() if s.kind == "policy")
 RL_DEFAULT_STEPS = 200_000
 RL_DEFAULT_ENVS = 256
+RL_DEFAULT_HANDOVER = 30.0
 KINDS = ("policy", "predictor", "collision")
 #: TrainConfig().epochs (kept literal so --help needs no torch; a test checks they agree).
 DEFAULT_EPOCHS = 400
@@ -224,6 +225,12 @@ def rl(
     envs: int = typer.Option(RL_DEFAULT_ENVS, "--envs", min=1, help="environments in the batch"),
     seed: int = typer.Option(0, "--seed", min=0, help="seed of the weights, noise and resets"),
     env_seed: int = typer.Option(0, "--env-seed", min=0, help="the environments' generator seed"),
+    handover: float = typer.Option(
+        RL_DEFAULT_HANDOVER,
+        "--handover",
+        min=0.0,
+        help="s: each environment first flown by the base policy for a random 0..S s",
+    ),
     out: Path = typer.Option(
         ..., "--out", "-o", help="the model file to write, or a folder; the curve beside it"
     ),
@@ -234,7 +241,8 @@ def rl(
     from ..learn.rl import PPOConfig, fine_tune_file
 
     check_output(out, folder=out.is_dir())
-    config = PPOConfig(steps=steps, num_envs=envs, seed=seed, env_seed=env_seed)
+    config = PPOConfig(steps=steps, num_envs=envs, seed=seed, env_seed=env_seed,
+                       handover_s=handover)  # fmt: skip
     log = None if as_json else print
     path, curve_path, curve = fine_tune_file(model, stage, out, config, log=log)
     result = {"model": str(path), "curve": str(curve_path), "updates": len(curve),

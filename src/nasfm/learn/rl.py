@@ -5,8 +5,11 @@ A short PPO in the style of cleanrl's ``ppo_continuous_action.py``, over
 Gymnasium's next-step autoreset: a transition whose ``info["autoreset"]`` is True is no
 transition and is masked out). The policy is :class:`~nasfm.learn.rl_policy.ResidualActorCritic`:
 the frozen base policy's command plus a residual that starts at zero, so update 0 flies the base
-policy exactly; the loss adds ``residual_weight * mean(|residual|² / a_max²)``, a price for
-leaving the base. Actions are clipped to the drone's limits (``SimParams.a_max``) when flown;
+policy exactly. Before the first rollout the base policy alone flies each environment for a
+random 0..``handover_s`` s (:func:`_handover`), so the batch is spread over whole episodes and
+PPO sees their late states too, not only the first seconds of each. The loss adds
+``residual_weight * mean(|residual|² / a_max²)``, a price for leaving the base. Actions are
+clipped to the drone's limits (``SimParams.a_max``) when flown;
 the log-probabilities are those of the unclipped draws, as in cleanrl. The first ``warmup``
 updates train the critic alone (its advantages are noise before), and the critic's output is
 scaled by ``1 / (1 - gamma)``, the size of a return, so it starts near the right scale.
@@ -87,6 +90,13 @@ class PPOConfig(Frozen):
     residual_weight: float = Field(1.0, ge=0, description="times mean |residual|² / a_max²")
     warmup: int = Field(2, ge=0, description="first updates that train the critic alone")
     init_std: float = Field(0.5, gt=0, description="initial action noise, m/s²")
+    handover_s: float = Field(
+        30.0,
+        ge=0,
+        description="each environment is first flown by the base policy for a uniform random "
+        "0..handover_s s before PPO takes over (about one episode of the policy stages' types; "
+        "0: every environment starts at t = 0)",
+    )
     hidden: tuple[int, ...] | None = Field(
         None, description="residual's and critic's widths (default: 64 per base hidden layer)"
     )
@@ -153,6 +163,27 @@ def _say(r: dict[str, Any]) -> str:
             f"{f(r['metric'], '.3f')}  contact rate {f(r['contact_rate'], '.3f')} "
             f"({r['episodes']} episodes; frames {r['contact_frames']:.4f})  "
             f"{r['wall_s']:.1f} s")  # fmt: skip
+
+
+def _handover(ac, env: BatchedCompanionEnv, obs: np.ndarray, seconds: float,
+              rng: np.random.Generator) -> tuple[np.ndarray, int]:  # fmt: skip
+    """Fly the base policy until environment ``i`` is ``k_i`` frames into an episode, ``k_i``
+    uniform in [0, ``seconds`` / dt): environment ``i`` starts again (a masked
+    reset) ``K − k_i`` frames into the ``K = max k`` frames flown, so the batch starts spread
+    over whole episodes (an environment whose episode ends on the way goes on in its next).
+    Returns the observations and the env-steps flown."""
+    k = np.floor(rng.random(env.num_envs) * seconds / env.sim_params.dt).astype(np.int64)
+    K = int(k.max(initial=0))
+    if K == 0:
+        return obs, 0
+    a_max = env.sim_params.a_max
+    start = K - k
+    for s in range(K):
+        rows = start == s
+        if rows.any() and s > 0:
+            obs, _ = env.reset(options={"reset_mask": rows})
+        obs, *_ = env.step(np.clip(ac.base_command(obs), -a_max, a_max))
+    return obs, K * env.num_envs
 
 
 def _gae(rew, val, term, done, valid, gamma: float, lam: float) -> np.ndarray:
@@ -288,6 +319,7 @@ def train_ppo(
         ac = ResidualActorCritic(base, config.hidden, config.init_std, 1.0 / (1.0 - config.gamma))
         optim = torch.optim.Adam(ac.parameters(), lr=config.lr, eps=1e-5)
         obs, _ = env.reset(seed=config.seed)
+        obs, handed = _handover(ac, env, obs, config.handover_s, rng)
         roll = _Rollout(T, N, obs.shape[1])
         for u in range(updates):
             obs, frames, ended = roll.collect(ac, env, obs, noise)
@@ -300,7 +332,8 @@ def train_ppo(
             if log is not None:
                 log(_say(curve[-1]))
     record = {"method": "ppo", "stage": stage, "config": config.model_dump(mode="json"),
-              "curve": curve, "wall_s": time.perf_counter() - t0}  # fmt: skip
+              "handover_env_steps": handed, "curve": curve,
+              "wall_s": time.perf_counter() - t0}  # fmt: skip
     return fold(ac, {"rl": record}), ac, curve
 
 
