@@ -13,9 +13,11 @@
    outcome.
 
 Two paths run these phases. With the ideal point mass the step is one fused numba kernel,
-parallel over environments, that inlines the four phase functions (speed). Any other flight
-model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
-bookkeeping kernel; both paths give bit-identical batches for the ideal model (tested).
+parallel over environments, that calls one function per environment running the four phases
+(a call, not inlined into the parallel loop: numba compiles that in seconds, not minutes).
+Any other flight model takes the phased path: people kernel -> ``flight.integrate`` ->
+contacts kernel -> bookkeeping kernel; both paths give bit-identical batches for the ideal
+model (tested).
 Each environment is computed by the same sequential code whatever batch it sits in, so a
 batch of N environments gives exactly the episodes of N runs of one; padded entries are
 skipped, never added as zeros. The statics are passed on, never copied.
@@ -68,57 +70,65 @@ def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
             o_people[2][b, p, i] = st[3][b, p, i]
 
 
-@njit(cache=True, parallel=True)
-def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
-                  o_bk):  # fmt: skip
-    """The whole step with the ideal point mass: the four phases inlined, per environment."""
+@njit(cache=True)
+def _fused_env(b, st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
+               o_bk):  # fmt: skip
+    """The whole step of env ``b`` with the ideal point mass: the four phases, in sequence.
+
+    A called function, not the body of the parallel loop: numba's parallel passes over a body
+    with the four phases inlined took minutes to compile; a call per environment costs nothing
+    measurable. ``b`` is an int64 at every call (one compiled version).
+    """
     pos = drone[0]
     vel = drone[1]
     o_dpos = o_drone[0]
     o_dvel = o_drone[1]
     o_dacc = o_drone[2]
-    o_ppos = o_people[0]
-    o_pvel = o_people[1]
-    o_ptarget = o_people[2]
-    o_goal_index = o_people[3]
-    o_wait_left = o_people[4]
     dt, a_max, v_max, rc = fl
-    for b in prange(pos.shape[0]):
-        _copy_through(b, st, bk, o_people, o_bk, done, outcome)
-        for i in range(3):
-            o_dpos[b, i] = pos[b, i]
-            o_dvel[b, i] = vel[b, i]
-            o_dacc[b, i] = 0.0
-        if done[b]:
-            continue
-        reached = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
-                               o_goal_index, o_wait_left)  # fmt: skip
-        x, y, z, vx, vy, vz, ax, ay, az = ideal_step(
-            pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
-            accel[b, 0], accel[b, 1], accel[b, 2], dt, a_max, v_max,
-        )  # fmt: skip
-        o_dacc[b, 0], o_dacc[b, 1], o_dacc[b, 2] = ax, ay, az
-        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_ppos, sx[0], solids,
-                                                  pp[1], pp[2], rc)  # fmt: skip
-        o_dpos[b, 0], o_dpos[b, 1], o_dpos[b, 2] = x, y, z
-        o_dvel[b, 0], o_dvel[b, 1], o_dvel[b, 2] = vx, vy, vz
-        bookkeeping_phase(b, bits, reached, bk, o_bk)
+    _copy_through(b, st, bk, o_people, o_bk, done, outcome)
+    for i in range(3):
+        o_dpos[b, i] = pos[b, i]
+        o_dvel[b, i] = vel[b, i]
+        o_dacc[b, i] = 0.0
+    if done[b]:
+        return
+    reached = _people_env(b, st, sx, solids, pp, dt, o_people)
+    x, y, z, vx, vy, vz, ax, ay, az = ideal_step(
+        pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
+        accel[b, 0], accel[b, 1], accel[b, 2], dt, a_max, v_max,
+    )  # fmt: skip
+    o_dacc[b, 0], o_dacc[b, 1], o_dacc[b, 2] = ax, ay, az
+    x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_people[0], sx[0],
+                                              solids, pp[1], pp[2], rc)  # fmt: skip
+    o_dpos[b, 0], o_dpos[b, 1], o_dpos[b, 2] = x, y, z
+    o_dvel[b, 0], o_dvel[b, 1], o_dvel[b, 2] = vx, vy, vz
+    bookkeeping_phase(b, bits, reached, bk, o_bk)
+
+
+@njit(cache=True)
+def _people_env(b, st, sx, solids, pp, dt, o_people):
+    """Phase 1 of env ``b`` (:func:`people_phase`), compiled once for both paths."""
+    return people_phase(b, st, sx, solids, pp, dt, o_people[0], o_people[1], o_people[2],
+                        o_people[3], o_people[4])  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
+                  o_bk):  # fmt: skip
+    """The whole step with the ideal point mass, parallel over environments."""
+    for b in prange(done.shape[0]):
+        _fused_env(np.int64(b), st, sx, solids, bk, done, outcome, drone, accel, pp, fl,
+                   o_people, o_drone, o_bk)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
 def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
     """Phase 1 of the phased path (with the copy-through of every output)."""
-    o_ppos = o_people[0]
-    o_pvel = o_people[1]
-    o_ptarget = o_people[2]
-    o_goal_index = o_people[3]
-    o_wait_left = o_people[4]
     for b in prange(done.shape[0]):
         _copy_through(b, st, bk, o_people, o_bk, done, outcome)
         o_reached[b] = False
         if not done[b]:
-            o_reached[b] = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
-                                        o_goal_index, o_wait_left)  # fmt: skip
+            o_reached[b] = _people_env(np.int64(b), st, sx, solids, pp, dt, o_people)
 
 
 @njit(cache=True, parallel=True)

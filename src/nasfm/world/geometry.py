@@ -269,9 +269,25 @@ def solid_gradient(solids, b, k, x, y, z):
     The outward normal where :func:`surface_normal` has none; zero where flat.
     """
     e = 1e-6
-    gx = solid_nearest(solids, b, k, x + e, y, z)[3] - solid_nearest(solids, b, k, x - e, y, z)[3]
-    gy = solid_nearest(solids, b, k, x, y + e, z)[3] - solid_nearest(solids, b, k, x, y - e, z)[3]
-    gz = solid_nearest(solids, b, k, x, y, z + e)[3] - solid_nearest(solids, b, k, x, y, z - e)[3]
+    # one inlined solid_nearest in a loop over the six points, not six (compile time);
+    # x + (-e) is x - e exactly
+    gx = gy = gz = 0.0
+    for axis in range(3):
+        dp = 0.0
+        for side in range(2):
+            s = e if side == 0 else -e
+            px = x + s if axis == 0 else x
+            py = y + s if axis == 1 else y
+            pz = z + s if axis == 2 else z
+            d = solid_nearest(solids, b, k, px, py, pz)[3]
+            if side == 0:
+                dp = d
+            elif axis == 0:
+                gx = dp - d
+            elif axis == 1:
+                gy = dp - d
+            else:
+                gz = dp - d
     n = math.sqrt(gx * gx + gy * gy + gz * gz)
     if n < 1e-12:
         return 0.0, 0.0, 0.0
