@@ -17,6 +17,7 @@ from nasfm.pipeline.learning import Place, dagger_stage
 from nasfm.pipeline.rl import rl_stage
 from nasfm.pipeline.runner import Runner
 from nasfm.pipeline.settings import ReproduceSettings
+from nasfm.report.rl import rl_section
 from nasfm.report.tables import dagger_section
 from nasfm.sim.rollout import rollout
 from nasfm.stages import VARIANTS, Variant, among_variants, best_order, policy_models
@@ -88,6 +89,9 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
     # reported: the DAgger section names its run
     md = "\n".join(dagger_section({"policy-AB": {PROBE.key: out}}))
     assert f"| AB | {PROBE.name} | 1 |" in md
+    md = "\n".join(rl_section(tmp_path, {"policy-AB": learned[("policy", "AB")]}))
+    assert f"| AB | `{PROBE_RL.name}` | 128 | 1 |" in md  # its curve: one update
+    assert (tmp_path / "figures" / "rl_curves.png").stat().st_size > 0
 
 
 def test_a_row_that_cannot_be_is_refused():

@@ -31,6 +31,7 @@ from .real import real_section
 from .replay_3d import replay_html
 from .replay_top_down import top_down_png
 from .results import load_results
+from .rl import rl_section
 from .robustness import robustness_section
 from .tables import dagger_section, learning_tables
 from .thesis import thesis_closed_loop, thesis_figures
@@ -287,7 +288,7 @@ def _learning_section(out: Path, learned: dict[str, Any]) -> list[str]:
         out / "figures", models_dir, out / "cache" / "datasets", out / "demos"
     ):
         md += [f"**{caption}**", "", f"![{caption}](figures/{png.name})", ""]
-    md += dagger_section(learned)
+    md += dagger_section(learned) + rl_section(out, learned)
     return md
 
 
