@@ -126,13 +126,11 @@ def _pair(fx, fy, x, y, hx, hy, qx, qy, pr, a_pp, b_pp, lam, cut2):
     return fx + mag * nx, fy + mag * ny
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt, grid):
     """Social force on person p of env b (state at the start of the step) -> its new velocity.
 
-    ``grid``: :func:`~nasfm.sim.people_grid.build_grid`'s tuple. Called, not inlined (as
-    :func:`_keep_out`): inlined into :func:`people_phase` they took half a minute of compiling
-    at no measurable gain in speed."""
+    ``grid``: :func:`~nasfm.sim.people_grid.build_grid`'s tuple."""
     step = st[0]
     people_pos = st[1]
     people_vel = st[2]
@@ -189,7 +187,7 @@ def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt, grid):
     return nvx, nvy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
     """Person p of env b at (x, y) projected out of every footprint and into the bounds."""
     for _ in range(3):
