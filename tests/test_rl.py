@@ -130,6 +130,10 @@ def test_training_environments_are_the_stages_types_past_every_thesis_set():
     ) < RL_INDEX_START
     ab = training_env("AB", PPOConfig(num_envs=4))
     assert ab.waits.tolist() == [False, False, True, True]  # the stage's dagger_waits types
+    lab = training_env("Lab", PPOConfig(num_envs=2))  # passers-by its room cannot hold: none
+    lab.reset(seed=0)
+    assert lab.passers_by.tolist() == [False, True]
+    assert lab.world.people_mask.sum(1).tolist() == [1, 1]
 
 
 def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):

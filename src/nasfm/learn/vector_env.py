@@ -160,7 +160,12 @@ class BatchedCompanionEnv:
         self._rngs = [seeded_rng(s) for s in seeds]
 
     def _generate(self, i: int, index: int) -> EnvSpec:
-        spec = generate(self.env_types[i], index, self.gen_seed, passers_by=self.passers_by[i])
+        try:
+            spec = generate(self.env_types[i], index, self.gen_seed, passers_by=self.passers_by[i])
+        except ValueError:  # passers-by a layout cannot hold (the Lab's room: outside its bounds)
+            if not self.passers_by[i]:
+                raise
+            spec = generate(self.env_types[i], index, self.gen_seed)
         c = spec.companion
         if self.waits[i] and c.wait is None and c.track is None:
             spec = with_waits(spec)
