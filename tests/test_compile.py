@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from nasfm.perception.features import _obstacle_env, obstacle_force
+from nasfm.perception.features import obstacle_force
 from nasfm.sim.state import from_specs
 from nasfm.world.generate import generate
 from nasfm.world.geometry import solid_gradient, solid_nearest
@@ -36,11 +36,11 @@ def test_solid_gradient_is_the_central_difference_of_the_signed_distance_bit_for
     assert checked >= 6
 
 
-def test_the_obstacle_force_compiles_one_version_of_its_helpers():
-    """On a cold cache (a fresh clone, CI) the kernel's typing compiles its helpers here; a
-    warm cache loads the kernel whole and compiles none of them."""
+def test_the_obstacle_force_compiles_one_version_of_solid_gradient():
+    """On a cold cache (a fresh clone, CI) the parallel kernel's typing compiles solid_gradient
+    here (it compiled two versions when the loop index was passed on as it came); a warm cache
+    loads the kernel whole."""
     world = _world()
     obstacle_force(world)
     solid_gradient(world.solids.arrays, 0, 0, 0.0, 0.0, 0.0)  # from Python: the same version
     assert len(solid_gradient.signatures) == 1
-    assert len(_obstacle_env.signatures) <= 1

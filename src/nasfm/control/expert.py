@@ -114,52 +114,43 @@ def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, s
     w = (w_metric, w_distance, w_behind, w_height, cruise height, w_obstacle, w_contact,
     contact radius, margin, person radius, person height). Writes out (M, N).
     """
-    for i in prange(pts.shape[0]):
-        _row_cost(np.int64(i), rows, pts, times, people_future, people_mask, heading, walking,
-                  solids, zones, w, out)  # fmt: skip
-
-
-@njit(cache=True)
-def _row_cost(i, rows, pts, times, people_future, people_mask, heading, walking, solids, zones, w,
-              out):  # fmt: skip
-    """Row ``i`` of :func:`_row_costs`: a called function, not the parallel loop's body (numba's
-    parallel passes compile that slowly); ``i`` an int64 at every call."""
-    _, N, K, _ = pts.shape
+    M, N, K, _ = pts.shape
     P = people_mask.shape[1]
     rc, margin, pr, ph = w[7], w[8], w[9], w[10]
     reach = rc + margin
-    b = rows[i]
-    for n in range(N):
-        total = 0.0
-        for k in range(K):
-            x = pts[i, n, k, 0]
-            y = pts[i, n, k, 1]
-            z = pts[i, n, k, 2]
-            t = times[i, k]
-            dx = x - people_future[t, b, 0, 0]
-            dy = y - people_future[t, b, 0, 1]
-            dz = z - zones[4]
-            rn = np.sqrt(dx * dx + dy * dy)
-            dist = np.sqrt(rn * rn + dz * dz)
-            c = w[0] * (1.0 - proxemic_at(dist, zones[0], zones[1], zones[2], zones[3]))
-            c += w[1] * max(0.0, dist - zones[1])
-            if walking[i, k]:
-                cosb = (dx * heading[i, k, 0] + dy * heading[i, k, 1]) / max(rn, 1e-9)
-                c += w[2] * max(0.0, -cosb - 0.35) ** 2
-            c += w[3] * (z - w[4]) ** 2
-            best = static_nearest(solids, b, x, y, z)[3]
-            for p in range(P):
-                if people_mask[b, p]:
-                    d = trunk_nearest(x, y, z, people_future[t, b, p, 0],
-                                      people_future[t, b, p, 1], pr, ph)[3]  # fmt: skip
-                    best = min(best, d)
-            if best < reach:
-                gap = reach - best
-                c += w[5] * gap * gap
-                if best < rc + 0.02:
-                    c += w[6]
-            total += c
-        out[i, n] = total
+    for i in prange(M):
+        b = rows[i]
+        for n in range(N):
+            total = 0.0
+            for k in range(K):
+                x = pts[i, n, k, 0]
+                y = pts[i, n, k, 1]
+                z = pts[i, n, k, 2]
+                t = times[i, k]
+                dx = x - people_future[t, b, 0, 0]
+                dy = y - people_future[t, b, 0, 1]
+                dz = z - zones[4]
+                rn = np.sqrt(dx * dx + dy * dy)
+                dist = np.sqrt(rn * rn + dz * dz)
+                c = w[0] * (1.0 - proxemic_at(dist, zones[0], zones[1], zones[2], zones[3]))
+                c += w[1] * max(0.0, dist - zones[1])
+                if walking[i, k]:
+                    cosb = (dx * heading[i, k, 0] + dy * heading[i, k, 1]) / max(rn, 1e-9)
+                    c += w[2] * max(0.0, -cosb - 0.35) ** 2
+                c += w[3] * (z - w[4]) ** 2
+                best = static_nearest(solids, b, x, y, z)[3]
+                for p in range(P):
+                    if people_mask[b, p]:
+                        d = trunk_nearest(x, y, z, people_future[t, b, p, 0],
+                                          people_future[t, b, p, 1], pr, ph)[3]  # fmt: skip
+                        best = min(best, d)
+                if best < reach:
+                    gap = reach - best
+                    c += w[5] * gap * gap
+                    if best < rc + 0.02:
+                        c += w[6]
+                total += c
+            out[i, n] = total
 
 
 def _sample_costs(pts, times, people_future, people_mask, heading, walking, solids, zones, w, out):
@@ -197,11 +188,10 @@ def _sequences(field, nominal, guide, vel, noise, share, brake_time, a_max, out)
                     out[b, n, k, d] = min(max(v, -a_max), a_max)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _numpy_sum(a, n):
     """``a[:n].sum()`` in numpy's order (its pairwise sum: eight running sums below 128
-    terms), so that the fused costs equal the numpy of before bit for bit. Called, not
-    inlined: three inlined copies in a parallel kernel cost seconds of compiling."""
+    terms), so that the fused costs equal the numpy of before bit for bit."""
     if n < 8:
         res = 0.0
         for i in range(n):

@@ -172,65 +172,60 @@ def goal_force(
 
 @njit(cache=True, parallel=True)
 def _obstacle_kernel(drone_pos, solids, a, bb, d0, rng, out):
-    for b in prange(drone_pos.shape[0]):
-        _obstacle_env(np.int64(b), drone_pos, solids, a, bb, d0, rng, out)
-
-
-@njit(cache=True)
-def _obstacle_env(b, drone_pos, solids, a, bb, d0, rng, out):
-    """Row ``b`` of :func:`obstacle_force`. A called function, not the parallel loop's body
-    (numba's parallel passes compile that slowly); ``b`` an int64 at every call."""
-    x = drone_pos[b, 0]
-    y = drone_pos[b, 1]
-    z = drone_pos[b, 2]
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    # ---- solids: walls, trunks, canopies
-    for k in range(solids[2][b]):
-        qx, qy, qz, d = solid_nearest(solids, b, k, x, y, z)
-        if d > rng:
-            continue
-        nx, ny, nz, ok = surface_normal(x, y, z, qx, qy, qz, d)
-        if not ok:
-            # on the surface: the outward normal is the gradient of the signed distance
-            nx, ny, nz = solid_gradient(solids, b, k, x, y, z)
-            if nx == 0.0 and ny == 0.0 and nz == 0.0:
+    B = drone_pos.shape[0]
+    for b in prange(B):
+        x = drone_pos[b, 0]
+        y = drone_pos[b, 1]
+        z = drone_pos[b, 2]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        # ---- solids: walls, trunks, canopies
+        for k in range(solids[2][b]):
+            qx, qy, qz, d = solid_nearest(solids, b, k, x, y, z)
+            if d > rng:
                 continue
-        mag = a * math.exp((d0 - d) / bb)
-        fx += mag * nx
-        fy += mag * ny
-        fz += mag * nz
-    # ---- the floor z = 0: its outward normal is +z, inside or out
-    _, _, _, d = floor_nearest(x, y, z)
-    if d <= rng:
-        fz += a * math.exp((d0 - d) / bb)
-    # ---- the bounds: six faces, the normal pointing into the box
-    if solids[4][b]:
-        bounds = solids[3][b]
-        for axis in range(3):
-            p = drone_pos[b, axis]
-            for side in range(2):
-                if side == 0:
-                    if axis == 2 and bounds[2] <= 0.0:
-                        continue  # at or below the floor, which counts already
-                    d = p - bounds[axis]
-                    sgn = 1.0
-                else:
-                    d = bounds[3 + axis] - p
-                    sgn = -1.0
-                if d > rng:
+            nx, ny, nz, ok = surface_normal(x, y, z, qx, qy, qz, d)
+            if not ok:
+                # on the surface: the outward normal is the gradient of the signed distance
+                # b an int64 here as in the kernel's first typing: one compiled solid_gradient
+                nx, ny, nz = solid_gradient(solids, np.int64(b), k, x, y, z)
+                if nx == 0.0 and ny == 0.0 and nz == 0.0:
                     continue
-                f = sgn * a * math.exp((d0 - d) / bb)
-                if axis == 0:
-                    fx += f
-                elif axis == 1:
-                    fy += f
-                else:
-                    fz += f
-    out[b, 0] = fx
-    out[b, 1] = fy
-    out[b, 2] = fz
+            mag = a * math.exp((d0 - d) / bb)
+            fx += mag * nx
+            fy += mag * ny
+            fz += mag * nz
+        # ---- the floor z = 0: its outward normal is +z, inside or out
+        _, _, _, d = floor_nearest(x, y, z)
+        if d <= rng:
+            fz += a * math.exp((d0 - d) / bb)
+        # ---- the bounds: six faces, the normal pointing into the box
+        if solids[4][b]:
+            bounds = solids[3][b]
+            for axis in range(3):
+                p = drone_pos[b, axis]
+                for side in range(2):
+                    if side == 0:
+                        if axis == 2 and bounds[2] <= 0.0:
+                            continue  # at or below the floor, which counts already
+                        d = p - bounds[axis]
+                        sgn = 1.0
+                    else:
+                        d = bounds[3 + axis] - p
+                        sgn = -1.0
+                    if d > rng:
+                        continue
+                    f = sgn * a * math.exp((d0 - d) / bb)
+                    if axis == 0:
+                        fx += f
+                    elif axis == 1:
+                        fy += f
+                    else:
+                        fz += f
+        out[b, 0] = fx
+        out[b, 1] = fy
+        out[b, 2] = fz
 
 
 def obstacle_force(world: WorldBatch, params: FeatureParams = _DEFAULT) -> np.ndarray:

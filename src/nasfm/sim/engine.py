@@ -13,12 +13,9 @@
    outcome.
 
 Two paths run these phases. With the ideal point mass the step is one fused numba kernel,
-parallel over slices of the batch, that calls one function per slice running the four phases
-per environment (a call, not inlined into the parallel loop: numba compiles that in seconds,
-not minutes).
-Any other flight model takes the phased path: people kernel -> ``flight.integrate`` ->
-contacts kernel -> bookkeeping kernel; both paths give bit-identical batches for the ideal
-model (tested).
+parallel over environments, that inlines the four phase functions (speed). Any other flight
+model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
+bookkeeping kernel; both paths give bit-identical batches for the ideal model (tested).
 Each environment is computed by the same sequential code whatever batch it sits in, so a
 batch of N environments gives exactly the episodes of N runs of one; padded entries are
 skipped, never added as zeros. The statics are passed on, never copied.
@@ -30,7 +27,6 @@ writes to arrays unpacked from a tuple inside a parallel kernel.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -72,85 +68,57 @@ def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
             o_people[2][b, p, i] = st[3][b, p, i]
 
 
-def _chunks(B: int) -> int:
-    """How many slices of the batch a parallel kernel hands out: one on one thread, else eight
-    per thread (at most ``B``), so the call per slice costs nothing against its work. (Read
-    here, not in the kernel: a kernel that reads the thread count cannot be cached.)"""
-    threads = numba.get_num_threads()
-    return 1 if threads == 1 or B == 0 else min(B, 8 * threads)
-
-
-@njit(cache=True)
-def _people_envs(lo, hi, st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
-    """Phase 1 of envs ``lo .. hi - 1`` (:func:`people_phase`), with the copy-through of every
-    output; ``o_reached[b]``: whether env b's companion is home. One compiled version serves
-    both paths (``lo``, ``hi`` are int64 at every call)."""
-    for b in range(lo, hi):
-        _copy_through(b, st, bk, o_people, o_bk, done, outcome)
-        o_reached[b] = False
-        if not done[b]:
-            o_reached[b] = people_phase(b, st, sx, solids, pp, dt, o_people[0], o_people[1],
-                                        o_people[2], o_people[3], o_people[4])  # fmt: skip
-
-
-@njit(cache=True)
-def _fused_envs(lo, hi, st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people,
-                o_drone, o_bk, o_reached):  # fmt: skip
-    """The whole step of envs ``lo .. hi - 1`` with the ideal point mass: the people of the
-    slice (:func:`_people_envs`), then per environment the drone, contacts and bookkeeping
-    (each environment's phases read and write only its own rows: the order of the slice's
-    environments changes no bit).
-
-    Called functions, not the body of the parallel loop: numba's parallel passes over a body
-    with the four phases inlined took minutes to compile.
-    """
+@njit(cache=True, parallel=True)
+def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
+                  o_bk):  # fmt: skip
+    """The whole step with the ideal point mass: the four phases inlined, per environment."""
     pos = drone[0]
     vel = drone[1]
     o_dpos = o_drone[0]
     o_dvel = o_drone[1]
     o_dacc = o_drone[2]
+    o_ppos = o_people[0]
+    o_pvel = o_people[1]
+    o_ptarget = o_people[2]
+    o_goal_index = o_people[3]
+    o_wait_left = o_people[4]
     dt, a_max, v_max, rc = fl
-    _people_envs(lo, hi, st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached)
-    for b in range(lo, hi):
+    for b in prange(pos.shape[0]):
+        _copy_through(b, st, bk, o_people, o_bk, done, outcome)
         for i in range(3):
             o_dpos[b, i] = pos[b, i]
             o_dvel[b, i] = vel[b, i]
             o_dacc[b, i] = 0.0
         if done[b]:
             continue
+        reached = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
+                               o_goal_index, o_wait_left)  # fmt: skip
         x, y, z, vx, vy, vz, ax, ay, az = ideal_step(
             pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
             accel[b, 0], accel[b, 1], accel[b, 2], dt, a_max, v_max,
         )  # fmt: skip
         o_dacc[b, 0], o_dacc[b, 1], o_dacc[b, 2] = ax, ay, az
-        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_people[0], sx[0],
-                                                  solids, pp[1], pp[2], rc)  # fmt: skip
+        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_ppos, sx[0], solids,
+                                                  pp[1], pp[2], rc)  # fmt: skip
         o_dpos[b, 0], o_dpos[b, 1], o_dpos[b, 2] = x, y, z
         o_dvel[b, 0], o_dvel[b, 1], o_dvel[b, 2] = vx, vy, vz
-        bookkeeping_phase(b, bits, o_reached[b], bk, o_bk)
+        bookkeeping_phase(b, bits, reached, bk, o_bk)
 
 
 @njit(cache=True, parallel=True)
-def _fused_kernel(n, st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
-                  o_bk, o_reached):  # fmt: skip
-    """The whole step with the ideal point mass, parallel over ``n`` slices of the batch."""
-    B = done.shape[0]
-    for c in prange(n):
-        lo = np.int64(c) * B // n
-        hi = (np.int64(c) + 1) * B // n
-        _fused_envs(lo, hi, st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people,
-                    o_drone, o_bk, o_reached)  # fmt: skip
-
-
-@njit(cache=True, parallel=True)
-def _people_kernel(n, st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
-    """Phase 1 of the phased path (with the copy-through of every output), ``n`` slices."""
-    B = done.shape[0]
-    for c in prange(n):
-        lo = np.int64(c) * B // n
-        hi = (np.int64(c) + 1) * B // n
-        _people_envs(lo, hi, st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk,
-                     o_reached)  # fmt: skip
+def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
+    """Phase 1 of the phased path (with the copy-through of every output)."""
+    o_ppos = o_people[0]
+    o_pvel = o_people[1]
+    o_ptarget = o_people[2]
+    o_goal_index = o_people[3]
+    o_wait_left = o_people[4]
+    for b in prange(done.shape[0]):
+        _copy_through(b, st, bk, o_people, o_bk, done, outcome)
+        o_reached[b] = False
+        if not done[b]:
+            o_reached[b] = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
+                                        o_goal_index, o_wait_left)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
@@ -248,9 +216,8 @@ def step(
         d = s.drone
         o_drone = (np.empty_like(d.pos), np.empty_like(d.vel), np.empty_like(d.acc))
         fl = (params.dt, flight.a_max, flight.v_max, params.collision_radius)
-        _fused_kernel(_chunks(world.batch_size), st, sx, solids, bk, s.done, s.outcome,
-                      (d.pos, d.vel), accel, pp, fl, o_people, o_drone, o_bk,
-                      np.empty(world.batch_size, dtype=np.bool_))  # fmt: skip
+        _fused_kernel(st, sx, solids, bk, s.done, s.outcome, (d.pos, d.vel), accel, pp, fl,
+                      o_people, o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
         drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk)
@@ -261,8 +228,7 @@ def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people
     """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel."""
     s = world.state
     reached = np.empty(world.batch_size, dtype=np.bool_)
-    _people_kernel(_chunks(world.batch_size), st, sx, solids, bk, s.done, s.outcome, pp,
-                   params.dt, o_people, o_bk, reached)  # fmt: skip
+    _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
     running = ~s.done
     flown = flight.integrate(s.drone, accel, params.dt, running, wind)
     flown = flown.replace(acc=np.where(running[:, None], flown.acc, 0.0))

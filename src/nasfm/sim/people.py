@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from ..config import SimParams
@@ -273,7 +274,7 @@ def people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_in
     P = people_pos.shape[1]
     gi = goal_index[b]
     waiting = wait_left[b] > 0.0
-    grid = build_grid(b, people_pos, people_mask, pp)
+    grid = build_grid(np.int64(b), people_pos, people_mask, pp)  # int64: one compiled version
     # forces from the state at the start of the step
     for p in range(P):
         if not people_mask[b, p] or tracked[b, p]:
