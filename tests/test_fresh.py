@@ -57,8 +57,6 @@ def test_the_fresh_rows_fly_fresh_environments_through_the_runner(tmp_path, monk
     chosen_by = {"Lab": {"alone": {"Lab": "asfm"}}}
     runner = Runner(tmp_path / "cache", 1, lambda _m: None)
     rows = fresh.fresh_rows(0, 1, tmp_path, chosen_by, {}, runner)
-    assert [(r["controller"], r["part"], r["stage"]) for r in rows] == [
-        ("asfm", "fresh", "Lab")
-    ] * 2
+    assert [(r["controller"], r["part"], r["stage"]) for r in rows] == [("asfm", "fresh", "Lab")]
     assert [r["env_name"] for r in rows] == [f"Lab-{i:04d}" for i in fresh_indices(1)]
     assert fresh.fresh_rows(0, 0, tmp_path, chosen_by, {}, runner) == []
