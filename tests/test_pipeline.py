@@ -98,13 +98,16 @@ def test_reproduce_runs_the_whole_pipeline_and_reuses_its_cache(tmp_path):
     assert not any(r.startswith(among) for by in results["chosen_by"].values()
                    for kind in ("alone", "filtered") for r in by[kind].values())  # fmt: skip
     assert "taught among it too" in md and ("C", among + " + safety filter") in evaluated
-    # the robustness study: every stage under the four conditions, one test env per type
+    # the robustness study: every stage under the six conditions (the last two with the world
+    # sensed on board), one test env per type
     robust = results["robustness"]
     assert {r["conditions"] for r in robust} == {
         "ideal",
         "quadrotor+mocap",
         "quadrotor+mocap+gusts",
         "ardrone+onboard",
+        "quadrotor+mocap+gusts+seen",
+        "ardrone+onboard+seen",
     }
     assert {r["stage"] for r in robust} == {"AB", "D", "KL", "Lab"}
     assert all(r["episodes"] == 1 for r in robust) and results["real"] is None
