@@ -260,3 +260,20 @@ def test_sensed_inputs_are_refused_by_the_ros1_node_in_one_line(roscore, files):
     assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr
     assert errors == ["error: parameter obstacles of /nasfm_sensed: 'points': sensed inputs "
                       "need the ROS 2 node (nasfm ros2 controller)"]  # fmt: skip
+
+
+def test_ros_bench_times_the_node_over_its_own_roscore(files, tmp_path):
+    """``nasfm ros bench`` starts a roscore of its own, the node, and times one answer per
+    odometry sent (the watchdog's hovers counted apart; their sizes are the machine's)."""
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    cmd = [*CLI, "ros", "bench", "--models", str(files["models"]), "--env",
+           str(files["envs"]["K"]), "--rate", "100", "--seconds", "1", "--json"]  # fmt: skip
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180,
+                         start_new_session=True)  # fmt: skip
+    assert out.returncode == 0, out.stdout + out.stderr
+    figures = json.loads(out.stdout.strip().splitlines()[-1])
+    assert figures["published_hz"] == 100.0 and 150 <= figures["sent"] <= 201  # 2 s at 100 Hz
+    assert figures["sent"] // 2 <= figures["commands"] <= figures["sent"]  # one per odometry
+    assert isinstance(figures["hovers"], int)
+    assert 0.0 < figures["latency_median_ms"] <= figures["latency_p99_ms"] < 1000.0
+    assert 50.0 <= figures["sustained_hz"] <= 110.0

@@ -387,6 +387,7 @@ def test_ros2_bench_times_the_node_over_dds(dds, files, tmp_path):
     figures = json.loads(out.stdout.strip().splitlines()[-1])
     assert figures["published_hz"] == 100.0 and 150 <= figures["sent"] <= 201  # 2 s at 100 Hz
     assert figures["sent"] // 2 <= figures["commands"] <= figures["sent"]  # one per odometry
+    assert isinstance(figures["hovers"], int)  # the watchdog's hovers: counted apart
     assert 0.0 < figures["latency_median_ms"] <= figures["latency_p99_ms"] < 1000.0
     assert 50.0 <= figures["sustained_hz"] <= 110.0
     assert 0.0 < figures["core_onnx_median_us"] <= figures["core_onnx_p99_us"]

@@ -88,16 +88,27 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait(5)
 
 
-def latency_figures(got: list[tuple[float, float]], rate: float) -> dict[str, Any]:
+def latency_figures(got: list[tuple[float, float]], rate: float,
+                    sent: set[float]) -> dict[str, Any]:  # fmt: skip
     """Figures of ``(arrival s, stamp answered s)`` pairs (wall clock), the first tenth left
     out (warm-up): latency median and 99th percentile (ms) and the sustained rate (Hz, by the
-    stamps answered)."""
+    stamps answered). One answer per odometry stamp in ``sent``, its first: the watchdog's
+    hovers carry the last stamp seen (after the last odometry, or after a gap longer than
+    ``max_age`` on a loaded machine) and are counted apart, as ``hovers``."""
+    answered: set[float] = set()
+    answers = []
+    for arrival, stamp in got:
+        if stamp in sent and stamp not in answered:
+            answered.add(stamp)
+            answers.append((arrival, stamp))
+    hovers, got = len(got) - len(answers), answers
     rows = np.array(got[len(got) // 10 :]) if got else np.zeros((0, 2))
     lat = (rows[:, 0] - rows[:, 1]) * 1e3
     span = rows[-1, 1] - rows[0, 1] if len(rows) > 1 else float("nan")
     return {
         "published_hz": rate,
         "commands": int(len(got)),
+        "hovers": int(hovers),
         "latency_median_ms": float(np.median(lat)) if len(lat) else float("nan"),
         "latency_p99_ms": float(np.percentile(lat, 99)) if len(lat) else float("nan"),
         "sustained_hz": float((len(rows) - 1) / span) if len(rows) > 1 else 0.0,
@@ -123,18 +134,20 @@ def _measure(env, rate: float, seconds: float) -> dict[str, Any]:
     while drone.get_num_connections() == 0 and time.monotonic() < end:
         time.sleep(0.05)
     time.sleep(1.0)
-    period, sent = 1.0 / rate, 0
+    period, sent, stamps = 1.0 / rate, 0, set()
     start = time.monotonic()
     while time.monotonic() - start < seconds + 1.0:
         stamp = time.time()
         for i, pub in enumerate(people):
             pos = (*world.people_pos[0, i], 0.0)
             pub.publish(ros.odometry_msg(stamp, pos, (0.5, 0.0, 0.0), "world", f"person{i}"))
-        drone.publish(ros.odometry_msg(stamp, world.drone_pos[0], (0, 0, 0), "world", "drone"))
+        msg = ros.odometry_msg(stamp, world.drone_pos[0], (0, 0, 0), "world", "drone")
+        stamps.add(ros.stamp_of(msg))
+        drone.publish(msg)
         sent += 1
         time.sleep(max(start + sent * period - time.monotonic(), 0.0))
     time.sleep(0.5)
-    return latency_figures(got, rate)
+    return {**latency_figures(got, rate, stamps), "sent": sent}
 
 
 def bench_ros(models: Path, env_file: Path, rate: float = 100.0, seconds: float = 10.0,

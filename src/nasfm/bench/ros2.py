@@ -83,7 +83,7 @@ def _measure(env_file: Path, domain: int, rate: float, seconds: float, node: sub
                                  f"{START_TIMEOUT:g} s")  # fmt: skip
             time.sleep(0.05)
         time.sleep(1.0)  # the other subscriptions and the command's publisher
-        period, sent = 1.0 / rate, 0
+        period, sent, stamps = 1.0 / rate, 0, set()
         start = time.monotonic()
         while time.monotonic() - start < seconds + 1.0:  # (+1 s: the first tenth, left out)
             stamp = time.time()
@@ -91,8 +91,10 @@ def _measure(env_file: Path, domain: int, rate: float, seconds: float, node: sub
                 pos = (*world.people_pos[0, i], 0.0)
                 pub.publish(odometry_msg(ros2.MSG, stamp, pos, (0.5, 0.0, 0.0), "world",
                                          f"person{i}"))  # fmt: skip
-            drone.publish(odometry_msg(ros2.MSG, stamp, world.drone_pos[0], (0.0, 0.0, 0.0),
-                                       "world", "drone"))  # fmt: skip
+            msg = odometry_msg(ros2.MSG, stamp, world.drone_pos[0], (0.0, 0.0, 0.0), "world",
+                               "drone")  # fmt: skip
+            stamps.add(ros2.seconds(msg.header.stamp))
+            drone.publish(msg)
             sent += 1
             time.sleep(max(start + sent * period - time.monotonic(), 0.0))
         time.sleep(0.5)
@@ -100,7 +102,7 @@ def _measure(env_file: Path, domain: int, rate: float, seconds: float, node: sub
         executor.shutdown(timeout_sec=2.0)
         bench.destroy_node()
         ros2.rclpy.try_shutdown(context=context)
-    return {**latency_figures(got, rate), "sent": sent}
+    return {**latency_figures(got, rate, stamps), "sent": sent}
 
 
 def bench_ros2(models: Path, env_file: Path, rate: float = 200.0, seconds: float = 10.0,
