@@ -189,13 +189,20 @@ def _documented_columns(people: int) -> list[str]:
     return names
 
 
+#: the optional columns of an episode flown under on-board sensing (tests/test_sensed_layer.py)
+SENSED = ["sensed_scanned", "sensed_hits", "sensed_detections", "sensed_tracks"]
+
+
 def test_docstring_lists_every_column(saved, ep, tmp_path):
     written = read_episode_table(saved).column_names
-    assert sorted(_documented_columns(3)) == sorted([*written, "braking"])  # braking: optional
+    optional = ["braking", *SENSED]
+    assert sorted(_documented_columns(3)) == sorted([*written, *optional])
     braked = dataclasses.replace(ep, braking=np.linspace(0.0, 2.0, ep.frames))
     path = tmp_path / "braked.parquet"
     save_episode(braked, path)
-    assert sorted(_documented_columns(3)) == sorted(read_episode_table(path).column_names)
+    assert sorted(_documented_columns(3)) == sorted(
+        [*read_episode_table(path).column_names, *SENSED]
+    )
 
 
 def test_a_safety_filters_braking_round_trips_and_is_summarised(ep, tmp_path):

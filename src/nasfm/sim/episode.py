@@ -11,9 +11,85 @@ from ..world.metric import proxemic_score
 from ..world.spec import EnvSpec
 from .state import Outcome
 
-__all__ = ["Episode"]
+__all__ = ["Episode", "Ragged", "SensedLayer"]
 
 _FEATURES = FeatureParams()
+
+
+@dataclasses.dataclass(frozen=True)
+class Ragged:
+    """Rows of points of varying length: row ``f`` is ``values[offsets[f] : offsets[f + 1]]``.
+
+    Attributes:
+        values: (N, D) float32, every row's points one after another.
+        offsets: (F + 1,) int64, 0 first, non-decreasing, N last.
+    """
+
+    values: np.ndarray
+    offsets: np.ndarray
+
+    @classmethod
+    def of(cls, rows, dim: int) -> Ragged:
+        """The rows ``rows`` (each (n, dim), any float type) stored as float32."""
+        lengths = [len(r) for r in rows]
+        offsets = np.concatenate([[0], np.cumsum(lengths, dtype=np.int64)]).astype(np.int64)
+        parts = [np.asarray(r, dtype=np.float32).reshape(-1, dim) for r in rows]
+        values = np.concatenate(parts) if parts else np.empty((0, dim), np.float32)
+        return cls(values.reshape(-1, dim), offsets)
+
+    @property
+    def rows(self) -> int:
+        return self.offsets.shape[0] - 1
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """(F,) int64: the points in each row."""
+        return np.diff(self.offsets)
+
+    def row(self, f: int) -> np.ndarray:
+        """(n, D) float32: row ``f``'s points."""
+        return self.values[self.offsets[f] : self.offsets[f + 1]]
+
+    def equals(self, other: Ragged) -> bool:
+        """The same rows, bit for bit."""
+        return np.array_equal(self.offsets, other.offsets) and np.array_equal(
+            self.values, other.values
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class SensedLayer:
+    """What the drone sensed on board in each frame (flown under ``--sensing ...+seen``).
+
+    Every point is in the **odometry frame**: the world's axes, placed from the drone's own
+    estimate of its position (the world frame where the drone's state is exact; under on-board
+    odometry it drifts with the estimate, as the controller saw it). ``T`` rows, one per frame.
+
+    Attributes:
+        scanned: (T,) bool, the frames that hold a range scan (a fresh scan at most every
+            ``SCAN_RECORD_S`` s, :mod:`nasfm.sim.sensed_record`, to keep the file small).
+        hits: (T rows, 3) float32 m, the scan's returns (rays with no return or lost left
+            out) placed at the estimated position the scan was taken from; empty where not
+            ``scanned``.
+        detections: (T rows, 2) float32 m, the camera's latest detections on the ground
+            (false positives included).
+        tracks: (T rows, 2) float32 m, the confirmed tracks the controller was shown (the
+            companion, by its tag fix, is not among them).
+    """
+
+    scanned: np.ndarray
+    hits: Ragged
+    detections: Ragged
+    tracks: Ragged
+
+    def equals(self, other: SensedLayer) -> bool:
+        """The same layer, bit for bit."""
+        return (
+            np.array_equal(self.scanned, other.scanned)
+            and self.hits.equals(other.hits)
+            and self.detections.equals(other.detections)
+            and self.tracks.equals(other.tracks)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +116,8 @@ class Episode:
     # (T,) m/s², how far a safety filter raised the command of frame t along the surface's
     # normal (0: the controller's own command went through); None: flown without one
     braking: np.ndarray | None = None
+    # what the drone sensed on board (flown under ``+seen``); None: flown on the map and truth
+    sensed: SensedLayer | None = None
 
     @property
     def frames(self) -> int:

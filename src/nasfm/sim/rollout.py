@@ -13,6 +13,7 @@ from .conditions import IDEAL, Conditions, Disturbances
 from .engine import step
 from .episode import Episode
 from .flight import FlightModel, IdealFlight
+from .sensed_record import SensedTape
 from .state import Outcome, WorldBatch, from_specs
 
 __all__ = ["PLAN_WITH", "Controller", "Tape", "rollout", "rollout_world"]
@@ -75,6 +76,8 @@ def rollout_world(
     senses = Disturbances(conditions, world)
     limit = int(world.max_steps.max()) if max_steps is None else int(max_steps)
     tape = Tape(limit + 1, B, world.people_pos.shape[1])
+    if senses.onboard is not None:  # sensed on board: the episodes record what was sensed
+        tape.sensed = SensedTape(limit + 1, B)
     last = np.full(B, limit, dtype=np.int64)
     last[world.done] = 0
     plan_with = getattr(controller, "plan_with", None)  # a planner learns what it flies
@@ -86,7 +89,10 @@ def rollout_world(
         tape.record(t, world)
         if world.done.all():
             break
-        accel = np.asarray(controller.act(senses.seen(world)), dtype=np.float64)
+        seen = senses.seen(world)
+        if tape.sensed is not None:
+            tape.sensed.record(t, seen, senses.onboard)
+        accel = np.asarray(controller.act(seen), dtype=np.float64)
         running = ~world.done
         braking = getattr(controller, "braking", None)  # a safety filter's raise, if any
         if braking is not None:
@@ -129,6 +135,7 @@ class Tape:
         self.contact = np.zeros((frames, B), dtype=np.int8)
         self.braking = np.zeros((frames, B))
         self.braked = False  # the controller reported a safety filter's braking
+        self.sensed: SensedTape | None = None  # what was sensed on board (``+seen``), if any
 
     def record(self, t: int, world: WorldBatch) -> None:
         """Store frame ``t`` (the command of frame t is stored by the caller, once known)."""
@@ -150,6 +157,7 @@ class Tape:
             contact=self.contact[:n, b].copy(),
             dt=dt,
             braking=self.braking[:n, b].copy() if self.braked else None,
+            sensed=None if self.sensed is None else self.sensed.layer(b, n),
         )
 
 

@@ -21,7 +21,18 @@ column                 type      unit  meaning
 ``person{i}_vx/vy``    float64   m/s   bot ``i`` velocity
 ``braking``            float64   m/s²  optional (flown over a safety filter): how far the
                                        filter raised the frame's command (0: untouched)
+``sensed_scanned``     bool      –     optional, the four ``sensed_*`` together (flown
+                                       under on-board sensing, ``+seen``): the frame
+                                       holds a range scan
+``sensed_hits``        list<f32> m     the scan's returns ``x, y, z, x, y, z, ...``
+                                       (empty where not scanned)
+``sensed_detections``  list<f32> m     the camera's detections ``x, y, ...``
+``sensed_tracks``      list<f32> m     the confirmed tracks the controller was shown
 =====================  ========  ====  ==================================================
+
+The sensed layer (:class:`~nasfm.sim.episode.SensedLayer`) is in the odometry frame (the
+world frame placed from the drone's own estimate); files without it load with
+``Episode.sensed = None``, and a malformed one is refused naming the column (:mod:`.sensed`).
 
 Bots are flat columns, one group of four per bot (``person1_x, person1_y,
 person1_vx, person1_vy, person2_x, ...``), so that any Parquet reader (pandas,
@@ -52,7 +63,8 @@ positions, velocities or accelerations that are not finite or beyond
 
 The package: :mod:`.schema` (the columns and keys above, the limits), :mod:`.writer`
 (:func:`save_episode`), :mod:`.reader` (:func:`read_episode_table`, :func:`load_episode` and
-their checks), :mod:`.summary` (:func:`episode_summary`).
+their checks), :mod:`.sensed` (the sensed layer's columns and checks), :mod:`.summary`
+(:func:`episode_summary`).
 """
 
 from .reader import StoreError, load_episode, read_episode_table

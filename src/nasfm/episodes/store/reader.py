@@ -34,6 +34,7 @@ from .schema import (
     SCHEMA_VERSION,
     _person_columns,
 )
+from .sensed import read_sensed
 
 
 class StoreError(ValueError):
@@ -192,6 +193,7 @@ def load_episode(path: str | os.PathLike[str]) -> Episode:
         seed=seed,
         dt=dt,
         braking=_braking(path, table),
+        sensed=_sensed(path, table),
     )
 
 
@@ -251,6 +253,14 @@ def _people(table: pa.Table, P: int) -> tuple[np.ndarray, np.ndarray]:
         people_pos[:, i] = _stack(table, (x, y))
         people_vel[:, i] = _stack(table, (vx, vy))
     return people_pos, people_vel
+
+
+def _sensed(path: Path, table: pa.Table):
+    """The optional sensed layer (:mod:`.sensed`); None in files without one."""
+    try:
+        return read_sensed(path, table)
+    except ValueError as exc:
+        raise StoreError(str(exc)) from None
 
 
 def _braking(path: Path, table: pa.Table) -> np.ndarray | None:

@@ -53,6 +53,11 @@ _BASE_COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (
 #: The optional column of an episode flown over a safety filter (Episode.braking).
 _BRAKING = ("braking", _F64, "m/s^2")
 
+#: The optional sensed layer (Episode.sensed): the frames scanned, then (name, values per
+#: point, unit) of its three list columns (float32 points flattened, one row per frame).
+_SENSED_SCANNED = ("sensed_scanned", pa.bool_(), "")
+_SENSED_POINTS = (("sensed_hits", 3, "m"), ("sensed_detections", 2, "m"), ("sensed_tracks", 2, "m"))
+
 _DRONE_POS = ("drone_x", "drone_y", "drone_z")
 _DRONE_VEL = ("drone_vx", "drone_vy", "drone_vz")
 _DRONE_ACC = ("drone_ax", "drone_ay", "drone_az")

@@ -29,6 +29,7 @@ from .schema import (
     SCHEMA_VERSION,
     _person_columns,
 )
+from .sensed import sensed_columns
 
 
 def _check_episode(ep: Episode) -> None:
@@ -99,8 +100,12 @@ def _episode_table(ep: Episode) -> pa.Table:
         _KEY_PEOPLE: str(P),
         _KEY_DT: repr(float(ep.dt)),
     }
-    schema = pa.schema(fields, metadata=metadata)
     arrays = [pa.array(values[name], type=typ) for name, typ, _ in columns]
+    if ep.sensed is not None:
+        for field, arr in sensed_columns(ep.sensed, T):
+            fields.append(field)
+            arrays.append(arr)
+    schema = pa.schema(fields, metadata=metadata)
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
