@@ -13,16 +13,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from scipy.stats import binomtest
 from typer.testing import CliRunner
 
 import deploy_models
 from nasfm.cli import app
 from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_HANDOVER, RL_DEFAULT_STEPS
 from nasfm.config import CONTROL_RATE
+from nasfm.evaluation import evaluate as evaluate_module
+from nasfm.intervals import rate_interval
+from nasfm.learn import rl_eval
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.models import load_model, save_model
 from nasfm.learn.rl import RL_INDEX_START, PPOConfig, _handover, train_ppo, training_env
-from nasfm.learn.rl_eval import evaluate, wilson
+from nasfm.learn.rl_eval import evaluate
 from nasfm.learn.rl_policy import ResidualActorCritic, fold
 from nasfm.learn.train import TrainConfig, fit
 from nasfm.learn.vector_env import BatchedCompanionEnv
@@ -163,11 +167,17 @@ def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
         assert "Traceback" not in run.output and run.output.count("\n") == 1, run.output
 
 
-def test_wilson_interval_of_a_rate():
-    lo, hi = wilson(0, 100)
-    assert lo == 0.0 and 0.03 < hi < 0.04  # the rule of three's neighbourhood: 3.7 %
-    lo, hi = wilson(15, 100)
+def test_one_rate_interval_for_the_rl_comparison_and_the_report():
+    assert rl_eval.rate_interval is evaluate_module.rate_interval is rate_interval
+    for n in (1, 7, 100):  # Wilson's interval, as scipy computes it, for every count
+        for k in range(n + 1):
+            ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+            assert rate_interval(k, n) == pytest.approx((ci.low, ci.high), rel=1e-9, abs=1e-15)
+    assert rate_interval(0, 100)[0] == 0.0 and rate_interval(100, 100)[1] == 1.0
+    lo, hi = rate_interval(15, 100)
     assert lo < 0.15 < hi and hi - lo < 0.15
+    with pytest.raises(ValueError, match="101 events in 100"):
+        rate_interval(101, 100)
 
 
 def test_a_residual_that_cannot_fold_is_refused_before_training(base):

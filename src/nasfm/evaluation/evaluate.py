@@ -22,6 +22,7 @@ from scipy import stats
 
 from ..config import SimParams
 from ..episodes.store import episode_summary
+from ..intervals import rate_interval
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.episode import Episode
 from ..sim.rollout import Controller, rollout
@@ -127,15 +128,6 @@ def _ci95(x: np.ndarray) -> float:
     if len(x) < 2:
         return float("nan")
     return float(stats.t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
-
-
-def rate_interval(k: int, n: int) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a rate of ``k`` events in ``n`` episodes (NaN, NaN
-    for none): the interval a rate of episodes with a contact is reported with."""
-    if n <= 0:
-        return float("nan"), float("nan")
-    ci = stats.binomtest(int(k), int(n)).proportion_ci(0.95, method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def summarise(rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -6,38 +6,29 @@ velocity, the command clipped to ``a_max``, no collision override, no braking fi
 the episodes with a contact. :func:`compare_fresh` flies a base policy and its fine-tuned model
 on the same ``n`` fresh environments of each type, generated at a seed of their own (never a
 training seed: :func:`nasfm.learn.rl.training_env` draws at its ``env_seed`` past
-``RL_INDEX_START``), with the 95 % Wilson interval of each contact rate.
+``RL_INDEX_START``), with the 95 % Wilson interval of each contact rate
+(:func:`nasfm.intervals.rate_interval`, the one the report uses).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..config import SimParams
+from ..intervals import rate_interval
 from ..world.generate import generate
 from ..world.spec import EnvSpec
 from .fastmlp import FastModel
 from .models import Model
 from .vector_env import KIND_NAMES, BatchedCompanionEnv
 
-__all__ = ["EVAL_SEED", "compare_fresh", "evaluate", "wilson"]
+__all__ = ["EVAL_SEED", "compare_fresh", "evaluate"]
 
 #: The generator seed of the fresh evaluation environments (no run trains at it).
 EVAL_SEED = 911_911
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a rate of ``k`` in ``n``."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def evaluate(
@@ -96,8 +87,8 @@ def compare_fresh(
         row = {}
         for name, model in (("base", base), ("tuned", tuned)):
             r = evaluate(FastModel(model).predict, specs, model.layout)
-            r["contact_ci"] = wilson(r["with_contact"], n)
-            r["person_ci"] = wilson(r["with_person"], n)
+            r["contact_ci"] = rate_interval(r["with_contact"], n)
+            r["person_ci"] = rate_interval(r["with_person"], n)
             row[name] = r
         out[t] = row
     return out
