@@ -38,15 +38,20 @@ def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
     assert list(stages.rl_variants()) == ["mlp3-dagger-rl"] and rl.rl_of == "mlp3-dagger"
     assert rl.ours and not rl.dagger and rl.staged and rl.key == "rl"
     quick = ReproduceSettings(quick=True)
-    assert [v.name for v in quick.dagger_variants("AB")] == ["mlp3-dagger", "mlp3-wide-dagger"]
+    assert [v.name for v in quick.dagger_variants("AB")] == [
+        "mlp3-dagger", "mlp3-dagger-sensed", "mlp3-wide-dagger"]  # fmt: skip
     assert [v.name for v in quick.dagger_variants("KL")] == [
-        "mlp3-dagger", "mlp3-wide-dagger", "mlp3-wide-dagger-canopies"]  # fmt: skip
+        "mlp3-dagger", "mlp3-dagger-sensed", "mlp3-wide-dagger",
+        "mlp3-wide-dagger-canopies"]  # fmt: skip
     full = [v.name for v in ReproduceSettings(dart=0.5).dagger_variants("D")]
-    assert full == ["mlp3-dagger-dart", "mlp3-dagger-robust", "mlp3-wide-dagger-dart"]
+    assert full == ["mlp3-dagger-dart", "mlp3-dagger-robust", "mlp3-dagger-sensed",
+                    "mlp3-wide-dagger-dart"]  # fmt: skip
+    assert stages.sensed_variants() == ("mlp3-dagger-sensed",)  # trained with or without noise
     assert ReproduceSettings(quick=True, dagger=0).dagger_variants("KL") == []
     # one key per DAgger entry of the learning results, as results.json has always named them
     assert {v.key for v in VARIANTS.values() if v.dagger} == {
-        "dagger", "dagger_robust", "dagger_wide", "mlp3-wide-dagger-canopies"}  # fmt: skip
+        "dagger", "dagger_robust", "dagger_wide", "mlp3-wide-dagger-canopies",
+        "mlp3-dagger-sensed"}  # fmt: skip
 
 
 def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monkeypatch):
@@ -95,8 +100,12 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
 
 
 def test_a_row_that_cannot_be_is_refused():
-    with pytest.raises(ValueError, match="robust, among and dart are DAgger's"):
+    with pytest.raises(ValueError, match="robust, sensed, among and dart are DAgger's"):
         Variant("x", "mlp3", robust=True)
+    with pytest.raises(ValueError, match="robust, sensed, among and dart are DAgger's"):
+        Variant("x", "mlp3", sensed=True)
+    with pytest.raises(ValueError, match="sensed or robust, not both"):
+        Variant("x", "mlp3", dagger=True, sensed=True, robust=True)
     with pytest.raises(ValueError, match="of one stage"):
         Variant("x", "mlp3", dagger=True, among=(("C", 2),))
     with pytest.raises(ValueError, match="RL or taught by DAgger, not both"):

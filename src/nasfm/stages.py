@@ -30,6 +30,7 @@ __all__ = [
     "policy_stage",
     "rl_variants",
     "robust_variant",
+    "sensed_variants",
     "stage_of_type",
 ]
 
@@ -109,6 +110,11 @@ class Variant:
             without it (False), or either way (None).
         robust: DAgger flown under realistic flight on randomised vehicles (trained where the
             run's ``robust`` setting is on).
+        sensed: DAgger whose learner flies and sees the world sensed on board (``+seen``: its
+            features from the range sensor's memory and the camera's tracks, at the drone's own
+            estimate) while the privileged expert labels from the truth ("learning by
+            cheating"); the robustness study flies it only where the world is sensed, and in
+            the ideal simulator (its ratio's reference).
         among: (type, fresh environments per DAgger iteration) of test types it is also taught
             among — beyond the thesis's protocol, so never "ours" (the thesis keeps those
             types unseen); it flies beside ours on those types.
@@ -125,6 +131,7 @@ class Variant:
     dagger: bool = False
     dart: bool | None = None
     robust: bool = False
+    sensed: bool = False
     among: tuple[tuple[str, int], ...] = ()
     stages: tuple[str, ...] = ()
     best: int | None = None
@@ -132,8 +139,11 @@ class Variant:
     rl_of: str = ""
 
     def __post_init__(self) -> None:
-        if not self.dagger and (self.robust or self.among or self.dart is not None):
-            raise ValueError(f"variant {self.name}: robust, among and dart are DAgger's")
+        if not self.dagger and (self.robust or self.sensed or self.among
+                                or self.dart is not None):  # fmt: skip
+            raise ValueError(f"variant {self.name}: robust, sensed, among and dart are DAgger's")
+        if self.sensed and self.robust:
+            raise ValueError(f"variant {self.name}: flown sensed or robust, not both")
         if self.rl_of and self.dagger:
             raise ValueError(f"variant {self.name}: fine-tuned by RL or taught by DAgger, not both")
         if self.among and len(self.stages) != 1:
@@ -184,6 +194,7 @@ VARIANTS: dict[str, Variant] = {
         Variant("mlp3-dagger", "mlp3", dagger=True, dart=False, best=4, entry="dagger"),
         Variant("mlp3-dagger-dart", "mlp3", dagger=True, dart=True, best=3, entry="dagger"),
         Variant("mlp3-dagger-robust", "mlp3", dagger=True, robust=True, entry="dagger_robust"),
+        Variant("mlp3-dagger-sensed", "mlp3", dagger=True, sensed=True),
         Variant("mlp3-wide", "mlp3-wide"),
         Variant(
             "mlp3-wide-dagger", "mlp3-wide", dagger=True, dart=False, best=2, entry="dagger_wide"
@@ -232,6 +243,11 @@ def among_variants() -> dict[str, Variant]:
 def robust_variant() -> str:
     """The name of the variant flown under realistic flight (the robustness study shows it)."""
     return next(n for n, v in VARIANTS.items() if v.robust)
+
+
+def sensed_variants() -> tuple[str, ...]:
+    """The variants taught on the world sensed on board (:attr:`Variant.sensed`)."""
+    return tuple(n for n, v in VARIANTS.items() if v.sensed)
 
 
 def get_stage(name: str) -> Stage:

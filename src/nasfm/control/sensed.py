@@ -16,6 +16,12 @@ So its obstacles are only what the drone has sensed; of the people it keeps the 
 futures, placed where the drone sees the companion. Flown on the map (no ``+seen``) it plans
 on the map like the expert; with exact sensing, or people seen in the world frame, the offset
 is the people's measurement noise alone.
+
+:class:`SensedView` is the other way round, for a controller shown the truth that shows a part
+of itself what the drone senses (DAgger's learner of a sensed variant, labelled by the
+privileged expert from the truth: "learning by cheating"): flown under :func:`truth_flown` of
+some conditions, it computes their sensed world from the truth each frame, the same draws as a
+rollout under them.
 """
 
 from __future__ import annotations
@@ -24,10 +30,12 @@ import dataclasses
 
 import numpy as np
 
+from ..sim.conditions import Conditions, Disturbances
+from ..sim.sensing import SensingParams
 from ..sim.state import WorldBatch
 from .expert import ExpertController
 
-__all__ = ["SensedExpertController", "shifted"]
+__all__ = ["SensedExpertController", "SensedView", "shifted", "truth_flown"]
 
 
 def shifted(world: WorldBatch, offset: np.ndarray) -> WorldBatch:
@@ -60,3 +68,31 @@ class SensedExpertController(ExpertController):
         anchored = shifted(world, known - world.people_pos[:, 0])
         statics = dataclasses.replace(anchored.statics, people_mask=self._people_mask)
         return super().act(anchored.replace(statics=statics))
+
+
+def truth_flown(conditions: Conditions) -> Conditions:
+    """``conditions`` with exact sensing, their command latency kept: the same flight, wind and
+    delay, the controller shown the truth (it senses for itself with :class:`SensedView`)."""
+    exact = SensingParams(command_latency=conditions.sensing.command_latency)
+    return conditions.model_copy(update={"sensing": exact})
+
+
+class SensedView:
+    """The world as sensed under ``conditions`` (the drone's estimate and, with ``+seen``, the
+    range sensor's memory and the camera's tracks), computed from the true world each frame.
+
+    ``reset`` with the initial batch, then call once per frame with the true world; every draw
+    is counter-based, so it shows what a rollout under ``conditions`` would show.
+    """
+
+    def __init__(self, conditions: Conditions) -> None:
+        self.conditions = conditions
+        self._senses: Disturbances | None = None
+
+    def reset(self, world: WorldBatch) -> None:
+        self._senses = Disturbances(self.conditions, world)
+
+    def __call__(self, world: WorldBatch) -> WorldBatch:
+        if self._senses is None:
+            raise RuntimeError("SensedView: reset it with the initial batch first")
+        return self._senses.seen(world)

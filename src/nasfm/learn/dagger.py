@@ -13,6 +13,12 @@ each DAgger iteration:
 3. trains the policy again on the demonstrations plus every labelled state so far
    (train split only; validation and test stay the expert's demonstrations).
 
+With ``sensed`` the learner sees the world the drone senses on board (the iterations'
+conditions' ``+seen``: the range sensor's memory, the camera's tracks, at the drone's own
+estimate) while the expert labels from the truth, the privileged teacher of "learning by
+cheating" (Chen et al. 2019): the rollout shows the labeller the truth and the learner's view
+is computed from it (:class:`~nasfm.control.sensed.SensedView`).
+
 With ``noise`` > 0 the command flown also carries Gaussian noise of that standard deviation
 (m/s², per axis) while the labels stay the expert's clean commands: noise injection into the
 supervisor's rollouts (DART, Laskey et al. 2017). With ``beta = 1`` that is DART alone: the
@@ -32,6 +38,7 @@ import numpy as np
 
 from ..control.expert import ExpertController
 from ..control.nasfm import NASFMController
+from ..control.sensed import SensedView, truth_flown
 from ..perception.features import feature_vector
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.flight import FlightModel
@@ -60,6 +67,8 @@ class DAggerLabeller:
             stream: (seed, size) per group, sizes summing to the batch (None: one group of
             ``seed``). A group draws what it would draw flown alone in a batch of its size, so
             one batch of all groups flies each environment as the groups one by one would.
+        view: the learner's view of the world it is shown (None: that world, as the expert's;
+            a :class:`~nasfm.control.sensed.SensedView`: the world as the drone senses it).
     """
 
     name = "dagger"
@@ -72,6 +81,7 @@ class DAggerLabeller:
         noise: float = 0.0,
         seed: int | Sequence[int] = 0,
         groups: Sequence[tuple[int | Sequence[int], int]] | None = None,
+        view: SensedView | None = None,
     ) -> None:
         if not noise >= 0.0:
             raise ValueError(f"noise: {noise!r} m/s² is not a standard deviation >= 0")
@@ -81,6 +91,7 @@ class DAggerLabeller:
         self.noise = float(noise)
         self.seed = seed
         self.groups = None if groups is None else [(g, int(n)) for g, n in groups]
+        self.view = view
         self._rngs = self._streams()
         self.X: list[np.ndarray] = []
         self.Y: list[np.ndarray] = []
@@ -110,6 +121,8 @@ class DAggerLabeller:
     def reset(self, world: WorldBatch) -> None:
         self.learner.reset(world)
         self.expert.reset(world)
+        if self.view is not None:
+            self.view.reset(world)
         self._rngs = self._streams()
 
     def _own(self, world: WorldBatch, x: np.ndarray) -> np.ndarray:
@@ -122,9 +135,10 @@ class DAggerLabeller:
 
     def act(self, world: WorldBatch) -> np.ndarray:
         label = self.expert.act(world)
-        predicted = self.learner.predictor.predict(world)
-        x = feature_vector(world, predicted, self.learner.policy.layout, self.learner.features)
-        own = self._own(world, x)
+        seen = world if self.view is None else self.view(world)  # the learner's world
+        predicted = self.learner.predictor.predict(seen)
+        x = feature_vector(seen, predicted, self.learner.policy.layout, self.learner.features)
+        own = self._own(seen, x)
         running = ~world.done
         self.X.append(x[running])
         self.Y.append(label[running])
@@ -240,6 +254,7 @@ def dagger(
     name: str = "dagger",
     batch: int = 64,
     together: bool = True,
+    sensed: bool = False,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -273,6 +288,8 @@ def dagger(
         batch: environments that share a noise stream (and, randomised, a vehicle draw).
         together: fly all of an iteration's batches as one rollout (not randomised; the same
             episodes and labels as one rollout per batch, ``False``, in fewer steps).
+        sensed: the learner sees each iteration's conditions' sensed world, the expert
+            labels from the truth (module docstring; not with ``randomise``).
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
@@ -280,22 +297,27 @@ def dagger(
     every = [conditions] if isinstance(conditions, Conditions) else list(conditions)
     if randomise and not all(can_randomise(c) for c in every):
         raise ValueError("randomise: the ideal point mass has no vehicle to randomise")
+    if randomise and sensed:
+        raise ValueError("sensed: the learner's view cannot follow a randomised vehicle draw")
     data = base
     policy = start if start is not None else train(data, None)
     history = []
     for i in range(1, iterations + 1):
         b = _share(beta, i)
+        cond = every[(i - 1) % len(every)]
 
         def make(groups: list[tuple[int, int]], policy: Any = policy, b: float = b,
-                 i: int = i) -> DAggerLabeller:  # fmt: skip
+                 i: int = i, cond: Conditions = cond) -> DAggerLabeller:  # fmt: skip
             learner = NASFMController(FastModel(policy), predictor())
             streams = [((seed, i, k), n) for k, n in groups]
-            return DAggerLabeller(learner, ExpertController(), b, noise, streams[0][0], streams)
+            view = SensedView(cond) if sensed else None
+            return DAggerLabeller(learner, ExpertController(), b, noise, streams[0][0], streams,
+                                  view)  # fmt: skip
 
         flown = list(specs(i) if callable(specs) else specs)
-        cond = every[(i - 1) % len(every)]
         drawn = (seed, i) if randomise else None
-        episodes, draws, labellers, sizes = _fly(flown, make, batch, cond, drawn, together)
+        shown = truth_flown(cond) if sensed else cond  # the labeller sees the truth
+        episodes, draws, labellers, sizes = _fly(flown, make, batch, shown, drawn, together)
         X, Y, sources = _labelled(labellers, episodes, sizes, i)
         data = aggregate(data, X, Y, sources)
         history.append(_record(i, b, noise, len(X), episodes, cond, draws if randomise else None))

@@ -26,7 +26,7 @@ from ..learn.modelset import load_path_predictor
 from ..learn.options import VISITED_DETECTOR
 from ..learn.train import train_all
 from ..perception.predictor import ConstantVelocityPredictor
-from ..sim.conditions import PRESETS
+from ..sim.conditions import PRESETS, parse_conditions
 from ..sim.rollout import rollout
 from ..stages import STAGES, Variant
 from ..world.generate import generate, with_waits
@@ -37,6 +37,7 @@ from .settings import PARTS, STAGE_TYPES, ReproduceSettings, same_steps
 
 __all__ = [
     "ROBUST_CONDITIONS",
+    "SENSED_CONDITIONS",
     "DaggerJob",
     "Place",
     "ALSO_START",
@@ -184,6 +185,12 @@ def dagger_environments(
 #: What the robust variant's DAgger iterations fly under, in turn (one entry per iteration).
 ROBUST_CONDITIONS = ("quadrotor+mocap+gusts", "ardrone+onboard")
 
+#: What the sensed variant's DAgger iterations fly under, in turn (one entry per iteration):
+#: the world sensed on board on the thesis's point mass with its exact state (``exact+seen``),
+#: then the study's on-board presets (drifting odometry on the AR.Drone; mocap in gusts).
+SENSED_CONDITIONS = (parse_conditions(sensing="exact+seen"), PRESETS["ardrone+onboard+seen"],
+                     PRESETS["quadrotor+mocap+gusts+seen"])  # fmt: skip
+
 
 def _policy_dataset(demos: Path, stage: str, pred_path: str | None) -> Any:
     """A stage's policy dataset, the goal feature from the learned predictor (if any)."""
@@ -277,7 +284,9 @@ def dagger_stage(
     its train environments (cached): from the stage's behaviour-cloned ``variant.network``
     (``start``: its file, trained on the same dataset with the same settings, begun from
     instead of training it again); a robust variant flown under :data:`ROBUST_CONDITIONS`,
-    each batch on its own randomised vehicle and latency (:mod:`nasfm.sim.randomise`); one
+    each batch on its own randomised vehicle and latency (:mod:`nasfm.sim.randomise`); a
+    sensed one under :data:`SENSED_CONDITIONS`, its learner seeing the sensed world, the
+    expert labelling from the truth (:func:`~nasfm.learn.dagger.dagger`'s ``sensed``); one
     taught among test types also flies :meth:`ReproduceSettings.among_count` fresh
     environments of each per iteration. The iterations:
     :meth:`ReproduceSettings.dagger_iterations_of` its network."""
@@ -301,11 +310,13 @@ def dagger_stage(
         train = dagger_trainer(settings, base, model)
         t0 = time.perf_counter()
         conditions = [PRESETS[c] for c in ROBUST_CONDITIONS] if robust else settings.conditions
+        if variant.sensed:
+            conditions = list(SENSED_CONDITIONS)
         first = None if start is None else load_model(start, kind="policy", stage=stage)
         policy, data, history = dagger(
             base, specs, train, predictor, settings.dagger_iterations_of(model), log=log,
             noise=settings.dart, seed=settings.seed, conditions=conditions, start=first,
-            randomise=robust, name=name,
+            randomise=robust, name=name, sensed=variant.sensed,
         )  # fmt: skip
         policy.metadata["variant"] = name
         policy.metadata["dagger"] = history

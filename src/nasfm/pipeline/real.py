@@ -12,9 +12,10 @@
 3. **Table 8.6**: ``Real`` environments cut out of the recordings
    (:func:`nasfm.people.real.real_envs`; at most ``count``), flown by the baselines and
    the stage-KL policies with and without the safety filter (the set of
-   :func:`~nasfm.pipeline.robustness.study_controllers`); the learned rows use the
-   chosen predictor when it is constant velocity (a real-trained model lives outside the
-   model folder, so otherwise they keep the folder's and the report says so).
+   :func:`~nasfm.pipeline.robustness.study_controllers`, without its sensed rows); the
+   learned rows use the chosen predictor when it is constant velocity (a real-trained model
+   lives outside the model folder, so otherwise they keep the folder's and the report says
+   so).
 
 Without ``PATH`` the stages are skipped with one line. Each step is cached.
 """
@@ -34,7 +35,7 @@ from ..people.predictors import CV
 from ..people.real import real_envs
 from ..people.study import run_study
 from ..people.tracks import PeopleFileError, load_people, save_recordings
-from .robustness import SENSED_EXPERT, study_controllers
+from .robustness import study_controllers
 from .runner import Runner
 
 __all__ = ["REAL_STAGE", "real_people"]
@@ -93,8 +94,8 @@ def real_people(
     chosen = study["chosen"]["name"]
     log(f"people: predictor study ({'cached' if hit else 'run'}): chosen {chosen}")
     specs = real_envs(load_people(folder), count=count)
-    rows = study_controllers(REAL_STAGE, models_dir, quick)
-    rows.pop(SENSED_EXPERT)  # Table 8.6 flies the ideal simulator: the expert sees all anyway
+    # Table 8.6 flies the ideal simulator with no ratio to it: no sensed rows
+    rows = study_controllers(REAL_STAGE, models_dir, quick, sensed=False)
     if chosen == CV:
         rows = {n: dataclasses.replace(s, predictor="cv") if isinstance(s, LearnedSpec) else s
                 for n, s in rows.items()}  # fmt: skip

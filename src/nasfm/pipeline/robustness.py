@@ -6,9 +6,11 @@ type the stage is scored on, under every conditions of
 :data:`~nasfm.sim.conditions.STUDY_PRESETS` — the thesis's simulator (``ideal``), a quadrotor
 with motion capture, the same in gusts, and the AR.Drone on drifting on-board odometry, and the
 last two with the world sensed on board (``+seen``: obstacles from the range sensor, people
-from the camera), where the expert that plans on the sensed world (``expert-sensed``) flies too.
-With ``quick``, only the thesis's method (``mlp3``), the stage's best policy and the
-robust variant (``mlp3-dagger-robust``, where trained) stand for the learned ones. The DAgger
+from the camera), where the expert that plans on the sensed world (``expert-sensed``) and the
+variants taught on it (``mlp3-dagger-sensed``) fly too (there and in the ideal simulator
+only: :func:`flies_sensed`). With ``quick``, only the thesis's method (``mlp3``), the stage's best
+policy, the robust variant (``mlp3-dagger-robust``, where trained) and the sensed ones stand
+for the learned ones. The DAgger
 policies fly with the collision detector taught the states they visit, where the run trained
 it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
 space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly in
@@ -49,16 +51,16 @@ from ..evaluation.robustness import (
     robustness_summary,
 )
 from ..learn.options import VISITED_DETECTOR
-from ..sim.conditions import PRESETS, STUDY_PRESETS
+from ..sim.conditions import PRESETS, STUDY_PRESETS, Conditions
 from ..sim.rollout import PLAN_WITH
-from ..stages import POLICY_STAGES, STAGES, VARIANTS, ModelKind, robust_variant
+from ..stages import POLICY_STAGES, STAGES, VARIANTS, ModelKind, robust_variant, sensed_variants
 from ..world.generate import split_specs
 from ..world.splits import split_indices
 from .cache import cached_json
 from .closed_loop import THESIS_METHOD_ROW
 from .runner import Piece, Runner
 
-__all__ = ["robustness_by_stage", "robustness_rows", "study_controllers"]
+__all__ = ["flies_sensed", "robustness_by_stage", "robustness_rows", "study_controllers"]
 
 
 #: The study's row of the expert on the sensed world, flown under the on-board presets and in
@@ -66,13 +68,24 @@ __all__ = ["robustness_by_stage", "robustness_rows", "study_controllers"]
 SENSED_EXPERT = "expert-sensed"
 
 
-def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, Any]:
-    """Row name -> controller spec of the study (module docstring)."""
+def flies_sensed(conditions: Conditions) -> bool:
+    """Whether the sensed rows (the expert on the sensed world, the variants taught on it) fly
+    under ``conditions``: where the world is sensed on board, and in the ideal simulator (the
+    reference of their ratio)."""
+    return conditions.sensing.on_board or conditions.is_ideal
+
+
+def study_controllers(stage: str, models_dir: Path, quick: bool,
+                      sensed: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Row name -> controller spec of the study (module docstring); ``sensed``: with the
+    sensed rows (:data:`SENSED_EXPERT`, the variants taught on the sensed world, each over the
+    filter too), for a table that flies them (:func:`flies_sensed`)."""
     rows = stage_controllers(stage, str(models_dir), ablations=False)
-    policies = [n for n in rows if is_learned(n)]
+    taught = sensed_variants()
+    policies = [n for n in rows if is_learned(n) and (sensed or n not in taught)]
     if quick and policies:
         best = best_policy(policies)
-        kept = (THESIS_METHOD_ROW, best, robust_variant())
+        kept = (THESIS_METHOD_ROW, best, robust_variant(), *taught)
         policies = list(dict.fromkeys(p for p in kept if p in policies))
     out = {n: s for n, s in rows.items() if not is_learned(n)}
     visited = has_model(models_dir, ModelKind.COLLISION, "collision", VISITED_DETECTOR)
@@ -84,7 +97,8 @@ def study_controllers(stage: str, models_dir: Path, quick: bool) -> dict[str, An
         out[base] = spec
         name = base + SAFETY_SUFFIX
         out[name] = dataclasses.replace(spec, name=name, **ROW_VARIANTS[SAFETY_SUFFIX])
-    out[SENSED_EXPERT] = BaselineSpec(SENSED_EXPERT)  # flown where the world is sensed (and ideal)
+    if sensed:
+        out[SENSED_EXPERT] = BaselineSpec(SENSED_EXPERT)
     return out
 
 
@@ -153,11 +167,9 @@ def robustness_rows(
         if test == HOLD:  # (the stage's own test keeps the key it had)
             stage_key["test"] = {"name": HOLD, "walk_m": HOLD_WALK_M, "wait_s": HOLD_WAIT_S,
                                  "settle_s": HOLD_SETTLE_S}  # fmt: skip
-        controllers = study_controllers(stage, models_dir, quick)
         for label, cond in STUDY_PRESETS.items():
+            controllers = study_controllers(stage, models_dir, quick, sensed=flies_sensed(cond))
             for name, spec in controllers.items():
-                if name == SENSED_EXPERT and not (cond.sensing.on_board or cond.is_ideal):
-                    continue  # (in the ideal simulator too: its ratio's reference)
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": cache_key(spec), "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
