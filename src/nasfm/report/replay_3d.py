@@ -3,7 +3,9 @@
 :func:`replay_html` writes the page (plotly.js embedded, opens with no network): the
 obstacles, the floor, the goals, the companion's and the bots' trails, the drone's trail
 coloured by the proxemic score, animated markers with a play button and a frame slider,
-and the score over time in a second panel (see :mod:`.replay` for what replays share).
+and the score over time in a second panel; for an episode flown under on-board sensing, what
+the drone sensed, animated, with a button to hide it (:mod:`.replay_sensed`; see :mod:`.replay`
+for what replays share).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from ..io_utils import atomic_path
 from ..sim.episode import Episode
 from ..world.spec import EnvSpec
 from .meshes import box_mesh, cylinder_mesh, merge, sphere_mesh
+from .replay_sensed import add_sensed_traces, sensed_data, sensed_toggle
 from .replay_shared import (
     BOT_COLOUR,
     COMPANION_COLOUR,
@@ -240,12 +243,13 @@ def _moving_data(ep: Episode, metric: np.ndarray, t: int) -> list:
         go.Scatter3d(x=cx, y=cy, z=cz),
         go.Scatter3d(x=bx, y=by, z=bz),
         go.Scatter(x=[t * ep.dt], y=[metric[t]]),
+        *sensed_data(ep, t),  # the sensed layer, where the episode has one
     ]
 
 
 def _moving_traces(ep: Episode, metric: np.ndarray) -> list:
     """The moving traces, styled, at frame 0 (animation frames then update their coordinates)."""
-    drone, comp, bots, cursor = _moving_data(ep, metric, 0)
+    drone, comp, bots, cursor = _moving_data(ep, metric, 0)[:4]
     drone.update(mode="markers", name="drone", marker=dict(size=6, color=DRONE_COLOUR))
     comp.update(mode="lines", name="companion", line=dict(color=COMPANION_COLOUR, width=12))
     bots.update(mode="lines", name="bots", line=dict(color=BOT_COLOUR, width=12))
@@ -331,13 +335,16 @@ def replay_figure(ep: Episode) -> go.Figure:
         for tr in (drone, comp, bots):
             fig.add_trace(tr, row=1, col=1)
         fig.add_trace(cursor, row=2, col=1)
-        ids = list(range(first, first + 4))
+        sensed = add_sensed_traces(fig, ep)  # the sensed layer's, where the episode has one
+        ids = list(range(first, first + 4 + sensed))
         frames = subsample(ep.frames, MAX_ANIMATION_FRAMES)
         fig.frames = [
             go.Frame(data=_moving_data(ep, metric, t), traces=ids, name=str(t))
             for t in frames.tolist()
         ]
         fig.update_layout(**_animation_controls(ep, frames))
+        if sensed:
+            fig.update_layout(updatemenus=[*fig.layout.updatemenus, sensed_toggle(ids[4:])])
     fig.update_layout(
         title=episode_title(ep, metric),
         height=950,

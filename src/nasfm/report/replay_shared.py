@@ -18,9 +18,12 @@ __all__ = [
     "BOT_COLOUR",
     "COMPANION_COLOUR",
     "CONTACT_COLOUR",
+    "DETECTION_COLOUR",
     "DRONE_COLOUR",
     "GOAL_COLOUR",
+    "HIT_COLOUR",
     "PEOPLE",
+    "TRACK_COLOUR",
     "contact_frames",
     "episode_metric",
     "episode_title",
@@ -34,6 +37,10 @@ BOT_COLOUR = "#ff7f0e"
 DRONE_COLOUR = "#d62728"
 GOAL_COLOUR = "#2ca02c"
 CONTACT_COLOUR = "#e377c2"
+# the sensed layer (.replay_sensed): range returns, the camera's detections, the tracks
+HIT_COLOUR = "#9467bd"
+DETECTION_COLOUR = "#17becf"
+TRACK_COLOUR = "#bcbd22"
 
 
 def episode_metric(ep: Episode) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The top-down replay of an episode: one figure (matplotlib, Agg canvas; PNG, PDF or SVG).
 
 :func:`top_down_png` draws the obstacle footprints, the goals, the paths, the drone's path
-coloured by the proxemic score, start and end markers and the contacts (see :mod:`.replay`
+coloured by the proxemic score, start and end markers and the contacts, and, for an episode
+flown under on-board sensing, what the drone sensed (:mod:`.replay_sensed`; see :mod:`.replay`
 for what replays share).
 """
 
@@ -23,6 +24,7 @@ from ..io_utils import atomic_path
 from ..sim.episode import Episode
 from ..world.spec import EnvSpec
 from .meshes import footprint
+from .replay_sensed import draw_sensed_top_down
 from .replay_shared import (
     BOT_COLOUR,
     COMPANION_COLOUR,
@@ -161,6 +163,7 @@ def top_down_figure(ep: Episode) -> Figure:
     ax = fig.add_subplot()
     _draw_obstacles(ax, ep.env)
     _draw_people(ax, ep)
+    draw_sensed_top_down(ax, ep)
     _draw_drone(fig, ax, ep, metric)
     x0, x1, y0, y1 = extent(ep, margin=0.8)
     ax.set_xlim(x0, x1)
