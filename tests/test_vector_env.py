@@ -12,9 +12,11 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 import nasfm.gym  # noqa: F401  (registers the ids)
+from nasfm.config import SimParams
 from nasfm.gym import CompanionEnv
 from nasfm.gym_vector import CompanionVectorEnv, RewardParams
-from nasfm.sim.state import Contact, Outcome
+from nasfm.learn.vector_env import person_clearance
+from nasfm.sim.state import Contact, Outcome, from_specs
 from nasfm.world.spec import parse_env
 
 #: Mixed types, padded to other widths (bots, columns, goals); Collision ends on contact.
@@ -229,3 +231,76 @@ def test_nasfm_bench_vector_env_prints_its_figures_as_json():
     (row,) = out["vector"]
     assert row["env_type"] == "K" and row["random"]["env_steps_per_s"] > 0
     assert row["mlp"]["env_steps_per_s"] > 0 and out["sync_vector_env"]["num_envs"] == 8
+
+
+def test_person_clearance_beside_and_above_the_body():
+    people = [{"position": [0.0, 0.0], "goals": [[0.0, -6.0]]}]
+    sim = SimParams()
+    pp, rc = sim.people, sim.collision_radius
+    cases = {  # drone position -> clearance: beside, above the head, over its edge
+        (1.0, 0.0, 1.0): 1.0 - pp.radius - rc,
+        (0.0, 0.0, 2.5): 2.5 - pp.height - rc,
+        (pp.radius + 0.3, 0.0, pp.height + 0.4): 0.5 - rc,
+        (1.1, 0.0, 1.0): -rc - (pp.radius - 0.1),  # the person moved 1 m to it: inside
+    }
+    specs = [_env(drone={"position": list(p)}, companion=people[0]) for p in cases]
+    world = from_specs(specs, params=sim)
+    moved = world.people_pos.copy()
+    moved[3, 0, 0] = 1.0
+    world = world.replace(people_pos=moved)
+    np.testing.assert_allclose(person_clearance(world, sim), list(cases.values()), atol=1e-12)
+
+
+def _shaped_run(spec, reward: RewardParams, push):
+    """Fly one episode with a constant command; yields (world, reward, term, info)."""
+    vec = CompanionVectorEnv(1, specs=[spec], reward=reward)
+    vec.reset(seed=0)
+    while True:
+        _, rew, term, trunc, info = vec.step(np.asarray([push], np.float32))
+        assert not info["autoreset"].any()
+        yield vec.world, rew[0], term[0], info
+        if term[0] or trunc[0]:
+            return
+
+
+def test_safety_shaping_terms_and_the_end_on_person_contact():
+    """Proximity costs from the clearances, exact; one onset cost per contact begun; with
+    ``end_on_person`` the first frame touching the person ends the episode."""
+    r = RewardParams(person_cost=0, obstacle_cost=0, command_weight=0, person_onset_cost=7.0,
+                     obstacle_onset_cost=3.0, proximity_cost=2.0, obstacle_proximity_cost=0.5,
+                     proximity_margin=0.3)  # fmt: skip
+    sim = SimParams()
+    rc = sim.collision_radius
+
+    def closeness(c):
+        return (1 - np.clip(c / 0.3, 0, 1)) ** 2
+
+    for spec, push in ((INTO_PERSON, [0.0, 0.0, 0.0]), (INTO_COLUMN, [3.0, 0.0, 0.0])):
+        onsets, near, onset_frames = 0.0, 0, 0
+        for w, reward, term, info in _shaped_run(spec, r, push):  # noqa: B007 (the last)
+            d = w.drone_pos[0]
+            static = min(np.hypot(d[0] - 2.0, d[1] + 1.5) - 0.3, d[2]) - rc  # column, floor
+            expect = 2.0 * closeness(person_clearance(w, sim)[0])
+            if spec is INTO_COLUMN:
+                expect += 0.5 * closeness(static)
+            assert info["proximity_cost"][0] == pytest.approx(expect, abs=1e-9)
+            total = info["metric"][0] - info["proximity_cost"][0] - info["onset_cost"][0]
+            assert reward == pytest.approx(total, abs=1e-12)
+            onsets += info["onset_cost"][0]
+            onset_frames += info["onset_cost"][0] > 0
+            near += info["proximity_cost"][0] > 1.9
+        stats = info["episode_stats"]
+        if spec is INTO_COLUMN:  # one contact with the column, ended on it
+            assert term and stats["contacts_obstacle"][0] == 1 and onsets == 3.0 and near == 0
+        else:  # the person walked into the hovering drone: its contacts, each paid once
+            assert onsets == 7.0 * stats["contacts_person"][0] == 7.0 * onset_frames > 0
+            assert near > 0
+    # with end_on_person the first frame touching the person ends it, its outcome COLLISION
+    ending = r.model_copy(update={"end_on_person": True})
+    frames = list(_shaped_run(INTO_PERSON, ending, [0.0, 0.0, 0.0]))
+    for _, _, term, info in frames:
+        assert term == bool(info["contact"][0] & Contact.PERSON)
+    _, _, term, info = frames[-1]
+    assert term and len(frames) < 90 and info["onset_cost"][0] == 7.0
+    assert info["episode_stats"]["outcome"][0] == Outcome.COLLISION
+    assert info["outcome"][0] == Outcome.RUNNING  # the world itself goes on

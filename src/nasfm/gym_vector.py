@@ -30,17 +30,22 @@ batched ones, ``(num_envs, n)`` and ``(num_envs, 3)``.
 
 **Reward** of environment ``i`` in a step (:class:`RewardParams`)::
 
-    reward = metric - contact_cost - command_cost
+    reward = metric - contact_cost - command_cost - proximity_cost - onset_cost
     metric       = the proxemic score of the new frame, in [0, 1] (SPEC §8, the thesis's
                    objective: the single environment's whole reward)
     contact_cost = person_cost   if the drone touches a person in the new frame
                  + obstacle_cost if it touches an obstacle, the floor or the bounds
     command_cost = command_weight * |a_t - a_(t-1)|² / a_max²   (a: the command clipped to
                    the action space; a_(-1) = 0, the hover of the start)
+    proximity_cost, onset_cost: the safety shaping, 0 by default (a smooth cost as the
+                   drone's clearance to a person or an obstacle falls below a margin, a cost
+                   per contact begun; ``end_on_person`` ends an episode at a person contact:
+                   :mod:`nasfm.learn.vector_env`; the RL fine-tuning turns them on)
 
 Each term is in ``info`` as an array of shape ``(num_envs,)``: ``metric``, ``contact_cost``,
-``command_cost``; with ``contact`` (:class:`~nasfm.sim.state.Contact` bits), ``outcome``
-(:class:`~nasfm.sim.state.Outcome`), ``time`` (s), ``env_index`` (the generator's index of
+``command_cost``, ``proximity_cost``, ``onset_cost``; with ``contact``
+(:class:`~nasfm.sim.state.Contact` bits), ``outcome`` (:class:`~nasfm.sim.state.Outcome`),
+``time`` (s), ``env_index`` (the generator's index of
 the environment played) and ``autoreset`` (True where the observation is a reset one).
 
 **Ends.** ``terminated`` where the companion reached its last goal or the drone touched

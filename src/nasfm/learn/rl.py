@@ -56,6 +56,7 @@ from .vector_env import KIND_NAMES, BatchedCompanionEnv, RewardParams
 
 __all__ = [
     "RL_INDEX_START",
+    "RL_REWARD",
     "RL_SUFFIX",
     "PPOConfig",
     "fine_tune_file",
@@ -67,6 +68,15 @@ __all__ = [
 #: DAgger's fresh environments, the experiments' (from 20000) and the fresh environments the
 #: report's headline rows fly (:data:`~nasfm.world.splits.FRESH_START`, 1,000,000 on).
 RL_INDEX_START = 2_000_000
+
+#: The reward PPO fine-tunes on: the batched environment's, with its safety shaping on
+#: (:class:`~nasfm.learn.vector_env.RewardParams`; the frame's metric is at most 1).
+RL_REWARD = RewardParams(
+    person_onset_cost=50.0,
+    obstacle_onset_cost=5.0,
+    proximity_cost=2.0,
+    obstacle_proximity_cost=0.5,
+)
 
 #: What fine-tuning adds to the base's variant name (``mlp3-dagger`` -> ``mlp3-dagger-rl``).
 RL_SUFFIX = "-rl"
@@ -103,7 +113,7 @@ class PPOConfig(Frozen):
     seed: int = Field(0, ge=0, description="torch, noise, minibatches and environment resets")
     env_seed: int = Field(0, ge=0, description="the environments' generator seed")
     threads: int = Field(1, ge=1, description="torch threads (a fixed count: deterministic)")
-    reward: RewardParams = RewardParams()
+    reward: RewardParams = RL_REWARD
 
 
 @contextlib.contextmanager

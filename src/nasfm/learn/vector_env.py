@@ -15,6 +15,22 @@ from ``[index_start, 2³¹ − 1)`` (past every thesis set: never a validation o
 environment), ``passers_by`` and ``waits`` mark the environments generated with passers-by
 crossing the companion's path (:func:`~nasfm.world.generate.generate`) and with the companion
 standing at its goals (:func:`~nasfm.world.generate.with_waits`).
+
+**Safety shaping** (:class:`RewardParams`; every weight 0 by default, so the Gymnasium
+adapter's reward stays the metric minus the per-frame contact and command costs; the RL
+fine-tuning sets them, :data:`nasfm.learn.rl.RL_REWARD`). With ``c_p`` the drone's clearance to
+the nearest person's body (the people's cylinders, radius and height of ``PeopleParams``, less
+the drone's ``collision_radius``: 0 at contact) and ``c_o`` its clearance to the static world
+(solids, floor, bounds: :func:`~nasfm.world.geometry.clearance`, less ``collision_radius``)::
+
+    proximity_cost = proximity_cost          * (1 - clip(c_p / proximity_margin, 0, 1))²
+                   + obstacle_proximity_cost * (1 - clip(c_o / proximity_margin, 0, 1))²
+    onset_cost     = person_onset_cost   per contact with a person begun in the frame
+                   + obstacle_onset_cost per contact with anything else begun
+
+both subtracted from the reward and each in ``info`` as its own term (``proximity_cost``,
+``onset_cost``). ``end_on_person``: a frame touching a person ends the episode (terminated; its
+``episode_stats`` outcome COLLISION), so the value of what would follow is lost too.
 """
 
 from __future__ import annotations
@@ -31,16 +47,27 @@ from ..sim.engine import step
 from ..sim.repack import put
 from ..sim.state import CONTACT_KINDS, Contact, Outcome, WorldBatch, from_specs
 from ..world.generate import generate, with_waits
+from ..world.geometry import clearance
 from ..world.metric import proxemic_score
 from ..world.spec import EnvSpec
 
-__all__ = ["KIND_NAMES", "BatchedCompanionEnv", "RewardParams", "seeded_rng"]
+__all__ = [
+    "KIND_NAMES",
+    "TERMS",
+    "BatchedCompanionEnv",
+    "RewardParams",
+    "person_clearance",
+    "seeded_rng",
+]
 
 #: The kinds of contact the episode statistics count, in the tables' order.
 KIND_NAMES: tuple[str, ...] = tuple(name for _, name in CONTACT_KINDS)
 #: The contact bits of each kind of ``KIND_NAMES``, in its order.
 _KIND_BITS = np.array([int(bit) for bit, _ in CONTACT_KINDS], dtype=np.int8)
+_PERSON_KIND = KIND_NAMES.index("person")
 _OBSTACLE_BITS = int(Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS)
+#: The reward's terms, each an array in ``info`` (the metric added, the others subtracted).
+TERMS = ("metric", "contact_cost", "command_cost", "proximity_cost", "onset_cost")
 #: Highest index a reset draws (the single environment's bound).
 INDEX_BOUND = 2**31 - 1
 
@@ -55,6 +82,39 @@ class RewardParams(Frozen):
     command_weight: float = Field(
         0.01, ge=0, description="times |a_t - a_(t-1)|² / a_max², the command's change"
     )
+    person_onset_cost: float = Field(0.0, ge=0, description="per contact with a person begun")
+    obstacle_onset_cost: float = Field(
+        0.0, ge=0, description="per contact with an obstacle, the floor or the bounds begun"
+    )
+    proximity_cost: float = Field(
+        0.0, ge=0, description="per frame at zero clearance to a person, falling to 0 at the margin"
+    )
+    obstacle_proximity_cost: float = Field(
+        0.0, ge=0, description="per frame at zero clearance to the static world, likewise"
+    )
+    proximity_margin: float = Field(
+        0.3, gt=0, description="clearance (beyond contact) where the proximity costs start, m"
+    )
+    end_on_person: bool = Field(False, description="a frame touching a person ends the episode")
+
+
+def person_clearance(world: WorldBatch, sim: SimParams) -> np.ndarray:
+    """(B,) m: the drone's sphere's clearance to the nearest person's cylinder (0 at contact,
+    negative inside; +inf with no person)."""
+    pp = sim.people
+    d = world.drone_pos
+    rel = world.people_pos - d[:, None, :2]
+    side = np.sqrt(np.sum(rel * rel, axis=2)) - pp.radius
+    up = (d[:, 2] - pp.height)[:, None]
+    outside = np.hypot(np.maximum(side, 0.0), np.maximum(up, 0.0))
+    dist = np.where((side > 0) | (up > 0), outside, np.maximum(side, up))
+    dist = np.where(world.people_mask, dist, np.inf)
+    return dist.min(axis=1, initial=np.inf) - sim.collision_radius
+
+
+def _closeness(c: np.ndarray, margin: float) -> np.ndarray:
+    """(1 - clip(c / margin, 0, 1))²: 1 at contact, 0 from the margin on."""
+    return (1.0 - np.clip(c / margin, 0.0, 1.0)) ** 2
 
 
 def seeded_rng(seed: int | None) -> np.random.Generator:
@@ -220,10 +280,9 @@ class BatchedCompanionEnv:
             rows = np.flatnonzero(mask)
         fresh_obs = self._restart(rows)
         obs = fresh_obs if rows.size == self.num_envs else self._observe(self.world)
-        zero = np.zeros(self.num_envs)
         reset = np.zeros(self.num_envs, dtype=bool)
         reset[rows] = True
-        return obs, self._info(zero, zero, zero, reset)
+        return obs, self._info({k: np.zeros(self.num_envs) for k in TERMS}, reset)
 
     # ------------------------------------------------------------------------- the step
 
@@ -237,12 +296,10 @@ class BatchedCompanionEnv:
         predicted = world.companion_pos + world.companion_vel * self.feature_params.horizon
         return feature_vector(world, predicted, self.layout, self.feature_params).astype(np.float32)
 
-    def _info(self, metric, contact_cost, command_cost, autoreset) -> dict[str, Any]:
+    def _info(self, terms: dict[str, np.ndarray], autoreset) -> dict[str, Any]:
         w = self.world
         return {
-            "metric": metric,
-            "contact_cost": contact_cost,
-            "command_cost": command_cost,
+            **terms,
             "contact": w.contact.copy(),
             "outcome": w.outcome.copy(),
             "time": w.time,
@@ -250,24 +307,43 @@ class BatchedCompanionEnv:
             "autoreset": autoreset,
         }
 
-    def _costs(self, command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = self.reward_params
-        bits = self.world.contact.astype(np.int64)
+    def _terms(self, command: np.ndarray, onset: np.ndarray) -> dict[str, np.ndarray]:
+        """The reward's terms of the new frame (see the module and ``gym_vector``)."""
+        r, w = self.reward_params, self.world
+        bits = w.contact.astype(np.int64)
         contact_cost = (r.person_cost * ((bits & int(Contact.PERSON)) != 0)
                         + r.obstacle_cost * ((bits & _OBSTACLE_BITS) != 0))  # fmt: skip
         change = np.sum((command - self._command) ** 2, axis=1) / self.sim_params.a_max**2
-        return contact_cost, r.command_weight * change
+        proximity = np.zeros(self.num_envs)
+        if r.proximity_cost > 0:
+            c = person_clearance(w, self.sim_params)
+            proximity += r.proximity_cost * _closeness(c, r.proximity_margin)
+        if r.obstacle_proximity_cost > 0:
+            c = clearance(w.solids, w.drone_pos[:, None, :])[:, 0]
+            c -= self.sim_params.collision_radius
+            proximity += r.obstacle_proximity_cost * _closeness(c, r.proximity_margin)
+        person = onset[:, _PERSON_KIND]
+        onset_cost = (r.person_onset_cost * person
+                      + r.obstacle_onset_cost * (onset.sum(axis=1) - person))  # fmt: skip
+        return {
+            "metric": self._metric(w),
+            "contact_cost": contact_cost,
+            "command_cost": r.command_weight * change,
+            "proximity_cost": proximity,
+            "onset_cost": onset_cost,
+        }
 
-    def _episode_stats(self, done: np.ndarray, reward: np.ndarray) -> dict[str, np.ndarray]:
+    def _episode_stats(
+        self, done: np.ndarray, reward: np.ndarray, onset: np.ndarray, person_end: np.ndarray
+    ) -> dict[str, np.ndarray]:
         """Book the step, then the ended episodes' figures (zero where ``done`` is False)."""
-        bits = self.world.contact
-        onset = (bits[:, None] & _KIND_BITS) & ~(self._contact[:, None] & _KIND_BITS)
-        self._ep_contacts += onset != 0
-        self._contact = bits.copy()
+        self._ep_contacts += onset
+        self._contact = self.world.contact.copy()
         self._ep_return += reward
+        outcome = np.where(person_end, np.int8(Outcome.COLLISION), self.world.outcome)
         stats: dict[str, np.ndarray] = {
             "metric": np.where(done, self._ep_metric / np.maximum(self._ep_frames, 1), 0.0),
-            "outcome": np.where(done, self.world.outcome, 0).astype(np.int8),
+            "outcome": np.where(done, outcome, 0).astype(np.int8),
             "length": np.where(done, self._ep_frames - 1, 0),
             "return": np.where(done, self._ep_return, 0.0),
         }
@@ -287,20 +363,25 @@ class BatchedCompanionEnv:
             command[rows] = 0.0
         self._world = step(self.world, command, self.sim_params)
         command = np.clip(command, -a, a)
-        metric = self._metric(self._world)
-        contact_cost, command_cost = self._costs(command)
         stepped = ~self._autoreset
-        for term in (metric, contact_cost, command_cost):
+        bits = self._world.contact
+        onset = ((bits[:, None] & _KIND_BITS) & ~(self._contact[:, None] & _KIND_BITS)) != 0
+        onset &= stepped[:, None]
+        terms = self._terms(command, onset)
+        for term in terms.values():
             term[rows] = 0.0
-        reward = metric - contact_cost - command_cost
+        reward = terms["metric"] - sum(v for k, v in terms.items() if k != "metric")
         self._command = command
-        self._ep_metric += np.where(stepped, metric, 0.0)
+        self._ep_metric += np.where(stepped, terms["metric"], 0.0)
         self._ep_frames += stepped
         outcome = self._world.outcome
-        terminated = stepped & ((outcome == Outcome.REACHED) | (outcome == Outcome.COLLISION))
+        person_end = stepped & (outcome == Outcome.RUNNING) & self.reward_params.end_on_person
+        person_end &= (bits & int(Contact.PERSON)) != 0
+        ended = (outcome == Outcome.REACHED) | (outcome == Outcome.COLLISION) | person_end
+        terminated = stepped & ended
         truncated = stepped & (outcome == Outcome.TIMEOUT)
         done = terminated | truncated
-        stats = self._episode_stats(done, reward)
+        stats = self._episode_stats(done, reward, onset, person_end)
         obs = self._observe(self._world)
         reset = np.zeros(self.num_envs, dtype=bool)
         info: dict[str, Any] = {}
@@ -309,7 +390,7 @@ class BatchedCompanionEnv:
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in ended.tolist():  # Gymnasium's layout: one array per ended environment
                 final_obs[i] = obs[i].copy()
-            info["final_info"] = self._info(metric, contact_cost, command_cost, reset.copy())
+            info["final_info"] = self._info(terms, reset.copy())
             info["final_info"]["episode_stats"] = stats
             info.update(final_obs=final_obs, _final_obs=done, _final_info=done)
             rows = ended
@@ -317,6 +398,6 @@ class BatchedCompanionEnv:
             obs[rows] = self._restart(rows)
             reset[rows] = True
         self._autoreset = np.zeros(self.num_envs, dtype=bool) if self.same_step else done
-        info.update(self._info(metric, contact_cost, command_cost, reset))
+        info.update(self._info(terms, reset))
         info.update(episode_stats=stats, _episode_stats=done)
         return obs, reward, terminated, truncated, info
