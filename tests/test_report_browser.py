@@ -5,7 +5,8 @@ The report is written by :func:`nasfm.report.reproduce.write_report` from a smal
 ``chromium`` driven by Playwright: every table has body cells, Markdown is rendered
 (no literal ``**`` or ``---``), the page logs no console error (nor a warning of
 plotly's, such as ``Invalid color specifier``) and requests nothing
-outside ``file://``, and each replay page draws a plotly 3-D scene.
+outside ``file://``, and each replay page draws a plotly 3-D scene; the page of an episode
+that carries a sensed layer draws it and its button hides it.
 
 ``python tests/test_report_browser.py REPORT_DIR`` prints the same findings for any
 report folder.
@@ -28,7 +29,9 @@ from nasfm.evaluation.controllers import is_filtered, is_learned
 from nasfm.evaluation.evaluate import episode_rows, summarise
 from nasfm.pipeline.closed_loop import choose, row_slug
 from nasfm.pipeline.reproduce import summarise_by_stage
+from nasfm.report.replay_sensed import HITS_NAME, TOGGLE_LABELS
 from nasfm.report.reproduce import write_report
+from nasfm.sim.episode import Ragged, SensedLayer
 from nasfm.sim.state import Outcome
 from test_store import make_episode  # the hand-built episode of the store tests
 
@@ -53,6 +56,19 @@ TYPES = {("AB", "A"): 2, ("AB", "B"): 2, ("D", "D"): 2}
 CONTROLLERS = {"expert": 0.0, "mlp3": 0.3, "mlp5": 0.6, "mlp5 + safety filter": 0.1}
 #: The showcase episodes (each gets a top-down figure and a replay page).
 SHOWN = {("A-0000", "mlp5"), ("D-0000", "mlp3")}
+#: The showcase episode that carries a sensed layer (what the drone sensed on board).
+SENSED = ("D-0000", "mlp3")
+
+
+def _sensed_layer(ep: Any) -> SensedLayer:
+    """A hand-built layer: a scan every 15 frames of points on a wall at y = 3 m, the bots
+    detected and tracked where they are."""
+    T = ep.frames
+    scanned = np.arange(T) % 15 == 0
+    wall = np.column_stack([np.linspace(0.0, 6.0, 40), np.full(40, 3.0), np.full(40, 1.0)])
+    hits = [wall + [0.05 * t, 0.0, 0.0] if scanned[t] else np.empty((0, 3)) for t in range(T)]
+    bots = [ep.people_pos[t, 1:] for t in range(T)]
+    return SensedLayer(scanned, Ragged.of(hits, 3), Ragged.of(bots, 2), Ragged.of(bots, 2))
 
 
 def _episodes() -> list[tuple[str, str, str, str, Any]]:
@@ -67,6 +83,8 @@ def _episodes() -> list[tuple[str, str, str, str, Any]]:
                 ep = dataclasses.replace(
                     base, drone_pos=pos, contact=contact, controller=c, outcome=Outcome.REACHED
                 )
+                if (f"{t}-{i:04d}", c) == SENSED:
+                    ep = dataclasses.replace(ep, sensed=_sensed_layer(ep))
                 out.append((stage, t, f"{t}-{i:04d}", c, ep))
     return out
 
@@ -164,6 +182,17 @@ def _read(browser: Any, report: Path) -> dict[str, Any]:
         replay, seen = _open(browser, Path(href.removeprefix("file://")))
         replay.wait_for_selector(".js-plotly-plot .gl-container canvas")
         replay.wait_for_timeout(2000)  # plotly's warnings come while the scene settles
+        names = replay.evaluate(
+            "() => document.querySelector('.js-plotly-plot').data.map(d => d.name)"
+        )
+        hidden = None
+        if HITS_NAME in names:  # the sensed layer's button hides its traces
+            replay.click(f"text={TOGGLE_LABELS[1]}")
+            replay.wait_for_timeout(500)
+            hidden = replay.evaluate(
+                "() => document.querySelector('.js-plotly-plot').data"
+                ".filter(d => d.legendgroup === 'sensed').map(d => d.visible)"
+            )
         found["replays"].append(
             {
                 "page": href.rsplit("/", 1)[-1],
@@ -176,6 +205,8 @@ def _read(browser: Any, report: Path) -> dict[str, Any]:
                 "title": replay.evaluate(
                     "() => document.querySelector('.js-plotly-plot').layout.title.text"
                 ),
+                "names": names,
+                "sensed_hidden": hidden,
                 "console_errors": seen["errors"],
                 "remote_requests": [u for u in seen["requests"] if not u.startswith(LOCAL)],
             }
@@ -208,6 +239,12 @@ def test_two_replay_pages_draw_a_scene_without_errors(found):
         assert r["scene"] and r["traces"] >= 8, r
         assert r["console_errors"] == [], r
         assert r["remote_requests"] == [], r
+
+
+def test_the_sensed_episodes_page_draws_the_layer_and_its_button_hides_it(found):
+    with_layer = [r for r in found["replays"] if HITS_NAME in r["names"]]
+    assert len(with_layer) == 1 and " · mlp3 · " in with_layer[0]["title"], found["replays"]
+    assert with_layer[0]["sensed_hidden"] == [False, False, False]
 
 
 def test_replay_titles_carry_the_row_name_and_contacts(found):
