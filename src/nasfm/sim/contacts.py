@@ -17,7 +17,7 @@ from numba import njit
 from ..world.geometry import env_bounds_nearest, solid_nearest, surface_normal, trunk_nearest
 from .state import Contact, Outcome
 
-__all__ = ["bookkeeping_phase", "contact_phase"]
+__all__ = ["bookkeeping_phase", "contact_env", "contact_phase"]
 
 _OBSTACLE = np.int8(Contact.OBSTACLE)
 _FLOOR = np.int8(Contact.FLOOR)
@@ -105,6 +105,14 @@ def contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, p
         if touched:
             bits |= _BOUNDS
     return x, y, z, vx, vy, vz, bits
+
+
+@njit(cache=True)
+def contact_env(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc):
+    """:func:`contact_phase` compiled once on its own, for the kernels that call it (the
+    phased path's contacts kernel and the sub-stepped models' fused step): its compile is
+    paid once, not once per kernel. ``b`` is an int64 (``np.int64(b)`` from a ``prange``)."""
+    return contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc)
 
 
 # ----------------------------------------------------------------------------- bookkeeping

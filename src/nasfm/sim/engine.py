@@ -12,10 +12,13 @@
 4. **bookkeeping** (:func:`nasfm.sim.contacts.bookkeeping_phase`): counters, time, done and
    outcome.
 
-Two paths run these phases. With the ideal point mass the step is one fused numba kernel,
-parallel over environments, that inlines the four phase functions (speed). Any other flight
+Three paths run these phases. With the ideal point mass the step is one fused numba kernel,
+parallel over environments, that inlines the four phase functions (speed). Under the
+quadrotor and the AR.Drone (:data:`nasfm.sim.fused_flight.FUSED`) the people kernel runs, then
+one kernel flies, resolves contacts and keeps the books per environment. Any other flight
 model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
-bookkeeping kernel; both paths give bit-identical batches for the ideal model (tested).
+bookkeeping kernel (:func:`step_phased`, the reference); every path gives batches
+bit-identical to it (tested: ``tests/test_sim.py``, ``tests/test_quad_fused.py``).
 Each environment is computed by the same sequential code whatever batch it sits in, so a
 batch of N environments gives exactly the episodes of N runs of one; padded entries are
 skipped, never added as zeros. The statics are passed on, never copied.
@@ -32,13 +35,14 @@ from numba import njit, prange
 
 from .._threads import threads_for
 from ..config import SimParams
-from .contacts import bookkeeping_phase, contact_phase
+from .contacts import bookkeeping_phase, contact_env, contact_phase
 from .flight import FlightModel, FlightState
 from .flight.ideal import IdealFlight, ideal_step
+from .fused_flight import FUSED, fly_fused
 from .people import people_args, people_phase
 from .state import State, WorldBatch
 
-__all__ = ["step", "step_people"]
+__all__ = ["step", "step_people", "step_phased"]
 
 _DEFAULT = SimParams()
 
@@ -132,9 +136,9 @@ def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc,
             o_vel[b, i] = vel[b, i]
         if done[b]:
             continue
-        x, y, z, vx, vy, vz, bits = contact_phase(b, pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0],
-                                                  vel[b, 1], vel[b, 2], people_pos, people_mask,
-                                                  solids, pr, ph, rc)  # fmt: skip
+        x, y, z, vx, vy, vz, bits = contact_env(np.int64(b), pos[b, 0], pos[b, 1], pos[b, 2],
+                                                vel[b, 0], vel[b, 1], vel[b, 2], people_pos,
+                                                people_mask, solids, pr, ph, rc)  # fmt: skip
         o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
         o_vel[b, 0], o_vel[b, 1], o_vel[b, 2] = vx, vy, vz
         o_bits[b] = bits
@@ -194,6 +198,23 @@ def step(
             environment, or ``world`` was built for another ``dt``, or ``wind`` is given
             for the ideal point mass.
     """
+    return _step(world, accel, params, flight, wind, True)
+
+
+def step_phased(
+    world: WorldBatch,
+    accel: np.ndarray,
+    params: SimParams = _DEFAULT,
+    flight: FlightModel | None = None,
+    wind: np.ndarray | None = None,
+) -> WorldBatch:
+    """:func:`step` by the phased path whatever the flight model: people kernel ->
+    ``flight.integrate`` -> contacts kernel -> bookkeeping kernel. The reference the fused
+    paths equal bit for bit (tests, benchmarks); :func:`step` is the one to fly."""
+    return _step(world, accel, params, flight, wind, False)
+
+
+def _step(world, accel, params, flight, wind, fused: bool) -> WorldBatch:
     accel = _check(world, accel, params)
     s, x = world.state, world.statics
     st = (s.step, s.people_pos, s.people_vel, s.people_target, s.goal_index, s.wait_left)
@@ -210,7 +231,7 @@ def step(
     solids = x.solids.arrays
     flight = flight if flight is not None else IdealFlight.of(params)
     threads_for(world.batch_size)
-    if type(flight) is IdealFlight:
+    if fused and type(flight) is IdealFlight:
         if wind is not None:
             raise ValueError("wind: the ideal point mass obeys its command; use a flight model")
         d = s.drone
@@ -220,15 +241,22 @@ def step(
                       o_people, o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
-        drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk)
+        drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk,
+                        fused)  # fmt: skip
     return WorldBatch(world.statics, _new_state(drone, o_people, o_bk))
 
 
-def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk):
-    """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel."""
+def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk, fused):
+    """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel (with
+    ``fused`` and a model of :data:`FUSED`: people kernel -> its fused kernel)."""
     s = world.state
     reached = np.empty(world.batch_size, dtype=np.bool_)
     _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
+    if fused and type(flight) in FUSED:
+        people = (o_people[0], sx[0], solids)
+        cp = (pp[1], pp[2], params.collision_radius)
+        return fly_fused(flight, s.drone, accel, wind, s.done, params.dt, people, cp, reached, bk,
+                         o_bk)  # fmt: skip
     running = ~s.done
     flown = flight.integrate(s.drone, accel, params.dt, running, wind)
     flown = flown.replace(acc=np.where(running[:, None], flown.acc, 0.0))

@@ -40,7 +40,7 @@ from .base import FlightState, SubSteppedFlight, batch_pos_vel
 from .ideal import low_pass
 from .vehicles import ARDRONE, ARDroneParams
 
-__all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState"]
+__all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState", "control_step"]
 
 #: 63 % rise time of the horizontal velocity after a step of v_cmd, default parameters, s
 RISE_TIME_ARDRONE = 0.34
@@ -63,7 +63,7 @@ class ARDroneState(FlightState):
 
 
 @njit(cache=True, inline="always")
-def _control_step(x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax_c, ay_c, az_c, wx, wy, dt, n_sub,
+def control_step(x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax_c, ay_c, az_c, wx, wy, dt, n_sub,
                   P):  # fmt: skip
     """One control step of one drone: the ROS node's integration, then ``n_sub`` sub-steps of
     the on-board loop. Returns the position, velocity, velocity command and tilt after it."""
@@ -117,7 +117,7 @@ def _ardrone_kernel(
             o_tilt[b, 0] = tilt[b, 0]
             o_tilt[b, 1] = tilt[b, 1]
             continue
-        x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = _control_step(
+        x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = control_step(
             pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
             v_cmd[b, 0], v_cmd[b, 1], v_cmd[b, 2], tilt[b, 0], tilt[b, 1],
             cmd[b, 0], cmd[b, 1], cmd[b, 2], wind[b, 0], wind[b, 1], dt, n_sub, P,
@@ -143,7 +143,7 @@ def _plan_kernel(pos, vel, v_cmd, tilt, hold, plans, sm, frames, dt, n_sub, P, o
         for k in range(plans.shape[1]):
             for _ in range(frames):
                 ax, ay, az = low_pass(sm, ax, ay, az, plans, m, k)
-                x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = _control_step(
+                x, y, z, vx, vy, vz, cx, cy, cz, tx, ty = control_step(
                     x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax, ay, az, 0.0, 0.0, dt, n_sub, P
                 )
             out[m, k, 0], out[m, k, 1], out[m, k, 2] = x, y, z

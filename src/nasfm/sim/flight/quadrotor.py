@@ -60,7 +60,14 @@ from .ideal import IdealFlight
 from .quadrotor_dynamics import autopilot, axpy, derivative, param_vector, rk4_step
 from .vehicles import CRAZYFLIE, QuadrotorParams
 
-__all__ = ["INTEGRATORS", "RISE_TIME_CRAZYFLIE", "QuadrotorFlight", "QuadrotorState"]
+__all__ = [
+    "INTEGRATORS",
+    "RISE_TIME_CRAZYFLIE",
+    "QuadrotorFlight",
+    "QuadrotorState",
+    "fly_env",
+    "write_env",
+]
 
 #: sub-step integrators: classical Runge-Kutta (4th order) and explicit midpoint (2nd order)
 INTEGRATORS = ("rk4", "midpoint")
@@ -87,6 +94,73 @@ class QuadrotorState(FlightState):
     rotor: np.ndarray
 
 
+@njit(cache=True)
+def fly_env(b, pos, vel, quat, rate, rotor, cmd, wind, h, n_sub, rk4, P, mixer, rpos, rdir):
+    """Environment b's ``n_sub`` sub-steps of ``h`` s from the arrays' row b (the module docstring).
+
+    Returns:
+        (s, px, py, pz): the 14-tuple (v, q, Ω, ω) of :mod:`.quadrotor_dynamics` and the
+        position, m, after the control step (before the simulator's contacts).
+
+    Compiled once on its own (``b`` an int64: ``np.int64(b)`` from a ``prange``) and called by
+    this model's kernel and the step's fused kernel (:mod:`nasfm.sim.fused_flight`): its
+    compile, most of the model's, is paid once; the call costs nothing beside 8 sub-steps.
+    """
+    px = pos[b, 0]
+    py = pos[b, 1]
+    pz = pos[b, 2]
+    s = (
+        vel[b, 0], vel[b, 1], vel[b, 2], quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3],
+        rate[b, 0], rate[b, 1], rate[b, 2], rotor[b, 0], rotor[b, 1], rotor[b, 2], rotor[b, 3],
+    )  # fmt: skip
+    ax = cmd[b, 0]
+    ay = cmd[b, 1]
+    az = cmd[b, 2]
+    wdx = wind[b, 0]
+    wdy = wind[b, 1]
+    wdz = wind[b, 2]
+    for _ in range(n_sub):
+        # the autopilot's rotor setpoints are held over the sub-step
+        c = autopilot(s, ax, ay, az, P, mixer)
+        k1 = derivative(s, c, wdx, wdy, wdz, P, rpos, rdir)
+        if rk4:  # classical Runge-Kutta
+            s2 = axpy(s, k1, 0.5 * h)
+            k2 = derivative(s2, c, wdx, wdy, wdz, P, rpos, rdir)
+            s3 = axpy(s, k2, 0.5 * h)
+            k3 = derivative(s3, c, wdx, wdy, wdz, P, rpos, rdir)
+            s4 = axpy(s, k3, h)
+            k4 = derivative(s4, c, wdx, wdy, wdz, P, rpos, rdir)
+            # position: its slopes are the stage velocities
+            px += h / 6.0 * (s[0] + 2.0 * s2[0] + 2.0 * s3[0] + s4[0])
+            py += h / 6.0 * (s[1] + 2.0 * s2[1] + 2.0 * s3[1] + s4[1])
+            pz += h / 6.0 * (s[2] + 2.0 * s2[2] + 2.0 * s3[2] + s4[2])
+            s = rk4_step(s, k1, k2, k3, k4, h)
+        else:  # explicit midpoint (second order)
+            s2 = axpy(s, k1, 0.5 * h)
+            k2 = derivative(s2, c, wdx, wdy, wdz, P, rpos, rdir)
+            px += h * s2[0]
+            py += h * s2[1]
+            pz += h * s2[2]
+            s = rk4_step(s, k2, k2, k2, k2, h)
+        if pz < 0.0:  # ground: no falling through z = 0
+            pz = 0.0
+            if s[2] < 0.0:
+                s = (s[0], s[1], 0.0) + s[3:]
+    return s, px, py, pz
+
+
+@njit(cache=True, inline="always")
+def write_env(b, s, vel, dt, o_acc, o_quat, o_rate, o_rotor):
+    """Environment b's realised mean acceleration (against ``vel``, m/s), attitude, rates and
+    rotor speeds from the sub-steps' 14-tuple ``s``."""
+    for i in range(3):
+        o_acc[b, i] = (s[i] - vel[b, i]) / dt
+        o_rate[b, i] = s[7 + i]
+    for i in range(4):
+        o_quat[b, i] = s[3 + i]
+        o_rotor[b, i] = s[10 + i]
+
+
 @njit(cache=True, parallel=True)
 def _quad_kernel(
     pos, vel, acc, quat, rate, rotor, cmd, wind, active, dt, n_sub, rk4, P, mixer, rpos, rdir,
@@ -105,56 +179,14 @@ def _quad_kernel(
                 o_quat[b, i] = quat[b, i]
                 o_rotor[b, i] = rotor[b, i]
             continue
-        px = pos[b, 0]
-        py = pos[b, 1]
-        pz = pos[b, 2]
-        s = (
-            vel[b, 0], vel[b, 1], vel[b, 2], quat[b, 0], quat[b, 1], quat[b, 2], quat[b, 3],
-            rate[b, 0], rate[b, 1], rate[b, 2], rotor[b, 0], rotor[b, 1], rotor[b, 2], rotor[b, 3],
-        )  # fmt: skip
-        ax = cmd[b, 0]
-        ay = cmd[b, 1]
-        az = cmd[b, 2]
-        wdx = wind[b, 0]
-        wdy = wind[b, 1]
-        wdz = wind[b, 2]
-        for _ in range(n_sub):
-            # the autopilot's rotor setpoints are held over the sub-step
-            c = autopilot(s, ax, ay, az, P, mixer)
-            k1 = derivative(s, c, wdx, wdy, wdz, P, rpos, rdir)
-            if rk4:  # classical Runge-Kutta
-                s2 = axpy(s, k1, 0.5 * h)
-                k2 = derivative(s2, c, wdx, wdy, wdz, P, rpos, rdir)
-                s3 = axpy(s, k2, 0.5 * h)
-                k3 = derivative(s3, c, wdx, wdy, wdz, P, rpos, rdir)
-                s4 = axpy(s, k3, h)
-                k4 = derivative(s4, c, wdx, wdy, wdz, P, rpos, rdir)
-                # position: its slopes are the stage velocities
-                px += h / 6.0 * (s[0] + 2.0 * s2[0] + 2.0 * s3[0] + s4[0])
-                py += h / 6.0 * (s[1] + 2.0 * s2[1] + 2.0 * s3[1] + s4[1])
-                pz += h / 6.0 * (s[2] + 2.0 * s2[2] + 2.0 * s3[2] + s4[2])
-                s = rk4_step(s, k1, k2, k3, k4, h)
-            else:  # explicit midpoint (second order)
-                s2 = axpy(s, k1, 0.5 * h)
-                k2 = derivative(s2, c, wdx, wdy, wdz, P, rpos, rdir)
-                px += h * s2[0]
-                py += h * s2[1]
-                pz += h * s2[2]
-                s = rk4_step(s, k2, k2, k2, k2, h)
-            if pz < 0.0:  # ground: no falling through z = 0
-                pz = 0.0
-                if s[2] < 0.0:
-                    s = (s[0], s[1], 0.0) + s[3:]
+        s, px, py, pz = fly_env(np.int64(b), pos, vel, quat, rate, rotor, cmd, wind, h, n_sub,
+                                rk4, P, mixer, rpos, rdir)  # fmt: skip
         o_pos[b, 0] = px
         o_pos[b, 1] = py
         o_pos[b, 2] = pz
         for i in range(3):
             o_vel[b, i] = s[i]
-            o_acc[b, i] = (s[i] - vel[b, i]) / dt
-            o_rate[b, i] = s[7 + i]
-        for i in range(4):
-            o_quat[b, i] = s[3 + i]
-            o_rotor[b, i] = s[10 + i]
+        write_env(b, s, vel, dt, o_acc, o_quat, o_rate, o_rotor)
 
 
 class QuadrotorFlight(SubSteppedFlight):
