@@ -1,7 +1,9 @@
 """``nasfm replay EP.parquet --out page.html``: a replay of a recorded episode.
 
 The output format follows the extension of ``--out``: ``.html`` gives the
-interactive 3-D page, ``.png``/``.pdf``/``.svg`` the top-down figure.
+interactive 3-D page, ``.png``/``.pdf``/``.svg`` the top-down figure. An episode flown
+under on-board sensing (``nasfm simulate --sensing ...+seen --out``) also shows what the
+drone sensed: its range returns, detections and tracks (a button hides them on the page).
 """
 
 from __future__ import annotations
@@ -22,7 +24,10 @@ def replay(
         ..., "--out", "-o", help="Replay to write: .html (3-D page) or .png/.pdf/.svg (top-down)."
     ),
 ) -> None:
-    """Write a replay of a recorded episode: an interactive 3-D page or a top-down figure."""
+    """Write a replay of a recorded episode: an interactive 3-D page or a top-down figure.
+
+    Flown under on-board sensing (--sensing ...+seen), it also shows what the drone sensed.
+    """
     # imported here so that `nasfm --help` does not pay for plotly and matplotlib
     from ..episodes.store import load_episode
     from ..io_utils import check_output
