@@ -24,6 +24,7 @@ from nasfm.report.replay_3d import MAX_ANIMATION_FRAMES, replay_figure, replay_h
 from nasfm.report.replay_shared import subsample
 from nasfm.report.replay_top_down import top_down_figure
 from nasfm.sim.conditions import parse_conditions
+from nasfm.sim.episode import Ragged
 from nasfm.sim.rollout import rollout
 from nasfm.sim.sensed_record import HIT_RESOLUTION, SCAN_RECORD_S
 from nasfm.world.spec import parse_env
@@ -101,6 +102,18 @@ def test_the_layer_saves_and_loads_back_equal_and_a_map_episode_has_none(sensed,
     save_episode(on_map, tmp_path / "map.parquet")
     assert not set(SENSED) & set(read_episode_table(tmp_path / "map.parquet").column_names)
     assert load_episode(tmp_path / "map.parquet").sensed is None
+
+
+def test_a_layer_that_does_not_fit_its_episode_is_not_written(sensed, tmp_path):
+    layer = sensed.sensed
+    short = dataclasses.replace(layer, tracks=Ragged.of([np.zeros((1, 2))] * 3, 2))
+    with pytest.raises(ValueError, match=r"episode\.sensed\.tracks: 3 rows of \(2,\) points"):
+        save_episode(dataclasses.replace(sensed, sensed=short), tmp_path / "x.parquet")
+    lying = Ragged(layer.hits.values, layer.hits.offsets + 1)
+    with pytest.raises(ValueError, match=r"episode\.sensed\.hits: offsets are not 0"):
+        save_episode(dataclasses.replace(sensed, sensed=dataclasses.replace(layer, hits=lying)),
+                     tmp_path / "x.parquet")  # fmt: skip
+    assert not (tmp_path / "x.parquet").exists()
 
 
 def test_a_file_written_before_the_layer_loads():

@@ -42,6 +42,11 @@ def sensed_columns(layer: SensedLayer, T: int) -> list[tuple[pa.Field, pa.Array]
                 f"episode.sensed.{attr}: {rag.rows} rows of {values.shape[1:]} points, "
                 f"expected {T} rows of ({dim},)"
             )
+        steps = np.diff(rag.offsets)
+        if rag.offsets[0] != 0 or (steps < 0).any() or rag.offsets[-1] != len(values):
+            raise ValueError(
+                f"episode.sensed.{attr}: offsets are not 0, non-decreasing, {len(values)} last"
+            )
         offsets = pa.array(np.asarray(rag.offsets, dtype=np.int64) * dim, type=pa.int32())
         arr = pa.ListArray.from_arrays(offsets, pa.array(values.reshape(-1), type=pa.float32()))
         field = pa.field(col, pa.list_(pa.float32()), nullable=False, metadata={"unit": unit})
