@@ -101,7 +101,7 @@ def sensed_traces(ep: Episode) -> list:
     if not traces:
         return []
     hits, det, trk = traces
-    hits.update(mode="markers", name=HITS_NAME, marker=dict(size=1.6, color=HIT_COLOUR))
+    hits.update(mode="markers", name=HITS_NAME, marker=dict(size=2.5, color=HIT_COLOUR))
     det.update(mode="markers", name=DETECTIONS_NAME,
                marker=dict(size=4, symbol="x", color=DETECTION_COLOUR))  # fmt: skip
     trk.update(mode="markers", name=TRACKS_NAME,
