@@ -186,3 +186,33 @@ def test_a_residual_that_cannot_fold_is_refused_before_training(base):
     linear = deploy_models.datasets(n=300)["policy"]
     with pytest.raises(ValueError, match="tanh MLP policy"):
         ResidualActorCritic(fit("policy", "linear", linear))
+
+
+def test_the_realistic_part_flies_its_draws_and_the_batch_is_its_parts_joined():
+    config = PPOConfig(num_envs=8, realistic=0.5, realistic_groups=2, seed=3)
+    env = training_env("KL", config)
+    ideal, *real = env.parts
+    assert [p.num_envs for p in env.parts] == [4, 2, 2] and ideal.conditions is None
+    for p in real:  # quadrotor + mocap + gusts, each its own vehicle and latency draw
+        c = p.conditions
+        assert (c.flight, c.wind.mode, c.sensing.mode) == ("quadrotor", "gusts", "mocap")
+        assert c.sensing.command_latency in (1, 2) and c.vehicle
+    assert real[0].conditions != real[1].conditions
+    assert env.env_types == training_env("KL", PPOConfig(num_envs=8)).env_types
+    alone = training_env("KL", config).parts  # the same parts, stepped one by one
+    obs, _ = env.reset(seed=5)
+    starts = (0, 4, 6)
+    parts = [p.reset(seed=5 + lo)[0] for p, lo in zip(alone, starts, strict=True)]
+    np.testing.assert_array_equal(obs, np.concatenate(parts))
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        act = rng.uniform(-2.0, 2.0, (8, 3))
+        obs, reward, *_, info = env.step(act)
+        each = [p.step(act[lo : lo + p.num_envs]) for p, lo in zip(alone, starts, strict=True)]
+        np.testing.assert_array_equal(obs, np.concatenate([o[0] for o in each]))
+        np.testing.assert_array_equal(reward, np.concatenate([o[1] for o in each]))
+    # a realistic environment is observed as sensed (mocap), rewarded as it truly is
+    p = env.parts[1]
+    assert not np.allclose(obs[4:6], p._observe(p.world))
+    np.testing.assert_array_equal(info["metric"][4:6], p._metric(p.world))
+    np.testing.assert_array_equal(obs[:4], ideal._observe(ideal.world))

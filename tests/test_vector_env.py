@@ -15,7 +15,7 @@ import nasfm.gym  # noqa: F401  (registers the ids)
 from nasfm.config import SimParams
 from nasfm.gym import CompanionEnv
 from nasfm.gym_vector import CompanionVectorEnv, RewardParams
-from nasfm.learn.vector_env import person_clearance
+from nasfm.learn.rl_reward import person_clearance
 from nasfm.sim.state import Contact, Outcome, from_specs
 from nasfm.world.spec import parse_env
 

@@ -46,11 +46,12 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from ..config import Frozen, SimParams
+from ..config import Frozen
 from ..io_utils import atomic_write_text
 from ..sim.state import Contact
 from ..stages import model_stem, policy_stage
 from .models import Model, load_model, save_model
+from .rl_envs import RL_INDEX_START, ConcatEnv, training_env
 from .rl_policy import ResidualActorCritic, fold
 from .vector_env import KIND_NAMES, BatchedCompanionEnv, RewardParams
 
@@ -64,10 +65,6 @@ __all__ = [
     "training_env",
 ]
 
-#: The least generator index of an RL training environment: past every thesis set (< 1000),
-#: DAgger's fresh environments, the experiments' (from 20000) and the fresh environments the
-#: report's headline rows fly (:data:`~nasfm.world.splits.FRESH_START`, 1,000,000 on).
-RL_INDEX_START = 2_000_000
 
 #: The reward PPO fine-tunes on: the batched environment's, with its safety shaping on
 #: (:class:`~nasfm.learn.vector_env.RewardParams`; the frame's metric is at most 1).
@@ -114,6 +111,14 @@ class PPOConfig(Frozen):
     env_seed: int = Field(0, ge=0, description="the environments' generator seed")
     threads: int = Field(1, ge=1, description="torch threads (a fixed count: deterministic)")
     reward: RewardParams = RL_REWARD
+    realistic: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="part of the batch flown under randomised realistic "
+        "conditions (quadrotor + mocap + gusts, vehicle and latency drawn: nasfm.learn.rl_envs)",
+    )
+    realistic_groups: int = Field(4, ge=1, description="vehicle draws in the realistic part")
 
 
 @contextlib.contextmanager
@@ -127,22 +132,6 @@ def _torch_session(threads: int) -> Iterator[None]:
     finally:
         torch.use_deterministic_algorithms(prev[1])
         torch.set_num_threads(prev[0])
-
-
-def training_env(
-    stage: str, config: PPOConfig, sim: SimParams | None = None
-) -> BatchedCompanionEnv:
-    """The batch a stage's policy fine-tunes in (see the module)."""
-    s = policy_stage(stage)
-    k = len(s.train_types)
-    n = config.num_envs
-    types = [s.train_types[i % k] for i in range(n)]
-    second = [(i // k) % 2 == 1 for i in range(n)]
-    waits = [second[i] and types[i] in s.dagger_waits for i in range(n)]
-    return BatchedCompanionEnv(n, types, seed=config.env_seed, layout=s.layout,
-                               reward=config.reward, sim_params=sim,
-                               index_start=RL_INDEX_START, passers_by=second,
-                               waits=waits)  # fmt: skip
 
 
 def _record(steps: int, t0: float, frames: np.ndarray, ended: dict[str, list], reward: float,
@@ -297,7 +286,7 @@ def train_ppo(
     base: Model,
     stage: str,
     config: PPOConfig | None = None,
-    env: BatchedCompanionEnv | None = None,
+    env: BatchedCompanionEnv | ConcatEnv | None = None,
     log: Callable[[str], None] | None = None,
 ) -> tuple[Model, ResidualActorCritic, list[dict[str, Any]]]:
     """Fine-tune ``base`` by PPO for ``config.steps`` env-steps (see the module).

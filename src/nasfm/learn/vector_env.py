@@ -16,47 +16,36 @@ environment), ``passers_by`` and ``waits`` mark the environments generated with 
 crossing the companion's path (:func:`~nasfm.world.generate.generate`) and with the companion
 standing at its goals (:func:`~nasfm.world.generate.with_waits`).
 
-**Safety shaping** (:class:`RewardParams`; every weight 0 by default, so the Gymnasium
-adapter's reward stays the metric minus the per-frame contact and command costs; the RL
-fine-tuning sets them, :data:`nasfm.learn.rl.RL_REWARD`). With ``c_p`` the drone's clearance to
-the nearest person's body (the people's cylinders, radius and height of ``PeopleParams``, less
-the drone's ``collision_radius``: 0 at contact) and ``c_o`` its clearance to the static world
-(solids, floor, bounds: :func:`~nasfm.world.geometry.clearance`, less ``collision_radius``)::
-
-    proximity_cost = proximity_cost          * (1 - clip(c_p / proximity_margin, 0, 1))²
-                   + obstacle_proximity_cost * (1 - clip(c_o / proximity_margin, 0, 1))²
-    onset_cost     = person_onset_cost   per contact with a person begun in the frame
-                   + obstacle_onset_cost per contact with anything else begun
-
-both subtracted from the reward and each in ``info`` as its own term (``proximity_cost``,
-``onset_cost``). ``end_on_person``: a frame touching a person ends the episode (terminated; its
-``episode_stats`` outcome COLLISION), so the value of what would follow is lost too.
+**Safety shaping**: the reward's terms beyond the metric, each in ``info``, are
+:mod:`nasfm.learn.rl_reward`'s (0 by default, so the Gymnasium adapter's reward is the metric
+minus the per-frame contact and command costs; the RL fine-tuning sets them,
+:data:`nasfm.learn.rl.RL_REWARD`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from pydantic import Field
 
-from ..config import FeatureParams, Frozen, SimParams
+from ..config import FeatureParams, SimParams
 from ..perception.features import Layout, feature_vector, feature_width
+from ..sim.conditions import Conditions, Disturbances
 from ..sim.engine import step
 from ..sim.repack import put
 from ..sim.state import CONTACT_KINDS, Contact, Outcome, WorldBatch, from_specs
 from ..world.generate import generate, with_waits
-from ..world.geometry import clearance
 from ..world.metric import proxemic_score
 from ..world.spec import EnvSpec
+from .rl_reward import RewardParams, obstacle_closeness, person_closeness
 
 __all__ = [
     "KIND_NAMES",
     "TERMS",
     "BatchedCompanionEnv",
     "RewardParams",
-    "person_clearance",
     "seeded_rng",
 ]
 
@@ -72,49 +61,14 @@ TERMS = ("metric", "contact_cost", "command_cost", "proximity_cost", "onset_cost
 INDEX_BOUND = 2**31 - 1
 
 
-class RewardParams(Frozen):
-    """The reward of the batched environment: the proxemic metric minus costs."""
-
-    person_cost: float = Field(10.0, ge=0, description="per frame touching a person")
-    obstacle_cost: float = Field(
-        1.0, ge=0, description="per frame touching an obstacle, the floor or the bounds"
-    )
-    command_weight: float = Field(
-        0.01, ge=0, description="times |a_t - a_(t-1)|² / a_max², the command's change"
-    )
-    person_onset_cost: float = Field(0.0, ge=0, description="per contact with a person begun")
-    obstacle_onset_cost: float = Field(
-        0.0, ge=0, description="per contact with an obstacle, the floor or the bounds begun"
-    )
-    proximity_cost: float = Field(
-        0.0, ge=0, description="per frame at zero clearance to a person, falling to 0 at the margin"
-    )
-    obstacle_proximity_cost: float = Field(
-        0.0, ge=0, description="per frame at zero clearance to the static world, likewise"
-    )
-    proximity_margin: float = Field(
-        0.3, gt=0, description="clearance (beyond contact) where the proximity costs start, m"
-    )
-    end_on_person: bool = Field(False, description="a frame touching a person ends the episode")
-
-
-def person_clearance(world: WorldBatch, sim: SimParams) -> np.ndarray:
-    """(B,) m: the drone's sphere's clearance to the nearest person's cylinder (0 at contact,
-    negative inside; +inf with no person)."""
-    pp = sim.people
-    d = world.drone_pos
-    rel = world.people_pos - d[:, None, :2]
-    side = np.sqrt(np.sum(rel * rel, axis=2)) - pp.radius
-    up = (d[:, 2] - pp.height)[:, None]
-    outside = np.hypot(np.maximum(side, 0.0), np.maximum(up, 0.0))
-    dist = np.where((side > 0) | (up > 0), outside, np.maximum(side, up))
-    dist = np.where(world.people_mask, dist, np.inf)
-    return dist.min(axis=1, initial=np.inf) - sim.collision_radius
-
-
-def _closeness(c: np.ndarray, margin: float) -> np.ndarray:
-    """(1 - clip(c / margin, 0, 1))²: 1 at contact, 0 from the margin on."""
-    return (1.0 - np.clip(c / margin, 0.0, 1.0)) ** 2
+def _spliced(state, fresh, rows: np.ndarray):
+    """A batched state dataclass with its ``rows`` taken from ``fresh`` (new arrays)."""
+    changes = {}
+    for f in dataclasses.fields(state):
+        a = getattr(state, f.name).copy()
+        a[rows] = getattr(fresh, f.name)
+        changes[f.name] = a
+    return dataclasses.replace(state, **changes)
 
 
 def seeded_rng(seed: int | None) -> np.random.Generator:
@@ -148,6 +102,11 @@ class BatchedCompanionEnv:
         index_start: the least generator index a reset draws.
         passers_by: per environment (or for all), generated with passers-by.
         waits: per environment (or for all), its companion stands at its goals.
+        conditions: what every environment of the batch flies under (the flight model, the
+            sensing and its command latency, the wind: :class:`~nasfm.sim.conditions.Conditions`,
+            e.g. a :func:`~nasfm.sim.randomise.randomised` draw); the observation is then the
+            sensed world's, the reward the true one's. None: the ideal drone, exactly sensed.
+            Not with ``same_step`` nor with on-board sensing (``+seen``).
     """
 
     def __init__(
@@ -165,6 +124,7 @@ class BatchedCompanionEnv:
         index_start: int = 0,
         passers_by: bool | Sequence[bool] = False,
         waits: bool | Sequence[bool] = False,
+        conditions: Conditions | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"CompanionVectorEnv: num_envs must be ≥ 1, got {num_envs}")
@@ -183,6 +143,11 @@ class BatchedCompanionEnv:
         self.index_start = int(index_start)
         self.passers_by = _flags(passers_by, num_envs, "passers_by")
         self.waits = _flags(waits, num_envs, "waits")
+        if conditions is not None and (same_step or conditions.sensing.on_board):
+            raise ValueError("CompanionVectorEnv: conditions only with NEXT_STEP, not +seen")
+        self.conditions = None if conditions is None or conditions.is_ideal else conditions
+        self._flight = None if self.conditions is None else self.conditions.flight_model()
+        self._senses: Disturbances | None = None
         self.layout = Layout(layout)
         self.obs_width = feature_width(self.layout)
         self.reward_params = reward or RewardParams()
@@ -244,7 +209,7 @@ class BatchedCompanionEnv:
             index = int(self._rngs[i].integers(self.index_start, INDEX_BOUND))
             self.env_index[i] = index
             specs.append(self._generate(i, index))
-        return from_specs(specs, params=self.sim_params)
+        return from_specs(specs, params=self.sim_params, flight=self._flight)
 
     def _restart(self, rows: np.ndarray) -> np.ndarray:
         """Start new episodes in ``rows``; returns their first observations (k, n)."""
@@ -260,7 +225,16 @@ class BatchedCompanionEnv:
         self._ep_return[rows] = 0.0
         self._ep_contacts[rows] = 0
         self._autoreset[rows] = False
-        return self._observe(fresh)
+        if self.conditions is None:
+            return self._observe(fresh)
+        senses = Disturbances(self.conditions, fresh)
+        if self._senses is None or rows.size == self.num_envs:
+            self._senses = senses
+        else:  # the sensor's and the gusts' state of the new episodes spliced in
+            for name in ("_sensor", "_gusts"):
+                setattr(self._senses, name, _spliced(getattr(self._senses, name),
+                                                     getattr(senses, name), rows))  # fmt: skip
+        return np.zeros((rows.size, self.obs_width), np.float32)  # observed once all are in
 
     def reset(
         self,
@@ -279,7 +253,10 @@ class BatchedCompanionEnv:
                 raise ValueError(f"reset_mask must have shape ({self.num_envs},), {mask.shape}")
             rows = np.flatnonzero(mask)
         fresh_obs = self._restart(rows)
-        obs = fresh_obs if rows.size == self.num_envs else self._observe(self.world)
+        if self._senses is not None:
+            obs = self._observe(self._senses.seen(self.world))
+        else:
+            obs = fresh_obs if rows.size == self.num_envs else self._observe(self.world)
         reset = np.zeros(self.num_envs, dtype=bool)
         reset[rows] = True
         return obs, self._info({k: np.zeros(self.num_envs) for k in TERMS}, reset)
@@ -316,12 +293,9 @@ class BatchedCompanionEnv:
         change = np.sum((command - self._command) ** 2, axis=1) / self.sim_params.a_max**2
         proximity = np.zeros(self.num_envs)
         if r.proximity_cost > 0:
-            c = person_clearance(w, self.sim_params)
-            proximity += r.proximity_cost * _closeness(c, r.proximity_margin)
+            proximity += r.proximity_cost * person_closeness(w, self.sim_params, r)
         if r.obstacle_proximity_cost > 0:
-            c = clearance(w.solids, w.drone_pos[:, None, :])[:, 0]
-            c -= self.sim_params.collision_radius
-            proximity += r.obstacle_proximity_cost * _closeness(c, r.proximity_margin)
+            proximity += r.obstacle_proximity_cost * obstacle_closeness(w, self.sim_params, r)
         person = onset[:, _PERSON_KIND]
         onset_cost = (r.person_onset_cost * person
                       + r.obstacle_onset_cost * (onset.sum(axis=1) - person))  # fmt: skip
@@ -361,7 +335,12 @@ class BatchedCompanionEnv:
         if rows.size:
             command = command.copy()
             command[rows] = 0.0
-        self._world = step(self.world, command, self.sim_params)
+        if self._senses is None:
+            self._world = step(self.world, command, self.sim_params)
+        else:  # the command as the drone receives it (late), the wind over the step
+            wind = self._senses.air(self.world)
+            flown = self._senses.command(command)
+            self._world = step(self.world, flown, self.sim_params, self._flight, wind)
         command = np.clip(command, -a, a)
         stepped = ~self._autoreset
         bits = self._world.contact
@@ -382,7 +361,7 @@ class BatchedCompanionEnv:
         truncated = stepped & (outcome == Outcome.TIMEOUT)
         done = terminated | truncated
         stats = self._episode_stats(done, reward, onset, person_end)
-        obs = self._observe(self._world)
+        obs = self._observe(self._world) if self._senses is None else None
         reset = np.zeros(self.num_envs, dtype=bool)
         info: dict[str, Any] = {}
         if self.same_step and done.any():
@@ -395,8 +374,12 @@ class BatchedCompanionEnv:
             info.update(final_obs=final_obs, _final_obs=done, _final_info=done)
             rows = ended
         if rows.size:
-            obs[rows] = self._restart(rows)
+            fresh_obs = self._restart(rows)
+            if obs is not None:
+                obs[rows] = fresh_obs
             reset[rows] = True
+        if self._senses is not None:
+            obs = self._observe(self._senses.seen(self._world))
         self._autoreset = np.zeros(self.num_envs, dtype=bool) if self.same_step else done
         info.update(self._info(terms, reset))
         info.update(episode_stats=stats, _episode_stats=done)
