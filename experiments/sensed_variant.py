@@ -1,0 +1,125 @@
+"""The policy taught on what the drone senses (``mlp3-dagger-sensed``) against DAgger on the map.
+
+    python experiments/sensed_variant.py [--stage KL] [--train 8] [--iterations 2]
+        [--epochs 30] [--count 10] [--seed 11] [--time-limit 30]
+
+A small run of one stage's learning (the quick run's sizes by default): the expert's
+demonstrations on ``--train`` train environments of each of the stage's train types (and one
+validation one each), the 3-layer policy cloned from them, then DAgger from it twice with the
+pipeline's trainer and environments — on the map in the ideal simulator (``mlp3-dagger``), and
+with the learner flying and seeing the world sensed on board under
+:data:`~nasfm.pipeline.learning.SENSED_CONDITIONS` in turn while the privileged expert labels
+from the truth (``mlp3-dagger-sensed``). Every flight is cut to ``--time-limit`` s. Both then
+fly ``--count`` fresh environments of each of the stage's test types (the experiments' own,
+``dev_envs.dev_specs``), with constant velocity as their path predictor and no collision
+override (the same for both), ideal and under the on-board presets; one line per row: the mean
+proxemic metric, its ratio to the same policy's ideal metric, episodes with any contact, with
+an obstacle and with a person, and the seconds it took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from dev_envs import dev_specs
+
+from nasfm.control import make_controller
+from nasfm.control.expert import ExpertController
+from nasfm.control.nasfm import NASFMController
+from nasfm.learn.dagger import dagger
+from nasfm.learn.datasets import build_policy_dataset
+from nasfm.learn.fastmlp import FastModel
+from nasfm.learn.train import train_all
+from nasfm.perception.predictor import ConstantVelocityPredictor
+from nasfm.pipeline.learning import SENSED_CONDITIONS, dagger_environments, dagger_trainer
+from nasfm.pipeline.settings import ReproduceSettings
+from nasfm.sim.conditions import IDEAL, PRESETS
+from nasfm.sim.rollout import rollout
+from nasfm.sim.state import Contact
+from nasfm.stages import STAGES
+from nasfm.world.generate import generate
+from nasfm.world.splits import split_indices
+
+OBSTACLE = Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS
+#: row -> the presets it flies, the first its ideal reference
+ROWS = {
+    "mlp3-dagger": ("ideal", "ardrone+onboard", "ardrone+onboard+seen"),
+    "mlp3-dagger-sensed": ("ideal", "ardrone+onboard+seen", "quadrotor+mocap+gusts+seen"),
+    "expert-sensed": ("ideal", "ardrone+onboard+seen"),
+}
+
+
+def _cut(spec, limit: float):
+    return spec.model_copy(update={"time_limit": min(spec.time_limit, limit)})
+
+
+def _taught(args: argparse.Namespace) -> dict[str, object]:
+    """The two DAgger policies of the stage, from one cloned policy."""
+    stage = STAGES[args.stage]
+    envs = [(t, i) for t in stage.train_types for i in split_indices(t, "train", args.train)]
+    envs += [(t, split_indices(t, "val", 1)[0]) for t in stage.train_types]
+    t0 = time.perf_counter()
+    demos = rollout([_cut(generate(t, i, args.seed), args.time_limit) for t, i in envs],
+                    ExpertController())  # fmt: skip
+    base = build_policy_dataset(args.stage, demos)
+    settings = ReproduceSettings(quick=True, epochs=args.epochs, seed=args.seed)
+    cloned = train_all("policy", base, epochs=args.epochs, seed=args.seed, models=["mlp3"])
+    print(f"demonstrations and cloning: {time.perf_counter() - t0:.0f} s", flush=True)
+    train_envs = sorted({(t, i) for t, i in envs[: len(envs) - len(stage.train_types)]})
+    fresh = dagger_environments(train_envs, args.seed, waits=stage.dagger_waits)
+
+    def specs(i: int) -> list:
+        return [_cut(s, args.time_limit) for s in fresh(i)]
+
+    out = {}
+    runs = (("mlp3-dagger", [IDEAL], False), ("mlp3-dagger-sensed", SENSED_CONDITIONS, True))
+    for name, conditions, sensed in runs:
+        t0 = time.perf_counter()
+        out[name], _, history = dagger(
+            base, specs, dagger_trainer(settings, base, "mlp3"), ConstantVelocityPredictor,
+            args.iterations, log=lambda _m: None, seed=args.seed, conditions=conditions,
+            start=cloned.models["mlp3"], name=name, sensed=sensed,
+        )  # fmt: skip
+        flown = "; ".join(f"{h['conditions']}: {h['contacts']} contacts" for h in history)
+        print(f"{name}: {time.perf_counter() - t0:.0f} s ({flown})", flush=True)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--stage", default="KL")
+    ap.add_argument("--train", type=int, default=8, help="train environments per type")
+    ap.add_argument("--iterations", type=int, default=2)
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--count", type=int, default=10, help="fresh environments per test type")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--time-limit", type=float, default=30.0)
+    args = ap.parse_args()
+    policies = _taught(args)
+    specs = [_cut(s, args.time_limit)
+             for s in dev_specs(STAGES[args.stage].eval_types, args.count, args.seed)]  # fmt: skip
+
+    def controller(name: str):
+        if name not in policies:
+            return make_controller(name)
+        return NASFMController(FastModel(policies[name]), ConstantVelocityPredictor(), name=name)
+
+    for name, presets in ROWS.items():
+        reference = None
+        for preset in presets:
+            t0 = time.perf_counter()
+            eps = rollout(specs, lambda n=name: controller(n), conditions=PRESETS[preset])
+            metric = float(np.mean([ep.metric.mean() for ep in eps]))
+            reference = metric if reference is None else reference
+            touched = sum(bool(ep.contact.any()) for ep in eps)
+            obstacle = sum(bool(np.any(ep.contact & OBSTACLE)) for ep in eps)
+            person = sum(bool(np.any(ep.contact & Contact.PERSON)) for ep in eps)
+            print(f"{name + '@' + preset:42s} metric {metric:.3f} ({metric / reference:.2f}x "
+                  f"ideal) contact {touched}/{len(eps)} obstacle {obstacle} person {person} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
