@@ -19,6 +19,7 @@ from nasfm.perception.predictor import ConstantVelocityPredictor
 from nasfm.pipeline.learning import SENSED_CONDITIONS, Place, dagger_stage
 from nasfm.pipeline.runner import Runner
 from nasfm.pipeline.settings import ReproduceSettings
+from nasfm.report.tables import dagger_section
 from nasfm.sim.conditions import IDEAL, STUDY_PRESETS, parse_conditions
 from nasfm.sim.rollout import rollout
 from nasfm.stages import VARIANTS, sensed_variants
@@ -119,6 +120,8 @@ def test_the_dagger_stage_teaches_the_sensed_variant_on_the_sensed_conditions(
     assert [h["conditions"] for h in out["history"]] == [c.label for c in SENSED_CONDITIONS[:2]]
     assert views and all(truth and not seen for truth, seen in views)
     assert out["history"][0]["labelled"] > 0
+    md = "\n".join(dagger_section({"policy-KL": {SENSED.key: out}}))  # the report names it
+    assert f"| KL | {SENSED.name} | 2 | {SENSED_CONDITIONS[1].label} |" in md
 
 
 def test_a_sensed_row_flies_only_where_the_world_is_sensed_and_in_the_ideal_simulator(
@@ -133,8 +136,8 @@ def test_a_sensed_row_flies_only_where_the_world_is_sensed_and_in_the_ideal_simu
     assert set(sensed) <= set(rows)
     assert not set(sensed) & set(study.study_controllers("KL", models, True, sensed=False))
     calls = []
-    monkeypatch.setattr(study, "_flown", lambda specs, name, build, label, test:
-                        calls.append((label, name)) or [])  # fmt: skip
+    monkeypatch.setattr(study, "_flown", lambda groups, name, build, label, tests:
+                        calls.append((label, name)) or [[] for _ in tests])  # fmt: skip
     study.robustness_rows(0, models, 1, True, {}, Runner(tmp_path / "cache", 1, lambda _: 0))
     where = {row: {label for label, name in calls if name == row} for row in sensed + ["mlp3"]}
     expected = {"ideal", "quadrotor+mocap+gusts+seen", "ardrone+onboard+seen"}
