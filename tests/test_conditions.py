@@ -395,16 +395,20 @@ def test_the_study_flies_each_policy_with_and_without_the_safety_filter(tmp_path
     calls = []
     fly = study._flown
 
-    def flown_only_follow(specs, name, build, label, test):
-        calls.append((label, name, test))
-        return fly(specs, name, build, label, test) if name == "follow" else []
+    def flown_only_follow(groups, name, build, label, tests):
+        calls.append((label, name, tuple(tests)))
+        return fly(groups, name, build, label, tests) if name == "follow" else [[] for _ in tests]
 
     monkeypatch.setattr(study, "_flown", flown_only_follow)
     flown = robustness_rows(0, models, 1, True, {}, Runner(tmp_path / "cache", 1, lambda _m: 0))
     # AB, D, KL, Lab: conditions x controllers on the stage's types; AB's in the hold test;
     # the sensed expert under the on-board presets and ideal only
     n, sensed = len(STUDY_PRESETS), 1 + sum(c.sensing.on_board for c in STUDY_PRESETS.values())
-    assert len(calls) == n * (3 + 3 + 5 + 3) + n * 3 + sensed * (4 + 1)
+    assert sum(len(t) for *_, t in calls) == n * (3 + 3 + 5 + 3) + n * 3 + sensed * (4 + 1)
+    # one batch per (conditions, controller): a baseline's rows of every stage and test
+    # together, KL's policy (the only one here) alone and over the filter
+    assert len(calls) == n * (3 + 2) + sensed
+    assert all(len(t) == 5 for _, name, t in calls if not name.startswith("mlp3"))
     summary = robustness_by_stage(flown)
     assert {s["env_type"] for s in summary if s["stage"] == "AB"} == {"A", "B", "hold"}
     assert "hold" not in {s["env_type"] for s in summary if s["stage"] != "AB"}

@@ -44,11 +44,11 @@ from ..config import SimParams
 from ..control.expert import ExpertParams
 from ..sim.conditions import Conditions
 from ..sim.episode import Episode
-from ..sim.rollout import Controller
+from ..sim.rollout import Controller, rollout
 from ..world.generate import generate
 from ..world.geometry import clearance, solids_of
 from ..world.spec import Companion, EnvSpec
-from .evaluate import evaluate, summarise
+from .evaluate import episode_rows, summarise
 
 __all__ = [
     "MIN_WAIT_S",
@@ -61,6 +61,7 @@ __all__ = [
     "flight_symptoms",
     "hold_specs",
     "robustness",
+    "robustness_batched",
     "robustness_summary",
     "wait_spans",
 ]
@@ -166,14 +167,37 @@ def robustness(
     rows: list[dict[str, Any]] = []
     for label, cond in conditions.items():
         for name, factory in controllers.items():
-            flown, kept = evaluate(specs, {name: factory}, params, keep_episodes=True,
-                                   conditions=cond)  # fmt: skip
-            symptoms_of = flight_symptoms(kept[name], settle_s=settle_s)
-            for row, symptoms in zip(flown, symptoms_of, strict=True):
-                rows.append(row | symptoms | {"conditions": label})
+            (flown,) = robustness_batched([specs], name, factory, label, cond, [settle_s], params)
+            rows += flown
             if on_done is not None:
                 on_done(label, name)
     return rows
+
+
+def robustness_batched(
+    groups: Sequence[Sequence[EnvSpec]],
+    name: str,
+    factory: Callable[[], Controller],
+    label: str,
+    conditions: Conditions,
+    settle_s: Sequence[float],
+    params: SimParams = SimParams(),
+) -> list[list[dict[str, Any]]]:
+    """:func:`robustness`'s rows of one controller under one conditions for several groups of
+    environments, every group's environments flown in one batched rollout (an episode is the
+    same flown in any batch: padding is masked, every noise draw is the environment's own,
+    every plan its row's), then split back: per group its rows (scored over the group's
+    episodes alone, as flown apart: a score over several episodes pads them), the symptoms with
+    the group's own ``settle_s``."""
+    flat = [spec for group in groups for spec in group]
+    episodes = rollout(flat, factory, params=params, conditions=conditions) if flat else []
+    out, start = [], 0
+    for group, settle in zip(groups, settle_s, strict=True):
+        mine = episodes[start : start + len(group)]
+        rows, symptoms = episode_rows(mine, name), flight_symptoms(mine, settle_s=settle)
+        out.append([r | sym | {"conditions": label} for r, sym in zip(rows, symptoms, strict=True)])
+        start += len(group)
+    return out
 
 
 def robustness_summary(rows: Sequence[dict[str, Any]], baseline: str = "ideal") -> list[dict]:

@@ -13,9 +13,11 @@ policy, the robust variant (``mlp3-dagger-robust``, where trained) and the sense
 for the learned ones. The DAgger
 policies fly with the collision detector taught the states they visit, where the run trained
 it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
-space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly in
-parallel worker processes when more than one worker is given (each row is a small batch,
-so its time is mostly per-step Python work on one core). The controllers of stage AB (the open
+space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly
+in parallel worker processes when more than one worker is given, those of one (conditions,
+controller) as one batch (a baseline's rows of every stage and test; a policy's in its stage's
+test and the hold test): a row is a small batch whose time is mostly per-step Python work, which
+a batch pays once per step for all its environments. The controllers of stage AB (the open
 field's) also fly the hold test (:func:`~nasfm.evaluation.robustness.hold_specs`: the companion
 stands 12 s in the open), rows of type ``hold``: how far the drone wanders while its person
 stands.
@@ -27,7 +29,7 @@ import dataclasses
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..evaluation.controllers import (
     ROW_VARIANTS,
@@ -47,7 +49,7 @@ from ..evaluation.robustness import (
     HOLD_WALK_M,
     SETTLE_S,
     hold_specs,
-    robustness,
+    robustness_batched,
     robustness_summary,
 )
 from ..learn.options import VISITED_DETECTOR
@@ -56,7 +58,7 @@ from ..sim.rollout import PLAN_WITH
 from ..stages import POLICY_STAGES, STAGES, VARIANTS, ModelKind, robust_variant, sensed_variants
 from ..world.generate import split_specs
 from ..world.splits import split_indices
-from .cache import cached_json
+from .cache import cached_json, is_cached
 from .closed_loop import THESIS_METHOD_ROW
 from .runner import Piece, Runner
 
@@ -123,41 +125,68 @@ def _specs_of(test: str, stage: str, seed: int, count: int) -> list:
     return _study_specs(stage, seed, count)
 
 
-def _flown(specs: list, name: str, build: Any, label: str, test: str) -> list[dict[str, Any]]:
-    """The episode rows of one (test, conditions, controller); the hold test's rows have
-    ``env_type`` ``"hold"`` (so they make rows of their own) and its longer settling time."""
-    settle = HOLD_SETTLE_S if test == HOLD else SETTLE_S
-    rows = robustness(specs, {name: build}, {label: PRESETS[label]}, settle_s=settle)
-    return [r | {"env_type": HOLD} for r in rows] if test == HOLD else rows
+def _flown(groups: list[list], name: str, build: Any, label: str,
+           tests: list[str]) -> list[list[dict[str, Any]]]:  # fmt: skip
+    """The episode rows of one (conditions, controller) in several tests (one group of
+    environments each), flown as one batch; the hold test's rows have ``env_type`` ``"hold"``
+    (so they make rows of their own) and its longer settling time."""
+    settle = [HOLD_SETTLE_S if test == HOLD else SETTLE_S for test in tests]
+    flown = robustness_batched(groups, name, build, label, PRESETS[label], settle)
+    return [[r | {"env_type": HOLD} for r in rows] if test == HOLD else rows
+            for rows, test in zip(flown, tests, strict=True)]  # fmt: skip
 
 
-def _study_row(cache: Path, entry: str, key: dict, stage: str, label: str, name: str,
-               models_dir: str, seed: int, count: int, quick: bool, test: str,
+class _Row(NamedTuple):
+    """One row of the study, a (test, stage, conditions, controller), as plain data: its cache
+    entry and key, and what it flies."""
+
+    entry: str
+    key: dict
+    stage: str
+    test: str
+    label: str
+    name: str
+
+
+def _log_row(log: Callable[[str], None], row: _Row, hit: bool) -> None:
+    shown = "" if row.test == STUDY else f" ({row.test} test)"
+    log(f"robustness {row.stage} {row.label}{shown}: {row.name} ({'cached' if hit else 'flown'})")
+
+
+def _fly_together(cache: Path, rows: tuple[_Row, ...], models_dir: str, seed: int, count: int,
+                  quick: bool, log: Callable[[str], None]) -> None:  # fmt: skip
+    """A piece of the study: the rows of one (conditions, controller) not yet cached — the same
+    controller in several stages' tests — flown as one batch, each cached under its own key
+    (top level, picklable: a worker process may run it)."""
+    todo = [r for r in rows if not is_cached(cache, r.entry, r.key)]
+    if not todo:
+        return
+    spec = study_controllers(todo[0].stage, Path(models_dir), quick)[todo[0].name]
+    groups = [_specs_of(r.test, r.stage, seed, count) for r in todo]
+    flown = _flown(groups, todo[0].name, spec.build, todo[0].label, [r.test for r in todo])
+    for row, episodes in zip(todo, flown, strict=True):
+        cached_json(cache, row.entry, row.key, lambda episodes=episodes: episodes)
+        _log_row(log, row, hit=False)
+
+
+def _study_row(cache: Path, row: _Row, models_dir: str, seed: int, count: int, quick: bool,
                log: Callable[[str], None]) -> list[dict[str, Any]]:  # fmt: skip
-    """A piece of the study: one (test, conditions, controller) row, flown and cached (top
-    level, picklable: a worker process may run it)."""
+    """One row's episodes, read back from the cache (flown alone where missing)."""
 
     def fly() -> list[dict[str, Any]]:
-        spec = study_controllers(stage, Path(models_dir), quick)[name]
-        return _flown(_specs_of(test, stage, seed, count), name, spec.build, label, test)
+        spec = study_controllers(row.stage, Path(models_dir), quick)[row.name]
+        groups = [_specs_of(row.test, row.stage, seed, count)]
+        return _flown(groups, row.name, spec.build, row.label, [row.test])[0]
 
-    rows, hit = cached_json(cache, entry, key, fly)
-    shown = "" if test == STUDY else f" ({test} test)"
-    log(f"robustness {stage} {label}{shown}: {name} ({'cached' if hit else 'flown'})")
-    return [r | {"stage": stage} for r in rows]
+    episodes, hit = cached_json(cache, row.entry, row.key, fly)
+    _log_row(log, row, hit)
+    return [r | {"stage": row.stage} for r in episodes]
 
 
-def robustness_rows(
-    seed: int,
-    models_dir: Path,
-    count: int,
-    quick: bool,
-    key: dict[str, Any],
-    runner: Runner,
-) -> list[dict[str, Any]]:
-    """Episode rows of the study, with ``stage`` and ``conditions``; every row is a piece of
-    ``runner`` (those not yet cached fly first, in its worker processes)."""
-    pieces = []
+def _study_plan(seed: int, models_dir: Path, count: int, quick: bool,
+                key: dict[str, Any]) -> list[tuple[_Row, str]]:  # fmt: skip
+    """Every row of the study with what it flies (its controller spec's cache key)."""
+    plan = []
     tests = [(st, STUDY) for st in POLICY_STAGES]
     if HOLD_STAGE in POLICY_STAGES:
         tests.append((HOLD_STAGE, HOLD))
@@ -173,10 +202,37 @@ def robustness_rows(
                 k = {**stage_key, "stage": stage, "conditions": cond.model_dump(mode="json"),
                      "controller": name, "spec": cache_key(spec), "envs": names,
                      "planning": PLAN_WITH}  # fmt: skip
-                entry = f"robustness-{stage}"
-                fly = partial(_study_row, runner.cache, entry, k, stage, label, name,
-                              str(models_dir), seed, count, quick, test)  # fmt: skip
-                pieces.append(Piece(entry, k, fly))
+                plan.append((_Row(f"robustness-{stage}", k, stage, test, label, name),
+                             cache_key(spec)))  # fmt: skip
+    return plan
+
+
+def robustness_rows(
+    seed: int,
+    models_dir: Path,
+    count: int,
+    quick: bool,
+    key: dict[str, Any],
+    runner: Runner,
+) -> list[dict[str, Any]]:
+    """Episode rows of the study, with ``stage`` and ``conditions``; each row cached on its own.
+
+    The rows not yet cached are flown first as pieces of ``runner`` (in its worker processes),
+    one piece per (conditions, controller): every stage's and test's rows of the same
+    controller (the baselines everywhere; a policy in its stage's test and the hold test) fly
+    as one batch, whose episodes are those each row flies alone. Then every row is read back
+    in order."""
+    plan = _study_plan(seed, models_dir, count, quick, key)
+    together: dict[tuple[str, str, str], list[_Row]] = {}
+    for row, flies in plan:
+        if runner.missing(Piece(row.entry, row.key, None)):
+            together.setdefault((row.label, row.name, flies), []).append(row)
+    args = (str(models_dir), seed, count, quick)
+    runner.run([Piece(rows[0].entry, rows[0].key,
+                      partial(_fly_together, runner.cache, tuple(rows), *args))
+                for rows in together.values()])  # fmt: skip
+    pieces = [Piece(row.entry, row.key, partial(_study_row, runner.cache, row, *args))
+              for row, _ in plan]  # fmt: skip
     return [r for rows in runner.run(pieces) for r in rows]
 
 
