@@ -216,3 +216,16 @@ def test_the_realistic_part_flies_its_draws_and_the_batch_is_its_parts_joined():
     assert not np.allclose(obs[4:6], p._observe(p.world))
     np.testing.assert_array_equal(info["metric"][4:6], p._metric(p.world))
     np.testing.assert_array_equal(obs[:4], ideal._observe(ideal.world))
+
+
+def test_the_fresh_comparison_flies_all_types_in_one_batch_as_each_alone(base, monkeypatch):
+    def short(t, i, seed):  # episodes of 4 s: the comparison's bookkeeping, cheaply
+        return generate(t, i, seed).model_copy(update={"time_limit": 4.0})
+
+    monkeypatch.setattr(rl_eval, "generate", short)
+    rows = rl_eval.compare_fresh(base, base, ("K", "C"), n=2, seed=17)
+    for t in ("K", "C"):
+        alone = evaluate(FastModel(base).predict, [short(t, i, 17) for i in range(2)], "full")
+        assert rows[t]["base"] == rows[t]["tuned"] == alone, t
+        assert alone["person_ci"] == rate_interval(alone["with_person"], 2)
+    assert rows["K"]["base"]["contact_frames"] != rows["C"]["base"]["contact_frames"]

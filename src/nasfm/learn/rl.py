@@ -20,7 +20,15 @@ environment of a type generated with passers-by crossing the companion's path, a
 stage's ``dagger_waits`` types every second one with its companion standing at its goals;
 indices drawn from ``[RL_INDEX_START, 2³¹ − 1)`` at the run's generator seed, past every thesis
 set (:data:`~nasfm.world.splits.SPLITS`), DAgger's fresh environments and the experiments' ones:
-never a validation or test environment.
+never a validation or test environment. The simulator's social-force people feel no force
+from the drone: they never yield to it, like the recorded walkers. With ``realistic`` > 0 that
+part of the batch flies randomised quadrotor + mocap + gusts draws
+(:mod:`nasfm.learn.rl_envs`).
+
+**The reward** is :data:`RL_REWARD`: the batched environment's (the proxemic metric per frame
+minus contact and command costs) with its safety shaping on (:mod:`nasfm.learn.rl_reward`: a
+proximity cost as the clearance to a person, and less to the static world, falls below
+0.3 m; a cost per contact begun).
 
 **Seeded**: ``torch.manual_seed(seed)``, a torch generator of ``seed`` for the action noise, a
 numpy generator of ``seed`` for the minibatches, the environments reset with ``seed``; one

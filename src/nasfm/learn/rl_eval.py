@@ -31,6 +31,39 @@ __all__ = ["EVAL_SEED", "compare_fresh", "evaluate"]
 EVAL_SEED = 911_911
 
 
+def _fly(act: Callable[[np.ndarray], np.ndarray], specs: list[EnvSpec], layout: str,
+         sim: SimParams | None) -> dict[str, np.ndarray]:  # fmt: skip
+    """One episode in each of ``specs`` in one batch: per environment its mean metric, its
+    contacts begun (any kind, with a person), its frames flown and touching anything."""
+    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim)
+    obs, _ = env.reset(seed=0)
+    a = env.sim_params.a_max
+    n = len(specs)
+    open_ = np.ones(n, dtype=bool)
+    out = {k: np.zeros(n) for k in ("metric", "contacts", "person", "frames", "touching")}
+    while open_.any():
+        obs, _, te, tr, info = env.step(np.clip(act(obs), -a, a))
+        out["frames"] += open_
+        out["touching"] += open_ & (info["contact"] != 0)
+        ended = open_ & (te | tr)
+        stats = info["episode_stats"]
+        out["metric"][ended] = stats["metric"][ended]
+        out["contacts"][ended] = sum(stats[f"contacts_{k}"][ended] for k in KIND_NAMES)
+        out["person"][ended] = stats["contacts_person"][ended]
+        open_ &= ~ended
+    return out
+
+
+def _summary(flown: dict[str, np.ndarray], rows: slice = slice(None)) -> dict[str, Any]:
+    f = {k: v[rows] for k, v in flown.items()}
+    n = f["metric"].size
+    k, p = int((f["contacts"] > 0).sum()), int((f["person"] > 0).sum())
+    return {"episodes": n, "with_contact": k, "with_person": p, "contact_rate": k / n,
+            "person_rate": p / n, "metric": float(f["metric"].mean()),
+            "contact_frames": float(f["touching"].sum() / max(f["frames"].sum(), 1)),
+            "contact_ci": rate_interval(k, n), "person_ci": rate_interval(p, n)}  # fmt: skip
+
+
 def evaluate(
     act: Callable[[np.ndarray], np.ndarray],
     specs: list[EnvSpec],
@@ -43,29 +76,9 @@ def evaluate(
         ``episodes``, ``with_contact`` and ``with_person`` (episodes with a contact of any kind
         / with a person), ``contact_rate``, ``person_rate``, ``metric`` (the mean of the
         episodes' mean proxemic scores), ``contact_frames`` (the fraction of frames touching
-        anything).
+        anything), ``contact_ci`` and ``person_ci`` (95 % Wilson intervals).
     """
-    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim)
-    obs, _ = env.reset(seed=0)
-    a = env.sim_params.a_max
-    open_ = np.ones(len(specs), dtype=bool)
-    metric, contacts, person = (np.zeros(len(specs)) for _ in range(3))
-    frames = touching = 0
-    while open_.any():
-        obs, _, te, tr, info = env.step(np.clip(act(obs), -a, a))
-        frames += int(open_.sum())
-        touching += int(np.count_nonzero(info["contact"][open_]))
-        ended = open_ & (te | tr)
-        stats = info["episode_stats"]
-        metric[ended] = stats["metric"][ended]
-        contacts[ended] = sum(stats[f"contacts_{k}"][ended] for k in KIND_NAMES)
-        person[ended] = stats["contacts_person"][ended]
-        open_ &= ~ended
-    n = len(specs)
-    return {"episodes": n, "with_contact": int((contacts > 0).sum()),
-            "with_person": int((person > 0).sum()), "contact_rate": float((contacts > 0).mean()),
-            "person_rate": float((person > 0).mean()), "metric": float(metric.mean()),
-            "contact_frames": touching / max(frames, 1)}  # fmt: skip
+    return _summary(_fly(act, specs, layout, sim))
 
 
 def compare_fresh(
@@ -75,20 +88,15 @@ def compare_fresh(
     n: int = 100,
     seed: int = EVAL_SEED,
 ) -> dict[str, dict[str, Any]]:
-    """Base and fine-tuned policy on the same ``n`` fresh environments of each type.
+    """Base and fine-tuned policy on the same ``n`` fresh environments of each type (all the
+    types' environments flown in one batch per policy: batching changes no result).
 
     Returns:
         type -> ``{"base": evaluate(...), "tuned": evaluate(...)}``, each with
         ``contact_ci`` and ``person_ci`` (95 % Wilson intervals).
     """
-    out: dict[str, dict[str, Any]] = {}
-    for t in types:
-        specs = [generate(t, i, seed) for i in range(n)]
-        row = {}
-        for name, model in (("base", base), ("tuned", tuned)):
-            r = evaluate(FastModel(model).predict, specs, model.layout)
-            r["contact_ci"] = rate_interval(r["with_contact"], n)
-            r["person_ci"] = rate_interval(r["with_person"], n)
-            row[name] = r
-        out[t] = row
-    return out
+    specs = [generate(t, i, seed) for t in types for i in range(n)]
+    flown = {name: _fly(FastModel(model).predict, specs, model.layout, None)
+             for name, model in (("base", base), ("tuned", tuned))}  # fmt: skip
+    return {t: {name: _summary(f, slice(j * n, (j + 1) * n)) for name, f in flown.items()}
+            for j, t in enumerate(types)}  # fmt: skip
