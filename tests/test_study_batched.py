@@ -82,3 +82,33 @@ def test_the_study_batches_a_controllers_rows_and_gets_the_rows_flown_alone(tmp_
                                                        "expert-sensed"))]  # fmt: skip
     assert _text(together) == _text(alone)
     assert sum(r["env_type"] == "hold" for r in together) == 4
+
+
+def test_the_closed_loop_batches_a_baselines_rows_and_gets_the_rows_flown_alone(
+    tmp_path, monkeypatch
+):
+    """The closed loop's (and the fresh rows') baseline rows of several stages and parts fly
+    as one batch per baseline: the rows of each flown alone (the closed loop before)."""
+    import nasfm.pipeline.closed_loop as loop
+    from nasfm.evaluation.controllers import parse_controller
+
+    generate = loop.generate
+    monkeypatch.setattr(loop, "generate", lambda *a: _short([generate(*a)], 2.0)[0])
+    batches = []
+    flown = loop.rollout
+    monkeypatch.setattr(loop, "rollout", lambda specs, *a, **k: batches.append(len(specs)) or
+                        flown(specs, *a, **k))  # fmt: skip
+    parts = [("D", "test", (("D", 0),)), ("Lab", "test", (("Lab", 0), ("Lab", 1))),
+             ("Lab", "fresh", (("Lab", 7),))]  # fmt: skip
+    rows = [loop.Flight(stage, part, {"stage": stage, "part": part, "row": name}, name,
+                        parse_controller(name), envs)
+            for name in ("asfm", "follow") for stage, part, envs in parts]  # fmt: skip
+    cache = tmp_path / "alone"
+    pieces = [Piece(r.entry, r.key, partial(loop._row, cache, r, 0, PRESETS["ideal"]))
+              for r in rows]  # fmt: skip
+    alone = Runner(cache, 1, print).run(pieces)
+    assert batches == []  # (flown alone through evaluate)
+    together = loop.run_rows(Runner(tmp_path / "b", 1, print), rows, 0, PRESETS["ideal"])
+    assert batches == [4, 4]
+    assert _text(together) == _text(alone)
+    assert [len(r) for r in together] == [1, 2, 1] * 2

@@ -28,7 +28,7 @@ import re
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from ..episodes.store import save_episode
 from ..evaluation.controllers import (
@@ -39,16 +39,16 @@ from ..evaluation.controllers import (
     stage_controllers,
     taught_among,
 )
-from ..evaluation.evaluate import ROW_FORMAT, evaluate, summarise
+from ..evaluation.evaluate import ROW_FORMAT, episode_rows, evaluate, summarise
 from ..io_utils import safe_child
 from ..sim.conditions import IDEAL, Conditions
 from ..sim.rollout import rollout
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate, split_specs
-from .cache import cached_json
+from .cache import cached_json, is_cached
 from .runner import Piece, Runner
 
-__all__ = ["THESIS_METHOD_ROW", "choose", "closed_loop", "ours", "row_slug"]
+__all__ = ["THESIS_METHOD_ROW", "Flight", "choose", "closed_loop", "ours", "row_slug", "run_rows"]
 
 #: The row flown as the thesis's method: its best learned model on every type of Table 8.
 THESIS_METHOD_ROW = "mlp3"
@@ -101,33 +101,79 @@ def _cache_stage(stage: str, part: str) -> str:
     return f"evaluate-{stage}-{part}" if part != "test" else f"evaluate-{stage}"
 
 
-def _row(cache: Path, stage: str, part: str, key: dict, name: str, spec: ControllerSpec,
-         envs: list[tuple[str, int]], seed: int, conditions: Conditions,
+class Flight(NamedTuple):
+    """One closed-loop row as plain data: its controller on ``envs`` ((type, index) of each),
+    cached under ``key`` in the entry of (``stage``, ``part``)."""
+
+    stage: str
+    part: str
+    key: dict
+    name: str
+    spec: ControllerSpec
+    envs: tuple[tuple[str, int], ...]
+
+    @property
+    def entry(self) -> str:
+        return _cache_stage(self.stage, self.part)
+
+
+def _row(cache: Path, row: Flight, seed: int, conditions: Conditions,
          log: Callable[[str], None]) -> list[dict[str, Any]]:  # fmt: skip
-    """A piece of the closed loop: one row's episodes on ``envs`` ((type, index) of each),
-    flown and cached (top level, picklable: a worker process may run it)."""
+    """A piece of the closed loop: one row's episodes, flown and cached (top level, picklable:
+    a worker process may run it)."""
 
     def fly() -> list[dict[str, Any]]:
-        specs = [generate(t, i, seed) for t, i in envs]
-        return evaluate(specs, {name: spec.build}, conditions=conditions)[0]
+        specs = [generate(t, i, seed) for t, i in row.envs]
+        return evaluate(specs, {row.name: row.spec.build}, conditions=conditions)[0]
 
-    rows, hit = cached_json(cache, _cache_stage(stage, part), key, fly)
-    log(f"evaluate {stage} {part}: {name} ({'cached' if hit else 'flown'})")
-    return [r | {"stage": stage, "part": part} for r in rows]
+    rows, hit = cached_json(cache, row.entry, row.key, fly)
+    log(f"evaluate {row.stage} {row.part}: {row.name} ({'cached' if hit else 'flown'})")
+    return [r | {"stage": row.stage, "part": row.part} for r in rows]
 
 
-def _pieces(
-    runner: Runner, seed: int, stage: str, part: str, specs: list,
-    rows: dict[str, ControllerSpec], key: dict, conditions: Conditions,
-) -> list[Piece]:  # fmt: skip
-    """Every row's piece on one stage's environments of a split."""
-    envs = [(s.env_type, s.meta.index) for s in specs]
-    out = []
-    for name, spec in rows.items():
-        k = _row_key(key, stage, part, name, spec, specs)
-        fly = partial(_row, runner.cache, stage, part, k, name, spec, envs, seed, conditions)
-        out.append(Piece(_cache_stage(stage, part), k, fly))
-    return out
+def _fly_together(cache: Path, rows: tuple[Flight, ...], seed: int, conditions: Conditions,
+                  log: Callable[[str], None]) -> None:  # fmt: skip
+    """A piece of the closed loop: the rows of one baseline not yet cached (of several stages
+    and parts) flown as one batch, each scored over its own episodes (as flown alone) and
+    cached under its own key (top level, picklable: a worker process may run it)."""
+    todo = [r for r in rows if not is_cached(cache, r.entry, r.key)]
+    if not todo:
+        return
+    groups = [[generate(t, i, seed) for t, i in r.envs] for r in todo]
+    episodes = rollout([s for g in groups for s in g], todo[0].spec.build, conditions=conditions)
+    start = 0
+    for row, group in zip(todo, groups, strict=True):
+        flown = episode_rows(episodes[start : start + len(group)], row.name)
+        start += len(group)
+        cached_json(cache, row.entry, row.key, lambda flown=flown: flown)
+        log(f"evaluate {row.stage} {row.part}: {row.name} (flown)")
+
+
+def run_rows(runner: Runner, rows: Sequence[Flight], seed: int,
+             conditions: Conditions) -> list[list[dict[str, Any]]]:  # fmt: skip
+    """Every row's episode rows, in order. Those not yet cached fly first, in the runner's
+    workers: a baseline's rows of every stage and part as one batch (its episodes are those
+    each row flies alone: padding is masked, every plan and noise draw is its row's); a learned
+    row alone (its networks run on at most :data:`~nasfm.learn.fastmlp.SMALL_BATCH` rows in one
+    kernel, beyond through numpy's matmul: equal to rounding only)."""
+    together: dict[tuple, list[Flight]] = {}
+    for i, row in enumerate(rows):
+        if runner.missing(Piece(row.entry, row.key, None)):
+            alone = (i,) if is_learned(row.name) else ()
+            together.setdefault((row.name, cache_key(row.spec), *alone), []).append(row)
+    runner.run([Piece(group[0].entry, group[0].key,
+                      partial(_fly_together, runner.cache, tuple(group), seed, conditions))
+                for group in together.values()])  # fmt: skip
+    return runner.run([Piece(row.entry, row.key, partial(_row, runner.cache, row, seed,
+                                                         conditions)) for row in rows])  # fmt: skip
+
+
+def _pieces(stage: str, part: str, specs: list, rows: dict[str, ControllerSpec],
+            key: dict) -> list[Flight]:  # fmt: skip
+    """Every row of one stage's environments of a split."""
+    envs = tuple((s.env_type, s.meta.index) for s in specs)
+    return [Flight(stage, part, _row_key(key, stage, part, name, spec, specs), name, spec, envs)
+            for name, spec in rows.items()]  # fmt: skip
 
 
 def _showcase(
@@ -212,10 +258,11 @@ def closed_loop(
     plan = _stage_plan(seed, models_dir, counts, key)
     pieces = []
     for stage, rows, learned, stage_key, val_specs, test_specs in plan:
-        val = _pieces(runner, seed, stage, "val", val_specs, learned, stage_key, conditions)
-        test = _pieces(runner, seed, stage, "test", test_specs, rows, stage_key, conditions)
+        val = _pieces(stage, "val", val_specs, learned, stage_key)
+        test = _pieces(stage, "test", test_specs, rows, stage_key)
         pieces.append((val, test))
-    flown = iter(runner.run([p for val, test in pieces for p in (*val, *test)]))
+    flown = iter(run_rows(runner, [p for val, test in pieces for p in (*val, *test)], seed,
+                          conditions))  # fmt: skip
     for (stage, rows, _, stage_key, _, test_specs), (val_pieces, test_pieces) in zip(
         plan, pieces, strict=True
     ):

@@ -23,7 +23,7 @@ from ..sim.conditions import IDEAL, Conditions
 from ..stages import POLICY_STAGES, STAGES
 from ..world.generate import generate
 from ..world.splits import fresh_indices
-from .closed_loop import THESIS_METHOD_ROW, _pieces
+from .closed_loop import THESIS_METHOD_ROW, _pieces, run_rows
 from .runner import Runner
 
 __all__ = ["fresh_rows", "headline_row_types"]
@@ -76,6 +76,5 @@ def fresh_rows(
         where = headline_row_types(chosen_by.get(stage, {}), STAGES[stage].eval_types, rows)
         for row, types in where.items():
             specs = [generate(t, i, seed) for t in types for i in fresh_indices(count)]
-            pieces += _pieces(runner, seed, stage, PART, specs, {row: rows[row]}, stage_key,
-                              conditions)  # fmt: skip
-    return [r for flown in runner.run(pieces) for r in flown]
+            pieces += _pieces(stage, PART, specs, {row: rows[row]}, stage_key)
+    return [r for flown in run_rows(runner, pieces, seed, conditions) for r in flown]

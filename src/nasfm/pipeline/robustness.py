@@ -15,12 +15,11 @@ policies fly with the collision detector taught the states they visit, where the
 it (rows ``… w/ visited-state detector``; the thesis's detector takes over falsely in open
 space). Every (stage, conditions, controller) is cached on its own; the rows not yet cached fly
 in parallel worker processes when more than one worker is given, those of one (conditions,
-controller) as one batch (a baseline's rows of every stage and test; a policy's in its stage's
-test and the hold test): a row is a small batch whose time is mostly per-step Python work, which
-a batch pays once per step for all its environments. The controllers of stage AB (the open
-field's) also fly the hold test (:func:`~nasfm.evaluation.robustness.hold_specs`: the companion
-stands 12 s in the open), rows of type ``hold``: how far the drone wanders while its person
-stands.
+baseline) as one batch (its rows of every stage and test): a row is a small batch whose time
+is mostly per-step Python work, which a batch pays once per step for all its environments.
+The controllers of stage AB (the open field's) also fly the hold test
+(:func:`~nasfm.evaluation.robustness.hold_specs`: the companion stands 12 s in the open), rows
+of type ``hold``: how far the drone wanders while its person stands.
 """
 
 from __future__ import annotations
@@ -218,15 +217,17 @@ def robustness_rows(
     """Episode rows of the study, with ``stage`` and ``conditions``; each row cached on its own.
 
     The rows not yet cached are flown first as pieces of ``runner`` (in its worker processes),
-    one piece per (conditions, controller): every stage's and test's rows of the same
-    controller (the baselines everywhere; a policy in its stage's test and the hold test) fly
-    as one batch, whose episodes are those each row flies alone. Then every row is read back
-    in order."""
+    one piece per (conditions, baseline): a baseline's rows of every stage and test fly as one
+    batch, whose episodes are those each row flies alone. A learned row flies alone (its
+    networks run on at most :data:`~nasfm.learn.fastmlp.SMALL_BATCH` rows in one kernel, on
+    more through numpy's matmul: equal to rounding only). Then every row is read back in
+    order."""
     plan = _study_plan(seed, models_dir, count, quick, key)
-    together: dict[tuple[str, str, str], list[_Row]] = {}
+    together: dict[tuple, list[_Row]] = {}
     for row, flies in plan:
         if runner.missing(Piece(row.entry, row.key, None)):
-            together.setdefault((row.label, row.name, flies), []).append(row)
+            alone = (row.stage, row.test) if is_learned(row.name) else ()
+            together.setdefault((row.label, row.name, flies, *alone), []).append(row)
     args = (str(models_dir), seed, count, quick)
     runner.run([Piece(rows[0].entry, rows[0].key,
                       partial(_fly_together, runner.cache, tuple(rows), *args))
