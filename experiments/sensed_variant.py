@@ -1,7 +1,7 @@
 """The policy taught on what the drone senses (``mlp3-dagger-sensed``) against DAgger on the map.
 
     python experiments/sensed_variant.py [--stage KL] [--train 8] [--iterations 2]
-        [--epochs 30] [--count 10] [--seed 11] [--time-limit 30]
+        [--epochs 30] [--count 10] [--seed 11] [--time-limit 30] [--run OUT]
 
 A small run of one stage's learning (the quick run's sizes by default): the expert's
 demonstrations on ``--train`` train environments of each of the stage's train types (and one
@@ -15,12 +15,24 @@ fly ``--count`` fresh environments of each of the stage's test types (the experi
 override (the same for both), ideal and under the on-board presets; one line per row: the mean
 proxemic metric, its ratio to the same policy's ideal metric, episodes with any contact, with
 an obstacle and with a person, and the seconds it took.
+
+With ``--run OUT`` (the output folder of a ``nasfm reproduce`` run, e.g. ``--quick``; it is not
+written to: its models and datasets are copied to ``OUT-sensed``) the sensed variant is taught
+instead by the pipeline's own DAgger stage (``pipeline.learning.dagger_stage``: the run's
+settings, ``--iterations`` rounds, from the run's cloned policy, with its path predictor), and
+the rows are the study's: that run's ``mlp3-dagger`` and the new one, with the run's path
+predictor and the collision detector taught the visited states where the run has it, and each
+without its collision override (``… w/o collision override``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 from dev_envs import dev_specs
@@ -33,12 +45,19 @@ from nasfm.learn.datasets import build_policy_dataset
 from nasfm.learn.fastmlp import FastModel
 from nasfm.learn.train import train_all
 from nasfm.perception.predictor import ConstantVelocityPredictor
-from nasfm.pipeline.learning import SENSED_CONDITIONS, dagger_environments, dagger_trainer
+from nasfm.pipeline.learning import (
+    SENSED_CONDITIONS,
+    Place,
+    dagger_environments,
+    dagger_stage,
+    dagger_trainer,
+)
+from nasfm.pipeline.robustness import study_controllers
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import IDEAL, PRESETS
 from nasfm.sim.rollout import rollout
 from nasfm.sim.state import Contact
-from nasfm.stages import STAGES
+from nasfm.stages import STAGES, VARIANTS
 from nasfm.world.generate import generate
 from nasfm.world.splits import split_indices
 
@@ -87,6 +106,35 @@ def _taught(args: argparse.Namespace) -> dict[str, object]:
     return out
 
 
+def _from_run(args: argparse.Namespace) -> dict[str, object]:
+    """Row -> controller factory: the sensed variant taught by the pipeline's DAgger stage on a
+    copy of the run ``args.run``, beside the run's ``mlp3-dagger``, as the study flies them."""
+    run, copy = Path(args.run), Path(str(args.run).rstrip("/") + "-sensed")
+    for part in ("models", "datasets"):
+        shutil.copytree(run / part, copy / part, dirs_exist_ok=True)
+    given = json.loads((run / "results.json").read_text())["settings"]
+    settings = ReproduceSettings(quick=given["quick"], seed=given["seed"], epochs=given["epochs"],
+                                 dagger=args.iterations, out=copy)  # fmt: skip
+    models, stage = copy / "models", args.stage
+    pred = models / "predictor-paths-mlp5.npz"
+    t0 = time.perf_counter()
+    start = str(models / f"policy-{stage}-mlp3.npz")
+    key = {"experiment": "sensed_variant", "rounds": args.iterations}
+    out = dagger_stage(Place(settings, copy / "cache", models, print), stage,
+                       str(pred) if pred.exists() else None, key,
+                       VARIANTS["mlp3-dagger-sensed"], start)  # fmt: skip
+    flown = "; ".join(f"{h['conditions']}: {h['contacts']} contacts" for h in out["history"])
+    print(f"mlp3-dagger-sensed: {time.perf_counter() - t0:.0f} s ({flown})", flush=True)
+    rows = study_controllers(stage, models, quick=False)
+    picked = {n.partition(" ")[0]: rows[n] for n in rows
+              if n.partition(" ")[0] in ("mlp3-dagger", "mlp3-dagger-sensed")
+              and " + " not in n}  # fmt: skip
+    print("rows: " + ", ".join(spec.name for spec in picked.values()), flush=True)
+    off = {f"{n} w/o collision override": dataclasses.replace(s, collision="off")
+           for n, s in picked.items()}  # fmt: skip
+    return {name: spec.build for name, spec in (picked | off).items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--stage", default="KL")
@@ -96,17 +144,24 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=10, help="fresh environments per test type")
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--time-limit", type=float, default=30.0)
+    ap.add_argument("--run", help="a reproduce run's output folder (read only; see above)")
     args = ap.parse_args()
-    policies = _taught(args)
+    built = _from_run(args) if args.run else None
+    policies = {} if built else _taught(args)
     specs = [_cut(s, args.time_limit)
              for s in dev_specs(STAGES[args.stage].eval_types, args.count, args.seed)]  # fmt: skip
 
     def controller(name: str):
+        if built and name in built:
+            return built[name]()
         if name not in policies:
             return make_controller(name)
         return NASFMController(FastModel(policies[name]), ConstantVelocityPredictor(), name=name)
 
-    for name, presets in ROWS.items():
+    names = list(built) if built else []
+    names += [n for n in ROWS if n not in names]
+    for name in names:
+        presets = ROWS[name.partition(" ")[0]]
         reference = None
         for preset in presets:
             t0 = time.perf_counter()
