@@ -20,9 +20,9 @@ With ``--run OUT`` (the output folder of a ``nasfm reproduce`` run, e.g. ``--qui
 written to: its models and datasets are copied to ``OUT-sensed``) the sensed variant is taught
 instead by the pipeline's own DAgger stage (``pipeline.learning.dagger_stage``: the run's
 settings, ``--iterations`` rounds, from the run's cloned policy, with its path predictor), and
-the rows are the study's: that run's ``mlp3-dagger`` and the new one, with the run's path
-predictor and the collision detector taught the visited states where the run has it, and each
-without its collision override (``… w/o collision override``).
+the rows are the study's: ``mlp3-dagger`` taught again as many rounds and the new one, with the
+run's path predictor and the collision detector taught the visited states where the run has it,
+and each without its collision override (``… w/o collision override``).
 """
 
 from __future__ import annotations
@@ -107,8 +107,9 @@ def _taught(args: argparse.Namespace) -> dict[str, object]:
 
 
 def _from_run(args: argparse.Namespace) -> dict[str, object]:
-    """Row -> controller factory: the sensed variant taught by the pipeline's DAgger stage on a
-    copy of the run ``args.run``, beside the run's ``mlp3-dagger``, as the study flies them."""
+    """Row -> controller factory: ``mlp3-dagger`` and the sensed variant taught by the
+    pipeline's DAgger stage on a copy of the run ``args.run`` (as many rounds each), as the study
+    flies them."""
     run, copy = Path(args.run), Path(str(args.run).rstrip("/") + "-sensed")
     for part in ("models", "datasets"):
         shutil.copytree(run / part, copy / part, dirs_exist_ok=True)
@@ -117,14 +118,15 @@ def _from_run(args: argparse.Namespace) -> dict[str, object]:
                                  dagger=args.iterations, out=copy)  # fmt: skip
     models, stage = copy / "models", args.stage
     pred = models / "predictor-paths-mlp5.npz"
-    t0 = time.perf_counter()
     start = str(models / f"policy-{stage}-mlp3.npz")
     key = {"experiment": "sensed_variant", "rounds": args.iterations}
-    out = dagger_stage(Place(settings, copy / "cache", models, print), stage,
-                       str(pred) if pred.exists() else None, key,
-                       VARIANTS["mlp3-dagger-sensed"], start)  # fmt: skip
-    flown = "; ".join(f"{h['conditions']}: {h['contacts']} contacts" for h in out["history"])
-    print(f"mlp3-dagger-sensed: {time.perf_counter() - t0:.0f} s ({flown})", flush=True)
+    for name in ("mlp3-dagger", "mlp3-dagger-sensed"):
+        t0 = time.perf_counter()
+        place = Place(settings, copy / "cache", models, print)
+        path = str(pred) if pred.exists() else None
+        out = dagger_stage(place, stage, path, key, VARIANTS[name], start)
+        flown = "; ".join(f"{h['conditions']}: {h['contacts']} contacts" for h in out["history"])
+        print(f"{name}: {time.perf_counter() - t0:.0f} s ({flown})", flush=True)
     rows = study_controllers(stage, models, quick=False)
     picked = {n.partition(" ")[0]: rows[n] for n in rows
               if n.partition(" ")[0] in ("mlp3-dagger", "mlp3-dagger-sensed")
