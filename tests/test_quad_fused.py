@@ -20,7 +20,7 @@ from nasfm.bench.sim import mixed_env
 from nasfm.sim import engine, rollout
 from nasfm.sim.conditions import PRESETS, Conditions
 from nasfm.sim.flight import ARDroneFlight, QuadrotorFlight
-from nasfm.sim.fused_flight import FUSED
+from nasfm.sim.fused_flight import fuses
 from nasfm.sim.state import from_specs
 
 CONDITIONS = {
@@ -77,11 +77,12 @@ def _arrays(world) -> dict[str, np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("flight", [QuadrotorFlight(integrator="rk4"), ARDroneFlight()])
+@pytest.mark.parametrize("flight", [QuadrotorFlight(), ARDroneFlight()])
 def test_batch_ending_at_different_steps_equals_the_phased_path(flight):
-    assert type(flight) in FUSED
+    """Forty environments: a block of 32 lanes and a partial one (the quadrotor's SIMD)."""
+    assert fuses(flight) and not fuses(QuadrotorFlight(integrator="rk4"))
     specs = [mixed_env(i).model_copy(update={"time_limit": 0.2 + 0.1 * (i % 5)})
-             for i in range(10)]  # fmt: skip
+             for i in range(40)]  # fmt: skip
     fused = phased = from_specs(specs, flight=flight)
     rng = np.random.default_rng(5)
     for _ in range(25):

@@ -14,7 +14,7 @@
 
 Three paths run these phases. With the ideal point mass the step is one fused numba kernel,
 parallel over environments, that inlines the four phase functions (speed). Under the
-quadrotor and the AR.Drone (:data:`nasfm.sim.fused_flight.FUSED`) the people kernel runs, then
+quadrotor and the AR.Drone (:func:`nasfm.sim.fused_flight.fuses`) the people kernel runs, then
 one kernel flies, resolves contacts and keeps the books per environment. Any other flight
 model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
 bookkeeping kernel (:func:`step_phased`, the reference); every path gives batches
@@ -38,7 +38,7 @@ from ..config import SimParams
 from .contacts import bookkeeping_phase, contact_env, contact_phase
 from .flight import FlightModel, FlightState
 from .flight.ideal import IdealFlight, ideal_step
-from .fused_flight import FUSED, fly_fused
+from .fused_flight import fly_fused, fuses
 from .people import people_args, people_phase
 from .state import State, WorldBatch
 
@@ -248,11 +248,12 @@ def _step(world, accel, params, flight, wind, fused: bool) -> WorldBatch:
 
 def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk, fused):
     """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel (with
-    ``fused`` and a model of :data:`FUSED`: people kernel -> its fused kernel)."""
+    ``fused`` and a model that :func:`~nasfm.sim.fused_flight.fuses`: people kernel -> its
+    fused kernel)."""
     s = world.state
     reached = np.empty(world.batch_size, dtype=np.bool_)
     _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
-    if fused and type(flight) in FUSED:
+    if fused and fuses(flight):
         people = (o_people[0], sx[0], solids)
         cp = (pp[1], pp[2], params.collision_radius)
         return fly_fused(flight, s.drone, accel, wind, s.done, params.dt, people, cp, reached, bk,

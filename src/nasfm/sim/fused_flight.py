@@ -9,9 +9,13 @@ flight kernel, the contacts kernel, the bookkeeping kernel and the numpy between
 ``after_contact``). The numbers are those of the phased path, bit for bit
 (``tests/test_quad_fused.py``), which stays the path of every other flight model.
 
-Compile time: the quadrotor's sub-steps (:func:`~nasfm.sim.flight.quadrotor.fly_env`) and
-the contact phase (:func:`~nasfm.sim.contacts.contact_env`) are compiled once on their own and
-called, shared with the model's own kernel and the phased path's contacts kernel; the
+The quadrotor's sub-steps run for blocks of environments at once, vectorised across them
+(:mod:`nasfm.sim.flight.quadrotor_lanes`: same numbers, 3x the speed of the model's own
+scalar kernel, which ``flight.integrate`` and the phased path keep as the reference).
+
+Compile time: the quadrotor's block (:func:`~nasfm.sim.flight.quadrotor_lanes.fly_block`)
+and the contact phase (:func:`~nasfm.sim.contacts.contact_env`) are compiled once on their
+own and called (the contact phase shared with the phased path's contacts kernel); the
 AR.Drone's few lines are inlined.
 """
 
@@ -25,19 +29,24 @@ from numba import njit, prange
 from .contacts import bookkeeping_phase, contact_env
 from .flight import ARDroneFlight, FlightState, QuadrotorFlight
 from .flight.ardrone import control_step
-from .flight.quadrotor import fly_env, write_env
+from .flight.quadrotor_lanes import LANES, ROWS, load_block, midpoint_lane, write_lane
 
-__all__ = ["FUSED", "fly_fused"]
+__all__ = ["FUSED", "fly_fused", "fuses"]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def _quad_step(fs, cmd, wind, done, dt, n_sub, rk4, P, mixer, rpos, rdir, people_pos, people_mask,
                solids, cp, reached, bk, o_bk, o_fs):  # fmt: skip
-    """The quadrotor's sub-steps, contacts and bookkeeping per environment.
+    """The quadrotor's midpoint sub-steps (:data:`LANES` environments at a time, SIMD across
+    them), then contacts and bookkeeping per environment. ``error_model="numpy"``: Python's
+    zero-division checks are branches that stop the vectoriser (no denominator here is zero
+    for a finite state; see :mod:`nasfm.sim.flight.quadrotor_lanes`).
 
-    ``fs``, ``o_fs`` = (pos, vel, acc, quat, rate, rotor) in and out; ``rk4`` ... ``rdir``: the
+    ``fs``, ``o_fs`` = (pos, vel, acc, quat, rate, rotor) in and out; ``rk4`` (False here) ...
+    ``rdir``: the
     model's :meth:`~nasfm.sim.flight.QuadrotorFlight.kernel` parameters; ``people_pos``: after
-    the people phase; ``cp`` = (person radius, person height, collision radius).
+    the people phase; ``cp`` = (person radius, person height, collision radius). A done
+    environment is flown with its block and left as it was.
     """
     pos = fs[0]
     vel = fs[1]
@@ -51,26 +60,34 @@ def _quad_step(fs, cmd, wind, done, dt, n_sub, rk4, P, mixer, rpos, rdir, people
     o_rate = o_fs[4]
     o_rotor = o_fs[5]
     h = dt / n_sub
-    for b in prange(pos.shape[0]):
-        if done[b]:
-            for i in range(3):
-                o_pos[b, i] = pos[b, i]
-                o_vel[b, i] = vel[b, i]
-                o_acc[b, i] = 0.0
-                o_rate[b, i] = rate[b, i]
-            for i in range(4):
-                o_quat[b, i] = quat[b, i]
-                o_rotor[b, i] = rotor[b, i]
-            continue
-        s, px, py, pz = fly_env(np.int64(b), pos, vel, quat, rate, rotor, cmd, wind, h, n_sub,
-                                rk4, P, mixer, rpos, rdir)  # fmt: skip
-        write_env(b, s, vel, dt, o_acc, o_quat, o_rate, o_rotor)
-        x, y, z, vx, vy, vz, bits = contact_env(np.int64(b), px, py, pz, s[0], s[1], s[2],
-                                                people_pos, people_mask, solids, cp[0], cp[1],
-                                                cp[2])  # fmt: skip
-        o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
-        o_vel[b, 0], o_vel[b, 1], o_vel[b, 2] = vx, vy, vz
-        bookkeeping_phase(b, bits, reached[b], bk, o_bk)
+    B = pos.shape[0]
+    for j in prange((B + LANES - 1) // LANES):
+        lo = j * LANES
+        n = min(LANES, B - lo)
+        A = np.empty(ROWS * LANES)
+        load_block(A, lo, n, pos, vel, quat, rate, rotor, cmd, wind)
+        for _ in range(n_sub):
+            for l in range(n):  # vectorised across the lanes
+                midpoint_lane(A, l, h, P, mixer, rpos, rdir)
+        for l in range(n):
+            b = lo + l
+            if done[b]:
+                for i in range(3):
+                    o_pos[b, i] = pos[b, i]
+                    o_vel[b, i] = vel[b, i]
+                    o_acc[b, i] = 0.0
+                    o_rate[b, i] = rate[b, i]
+                for i in range(4):
+                    o_quat[b, i] = quat[b, i]
+                    o_rotor[b, i] = rotor[b, i]
+                continue
+            x, y, z, vx, vy, vz = write_lane(A, l, b, vel, dt, o_acc, o_quat, o_rate, o_rotor)
+            x, y, z, vx, vy, vz, bits = contact_env(np.int64(b), x, y, z, vx, vy, vz, people_pos,
+                                                    people_mask, solids, cp[0], cp[1],
+                                                    cp[2])  # fmt: skip
+            o_pos[b, 0], o_pos[b, 1], o_pos[b, 2] = x, y, z
+            o_vel[b, 0], o_vel[b, 1], o_vel[b, 2] = vx, vy, vz
+            bookkeeping_phase(b, bits, reached[b], bk, o_bk)
 
 
 @njit(cache=True, parallel=True)
@@ -123,8 +140,14 @@ def _ardrone_step(fs, cmd, wind, done, dt, n_sub, P, people_pos, people_mask, so
 FUSED = {QuadrotorFlight: _quad_step, ARDroneFlight: _ardrone_step}
 
 
+def fuses(flight) -> bool:
+    """Whether the step flies ``flight`` fused: a model of :data:`FUSED`, the quadrotor with
+    its default midpoint integrator (``"rk4"``, a reference for tests, takes the phased path)."""
+    return type(flight) in FUSED and getattr(flight, "integrator", "midpoint") == "midpoint"
+
+
 def fly_fused(flight, drone: FlightState, command, wind, done, dt, people, cp, reached, bk, o_bk):
-    """Phases 2-4 of the step under ``flight`` (a key of :data:`FUSED`), one kernel.
+    """Phases 2-4 of the step under ``flight`` (one that :func:`fuses`), one kernel.
 
     Args:
         drone: the drone at time t (``flight``'s state).
