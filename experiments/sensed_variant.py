@@ -22,7 +22,10 @@ instead by the pipeline's own DAgger stage (``pipeline.learning.dagger_stage``: 
 settings, ``--iterations`` rounds, from the run's cloned policy, with its path predictor), and
 the rows are the study's: ``mlp3-dagger`` taught again as many rounds and the new one, with the
 run's path predictor and the collision detector taught the visited states where the run has it,
-and each without its collision override (``… w/o collision override``).
+and each without its collision override (``… w/o collision override``). With ``--teacher
+sensed`` too, a third row ``mlp3-dagger-sensed-by-sensed``: the same DAgger (same rounds,
+conditions, environments, trainer) but labelled by the expert on the sensed world
+(``expert-sensed``) instead of the privileged expert on the truth.
 """
 
 from __future__ import annotations
@@ -40,9 +43,14 @@ from dev_envs import dev_specs
 from nasfm.control import make_controller
 from nasfm.control.expert import ExpertController
 from nasfm.control.nasfm import NASFMController
+from nasfm.control.sensed import SensedExpertController
 from nasfm.learn.dagger import dagger
-from nasfm.learn.datasets import build_policy_dataset
+from nasfm.learn.datasets import build_policy_dataset, load_dataset
 from nasfm.learn.fastmlp import FastModel
+from nasfm.learn.learned import LearnedSpec
+from nasfm.learn.models import load_model, model_filename, save_model
+from nasfm.learn.modelset import load_path_predictor
+from nasfm.learn.options import VISITED_DETECTOR
 from nasfm.learn.train import train_all
 from nasfm.perception.predictor import ConstantVelocityPredictor
 from nasfm.pipeline.learning import (
@@ -51,6 +59,7 @@ from nasfm.pipeline.learning import (
     dagger_environments,
     dagger_stage,
     dagger_trainer,
+    train_environments,
 )
 from nasfm.pipeline.robustness import study_controllers
 from nasfm.pipeline.settings import ReproduceSettings
@@ -68,6 +77,9 @@ ROWS = {
     "mlp3-dagger-sensed": ("ideal", "ardrone+onboard+seen", "quadrotor+mocap+gusts+seen"),
     "expert-sensed": ("ideal", "ardrone+onboard+seen"),
 }
+#: the row of the sensed variant taught by the expert on the sensed world (``--teacher sensed``)
+BY_SENSED = "mlp3-dagger-sensed-by-sensed"
+ROWS[BY_SENSED] = ROWS["mlp3-dagger-sensed"]
 
 
 def _cut(spec, limit: float):
@@ -106,13 +118,34 @@ def _taught(args: argparse.Namespace) -> dict[str, object]:
     return out
 
 
+def _by_sensed_teacher(settings, copy: Path, stage: str, pred: Path, start: str) -> LearnedSpec:
+    """:data:`BY_SENSED`, taught as the DAgger stage teaches the sensed variant (the same
+    rounds, conditions, environments and trainer) but labelled by the sensed expert."""
+    base = load_dataset(copy / "datasets" / f"policy-{stage}.npz")
+    specs = dagger_environments(train_environments(base), settings.seed,
+                                waits=STAGES[stage].dagger_waits)  # fmt: skip
+    t0 = time.perf_counter()
+    policy, _, history = dagger(
+        base, specs, dagger_trainer(settings, base, "mlp3"), lambda: load_path_predictor(pred),
+        settings.dagger_iterations_of("mlp3"), log=print, noise=settings.dart,
+        seed=settings.seed, conditions=SENSED_CONDITIONS, name=BY_SENSED,
+        start=load_model(start, kind="policy", stage=stage), expert=SensedExpertController,
+    )  # fmt: skip
+    save_model(policy, copy / "models" / model_filename("policy", stage, BY_SENSED))
+    flown = "; ".join(f"{h['conditions']}: {h['contacts']} contacts" for h in history)
+    print(f"{BY_SENSED}: {time.perf_counter() - t0:.0f} s ({flown})", flush=True)
+    return LearnedSpec(str(copy / "models"), policy=f"policy-{stage}-{BY_SENSED}", name=BY_SENSED,
+                       collision=VISITED_DETECTOR)  # fmt: skip
+
+
 def _from_run(args: argparse.Namespace) -> dict[str, object]:
     """Row -> controller factory: ``mlp3-dagger`` and the sensed variant taught by the
     pipeline's DAgger stage on a copy of the run ``args.run`` (as many rounds each), as the study
     flies them."""
     run, copy = Path(args.run), Path(str(args.run).rstrip("/") + "-sensed")
     for part in ("models", "datasets"):
-        shutil.copytree(run / part, copy / part, dirs_exist_ok=True)
+        if not (copy / part).exists():  # (a copy taught before keeps what it was taught)
+            shutil.copytree(run / part, copy / part)
     given = json.loads((run / "results.json").read_text())["settings"]
     settings = ReproduceSettings(quick=given["quick"], seed=given["seed"], epochs=given["epochs"],
                                  dagger=args.iterations, out=copy)  # fmt: skip
@@ -131,6 +164,8 @@ def _from_run(args: argparse.Namespace) -> dict[str, object]:
     picked = {n.partition(" ")[0]: rows[n] for n in rows
               if n.partition(" ")[0] in ("mlp3-dagger", "mlp3-dagger-sensed")
               and " + " not in n}  # fmt: skip
+    if args.teacher == "sensed":
+        picked[BY_SENSED] = _by_sensed_teacher(settings, copy, stage, pred, start)
     print("rows: " + ", ".join(spec.name for spec in picked.values()), flush=True)
     off = {f"{n} w/o collision override": dataclasses.replace(s, collision="off")
            for n, s in picked.items()}  # fmt: skip
@@ -147,6 +182,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--time-limit", type=float, default=30.0)
     ap.add_argument("--run", help="a reproduce run's output folder (read only; see above)")
+    ap.add_argument(
+        "--teacher",
+        choices=("truth", "sensed"),
+        default="truth",
+        help="with --run, sensed: also the row taught by the sensed expert",
+    )
     args = ap.parse_args()
     built = _from_run(args) if args.run else None
     policies = {} if built else _taught(args)

@@ -255,6 +255,7 @@ def dagger(
     batch: int = 64,
     together: bool = True,
     sensed: bool = False,
+    expert: Callable[[], ExpertController] = ExpertController,
 ) -> tuple[Any, Dataset, list[dict[str, Any]]]:
     """Run DAgger from the expert's demonstrations.
 
@@ -290,6 +291,9 @@ def dagger(
             episodes and labels as one rollout per batch, ``False``, in fewer steps).
         sensed: the learner sees each iteration's conditions' sensed world, the expert
             labels from the truth (module docstring; not with ``randomise``).
+        expert: a factory of the labelling expert (fresh per rollout; e.g. the sensed one,
+            :class:`~nasfm.control.sensed.SensedExpertController`, to teach with labels from
+            the sensed world instead).
 
     Returns:
         (the final policy, the aggregated dataset, one record per iteration).
@@ -311,8 +315,7 @@ def dagger(
             learner = NASFMController(FastModel(policy), predictor())
             streams = [((seed, i, k), n) for k, n in groups]
             view = SensedView(cond) if sensed else None
-            return DAggerLabeller(learner, ExpertController(), b, noise, streams[0][0], streams,
-                                  view)  # fmt: skip
+            return DAggerLabeller(learner, expert(), b, noise, streams[0][0], streams, view)
 
         flown = list(specs(i) if callable(specs) else specs)
         drawn = (seed, i) if randomise else None
