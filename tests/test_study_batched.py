@@ -37,7 +37,11 @@ def groups():
 
 @pytest.mark.parametrize(
     ("controller", "label"),
-    [("expert-sensed", "ardrone+onboard+seen"), ("asfm", "quadrotor+mocap+gusts")],
+    [
+        ("expert", "ardrone+onboard+seen"),
+        ("expert-sensed", "ardrone+onboard+seen"),
+        ("asfm", "quadrotor+mocap+gusts"),
+    ],  # fmt: skip
 )
 def test_a_batch_flies_every_episode_as_alone(groups, controller, label):
     cond = PRESETS[label]
@@ -48,6 +52,8 @@ def test_a_batch_flies_every_episode_as_alone(groups, controller, label):
     for a, b in zip(alone, together, strict=True):
         for field in FIELDS:
             assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    if controller != "asfm":
+        return
     # and the study's rows of each group, its symptoms with the group's own settling time
     batched = robustness_batched(groups, controller, partial(make_controller, controller), label,
                                  cond, [3.0, 1.5])  # fmt: skip

@@ -298,6 +298,9 @@ class ExpertController:
             w = step_people(w, self.sim, self.flight)
             future[t + 1] = w.people_pos
         self._future = future
+        #: the people of the futures (a world shown at ``act`` may carry other people: the
+        #: tracks of the world sensed on board, another layout)
+        self._people_mask = world.people_mask.copy()
         self._start = world.step.copy()
         salt = np.uint64(0xE4BE27 + p.seed)
         self._keys = world.noise_key ^ salt
@@ -415,7 +418,7 @@ class ExpertController:
 
         total = np.empty((M, N))
         threads_for(M * N)
-        _row_costs(rows, pts, frames, self._future, world.people_mask, heading, walking,
+        _row_costs(rows, pts, frames, self._future, self._people_mask, heading, walking,
                       world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
         w = np.array([p.w_accel, p.w_smooth, p.w_rest, R * sim.dt])
         _effort_costs(seqs, self._hold[rows], np.ascontiguousarray(pts),
