@@ -1,18 +1,21 @@
 """The quadrotor's sub-steps for a block of environments at once, SIMD across them (speed).
 
-:func:`fly_block` loads up to :data:`LANES` environments into one work array, lane by lane
-(row ``k`` of lane ``l`` at ``k * LANES + l``), and runs every sub-step as one loop over the
-lanes, which LLVM vectorises (packed square roots and divisions: 3x the scalar kernel's speed
-on AVX2, measured by ``benchmarks/bench_quad_step.py``). Each lane runs the operations of
-:func:`~nasfm.sim.flight.quadrotor.fly_env` on its own environment in the same order, so the
-numbers are the same bit for bit (``tests/test_quad_fused.py``); only the ground check is
-written as selects (a branch in the loop would stop the vectoriser).
+The step's fused kernel (:mod:`nasfm.sim.fused_flight`) loads up to :data:`LANES`
+environments into one work array (:func:`load_block`; row ``k`` of lane ``l`` at
+``k * LANES + l``), runs every explicit-midpoint sub-step as one loop over the lanes
+(:func:`midpoint_lane`), which LLVM vectorises (packed square roots and divisions: the flight
+about 3x, the whole step 1.7x the scalar kernel's speed on this AVX2 machine;
+``benchmarks/bench_quad_step.py``), and reads each lane back (:func:`write_lane`). Each lane
+runs the operations of :func:`~nasfm.sim.flight.quadrotor.fly_env` on its own environment in
+the same order, so the numbers are the same bit for bit (``tests/test_quad_fused.py``); only
+the ground check is written as selects.
 
-What keeps the loop vectorisable: one work array with constant row offsets (no aliasing for
-LLVM to check at run time), the integrator's branch outside the lane loop, and
-``error_model="numpy"`` (Python's zero-division checks are branches; no denominator of the
-model is zero for a finite state: the thrust is floored above zero, see
-:func:`~nasfm.sim.flight.quadrotor_dynamics.autopilot`).
+What keeps the loop vectorisable (each one, missing, left it scalar): the loop written in the
+parallel kernel's body (a function compiled on its own and called was not vectorised), one
+work array with constant row offsets (LLVM checks no aliasing at run time), no branch in the
+loop, and ``error_model="numpy"`` on the kernel (Python's zero-division checks are branches;
+no denominator of the model is zero for a finite state: the thrust is floored above zero, see
+:func:`~nasfm.sim.flight.quadrotor_dynamics.autopilot`). ``rk4`` stays on the scalar kernel.
 """
 
 from __future__ import annotations
