@@ -9,14 +9,18 @@ flight kernel, the contacts kernel, the bookkeeping kernel and the numpy between
 ``after_contact``). The numbers are those of the phased path, bit for bit
 (``tests/test_quad_fused.py``), which stays the path of every other flight model.
 
-The quadrotor's sub-steps run for blocks of environments at once, vectorised across them
-(:mod:`nasfm.sim.flight.quadrotor_lanes`: same numbers, 3x the speed of the model's own
-scalar kernel, which ``flight.integrate`` and the phased path keep as the reference).
+The quadrotor's midpoint sub-steps run for blocks of :data:`LANES` environments at once,
+vectorised across them (:mod:`nasfm.sim.flight.quadrotor_lanes`: the same numbers, about 3x
+the speed of the model's own scalar kernel, which ``flight.integrate``, the phased path and
+the ``rk4`` integrator keep). At 1,024 mixed environments on one thread the step under the
+quadrotor went from 0.37x to 0.67x the ideal step's speed, the AR.Drone's from 0.70x to 0.76x
+(``benchmarks/bench_quad_step.py``).
 
-Compile time: the quadrotor's block (:func:`~nasfm.sim.flight.quadrotor_lanes.fly_block`)
-and the contact phase (:func:`~nasfm.sim.contacts.contact_env`) are compiled once on their
-own and called (the contact phase shared with the phased path's contacts kernel); the
-AR.Drone's few lines are inlined.
+Compile time: the lane loop is inlined in the kernel (a function compiled apart was not
+vectorised); the contact phase (:func:`~nasfm.sim.contacts.contact_env`) is compiled once on
+its own and called, shared with the phased path's contacts kernel; the AR.Drone's few lines
+are inlined. Cold, both models' flight-to-bookkeeping compile took 30 s of CPU against 38 s
+for the flight, contacts and bookkeeping kernels before.
 """
 
 from __future__ import annotations
