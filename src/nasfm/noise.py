@@ -100,7 +100,8 @@ def normal_field(keys: np.ndarray, counters: np.ndarray, samples: int, knots: in
         counters: (B,) int, e.g. the frame at which the numbers are drawn.
     """
     out = np.empty((keys.shape[0], samples, knots, 3))
-    threads_for(keys.shape[0] * samples)
+    rows = keys.shape[0]  # parallel over rows: a lone row runs on one thread
+    threads_for(rows * samples if rows > 1 else 1)
     _field(
         np.ascontiguousarray(keys, dtype=np.uint64),
         np.ascontiguousarray(counters, dtype=np.int64),

@@ -406,7 +406,10 @@ class ExpertController:
         field = normal_field(self._keys[rows], world.step[rows], N, K)
         share = np.where(walking, 1.0, p.rest_noise) if p.rest_noise < 1.0 else np.ones((M, K))
         seqs = np.empty((M, N, K, 3))
-        threads_for(M * N)
+        # the kernels are parallel over rows: one row's samples never spread over threads, and a
+        # lone row on several threads only waits for them (4-13x slower on a busy machine)
+        rows_work = M * N if M > 1 else 1
+        threads_for(rows_work)
         _sequences(field, nominal[rows], self._guide(world)[rows], world.drone_vel[rows],
                    p.noise, share, R * sim.dt, sim.a_max, seqs)  # fmt: skip
 
@@ -417,7 +420,7 @@ class ExpertController:
         pts = self.flight.fly_plan(drones, flat, hold, p.smoothing, R, sim.dt).reshape(M, N, K, 3)
 
         total = np.empty((M, N))
-        threads_for(M * N)
+        threads_for(rows_work)
         _row_costs(rows, pts, frames, self._future, self._people_mask, heading, walking,
                       world.solids.arrays, self._zones, self._terms, total)  # fmt: skip
         w = np.array([p.w_accel, p.w_smooth, p.w_rest, R * sim.dt])
