@@ -52,6 +52,7 @@ from .closed_loop import closed_loop
 from .fresh import fresh_rows
 from .learning import (
     ALSO_START,
+    SENSED_CONDITIONS,
     DaggerJob,
     Place,
     dagger_stages,
@@ -190,6 +191,9 @@ def _dagger_key(run: _Run, stage: str, variant: Variant) -> dict[str, Any]:
         key |= {"planning": PLAN_WITH, "randomised": True}
     if variant.among:
         key |= {"among": settings.among_counts(variant), "from": ALSO_START}
+    if variant.sensed:  # its learner flies and sees the sensed world; the expert the truth
+        key |= {"sensed": [c.model_dump(mode="json") for c in SENSED_CONDITIONS],
+                "teacher": "expert on the truth"}  # fmt: skip
     return key
 
 

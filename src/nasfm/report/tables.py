@@ -175,9 +175,10 @@ def dagger_section(learned: dict[str, Any]) -> list[str]:
         "rounds, as it keeps gaining from them) (`-dagger-dart` when noise "
         "of the standard deviation shown, m/s² per axis, was added to the command flown; the "
         "labels stay the expert's); `mlp3-dagger-robust` flew its rounds under the realistic "
-        "conditions shown (Table 8.5 flies it). "
-        + _waits_text()
-        + " ".join(_among_text(a) for a in among_variants().values()),
+        "conditions shown (Table 8.5 flies it); `mlp3-dagger-sensed` flew its rounds on the "
+        "world sensed on board (range-sensor memory, camera tracks; the conditions shown), "
+        "its labels the expert's from the truth (Table 8.5 flies it where the world is "
+        "sensed). " + _waits_text() + " ".join(_among_text(a) for a in among_variants().values()),
         "",
         markdown_table(header, rows),
         "",
