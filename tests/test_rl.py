@@ -150,9 +150,11 @@ def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
                                    "--handover", "1", "--json"])  # fmt: skip
     assert run.exit_code == 0, run.output
     out = json.loads(run.output)
-    assert out["model"] == str(tmp_path / "policy-KL-mlp3-rl.npz") and out["env_steps"] == 128
+    rollout = 4 * PPOConfig().rollout  # 64 env-steps: one update of 4 environments
+    assert out["model"] == str(tmp_path / "policy-KL-mlp3-rl.npz") and out["env_steps"] == rollout
     curve = json.loads(Path(out["curve"]).read_text())
-    assert [r["env_steps"] for r in curve["curve"]] == [128] and curve["handover_env_steps"] > 0
+    assert [r["env_steps"] for r in curve["curve"]] == [rollout]
+    assert curve["handover_env_steps"] > 0
     assert load_model(out["model"], stage="KL").metadata["variant"] == "mlp3-rl"
     bad = [  # one line each, naming what is wrong, no traceback
         (["--model", str(tmp_path / "none.npz"), "--stage", "KL"], "none.npz"),
@@ -216,6 +218,8 @@ def test_the_realistic_part_flies_its_draws_and_the_batch_is_its_parts_joined():
     assert not np.allclose(obs[4:6], p._observe(p.world))
     np.testing.assert_array_equal(info["metric"][4:6], p._metric(p.world))
     np.testing.assert_array_equal(obs[:4], ideal._observe(ideal.world))
+    obs, info = env.reset(options={"reset_mask": np.arange(8) < 3})  # the parts' own: none
+    assert info["autoreset"].tolist() == [True] * 3 + [False] * 5 and np.isfinite(obs).all()
 
 
 def test_the_fresh_comparison_flies_all_types_in_one_batch_as_each_alone(base, monkeypatch):

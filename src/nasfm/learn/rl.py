@@ -28,7 +28,8 @@ part of the batch flies randomised quadrotor + mocap + gusts draws
 **The reward** is :data:`RL_REWARD`: the batched environment's (the proxemic metric per frame
 minus contact and command costs) with its safety shaping on (:mod:`nasfm.learn.rl_reward`: a
 proximity cost as the clearance to a person, and less to the static world, falls below
-0.3 m; a cost per contact begun).
+0.3 m; a cost per contact begun; a person contact ends the episode, so what would follow is
+lost too).
 
 **Seeded**: ``torch.manual_seed(seed)``, a torch generator of ``seed`` for the action noise, a
 numpy generator of ``seed`` for the minibatches, the environments reset with ``seed``; one
@@ -77,6 +78,7 @@ __all__ = [
 #: The reward PPO fine-tunes on: the batched environment's, with its safety shaping on
 #: (:class:`~nasfm.learn.vector_env.RewardParams`; the frame's metric is at most 1).
 RL_REWARD = RewardParams(
+    end_on_person=True,
     person_onset_cost=50.0,
     obstacle_onset_cost=5.0,
     proximity_cost=2.0,
@@ -88,21 +90,23 @@ RL_SUFFIX = "-rl"
 
 
 class PPOConfig(Frozen):
-    """PPO's settings (cleanrl's defaults where they fit a few seconds of training)."""
+    """PPO's settings (cleanrl's defaults where they fit a few seconds of training; the rollout,
+    epochs, learning rate and residual price chosen on fresh environments: with 32 steps, 4
+    epochs, 3e-4 and 1.0 the residual stayed at 0.1 m/s² and the contacts where they were)."""
 
     steps: int = Field(200_000, ge=1, description="environment-steps to train, in all")
     num_envs: int = Field(256, ge=1, description="environments in the batch")
-    rollout: int = Field(32, ge=1, description="steps per environment per update")
-    epochs: int = Field(4, ge=1, description="passes over each rollout")
+    rollout: int = Field(16, ge=1, description="steps per environment per update")
+    epochs: int = Field(8, ge=1, description="passes over each rollout")
     minibatches: int = Field(4, ge=1, description="minibatches per pass")
-    lr: float = Field(3e-4, gt=0, description="Adam's learning rate")
+    lr: float = Field(1e-3, gt=0, description="Adam's learning rate")
     gamma: float = Field(0.99, gt=0, le=1, description="discount per step")
     gae_lambda: float = Field(0.95, ge=0, le=1, description="GAE's lambda")
     clip: float = Field(0.2, gt=0, description="PPO's ratio clip")
     vf_coef: float = Field(0.5, ge=0, description="weight of the value loss")
     ent_coef: float = Field(0.0, ge=0, description="weight of the entropy bonus")
     max_grad_norm: float = Field(0.5, gt=0, description="gradient norm clip")
-    residual_weight: float = Field(1.0, ge=0, description="times mean |residual|² / a_max²")
+    residual_weight: float = Field(0.1, ge=0, description="times mean |residual|² / a_max²")
     warmup: int = Field(2, ge=0, description="first updates that train the critic alone")
     init_std: float = Field(0.5, gt=0, description="initial action noise, m/s²")
     handover_s: float = Field(

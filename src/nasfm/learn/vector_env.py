@@ -252,7 +252,7 @@ class BatchedCompanionEnv:
             if mask.shape != (self.num_envs,):
                 raise ValueError(f"reset_mask must have shape ({self.num_envs},), {mask.shape}")
             rows = np.flatnonzero(mask)
-        fresh_obs = self._restart(rows)
+        fresh_obs = self._restart(rows) if rows.size else None  # a part of a batch: maybe none
         if self._senses is not None:
             obs = self._observe(self._senses.seen(self.world))
         else:
