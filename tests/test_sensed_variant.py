@@ -111,8 +111,9 @@ def test_the_dagger_stage_teaches_the_sensed_variant_on_the_sensed_conditions(
                     max_steps=40)  # fmt: skip
     save_dataset(build_policy_dataset("KL", demos), tmp_path / "datasets" / "policy-KL.npz")
     (tmp_path / "models").mkdir()
-    settings = ReproduceSettings(quick=True, dagger=2, epochs=2, out=tmp_path)
-    assert SENSED in settings.dagger_variants("KL")  # trained in a quick run too
+    settings = ReproduceSettings(quick=True, dagger=2, epochs=2, out=tmp_path, robust=True)
+    assert SENSED in settings.dagger_variants("KL")  # with the robust variants (quick: off)
+    assert SENSED not in ReproduceSettings(quick=True).dagger_variants("KL")
     place = Place(settings, tmp_path / "cache", tmp_path / "models", lambda _: None)
     out = dagger_stage(place, "KL", None, {"sensed": 1}, SENSED)
     assert out["file"].endswith("policy-KL-mlp3-dagger-sensed.npz")

@@ -38,11 +38,17 @@ def test_the_table_gives_the_names_the_order_of_preference_and_the_runs():
     assert list(stages.rl_variants()) == ["mlp3-dagger-rl"] and rl.rl_of == "mlp3-dagger"
     assert rl.ours and not rl.dagger and rl.staged and rl.key == "rl"
     quick = ReproduceSettings(quick=True)
-    assert [v.name for v in quick.dagger_variants("AB")] == [
-        "mlp3-dagger", "mlp3-dagger-sensed", "mlp3-wide-dagger"]  # fmt: skip
+    # the robust and sensed variants: off with quick
+    assert [v.name for v in quick.dagger_variants("AB")] == ["mlp3-dagger", "mlp3-wide-dagger"]
     assert [v.name for v in quick.dagger_variants("KL")] == [
-        "mlp3-dagger", "mlp3-dagger-sensed", "mlp3-wide-dagger",
-        "mlp3-wide-dagger-canopies"]  # fmt: skip
+        "mlp3-dagger", "mlp3-wide-dagger", "mlp3-wide-dagger-canopies"]  # fmt: skip
+    robust = ReproduceSettings(quick=True, robust=True)
+    assert [v.name for v in robust.dagger_variants("AB")] == [
+        "mlp3-dagger",
+        "mlp3-dagger-robust",
+        "mlp3-dagger-sensed",
+        "mlp3-wide-dagger",
+    ]
     full = [v.name for v in ReproduceSettings(dart=0.5).dagger_variants("D")]
     assert full == ["mlp3-dagger-dart", "mlp3-dagger-robust", "mlp3-dagger-sensed",
                     "mlp3-wide-dagger-dart"]  # fmt: skip

@@ -199,7 +199,10 @@ class RunSize(Frozen):
         description="fresh environments per DAgger iteration of a type a variant is taught "
         "among, at most (None: the variant's own count)"
     )
-    robust: bool = Field(description="train the robust variants (DAgger under realistic flight)")
+    robust: bool = Field(
+        description="train the robust and sensed variants (DAgger under realistic flight or "
+        "on-board sensing)"
+    )
     robust_count: int = Field(ge=0, description="test environments per type of the study")
     real_count: int | None = Field(description="Real environments flown (None: all)")
     real_epochs: int = Field(gt=0, description="training epochs of the real-people predictors")

@@ -113,8 +113,9 @@ class Variant:
         sensed: DAgger whose learner flies and sees the world sensed on board (``+seen``: its
             features from the range sensor's memory and the camera's tracks, at the drone's own
             estimate) while the privileged expert labels from the truth ("learning by
-            cheating"); the robustness study flies it only where the world is sensed, and in
-            the ideal simulator (its ratio's reference).
+            cheating"); trained, like a robust one, where the run's ``robust`` setting is on;
+            the robustness study flies it only where the world is sensed, and in the ideal
+            simulator (its ratio's reference).
         among: (type, fresh environments per DAgger iteration) of test types it is also taught
             among — beyond the thesis's protocol, so never "ours" (the thesis keeps those
             types unseen); it flies beside ours on those types.
@@ -178,9 +179,10 @@ class Variant:
 
     def trained(self, stage: str, dart: bool, robust: bool) -> bool:
         """Whether the DAgger stage trains it for ``stage`` in a run with command noise
-        (``dart``) and the robust variants on or off (``robust``)."""
+        (``dart``) and the robust and sensed variants (DAgger under realistic flight or
+        on-board sensing) on or off (``robust``)."""
         return (self.dagger and self.of_stage(stage) and self.dart in (None, dart)
-                and (robust or not self.robust))  # fmt: skip
+                and (robust or not (self.robust or self.sensed)))  # fmt: skip
 
 
 #: The variant table: every policy variant, in the order of the thesis's tables (the thesis's

@@ -59,7 +59,8 @@ def reproduce(
         None,
         "--robust/--no-robust",
         help="also train mlp3-dagger-robust, DAgger flown under realistic flight on randomised "
-        "vehicles (default: on, off with --quick)",
+        "vehicles, and mlp3-dagger-sensed, DAgger on what the drone senses (default: on, off "
+        "with --quick)",
     ),
     eval_count: int | None = typer.Option(
         None, min=1, help="test environments per type (default: the thesis's split)"

@@ -64,7 +64,8 @@ class ReproduceSettings:
             flown under realistic flight (quadrotor + mocap + gusts and AR.Drone + on-board
             odometry in turn), each batch of environments on its own randomised vehicle and
             command latency (domain randomisation), labelled by the expert planning through
-            the vehicle flown (default: on in the full run, off with ``quick``).
+            the vehicle flown; and ``mlp3-dagger-sensed``, DAgger on the world sensed on board
+            (default: both on in the full run, off with ``quick``).
         robust_count: test environments per type of the robustness study (Table 8.5;
             default 1 with ``quick``, else 8; 0: no study).
         people: a Stanford Drone Dataset folder for the real-people stages (Table 8.6 and
