@@ -15,7 +15,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "nasfm"
 #: from the foundations. Top-level adapters (bench, teleop, gym, cli) may import anything.
 CHAIN = ("world", "sim", "perception", "control", "episodes", "learn", "people", "evaluation",
          "report", "pipeline")  # fmt: skip
-FOUNDATIONS = {"config", "stages", "io_utils", "loaders", "noise", "_threads", "data", "__init__"}
+FOUNDATIONS = {"config", "stages", "io_utils", "loaders", "noise", "intervals", "_threads", "data",
+               "__init__"}  # fmt: skip
 ADAPTERS = {"bench", "teleop", "gym", "gym_vector", "cli", "deploy"}
 
 

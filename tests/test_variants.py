@@ -13,6 +13,7 @@ from nasfm.control.expert import ExpertController
 from nasfm.evaluation.controllers import best_policy, is_learned, stage_controllers, taught_among
 from nasfm.evaluation.evaluate import evaluate
 from nasfm.learn.datasets import build_policy_dataset, save_dataset
+from nasfm.learn.rl import PPOConfig
 from nasfm.pipeline.learning import Place, dagger_stage
 from nasfm.pipeline.rl import rl_stage
 from nasfm.pipeline.runner import Runner
@@ -85,9 +86,8 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
     rl_stage(place, learned, Runner(tmp_path / "cache", workers=1, log=lambda _: None))
     tuned = learned[("policy", "AB")][PROBE_RL.key]
     assert tuned["file"].endswith("policy-AB-mlp3-dagger-probe-rl.npz")
-    assert [r["env_steps"] for r in tuned["curve"]] == [4 * 32] and tuned["base_file"] == out[
-        "file"
-    ]
+    steps = 4 * PPOConfig().rollout  # one update of the 4 environments in the 32 steps
+    assert [r["env_steps"] for r in tuned["curve"]] == [steps] and tuned["base_file"] == out["file"]
 
     # flown: a closed-loop row of the stage, with the model folder's file
     rows = stage_controllers("AB", str(tmp_path / "models"))
@@ -101,7 +101,7 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
     md = "\n".join(dagger_section({"policy-AB": {PROBE.key: out}}))
     assert f"| AB | {PROBE.name} | 1 |" in md
     md = "\n".join(rl_section(tmp_path, {"policy-AB": learned[("policy", "AB")]}))
-    assert f"| AB | `{PROBE_RL.name}` | 128 | 1 |" in md  # its curve: one update
+    assert f"| AB | `{PROBE_RL.name}` | {steps} | 1 |" in md  # its curve: one update
     assert (tmp_path / "figures" / "rl_curves.png").stat().st_size > 0
 
 

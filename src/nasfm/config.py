@@ -220,7 +220,7 @@ class RunSize(Frozen):
 #: The full run: the thesis's counts.
 FULL_RUN = RunSize(per_split=None, epochs=400, dagger=4, dagger_wide=8, among_cap=None,
                    robust=True, robust_count=8, real_count=None, real_epochs=30,
-                   fresh=100, rl_steps=1_000_000, rl_envs=256)  # fmt: skip
+                   fresh=100, rl_steps=300_000, rl_envs=256)  # fmt: skip
 #: ``--quick``: small counts and few epochs (minutes instead of the full run).
 QUICK_RUN = RunSize(per_split=(8, 3, 3), epochs=30, dagger=2, dagger_wide=2, among_cap=2,
                     robust=False, robust_count=1, real_count=8, real_epochs=10,
