@@ -169,6 +169,26 @@ def test_nasfm_learn_rl_writes_the_model_and_its_curve(base, tmp_path):
         assert "Traceback" not in run.output and run.output.count("\n") == 1, run.output
 
 
+def test_nasfm_learn_rl_realistic_trains_a_part_under_realistic_flight(base, tmp_path):
+    src = save_model(base, tmp_path / "policy-KL-mlp3.npz")
+    common = ["learn", "rl", "--model", str(src), "--stage", "KL", "--steps", "64",
+              "--envs", "4", "--handover", "0", "--json"]  # fmt: skip
+    for bad in ("1.5", "-0.1", "nan"):  # one line naming the option, no traceback
+        run = CliRunner().invoke(app, [*common, "--realistic", bad, "--out", str(tmp_path)])
+        assert run.exit_code == 1 and "--realistic" in run.output, run.output
+        assert "Traceback" not in run.output and run.output.count("\n") == 1, run.output
+    assert not (tmp_path / "policy-KL-mlp3-rl.npz").exists()
+    run = CliRunner().invoke(app, [*common, "--realistic", "0.5", "--out", str(tmp_path)])
+    assert run.exit_code == 0, run.output
+    out = json.loads(run.output)
+    assert out["env_steps"] == 4 * PPOConfig().rollout
+    curve = json.loads(Path(out["curve"]).read_text())
+    assert curve["config"]["realistic"] == 0.5
+    env = training_env("KL", PPOConfig(num_envs=4, realistic=0.5))
+    assert [p.conditions is None for p in env.parts] == [True, False, False]  # 2 ideal, 2 drawn
+    assert np.isfinite(curve["curve"][0]["reward_per_frame"])
+
+
 def test_one_rate_interval_for_the_rl_comparison_and_the_report():
     assert rl_eval.rate_interval is evaluate_module.rate_interval is rate_interval
     for n in (1, 7, 100):  # Wilson's interval, as scipy computes it, for every count

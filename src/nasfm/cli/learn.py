@@ -231,6 +231,13 @@ def rl(
         min=0.0,
         help="s: each environment first flown by the base policy for a random 0..S s",
     ),
+    realistic: float = typer.Option(
+        0.0,
+        "--realistic",
+        help="the part of the batch, in [0, 1], flown under randomised quadrotor + motion "
+        "capture + gusts (vehicle parameters and command latency drawn per group, "
+        "nasfm.learn.rl_envs); the rest flies the ideal simulator",
+    ),
     out: Path = typer.Option(
         ..., "--out", "-o", help="the model file to write, or a folder; the curve beside it"
     ),
@@ -240,9 +247,11 @@ def rl(
     from ..io_utils import check_output
     from ..learn.rl import PPOConfig, fine_tune_file
 
+    if not 0.0 <= realistic <= 1.0:  # also NaN
+        raise ValueError(f"--realistic {realistic}: a part of the batch, in [0, 1]")
     check_output(out, folder=out.is_dir())
     config = PPOConfig(steps=steps, num_envs=envs, seed=seed, env_seed=env_seed,
-                       handover_s=handover)  # fmt: skip
+                       handover_s=handover, realistic=realistic)  # fmt: skip
     log = None if as_json else print
     path, curve_path, curve = fine_tune_file(model, stage, out, config, log=log)
     result = {"model": str(path), "curve": str(curve_path), "updates": len(curve),
