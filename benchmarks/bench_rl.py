@@ -10,6 +10,9 @@ interleaved ``--repeat`` times in this process; the ratio of the medians.
 ``python benchmarks/bench_rl.py fresh --model M --tuned T --stage KL [--n 100]``: the base and
 the fine-tuned policy on the same ``n`` fresh environments of each of the stage's test types
 (generator seed ``EVAL_SEED``, never a training seed), contact rates with 95 % intervals.
+With ``--flight PRESET`` (a name of ``nasfm.sim.conditions.PRESETS``, e.g.
+``quadrotor+mocap+gusts``) both fly the same environments in the ideal simulator and under the
+preset, and ``flight`` gives each policy's rows there and its metric over its own ideal one.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from nasfm.learn.models import load_model
 from nasfm.learn.rl import PPOConfig, train_ppo, training_env
 from nasfm.learn.rl_eval import EVAL_SEED, compare_fresh
 from nasfm.learn.rl_policy import RESIDUAL_WIDTH
+from nasfm.sim.conditions import PRESETS
 from nasfm.stages import policy_stage
 
 try:  # stable-baselines3 is optional: its row is left out without it
@@ -131,7 +135,16 @@ def fresh(args) -> dict:
     types = args.types.split(",") if args.types else policy_stage(args.stage).eval_types
     t0 = time.perf_counter()
     rows = compare_fresh(base, tuned, types, args.n, args.seed)
-    return {"seed": args.seed, "n": args.n, "rows": rows, "wall_s": time.perf_counter() - t0}
+    out = {"seed": args.seed, "n": args.n, "rows": rows}
+    if args.flight:
+        if args.flight not in PRESETS:
+            raise SystemExit(f"error: --flight {args.flight!r} is not one of {', '.join(PRESETS)}")
+        flown = compare_fresh(base, tuned, types, args.n, args.seed, PRESETS[args.flight])
+        for t, pair in flown.items():
+            for name, r in pair.items():
+                r["metric_over_ideal"] = r["metric"] / rows[t][name]["metric"]
+        out["flight"] = {"preset": args.flight, "rows": flown}
+    return {**out, "wall_s": time.perf_counter() - t0}
 
 
 def main() -> None:
@@ -150,6 +163,7 @@ def main() -> None:
     f.add_argument("--types", default="")
     f.add_argument("--n", type=int, default=100)
     f.add_argument("--seed", type=int, default=EVAL_SEED)
+    f.add_argument("--flight", default="", help="also fly under this conditions preset")
     args = p.parse_args()
     print(json.dumps(speed(args) if args.what == "speed" else fresh(args), indent=1))
 

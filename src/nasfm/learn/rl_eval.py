@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import SimParams
 from ..intervals import rate_interval
+from ..sim.conditions import Conditions
 from ..world.generate import generate
 from ..world.spec import EnvSpec
 from .fastmlp import FastModel
@@ -32,10 +33,13 @@ EVAL_SEED = 911_911
 
 
 def _fly(act: Callable[[np.ndarray], np.ndarray], specs: list[EnvSpec], layout: str,
-         sim: SimParams | None) -> dict[str, np.ndarray]:  # fmt: skip
-    """One episode in each of ``specs`` in one batch: per environment its mean metric, its
-    contacts begun (any kind, with a person), its frames flown and touching anything."""
-    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim)
+         sim: SimParams | None,
+         conditions: Conditions | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+    """One episode in each of ``specs`` in one batch (under ``conditions``, default the ideal
+    simulator): per environment its mean metric, its contacts begun (any kind, with a person),
+    its frames flown and touching anything."""
+    env = BatchedCompanionEnv(len(specs), specs=specs, layout=layout, sim_params=sim,
+                              conditions=conditions)  # fmt: skip
     obs, _ = env.reset(seed=0)
     a = env.sim_params.a_max
     n = len(specs)
@@ -87,16 +91,18 @@ def compare_fresh(
     types: Sequence[str],
     n: int = 100,
     seed: int = EVAL_SEED,
+    conditions: Conditions | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Base and fine-tuned policy on the same ``n`` fresh environments of each type (all the
-    types' environments flown in one batch per policy: batching changes no result).
+    types' environments flown in one batch per policy: batching changes no result), under
+    ``conditions`` (default the ideal simulator).
 
     Returns:
         type -> ``{"base": evaluate(...), "tuned": evaluate(...)}``, each with
         ``contact_ci`` and ``person_ci`` (95 % Wilson intervals).
     """
     specs = [generate(t, i, seed) for t in types for i in range(n)]
-    flown = {name: _fly(FastModel(model).predict, specs, model.layout, None)
+    flown = {name: _fly(FastModel(model).predict, specs, model.layout, None, conditions)
              for name, model in (("base", base), ("tuned", tuned))}  # fmt: skip
     return {t: {name: _summary(f, slice(j * n, (j + 1) * n)) for name, f in flown.items()}
             for j, t in enumerate(types)}  # fmt: skip
