@@ -21,6 +21,10 @@ faster per frame than torch) and in onnxruntime for ``.onnx`` files
 read, onnxruntime only when an ``.onnx`` file is: a deployment install with onnxruntime alone
 loads exported folders.
 
+Checked models are kept per process (:func:`read_model`, keyed by the file's path, size and
+modification time and the checks asked for): a study stage that builds many controllers from
+one folder reads each file once, and a file written again is read again.
+
 :class:`~nasfm.learn.learned.LearnedSpec` names such a controller as plain data, without
 loading anything.
 """
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,9 +50,11 @@ from .options import CONSTANT_VELOCITY, OFF, ModelSetError
 
 __all__ = [
     "FORMATS",
+    "READ_CACHE_SIZE",
     "ModelSet",
     "ModelSetError",
     "find_model",
+    "clear_read_cache",
     "load_collision_detector",
     "load_path_predictor",
     "models_of",
@@ -58,6 +65,11 @@ log = logging.getLogger(__name__)
 
 #: The model file formats a folder may hold: training's ``.npz`` and the exported ``.onnx``.
 FORMATS = ("npz", "onnx")
+
+#: Checked numpy / onnxruntime models of this process, most recently used last (read_model).
+_READ_CACHE: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
+#: At most this many models are kept (a run reads a few dozen files).
+READ_CACHE_SIZE = 256
 
 
 def find_model(
@@ -108,18 +120,54 @@ def read_model(
         layout: if given, the input layout the model must take.
         stage: if given, the stage the model must have been trained on.
         numpy: an ``.npz`` file runs in numpy (:class:`~nasfm.learn.fastmlp.FastModel`);
-            False: the torch model itself (training and the datasets use it; not checked).
+            False: the torch model itself (training and the datasets use it; not checked),
+            read afresh each time.
+
+    A checked model is kept for this process and returned again, the same object, while
+    the file keeps its path, size and modification time (:func:`clear_read_cache`).
 
     Raises:
         ValueError: the file is not a model of that kind, layout or stage, or one the
             controller could not run (``"<file>: <field>: <reason>"``).
     """
     path = Path(path)
+    if path.suffix == ".onnx" and not numpy:
+        return _read_onnx(path, kind, layout, stage)
+    if not numpy:  # a torch model may be trained further: always a fresh one
+        return _read_npz(path, kind, layout, stage, numpy)
+    key = _cache_key(path, kind, layout, stage)
+    if key is not None and key in _READ_CACHE:
+        _READ_CACHE.move_to_end(key)
+        return _READ_CACHE[key]
     if path.suffix != ".onnx":
         model = _read_npz(path, kind, layout, stage, numpy)
-        if numpy:
-            check_model(model, kind)
-        return model
+        check_model(model, kind)
+    else:
+        model = _read_onnx(path, kind, layout, stage)
+    if key is not None:  # only a model that passed every check is kept
+        _READ_CACHE[key] = model
+        while len(_READ_CACHE) > READ_CACHE_SIZE:
+            _READ_CACHE.popitem(last=False)
+    return model
+
+
+def _cache_key(path: Path, kind: str, layout: str | None, stage: str | None) -> tuple | None:
+    """The read cache's key of a file: its resolved path, size and modification time, and the
+    checks asked for; None when the file cannot be looked at (the read then says why)."""
+    try:
+        st = path.stat()
+        resolved = path.resolve()
+    except OSError:
+        return None
+    return (str(resolved), st.st_size, st.st_mtime_ns, str(kind), layout, stage)
+
+
+def clear_read_cache() -> None:
+    """Forget every model :func:`read_model` kept (the next read of each file reads it)."""
+    _READ_CACHE.clear()
+
+
+def _read_onnx(path: Path, kind: str, layout: str | None, stage: str | None) -> OnnxModel:
     model = OnnxModel(path)
     check_model(model, kind)  # the kind first: a file of another kind says so
     for field, got, want in (("layout", model.layout, layout), ("stage", model.stage, stage)):
