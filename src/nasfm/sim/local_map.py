@@ -43,6 +43,7 @@ __all__ = [
     "map_initial",
     "map_solids",
     "map_update",
+    "map_update_scan",
     "scan_points",
 ]
 
@@ -114,15 +115,19 @@ def _find(table, keys, ix, iy, iz, mask):
 
 
 @njit(cache=True, parallel=True)
-def _update_kernel(cells, stamp, valid, points, pos, rot, now, fresh, f):
+def _update_kernel(cells, stamp, valid, ranges, dirs, pos, rot, now, fresh, f):
     """Forget, then merge each fresh environment's returns (see the module docstring).
 
-    ``f`` = (voxel, horizon, keep_range, ground). Modifies cells, stamp and valid in place. One
-    kernel: the forgetting, the nearest-first order, the hash of held cells and the eviction
-    share their loops (splitting it would copy the memory between them).
+    Return ``i`` of environment ``b`` is ``ranges[b, i] * dirs[d, i]`` in the body frame, ``d``
+    = ``b`` where ``dirs`` has a row per environment, else 0 (a scan's shared rays: no (B, R, 3)
+    temporary; body-frame points come as ``ranges`` of 1, exact). ``f`` = (voxel, horizon,
+    keep_range, ground). Modifies cells, stamp and valid in place. One kernel: the forgetting,
+    the nearest-first order, the hash of held cells and the eviction share their loops
+    (splitting it would copy the memory between them).
     """
     B, M, _ = cells.shape
-    R = points.shape[1]
+    R = ranges.shape[1]
+    stride = 1 if dirs.shape[0] > 1 else 0  # a row of rays per environment, or one shared
     voxel, horizon, keep, ground = f[0], f[1], f[2], f[3]
     size = 1
     while size < 2 * (M + R):
@@ -157,8 +162,10 @@ def _update_kernel(cells, stamp, valid, points, pos, rot, now, fresh, f):
         taken = np.empty(R, dtype=np.int64)
         count = 0
         m = rot[b]
+        d_b = b * stride
         for i in range(R):  # the returns kept (finite, off the floor, within keep_range)
-            bx, by, bz = points[b, i, 0], points[b, i, 1], points[b, i, 2]
+            r = ranges[b, i]
+            bx, by, bz = r * dirs[d_b, i, 0], r * dirs[d_b, i, 1], r * dirs[d_b, i, 2]
             if math.isfinite(bx) and math.isfinite(by) and math.isfinite(bz):
                 d = math.sqrt(bx * bx + by * by + bz * bz)
                 wz = m[2, 0] * bx + m[2, 1] * by + m[2, 2] * bz + pz
@@ -170,7 +177,8 @@ def _update_kernel(cells, stamp, valid, points, pos, rot, now, fresh, f):
         cursor = 0
         for n in range(count):
             i = taken[nearest[n]]
-            bx, by, bz = points[b, i, 0], points[b, i, 1], points[b, i, 2]
+            r = ranges[b, i]
+            bx, by, bz = r * dirs[d_b, i, 0], r * dirs[d_b, i, 1], r * dirs[d_b, i, 2]
             wx = m[0, 0] * bx + m[0, 1] * by + m[0, 2] * bz + px
             wy = m[1, 0] * bx + m[1, 1] * by + m[1, 2] * bz + py
             wz = m[2, 0] * bx + m[2, 1] * by + m[2, 2] * bz + pz
@@ -234,19 +242,55 @@ def map_update(
     """
     B = memory.batch_size
     pts = np.ascontiguousarray(points, dtype=np.float64)
+    if pts.ndim != 3 or pts.shape[0] != B or pts.shape[2] != 3:
+        raise ValueError(f"points ({B}, R, 3) expected: got {pts.shape}")
+    ones = np.ones(pts.shape[:2])
+    return _merge(params, memory, ones, pts, position, rotation, stamp, fresh)
+
+
+def map_update_scan(
+    params: LocalMapParams,
+    memory: LocalMap,
+    ranges,
+    directions,
+    position,
+    rotation,
+    stamp,
+    fresh=None,
+) -> LocalMap:
+    """:func:`map_update` of a range scan's returns, ``range * direction`` (the points of
+    :func:`scan_points`, bit for bit, without making them).
+
+    Args:
+        ranges: (B, R) m (``RangeScan.ranges``; non-finite: no return).
+        directions: (R, 3) unit body-frame rays (``RangeScan.directions``).
+        the others: as :func:`map_update`.
+    """
+    r = np.ascontiguousarray(ranges, dtype=np.float64)
+    dirs = np.ascontiguousarray(directions, dtype=np.float64)
+    if r.ndim != 2 or r.shape[0] != memory.batch_size or dirs.shape != (r.shape[1], 3):
+        raise ValueError(f"ranges ({memory.batch_size}, R), directions (R, 3) expected: got "
+                         f"{r.shape}, {dirs.shape}")  # fmt: skip
+    return _merge(params, memory, r, dirs[None], position, rotation, stamp, fresh)
+
+
+def _merge(params, memory, ranges, dirs, position, rotation, stamp, fresh) -> LocalMap:
+    """The memory after returns ``ranges * dirs`` (see :func:`_update_kernel`)."""
+    B = memory.batch_size
     pos = np.ascontiguousarray(position, dtype=np.float64)
     rot = np.ascontiguousarray(rotation, dtype=np.float64)
-    now = np.ascontiguousarray(np.broadcast_to(np.asarray(stamp, dtype=np.float64), (B,)))
+    now = np.asarray(stamp, dtype=np.float64)
+    if now.shape != (B,):
+        now = np.ascontiguousarray(np.broadcast_to(now, (B,)))
     due = np.ones(B, bool) if fresh is None else np.asarray(fresh, dtype=np.bool_)
-    if pts.ndim != 3 or pts.shape[0] != B or pts.shape[2] != 3 or pos.shape != (B, 3) \
-            or rot.shape != (B, 3, 3) or due.shape != (B,):  # fmt: skip
-        raise ValueError(f"points ({B}, R, 3), position ({B}, 3), rotation ({B}, 3, 3), fresh "
-                         f"({B},) expected: got {pts.shape}, {pos.shape}, {rot.shape}, "
-                         f"{due.shape}")  # fmt: skip
+    if pos.shape != (B, 3) or rot.shape != (B, 3, 3) or due.shape != (B,):
+        raise ValueError(f"position ({B}, 3), rotation ({B}, 3, 3), fresh ({B},) expected: "
+                         f"got {pos.shape}, {rot.shape}, {due.shape}")  # fmt: skip
     cells, stamps, valid = memory.cells.copy(), memory.stamp.copy(), memory.valid.copy()
     f = np.array([params.voxel, params.horizon, params.keep_range, params.ground])
     threads_for(B)
-    _update_kernel(cells, stamps, valid, pts, pos, rot, now, np.ascontiguousarray(due), f)
+    _update_kernel(cells, stamps, valid, ranges, dirs, pos, rot, np.ascontiguousarray(now),
+                   np.ascontiguousarray(due), f)  # fmt: skip
     return LocalMap(cells, stamps, valid)
 
 

@@ -29,7 +29,7 @@ import dataclasses
 import numpy as np
 
 from ..world.geometry import Solids
-from .local_map import LocalMap, map_initial, map_solids, map_update, scan_points
+from .local_map import LocalMap, map_initial, map_solids, map_update_scan
 from .people_detector import Detections, detect
 from .range_sensor import RangeScan, scan_due, update_scan, yaw_rotation
 from .sensing import ObstacleSource, PeopleSource, SensingParams
@@ -100,9 +100,9 @@ class Onboard:
             self.scan = update_scan(s.range_sensor, self.scan, truth.solids, truth.drone_pos, rot,
                                     truth.noise_key, truth.step, truth.dt)  # fmt: skip
             if due.any():  # the memory changes only with a scan
-                points = scan_points(self.scan.ranges, self.scan.directions, due)
-                self.memory = map_update(s.memory, self.memory, points, measured.drone_pos, rot,
-                                         truth.time, due)  # fmt: skip
+                self.memory = map_update_scan(s.memory, self.memory, self.scan.ranges,
+                                              self.scan.directions, measured.drone_pos, rot,
+                                              truth.time, due)  # fmt: skip
                 self._solids = map_solids(s.memory, self.memory)
             world = sensed_world(world, solids=self._solids)
         if s.people is PeopleSource.CAMERA:
