@@ -20,12 +20,13 @@ data — so that a worker process can run it.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from ..episodes.executor import Executor
 from .cache import cached_json, is_cached
-from .workers import in_workers
+from .workers import in_workers, run_executor
 
 __all__ = ["Piece", "Runner"]
 
@@ -64,12 +65,30 @@ class Runner:
         log: one line per event.
         executor: ``"local"`` (processes of this machine) or ``"ray"`` (Ray tasks; the
             instance already started in this process, else a local one).
+
+    The runner holds one executor for all its :meth:`run` calls, made when a first call
+    has pieces to compute: its worker processes start then and are kept to the end of the
+    run (:meth:`close`, or the end of this process; they die with it).
     """
 
     cache: Path
     workers: int = 1
     log: Callable[[str], None] = print
     executor: str = "local"
+    _held: dict[str, Executor] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def pool(self) -> Executor:
+        """The executor of this runner's pieces (made on first use, then kept)."""
+        if "pool" not in self._held:
+            self._held["pool"] = run_executor(self.workers, self.executor)
+        return self._held["pool"]
+
+    def close(self) -> None:
+        """End the runner's worker processes (a later :meth:`run` starts new ones)."""
+        held = self._held.pop("pool", None)
+        close = getattr(held, "close", None)
+        if close is not None:
+            close()
 
     def cached(self, stage: str, key: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
         """A single piece's output through the cache: (the output, whether it was cached)."""
@@ -85,5 +104,6 @@ class Runner:
         workers), then every piece
         here, in order, each reading its output back from the cache."""
         todo = [p.compute for p in pieces if self.missing(p)]
-        in_workers(_call, todo, self.workers, self.executor)
+        if len(todo) >= 2 and (self.workers >= 2 or self.executor != "local"):  # else: here
+            in_workers(_call, todo, self.workers, self.executor, self.pool())
         return [p.compute(self.log) for p in pieces]

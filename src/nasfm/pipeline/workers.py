@@ -14,15 +14,30 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from ..episodes.executor import ExecutorKind, make_executor
+from ..episodes.executor import Executor, ExecutorKind, LocalExecutor, make_executor
 
-__all__ = ["in_workers"]
+__all__ = ["in_workers", "run_executor"]
 
 T = TypeVar("T")
 
 
+def run_executor(workers: int, executor: str = "local") -> Executor:
+    """The executor one run hands all its pieces to: for ``"local"``, ``workers`` processes
+    kept from the first map that needs them to the run's end (:class:`~nasfm.episodes.
+    executor.LocalExecutor` with ``keep_pool``; they die with this process), so a run starts
+    its workers once, not once per stage."""
+    kind = ExecutorKind(executor)
+    if kind is ExecutorKind.local:
+        return LocalExecutor(max(1, workers), keep_pool=True)
+    return make_executor(kind, max(1, workers))
+
+
 def in_workers(
-    fn: Callable[[T], Any], tasks: Sequence[T], workers: int, executor: str = "local"
+    fn: Callable[[T], Any],
+    tasks: Sequence[T],
+    workers: int,
+    executor: str = "local",
+    pool: Executor | None = None,
 ) -> dict[int, Any]:
     """``{index: fn(task)}`` for every task, run in ``workers`` processes of this machine
     (``executor="local"``) or as Ray tasks (``"ray"``: the instance already started in this
@@ -30,10 +45,11 @@ def in_workers(
 
     Empty when a pool would not help (fewer than two tasks, or fewer than two local workers):
     the caller then runs each piece in this process, through its cache. ``fn`` must be a
-    top-level function and the tasks picklable.
+    top-level function and the tasks picklable. ``pool``: the executor to use (e.g. the
+    run's, :func:`run_executor`) instead of a new one.
     """
     kind = ExecutorKind(executor)
     if len(tasks) < 2 or (kind is ExecutorKind.local and workers < 2):
         return {}
-    pool = make_executor(kind, max(1, workers))
+    pool = pool or make_executor(kind, max(1, workers))
     return {done.index: done.result for done in pool.map(fn, list(tasks))}
