@@ -219,9 +219,16 @@ def _uniforms(keys, steps, salt, out):
 
 
 def _key_step(key, step, B):
-    keys = np.broadcast_to(np.asarray(key, dtype=np.uint64), (B,))
-    steps = np.broadcast_to(np.asarray(step, dtype=np.int64), (B,))
-    return np.ascontiguousarray(keys), np.ascontiguousarray(steps)
+    """(B,) contiguous keys and steps; arrays already so are passed on as they are (the
+    per-step path: no broadcast)."""
+    return _as_batch(key, np.uint64, B), _as_batch(step, np.int64, B)
+
+
+def _as_batch(value, dtype, B) -> np.ndarray:
+    a = np.asarray(value, dtype=dtype)
+    if a.shape == (B,) and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(a, (B,)))
 
 
 def counter_normals(key: np.ndarray, step: np.ndarray, salt: int, n: int) -> np.ndarray:
@@ -308,7 +315,7 @@ def observe(
     mode = params.mode
     if mode is SensingMode.EXACT:
         pos, vel = true_pos.copy(), true_vel.copy()
-        new = dataclasses.replace(state, hist=hist, obs_pos=pos, obs_vel=vel)
+        new = SensorState(hist, pos, vel, state.age, state.drift, state.cmd_buf)
         return pos.copy(), vel.copy(), new
     if mode is SensingMode.MOCAP:
         lag = params.mocap_latency / dt
@@ -322,7 +329,7 @@ def observe(
         pos = np.where(lost[:, None], state.obs_pos, fresh)
         vel = np.where(lost[:, None], state.obs_vel, fresh_vel)
         age = np.where(lost, state.age + 1, 0)
-        new = dataclasses.replace(state, hist=hist, obs_pos=pos, obs_vel=vel, age=age)
+        new = SensorState(hist, pos, vel, age, state.drift, state.cmd_buf)
         return pos.copy(), vel.copy(), new
     # onboard
     sigma = np.array([params.drift_h, params.drift_h, params.drift_v])
@@ -332,7 +339,7 @@ def observe(
         vel = true_vel + params.flow_sigma * counter_normals(key, step, _SALT_FLOW, 3)
     else:
         vel = (pos - state.obs_pos) / dt
-    new = dataclasses.replace(state, hist=hist, obs_pos=pos, obs_vel=vel, drift=drift)
+    new = SensorState(hist, pos, vel, state.age, drift, state.cmd_buf)
     return pos.copy(), vel.copy(), new
 
 
@@ -378,4 +385,5 @@ def delay_command(
     buf = state.cmd_buf
     delayed = buf[:, 0].copy()
     new_buf = np.concatenate([buf[:, 1:], command[:, None, :]], axis=1)
-    return delayed, dataclasses.replace(state, cmd_buf=new_buf)
+    new = SensorState(state.hist, state.obs_pos, state.obs_vel, state.age, state.drift, new_buf)
+    return delayed, new

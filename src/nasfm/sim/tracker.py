@@ -141,11 +141,14 @@ def _update(pos, vel, cov, t, zx, zy, r2):
 
 @njit(cache=True, parallel=True)
 def _track_kernel(pos, vel, cov, alive, confirmed, hits, since, ident, next_ident,
-                  zpos, zsig, zvalid, fresh, dt, f, confirm_hits):  # fmt: skip
+                  zpos, zsig, zvalid, fresh, dt, f, confirm_hits, costs, used_all,
+                  updated_all):  # fmt: skip
     """One control step of every environment's tracks, in place (``f``: the float params).
 
     One kernel for prediction, association, updates, births and deaths: they run on a few
-    small per-environment arrays that stay in cache.
+    small per-environment arrays that stay in cache. ``costs`` (B, T, M), ``used_all`` (B, M)
+    and ``updated_all`` (B, T) are work space (filled here where fresh), so that no
+    environment allocates in the parallel loop.
     """
     q2, gate, max_coast, v2 = f[0] * f[0], f[1], f[2], f[3] * f[3]
     B, T = alive.shape
@@ -155,7 +158,8 @@ def _track_kernel(pos, vel, cov, alive, confirmed, hits, since, ident, next_iden
             if alive[b, t]:
                 _predict(pos[b], vel[b], cov[b], since[b], t, dt, q2)
         if fresh[b]:
-            cost = np.full((T, M), np.inf)
+            cost = costs[b]
+            cost[:, :] = np.inf
             for t in range(T):
                 if not alive[b, t]:
                     continue
@@ -167,8 +171,10 @@ def _track_kernel(pos, vel, cov, alive, confirmed, hits, since, ident, next_iden
                     d2 = (ix * ix + iy * iy) / s
                     if d2 <= gate:
                         cost[t, j] = d2 + 2.0 * math.log(s)
-            used = np.zeros(M, dtype=np.bool_)
-            updated = np.zeros(T, dtype=np.bool_)
+            used = used_all[b]
+            used[:] = False
+            updated = updated_all[b]
+            updated[:] = False
             while True:  # greedy global nearest neighbour
                 best, bt, bj = np.inf, -1, -1
                 for t in range(T):
@@ -234,10 +240,13 @@ def track_step(
         raise ValueError(f"detections for {B} environments expected: pos {zpos.shape}, "
                          f"sigma {zsig.shape}, valid {zvalid.shape}")  # fmt: skip
     f = np.array([params.accel_sigma, params.gate, params.max_coast, params.speed_sigma])
+    T, M = state.alive.shape[1], zvalid.shape[1]
     threads_for(B)
     _track_kernel(new["pos"], new["vel"], new["cov"], new["alive"], new["confirmed"], new["hits"],
                   new["since"], new["ident"], new["next_ident"], zpos, zsig, zvalid,
-                  np.ascontiguousarray(fresh), float(dt), f, params.confirm_hits)  # fmt: skip
+                  np.ascontiguousarray(fresh), float(dt), f, params.confirm_hits,
+                  np.empty((B, T, M)), np.empty((B, M), dtype=np.bool_),
+                  np.empty((B, T), dtype=np.bool_))  # fmt: skip
     return TrackState(**new)
 
 
