@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import time
 from functools import partial
 
@@ -52,10 +55,37 @@ def test_a_failed_run_ends_the_pool_and_the_next_run_starts_one(tmp_path):
     runner.close()
 
 
+_HOLDER = """
+import sys, time
+sys.path.insert(0, {tests!r})
+from test_runner_pool import _pieces
+from pathlib import Path
+from nasfm.pipeline.runner import Runner
+runner = Runner(Path({cache!r}), workers=2, log=lambda line: None)
+print(*set(runner.run(_pieces(runner, ["a", "b", "c"]))), flush=True)
+time.sleep(60)
+"""
+
+
+def test_kept_workers_die_with_a_killed_parent(tmp_path):
+    code = _HOLDER.format(tests=os.path.dirname(__file__), cache=str(tmp_path))
+    with subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True) as p:
+        try:
+            pids = [int(w) for w in p.stdout.readline().split()]
+            assert pids and all(_alive(pid) for pid in pids)  # idle, kept between runs
+            p.send_signal(signal.SIGKILL)
+            p.wait(timeout=10)
+        finally:
+            p.kill()
+    deadline = time.monotonic() + 10
+    while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in pids)
+
+
 def _alive(pid: int) -> bool:
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        with open(f"/proc/{pid}/stat") as f:  # an unreaped process still answers: a zombie is gone
+            return f.read().split(") ")[-1][0] != "Z"
+    except FileNotFoundError:
         return False
-    with open(f"/proc/{pid}/stat") as f:  # an unreaped child still answers: a zombie is gone
-        return f.read().split(") ")[-1][0] != "Z"
