@@ -45,22 +45,26 @@ COMPANION_EXCLUDE = 0.6
 _PERSON_STATICS = ("people_mask", "people_speed", "bot_home", "bot_away", "tracked", "track")
 
 
-def with_people(world: WorldBatch, pos, vel, mask) -> WorldBatch:
-    """``world`` with other people: ``pos``/``vel`` (B, Q, 2), ``mask`` (B, Q); the arrays laid
-    out per person are resized to ``Q`` (zero beyond the mask; no tracked walks)."""
+def _people_changes(statics, pos, vel, mask) -> tuple[dict, dict]:
+    """The statics and the state fields of :func:`with_people` (replaced by the caller)."""
     B, Q = np.shape(mask)
-    statics = world.statics
     resized = {}
     for name in _PERSON_STATICS:
         old = getattr(statics, name)
-        new = np.zeros((B, Q, *old.shape[2:]), dtype=old.dtype)
-        resized[name] = new
+        resized[name] = np.zeros((B, Q, *old.shape[2:]), dtype=old.dtype)
     resized["people_mask"] = np.asarray(mask, dtype=bool)
     mask3 = resized["people_mask"][..., None]
     pos = np.where(mask3, pos, 0.0)
-    statics = dataclasses.replace(statics, **resized)
-    return world.replace(statics=statics, people_pos=pos, people_vel=np.where(mask3, vel, 0.0),
-                         people_target=pos.copy())  # fmt: skip
+    state = {"people_pos": pos, "people_vel": np.where(mask3, vel, 0.0),
+             "people_target": pos.copy()}  # fmt: skip
+    return resized, state
+
+
+def with_people(world: WorldBatch, pos, vel, mask) -> WorldBatch:
+    """``world`` with other people: ``pos``/``vel`` (B, Q, 2), ``mask`` (B, Q); the arrays laid
+    out per person are resized to ``Q`` (zero beyond the mask; no tracked walks)."""
+    resized, state = _people_changes(world.statics, pos, vel, mask)
+    return world.replace(statics=dataclasses.replace(world.statics, **resized), **state)
 
 
 def sensed_world(world: WorldBatch, solids: Solids | None = None, people=None) -> WorldBatch:
@@ -94,7 +98,7 @@ class Onboard:
         sensors look at."""
         s = self.sensing
         rot = yaw_rotation(np.zeros(truth.batch_size))
-        world = measured
+        statics, state = {}, {}  # what the sensed world replaces: one replace of each
         if s.obstacles is ObstacleSource.RANGE:
             due = scan_due(s.range_sensor, truth.step, truth.dt) | (self.scan is None)
             self.scan = update_scan(s.range_sensor, self.scan, truth.solids, truth.drone_pos, rot,
@@ -104,7 +108,7 @@ class Onboard:
                                               self.scan.directions, measured.drone_pos, rot,
                                               truth.time, due)  # fmt: skip
                 self._solids = map_solids(s.memory, self.memory)
-            world = sensed_world(world, solids=self._solids)
+            statics["solids"] = self._solids
         if s.people is PeopleSource.CAMERA:
             fresh = scan_due(s.detector, truth.step, truth.dt)
             if self.frame is None:
@@ -116,5 +120,8 @@ class Onboard:
             self.tracks = track_step(s.tracker, self.tracks, self.frame, truth.dt, fresh)
             fix, fix_vel = measured.people_pos[:, 0], measured.people_vel[:, 0]
             pos, vel, mask = with_companion(self.tracks, fix, fix_vel, COMPANION_EXCLUDE)
-            world = sensed_world(world, people=(pos, vel, mask))
-        return world
+            resized, state = _people_changes(measured.statics, pos, vel, mask)
+            statics.update(resized)
+        if not statics:
+            return measured
+        return measured.replace(statics=dataclasses.replace(measured.statics, **statics), **state)
