@@ -241,7 +241,8 @@ def track_step(
                          f"sigma {zsig.shape}, valid {zvalid.shape}")  # fmt: skip
     f = np.array([params.accel_sigma, params.gate, params.max_coast, params.speed_sigma])
     T, M = state.alive.shape[1], zvalid.shape[1]
-    threads_for(B)
+    threads_for(int(np.count_nonzero(fresh)))  # a step of predictions alone: too little work
+    # to wake threads for (on a busy machine waking them cost 30x the predictions)
     _track_kernel(new["pos"], new["vel"], new["cov"], new["alive"], new["confirmed"], new["hits"],
                   new["since"], new["ident"], new["next_ident"], zpos, zsig, zvalid,
                   np.ascontiguousarray(fresh), float(dt), f, params.confirm_hits,
@@ -266,16 +267,31 @@ def with_companion(
     Returns:
         ``(pos (B, 1 + T, 2) m, vel (B, 1 + T, 2) m/s, mask (B, 1 + T))``; slot 0 the companion.
     """
-    pos, vel, mask = state.people()
-    cp = np.asarray(companion_pos, dtype=np.float64)
-    cv = np.asarray(companion_vel, dtype=np.float64)
-    near = np.linalg.norm(pos - cp[:, None, :], axis=-1) <= exclude
-    mask = mask & ~near
-    pos = np.where(mask[..., None], pos, 0.0)
-    vel = np.where(mask[..., None], vel, 0.0)
-    B = cp.shape[0]
-    return (
-        np.concatenate([cp[:, None, :], pos], axis=1),
-        np.concatenate([cv[:, None, :], vel], axis=1),
-        np.concatenate([np.ones((B, 1), dtype=np.bool_), mask], axis=1),
-    )
+    cp = np.ascontiguousarray(companion_pos, dtype=np.float64)
+    cv = np.ascontiguousarray(companion_vel, dtype=np.float64)
+    B, T = state.alive.shape
+    out_pos, out_vel = np.empty((B, 1 + T, 2)), np.empty((B, 1 + T, 2))
+    out_mask = np.empty((B, 1 + T), dtype=np.bool_)
+    _companion_kernel(state.pos, state.vel, state.alive, state.confirmed, cp, cv, float(exclude),
+                      out_pos, out_vel, out_mask)  # fmt: skip
+    return out_pos, out_vel, out_mask
+
+
+@njit(cache=True)
+def _companion_kernel(pos, vel, alive, confirmed, cp, cv, exclude, out_pos, out_vel, out_mask):
+    """:func:`with_companion`'s layout into ``out_*`` (serial: a few numbers per track)."""
+    B, T = alive.shape
+    for b in range(B):
+        out_pos[b, 0, 0], out_pos[b, 0, 1] = cp[b, 0], cp[b, 1]
+        out_vel[b, 0, 0], out_vel[b, 0, 1] = cv[b, 0], cv[b, 1]
+        out_mask[b, 0] = True
+        for t in range(T):
+            shown = alive[b, t] and confirmed[b, t]
+            x, y = (pos[b, t, 0], pos[b, t, 1]) if shown else (0.0, 0.0)
+            dx, dy = x - cp[b, 0], y - cp[b, 1]
+            shown = shown and not math.sqrt(dx * dx + dy * dy) <= exclude
+            out_mask[b, 1 + t] = shown
+            out_pos[b, 1 + t, 0] = pos[b, t, 0] if shown else 0.0
+            out_pos[b, 1 + t, 1] = pos[b, t, 1] if shown else 0.0
+            out_vel[b, 1 + t, 0] = vel[b, t, 0] if shown else 0.0
+            out_vel[b, 1 + t, 1] = vel[b, t, 1] if shown else 0.0
