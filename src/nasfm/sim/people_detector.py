@@ -41,7 +41,7 @@ from ..noise import gauss2, mix64, uniform1
 from ..world.geometry import Solids
 from ..world.raycast import blocked
 
-__all__ = ["DetectorParams", "Detections", "detect", "detection_probability"]
+__all__ = ["DetectorParams", "Detections", "batch_vector", "detect", "detection_probability"]
 
 # salts of the detector's noise channels
 _SALT_DETECT = 0x6465746563740007
@@ -196,6 +196,15 @@ def _detect_kernel(solids, cam, rot, ref, people, mask, keys, steps, heights, f,
             out_sigma[b, i] = sigma + sigma_rel * r
 
 
+def batch_vector(value, dtype, B: int) -> np.ndarray:
+    """``value`` as a contiguous (B,) array of ``dtype`` (a scalar broadcast); an array that
+    is one already is passed on as it is (the per-step path: no broadcast, no copy)."""
+    a = np.asarray(value, dtype=dtype)
+    if a.shape == (B,) and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(np.broadcast_to(a, (B,)))
+
+
 def detect(
     params: DetectorParams,
     solids: Solids,
@@ -231,8 +240,7 @@ def detect(
         raise ValueError(f"camera ({B}, 3), rotation ({B}, 3, 3), people ({B}, {P}, 2), "
                          f"reference ({B}, 2 or 3) expected: got {cam.shape}, {rot.shape}, "
                          f"{people.shape}, {ref.shape}")  # fmt: skip
-    keys = np.ascontiguousarray(np.broadcast_to(np.asarray(key, dtype=np.uint64), (B,)))
-    steps = np.ascontiguousarray(np.broadcast_to(np.asarray(step, dtype=np.int64), (B,)))
+    keys, steps = batch_vector(key, np.uint64, B), batch_vector(step, np.int64, B)
     K = params.false_slots
     f = np.array([
         math.radians(params.h_fov) / 2, math.radians(params.v_fov) / 2,

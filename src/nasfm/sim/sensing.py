@@ -59,7 +59,7 @@ from .._threads import threads_for
 from ..config import Frozen, SensingMode
 from ..noise import gauss2, mix64
 from .local_map import LocalMapParams
-from .people_detector import DetectorParams
+from .people_detector import DetectorParams, batch_vector
 from .range_sensor import RangeSensorParams
 from .tracker import TrackerParams
 
@@ -221,14 +221,7 @@ def _uniforms(keys, steps, salt, out):
 def _key_step(key, step, B):
     """(B,) contiguous keys and steps; arrays already so are passed on as they are (the
     per-step path: no broadcast)."""
-    return _as_batch(key, np.uint64, B), _as_batch(step, np.int64, B)
-
-
-def _as_batch(value, dtype, B) -> np.ndarray:
-    a = np.asarray(value, dtype=dtype)
-    if a.shape == (B,) and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(np.broadcast_to(a, (B,)))
+    return batch_vector(key, np.uint64, B), batch_vector(step, np.int64, B)
 
 
 def counter_normals(key: np.ndarray, step: np.ndarray, salt: int, n: int) -> np.ndarray:
