@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from typer.testing import CliRunner
 import deploy_models
 from nasfm.cli import app
 from nasfm.cli.learn import RL_DEFAULT_ENVS, RL_DEFAULT_HANDOVER, RL_DEFAULT_STEPS
-from nasfm.config import CONTROL_RATE
+from nasfm.config import CONTROL_RATE, SimParams
 from nasfm.evaluation import evaluate as evaluate_module
 from nasfm.intervals import rate_interval
 from nasfm.learn import rl_eval
@@ -28,9 +29,11 @@ from nasfm.learn.models import load_model, save_model
 from nasfm.learn.rl import RL_INDEX_START, PPOConfig, _handover, train_ppo, training_env
 from nasfm.learn.rl_eval import evaluate
 from nasfm.learn.rl_policy import ResidualActorCritic, fold
+from nasfm.learn.rl_reward import RewardParams, obstacle_closeness
 from nasfm.learn.train import TrainConfig, fit
 from nasfm.learn.vector_env import BatchedCompanionEnv
 from nasfm.world.generate import generate
+from nasfm.world.geometry import clearance
 from nasfm.world.splits import SPLITS
 
 SHORT = 6.0  # s, the episodes' time limit here
@@ -187,6 +190,21 @@ def test_nasfm_learn_rl_realistic_trains_a_part_under_realistic_flight(base, tmp
     env = training_env("KL", PPOConfig(num_envs=4, realistic=0.5))
     assert [p.conditions is None for p in env.parts] == [True, False, False]  # 2 ideal, 2 drawn
     assert np.isfinite(curve["curve"][0]["reward_per_frame"])
+
+
+def test_the_static_world_can_have_its_own_proximity_margin():
+    sim = SimParams()
+    env = BatchedCompanionEnv(1, specs=[generate("K", 0, 0)], layout="full")
+    env.reset(seed=0)
+    drone = env.world.drone_pos.copy()
+    drone[0, 2] = sim.collision_radius + 0.45  # 0.45 m above the floor, the nearest surface
+    w = SimpleNamespace(solids=env.world.solids, drone_pos=drone)
+    assert clearance(w.solids, drone[:, None, :])[0, 0] == pytest.approx(
+        sim.collision_radius + 0.45
+    )
+    wide = RewardParams(obstacle_margin=0.6)  # (1 - 0.45 / 0.6)² = 1/16
+    assert obstacle_closeness(w, sim, wide)[0] == pytest.approx(0.0625, abs=1e-12)
+    assert obstacle_closeness(w, sim, RewardParams())[0] == 0.0  # beyond the person margin, 0.3
 
 
 def test_one_rate_interval_for_the_rl_comparison_and_the_report():

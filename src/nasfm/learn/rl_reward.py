@@ -10,10 +10,11 @@ metric minus the per-frame contact and command costs; the RL fine-tuning sets th
 :data:`nasfm.learn.rl.RL_REWARD`). With ``c_p`` the drone's clearance to
 the nearest person's body (the people's cylinders, radius and height of ``PeopleParams``, less
 the drone's ``collision_radius``: 0 at contact) and ``c_o`` its clearance to the static world
-(solids, floor, bounds: :func:`~nasfm.world.geometry.clearance`, less ``collision_radius``)::
+(solids, floor, bounds: :func:`~nasfm.world.geometry.clearance`, less ``collision_radius``;
+``obstacle_margin`` its own margin, by default ``proximity_margin``)::
 
     proximity_cost = proximity_cost          * (1 - clip(c_p / proximity_margin, 0, 1))²
-                   + obstacle_proximity_cost * (1 - clip(c_o / proximity_margin, 0, 1))²
+                   + obstacle_proximity_cost * (1 - clip(c_o / obstacle_margin, 0, 1))²
     onset_cost     = person_onset_cost   per contact with a person begun in the frame
                    + obstacle_onset_cost per contact with anything else begun
 
@@ -57,6 +58,9 @@ class RewardParams(Frozen):
     proximity_margin: float = Field(
         0.3, gt=0, description="clearance (beyond contact) where the proximity costs start, m"
     )
+    obstacle_margin: float | None = Field(
+        None, gt=0, description="the static world's own margin, m (None: proximity_margin)"
+    )
     end_on_person: bool = Field(False, description="a frame touching a person ends the episode")
 
 
@@ -87,4 +91,5 @@ def person_closeness(world: WorldBatch, sim: SimParams, reward: RewardParams) ->
 def obstacle_closeness(world: WorldBatch, sim: SimParams, reward: RewardParams) -> np.ndarray:
     """(B,) in [0, 1]: the static world's closeness (see the module)."""
     c = clearance(world.solids, world.drone_pos[:, None, :])[:, 0] - sim.collision_radius
-    return _closeness(c, reward.proximity_margin)
+    margin = reward.obstacle_margin or reward.proximity_margin
+    return _closeness(c, margin)
