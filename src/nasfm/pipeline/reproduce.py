@@ -274,8 +274,18 @@ def _write(run: _Run, demo_stats, loop, robust, real, fresh) -> None:
 
 
 def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
-    """Run the pipeline and write the report. Returns what was done, with timings."""
+    """Run the pipeline and write the report. Returns what was done, with timings. The stage
+    runner's worker processes, kept for the whole run, end with it."""
     run = _Run(settings, log)
+    try:
+        return _stages(run)
+    finally:
+        run.runner.close()
+
+
+def _stages(run: _Run) -> dict[str, Any]:
+    """Every stage in order, then the report (:func:`reproduce`)."""
+    settings = run.settings
     demo_stats = run.timed("demos", lambda: _demonstrations(run))
     paths = ("predictor", "paths", ("Paths",), build_path_dataset)
     run.timed("predictor", lambda: _detector_stage(run, *paths))
@@ -300,7 +310,7 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
     real = _real(run, model_keys)
     run.timed("report", lambda: _write(run, demo_stats, loop, robust, real, fresh))
     atomic_write_text(settings.out / "timings.json", json.dumps(run.timings, indent=1))
-    log(f"report: {settings.out / 'REPORT.md'} and {settings.out / 'index.html'}")
+    run.log(f"report: {settings.out / 'REPORT.md'} and {settings.out / 'index.html'}")
     return {
         "episodes": len(loop["test"]),
         "timings_s": run.timings,
