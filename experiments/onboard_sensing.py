@@ -19,13 +19,11 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-from dev_envs import dev_specs
+from dev_envs import dev_specs, episode_counts
 
 from nasfm.control import make_controller
 from nasfm.sim.conditions import PRESETS
 from nasfm.sim.rollout import rollout
-from nasfm.sim.state import Contact
 
 ROWS = [
     "expert@ideal",
@@ -36,7 +34,6 @@ ROWS = [
     "asfm@ardrone+onboard",
     "asfm@ardrone+onboard+seen",
 ]
-OBSTACLE = Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS
 
 
 def main() -> None:
@@ -54,11 +51,8 @@ def main() -> None:
         name, _, preset = row.partition("@")
         t0 = time.perf_counter()
         eps = rollout(specs, lambda n=name: make_controller(n), conditions=PRESETS[preset])
-        metric = float(np.mean([ep.metric.mean() for ep in eps]))
+        metric, touched, obstacle, person = episode_counts(eps)
         reference = metric if reference is None else reference
-        touched = sum(bool(ep.contact.any()) for ep in eps)
-        obstacle = sum(bool(np.any(ep.contact & OBSTACLE)) for ep in eps)
-        person = sum(bool(np.any(ep.contact & Contact.PERSON)) for ep in eps)
         print(f"{row:42s} metric {metric:.3f} ({metric / reference:.2f}x the first row) "
               f"contact {touched}/{len(eps)} obstacle {obstacle} person {person} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip

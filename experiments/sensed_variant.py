@@ -37,8 +37,7 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
-from dev_envs import dev_specs
+from dev_envs import dev_specs, episode_counts
 
 from nasfm.control import make_controller
 from nasfm.control.expert import ExpertController
@@ -65,12 +64,10 @@ from nasfm.pipeline.robustness import study_controllers
 from nasfm.pipeline.settings import ReproduceSettings
 from nasfm.sim.conditions import IDEAL, PRESETS
 from nasfm.sim.rollout import rollout
-from nasfm.sim.state import Contact
 from nasfm.stages import STAGES, VARIANTS
 from nasfm.world.generate import generate
 from nasfm.world.splits import split_indices
 
-OBSTACLE = Contact.OBSTACLE | Contact.FLOOR | Contact.BOUNDS
 #: row -> the presets it flies, the first its ideal reference
 ROWS = {
     "mlp3-dagger": ("ideal", "ardrone+onboard", "ardrone+onboard+seen"),
@@ -209,11 +206,8 @@ def main() -> None:
         for preset in presets:
             t0 = time.perf_counter()
             eps = rollout(specs, lambda n=name: controller(n), conditions=PRESETS[preset])
-            metric = float(np.mean([ep.metric.mean() for ep in eps]))
+            metric, touched, obstacle, person = episode_counts(eps)
             reference = metric if reference is None else reference
-            touched = sum(bool(ep.contact.any()) for ep in eps)
-            obstacle = sum(bool(np.any(ep.contact & OBSTACLE)) for ep in eps)
-            person = sum(bool(np.any(ep.contact & Contact.PERSON)) for ep in eps)
             print(f"{name + '@' + preset:42s} metric {metric:.3f} ({metric / reference:.2f}x "
                   f"ideal) contact {touched}/{len(eps)} obstacle {obstacle} person {person} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
