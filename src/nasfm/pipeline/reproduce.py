@@ -3,6 +3,8 @@
 Stages (each caches its outputs under ``OUT/``, keyed by its inputs and settings,
 so a second run reuses them and an interrupted run resumes where it stopped):
 
+0. ``compile``   the numba kernels, each compiled once in one of the workers
+                 (:mod:`nasfm.warmup`);
 1. ``demos``     record the demonstration sets (expert; Paths: companion only;
                  Collision: straight flights) — episode files resume one by one;
 2. ``predictor`` path dataset -> human path predictors (Table 5.1);
@@ -45,6 +47,7 @@ from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..report.results import Results, RunInfo, save_results
 from ..sim.rollout import PLAN_WITH
+from ..warmup import warm_kernels
 from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant, best_order
 from ..world.generate import WAIT_RANGE
 from .cache import file_digest
@@ -148,10 +151,24 @@ class _Run:
         return out
 
 
+def _local_pool(run: _Run) -> bool:
+    """Whether the run's pieces go to two or more worker processes of this machine."""
+    return run.settings.executor == "local" and run.runner.workers >= 2
+
+
+def _compile(run: _Run) -> None:
+    """Stage 0: every kernel compiled once, spread over the run's workers
+    (:mod:`nasfm.warmup`; with one worker or on Ray each compiles where first called)."""
+    if _local_pool(run):
+        warm_kernels(run.runner.pool(), run.log)
+
+
 def _demonstrations(run: _Run) -> list[dict[str, Any]]:
-    """Stage 1: record the demonstration sets (episode files resume one by one)."""
+    """Stage 1: record the demonstration sets (episode files resume one by one), in the
+    run's kept workers where it has them."""
     jobs = record_jobs(run.settings, run.demos)
-    summaries = record_many(jobs, workers=run.settings.workers, executor=run.settings.executor)
+    executor = run.runner.pool() if _local_pool(run) else run.settings.executor
+    summaries = record_many(jobs, workers=run.settings.workers, executor=executor)
     recorded = sum(s.recorded for s in summaries)
     run.log(f"demos: {sum(s.episodes for s in summaries)} episodes ({recorded} recorded now)")
     return [s.as_dict() for s in summaries]
@@ -286,6 +303,7 @@ def reproduce(settings: ReproduceSettings, log: Log = print) -> dict[str, Any]:
 def _stages(run: _Run) -> dict[str, Any]:
     """Every stage in order, then the report (:func:`reproduce`)."""
     settings = run.settings
+    run.timed("compile", lambda: _compile(run))
     demo_stats = run.timed("demos", lambda: _demonstrations(run))
     paths = ("predictor", "paths", ("Paths",), build_path_dataset)
     run.timed("predictor", lambda: _detector_stage(run, *paths))

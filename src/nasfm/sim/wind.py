@@ -139,8 +139,10 @@ def _run(params, gust, drone_pos, drone_vel, step, key, dt, salt, stationary):
         np.ascontiguousarray(gust, np.float64),
         np.ascontiguousarray(drone_pos, np.float64),
         np.ascontiguousarray(drone_vel, np.float64),
-        np.ascontiguousarray(np.broadcast_to(np.asarray(step, np.int64), (B,))),
-        np.ascontiguousarray(np.broadcast_to(np.asarray(key, np.uint64), (B,))),
+        # copies, always writable: one kernel signature whatever the batch (a broadcast
+        # view is read-only, and numba compiles read-only arrays apart)
+        np.array(np.broadcast_to(np.asarray(step, np.int64), (B,))),
+        np.array(np.broadcast_to(np.asarray(key, np.uint64), (B,))),
         np.asarray(params.mean, np.float64),
         float(params.w20),
         float(params.min_airspeed),

@@ -1,0 +1,121 @@
+"""The numba kernels compiled once per run, spread over the workers, before the stages need them.
+
+A fresh clone's first run spends most of its time compiling: each kernel is compiled where it
+is first called, and numba's on-disk cache (``cache=True``) is only read by a process that
+calls a kernel *after* another has written it. The stage runner's workers start their pieces
+together, so each worker compiled every kernel its pieces call, the other worker compiling the
+same ones at the same time (measured on a cold ``nasfm reproduce --quick``, per worker, CPU
+seconds: the demonstrations' two workers 75 and 74 s, the same kernels; the kept pool's two
+workers 155 and 157 s, the same seventeen kernels).
+
+:func:`warm_kernels` runs the groups of :data:`GROUPS` as tasks of the run's executor before
+the first stage, the longest first: each group compiles (or, once cached, loads) a disjoint
+set of kernels on a tiny workload through the code paths the stages use, so each kernel is
+compiled once, in one worker, and every later caller loads it from the cache. A group only
+warms: it returns nothing the stages read, and a kernel it misses (another signature) is
+compiled where it is first called, as before. Results are the same with or without it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["GROUPS", "warm", "warm_kernels"]
+
+
+def _world(flight=None):
+    from .bench.sim import mixed_env
+    from .sim.state import from_specs
+
+    return from_specs([mixed_env(i) for i in range(2)], flight=flight)
+
+
+def _flight() -> None:
+    """The quadrotor's and the AR.Drone's steps: the people kernel, the fused flight kernels,
+    the gusts, the sensing noise (rollouts of two steps under two study presets)."""
+    from .control import FollowController
+    from .sim.conditions import PRESETS
+    from .sim.rollout import rollout
+    from .world.generate import generate
+
+    spec = [generate("C", 0, seed=3)]
+    for label in ("quadrotor+mocap+gusts", "ardrone+onboard"):
+        rollout(spec, FollowController, max_steps=2, conditions=PRESETS[label])
+
+
+def _sensing() -> None:
+    """The range sensor, the local memory, the people detector and the tracker (the sensed
+    world of ``ardrone+onboard+seen``, on a world that is not stepped)."""
+    from .sim.conditions import PRESETS
+    from .sim.onboard import Onboard
+
+    world = _world()
+    Onboard(PRESETS["ardrone+onboard+seen"].sensing, world.batch_size).sense(world, world)
+
+
+def _planners() -> None:
+    """The step under the ideal point mass (one fused kernel, the largest compile), which the
+    expert's planner also runs to roll the people forward; the planner; ASFM's forces, its
+    online path predictor and the braking filter's constraints."""
+    from .control import ASFMController, ExpertController
+    from .control.safety import SafetyFilter
+    from .sim.engine import step
+
+    world = _world()
+    step(world, np.zeros((world.batch_size, 3)))
+    for controller in (ExpertController(), SafetyFilter(ASFMController())):
+        controller.reset(world)
+        controller.act(world)
+
+
+def _learning() -> None:
+    """The people's feature kernel, the numpy network and the fused trainer (the obstacle
+    feature and the online predictor are the planners' group's: ASFM runs them)."""
+    from .learn.fastmlp import FastMLP
+    from .learn.fused import LOSS_BCE, LOSS_MSE, fit_fused
+    from .learn.models import MLP, Architecture
+    from .learn.train import TrainConfig
+    from .perception.features import feature_vector
+
+    world = _world()
+    x = feature_vector(world, np.zeros((world.batch_size, 2)), f_o=np.zeros((world.batch_size, 3)))
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(16, x.shape[1])).astype(np.float32)
+    Y = rng.normal(size=(16, 1)).astype(np.float32)
+    config = TrainConfig(epochs=1, batch_size=8, early_stopping=False)
+    for loss, target in ((LOSS_MSE, Y), (LOSS_BCE, (Y > 0).astype(np.float32))):
+        module = MLP(X.shape[1], 1, Architecture(hidden=(4,), activation="tanh"))
+        fit_fused(module, {"train": (X, target), "val": (X, target)}, config, loss)
+    FastMLP.from_module(module)(X[:1].astype(np.float64))
+
+
+#: Group name -> its workload, the longest first (cold compile, CPU s, 2-core machine:
+#: planners ~110, flight ~85, sensing ~53, learning ~17).
+GROUPS: dict[str, Callable[[], None]] = {
+    "planners": _planners,
+    "flight": _flight,
+    "sensing": _sensing,
+    "learning": _learning,
+}
+
+
+def warm(name: str) -> float:
+    """Run group ``name``'s workload in this process; its wall seconds (a task: picklable)."""
+    t0 = time.perf_counter()
+    GROUPS[name]()
+    return time.perf_counter() - t0
+
+
+def warm_kernels(executor, log: Callable[[str], None] | None = None) -> dict[str, float]:
+    """Every group of :data:`GROUPS` as a task of ``executor`` (its workers keep what they
+    compiled or loaded); group name -> its seconds in its worker."""
+    names = list(GROUPS)
+    done = {c.task: c.result for c in executor.map(warm, names)}
+    seconds = {n: done[n] for n in names}
+    if log is not None:
+        shown = ", ".join(f"{n} {seconds[n]:.0f} s" for n in names)
+        log(f"compile: the kernels, in {executor.workers} workers ({shown})")
+    return seconds
