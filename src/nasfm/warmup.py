@@ -58,22 +58,24 @@ def _sensing() -> None:
 
 def _planners() -> None:
     """The step under the ideal point mass (one fused kernel, the largest compile), which the
-    expert's planner also runs to roll the people forward; the planner; ASFM's forces, its
-    online path predictor and the braking filter's constraints."""
+    expert's planner also runs to roll the people forward; the planner; ASFM's forces and its
+    online path predictor."""
     from .control import ASFMController, ExpertController
-    from .control.safety import SafetyFilter
     from .sim.engine import step
 
     world = _world()
     step(world, np.zeros((world.batch_size, 3)))
-    for controller in (ExpertController(), SafetyFilter(ASFMController())):
+    for controller in (ExpertController(), ASFMController()):
         controller.reset(world)
         controller.act(world)
 
 
 def _learning() -> None:
-    """The people's feature kernel, the numpy network and the fused trainer (the obstacle
-    feature and the online predictor are the planners' group's: ASFM runs them)."""
+    """The braking filter's constraints, the people's feature kernel, the numpy network and
+    the fused trainer (the obstacle feature and the online predictor are the planners' group's:
+    ASFM runs them)."""
+    from .control import FollowController
+    from .control.safety import SafetyFilter
     from .learn.fastmlp import FastMLP
     from .learn.fused import LOSS_BCE, LOSS_MSE, fit_fused
     from .learn.models import MLP, Architecture
@@ -81,6 +83,9 @@ def _learning() -> None:
     from .perception.features import feature_vector
 
     world = _world()
+    brake = SafetyFilter(FollowController())
+    brake.reset(world)
+    brake.act(world)
     x = feature_vector(world, np.zeros((world.batch_size, 2)), f_o=np.zeros((world.batch_size, 3)))
     rng = np.random.default_rng(0)
     X = rng.normal(size=(16, x.shape[1])).astype(np.float32)
@@ -93,7 +98,7 @@ def _learning() -> None:
 
 
 #: Group name -> its workload, the longest first (cold compile, CPU s, 2-core machine:
-#: planners ~110, flight ~85, sensing ~53, learning ~17).
+#: planners ~95, flight ~85, sensing ~53, learning ~35); no two compile the same kernel.
 GROUPS: dict[str, Callable[[], None]] = {
     "planners": _planners,
     "flight": _flight,
