@@ -63,7 +63,8 @@ _SCRIPT = textwrap.dedent(
     module = MLP(x.shape[1], 3, Architecture(hidden=(8, 8), activation="relu"))
     X = np.random.default_rng(1).normal(size=(32, x.shape[1])).astype(np.float32)
     Y = X[:, :3].copy()
-    fit_fused(module, {"train": (X, Y), "val": (X, Y)}, TrainConfig(epochs=2, batch_size=16), LOSS_MSE)
+    config = TrainConfig(epochs=2, batch_size=16)
+    fit_fused(module, {"train": (X, Y), "val": (X, Y)}, config, LOSS_MSE)
     FastMLP.from_module(module)(x)  # a few rows: the network's one kernel
 
     for row in sorted(signatures() - before):

@@ -22,25 +22,34 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from .bench.sim import mixed_env
+from .control import ASFMController, ExpertController, FollowController
+from .control.safety import SafetyFilter
+from .learn.fastmlp import FastMLP
+from .learn.fused import LOSS_BCE, LOSS_MSE, fit_fused
+from .learn.models import MLP, Architecture
+from .learn.train import TrainConfig
+from .perception.features import feature_vector
+from .sim.conditions import PRESETS
+from .sim.engine import step
+from .sim.onboard import Onboard
+from .sim.rollout import rollout
+from .sim.state import from_specs
+from .world.generate import generate
 
 __all__ = ["GROUPS", "warm", "warm_kernels"]
 
 
-def _world(flight=None):
-    from .bench.sim import mixed_env
-    from .sim.state import from_specs
-
-    return from_specs([mixed_env(i) for i in range(2)], flight=flight)
+def _world():
+    return from_specs([mixed_env(i) for i in range(2)])
 
 
 def _flight() -> None:
     """The quadrotor's and the AR.Drone's steps: the people kernel, the fused flight kernels,
     the gusts, the sensing noise (rollouts of two steps under two study presets)."""
-    from .control import FollowController
-    from .sim.conditions import PRESETS
-    from .sim.rollout import rollout
-    from .world.generate import generate
-
     spec = [generate("C", 0, seed=3)]
     for label in ("quadrotor+mocap+gusts", "ardrone+onboard"):
         rollout(spec, FollowController, max_steps=2, conditions=PRESETS[label])
@@ -49,9 +58,6 @@ def _flight() -> None:
 def _sensing() -> None:
     """The range sensor, the local memory, the people detector and the tracker (the sensed
     world of ``ardrone+onboard+seen``, on a world that is not stepped)."""
-    from .sim.conditions import PRESETS
-    from .sim.onboard import Onboard
-
     world = _world()
     Onboard(PRESETS["ardrone+onboard+seen"].sensing, world.batch_size).sense(world, world)
 
@@ -60,9 +66,6 @@ def _planners() -> None:
     """The step under the ideal point mass (one fused kernel, the largest compile), which the
     expert's planner also runs to roll the people forward; the planner; ASFM's forces and its
     online path predictor."""
-    from .control import ASFMController, ExpertController
-    from .sim.engine import step
-
     world = _world()
     step(world, np.zeros((world.batch_size, 3)))
     for controller in (ExpertController(), ASFMController()):
@@ -74,14 +77,6 @@ def _learning() -> None:
     """The braking filter's constraints, the people's feature kernel, the numpy network and
     the fused trainer (the obstacle feature and the online predictor are the planners' group's:
     ASFM runs them)."""
-    from .control import FollowController
-    from .control.safety import SafetyFilter
-    from .learn.fastmlp import FastMLP
-    from .learn.fused import LOSS_BCE, LOSS_MSE, fit_fused
-    from .learn.models import MLP, Architecture
-    from .learn.train import TrainConfig
-    from .perception.features import feature_vector
-
     world = _world()
     brake = SafetyFilter(FollowController())
     brake.reset(world)
@@ -114,11 +109,21 @@ def warm(name: str) -> float:
     return time.perf_counter() - t0
 
 
-def warm_kernels(executor, log: Callable[[str], None] | None = None) -> dict[str, float]:
+def warm_kernels(executor, log: Callable[[str], None] | None = None,
+                 progress: bool = True) -> dict[str, float]:  # fmt: skip
     """Every group of :data:`GROUPS` as a task of ``executor`` (its workers keep what they
-    compiled or loaded); group name -> its seconds in its worker."""
+    compiled or loaded), with a progress bar on stderr (``progress``); group name -> its
+    seconds in its worker."""
     names = list(GROUPS)
-    done = {c.task: c.result for c in executor.map(warm, names)}
+    done: dict[str, float] = {}
+    columns = (TextColumn("[bold]compiling the kernels"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("groups"), TimeElapsedColumn())  # fmt: skip
+    with Progress(*columns, console=Console(stderr=True), transient=True,
+                  disable=not progress) as bar:  # fmt: skip
+        task = bar.add_task("compile", total=len(names))
+        for c in executor.map(warm, names):
+            done[c.task] = c.result
+            bar.advance(task)
     seconds = {n: done[n] for n in names}
     if log is not None:
         shown = ", ".join(f"{n} {seconds[n]:.0f} s" for n in names)

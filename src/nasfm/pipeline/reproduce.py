@@ -47,8 +47,8 @@ from ..learn.train import TrainConfig
 from ..report.reproduce import write_report
 from ..report.results import Results, RunInfo, save_results
 from ..sim.rollout import PLAN_WITH
-from ..warmup import warm_kernels
 from ..stages import POLICY_STAGES, STAGES, VARIANTS, Variant, best_order
+from ..warmup import warm_kernels
 from ..world.generate import WAIT_RANGE
 from .cache import file_digest
 from .closed_loop import closed_loop
