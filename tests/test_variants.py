@@ -93,6 +93,9 @@ def test_a_variant_added_as_one_row_is_trained_flown_and_reported(tmp_path, monk
     rows = stage_controllers("AB", str(tmp_path / "models"))
     assert rows[PROBE.name].policy == "policy-AB-mlp3-dagger-probe"
     assert rows[PROBE_RL.name].policy == "policy-AB-mlp3-dagger-probe-rl"
+    # the RL row flies as it was trained: constant-velocity prediction, no collision override
+    assert (rows[PROBE_RL.name].predictor, rows[PROBE_RL.name].collision) == ("cv", "off")
+    assert rows[PROBE.name].collision != "off"
     assert best_policy([r for r in rows if is_learned(r)]) == PROBE.name  # the best's order
     flown, _ = evaluate([spec], {n: rows[n].build for n in (PROBE.name, PROBE_RL.name)})
     assert [r["controller"] for r in flown] == [PROBE.name, PROBE_RL.name]

@@ -31,6 +31,7 @@ from ..stages import (
 
 __all__ = [
     "AMONG_VARIANTS",
+    "RL_ROW",
     "BASELINES",
     "best_policy",
     "ROW_VARIANTS",
@@ -136,6 +137,12 @@ ROW_VARIANTS: dict[str, dict[str, Any]] = {
 #: The variants of a policy taught among a test type (:func:`~nasfm.stages.among_variants`):
 #: alone, as flown best by the wide DAgger policy, and over the filter.
 AMONG_VARIANTS = (" w/o collision override", SAFETY_SUFFIX)
+#: How a policy fine-tuned by reinforcement learning (:func:`~nasfm.stages.rl_variants`) flies
+#: its row: as it was trained (:class:`~nasfm.learn.vector_env.BatchedCompanionEnv`), the
+#: companion predicted at constant velocity, with no collision override (flown with the
+#: thesis's detector it was overridden into the detector's own failure: 0.11 of the metric on
+#: type B at seed 13, where every policy flown with that detector scored 0.03-0.11).
+RL_ROW = {"predictor": CONSTANT_VELOCITY, "collision": OFF}
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
 
@@ -174,7 +181,8 @@ def stage_controllers(
 
     The baselines; every trained policy of the stage (``policy-<stage>-<model>`` in
     ``models_dir``) flown as the thesis flew its policies — with the learned path predictor
-    and the collision override, no safety filter — in a row named after the model; and for
+    and the collision override, no safety filter — in a row named after the model (a policy
+    fine-tuned by RL as it was trained: :data:`RL_ROW`); and for
     the best policy (the DAgger one, else the 5-layer one) the :data:`ROW_VARIANTS`: without the
     predictor, without the collision override, over the braking safety filter, both of the
     latter, and (where the folder has it) with the collision detector taught the states the
@@ -199,7 +207,7 @@ def stage_controllers(
 
     among = among_variants()
     for m in present:
-        out[m] = learned(m, m)
+        out[m] = learned(m, m, **(RL_ROW if m in VARIANTS and VARIANTS[m].rl_of else {}))
         if ablations and m in among:
             for suffix in AMONG_VARIANTS:
                 out[m + suffix] = learned(m, m + suffix, **ROW_VARIANTS[suffix])
