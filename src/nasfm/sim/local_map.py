@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field
 
+from .._arrays import batch_vector
 from .._threads import threads_for
 from ..config import Frozen
 from ..world.geometry import BOX, PARAM_WIDTH, Solids
@@ -279,9 +280,7 @@ def _merge(params, memory, ranges, dirs, position, rotation, stamp, fresh) -> Lo
     B = memory.batch_size
     pos = np.ascontiguousarray(position, dtype=np.float64)
     rot = np.ascontiguousarray(rotation, dtype=np.float64)
-    now = np.asarray(stamp, dtype=np.float64)
-    if now.shape != (B,):
-        now = np.ascontiguousarray(np.broadcast_to(now, (B,)))
+    now = batch_vector(stamp, np.float64, B)
     due = np.ones(B, bool) if fresh is None else np.asarray(fresh, dtype=np.bool_)
     if pos.shape != (B, 3) or rot.shape != (B, 3, 3) or due.shape != (B,):
         raise ValueError(f"position ({B}, 3), rotation ({B}, 3, 3), fresh ({B},) expected: "
@@ -289,7 +288,7 @@ def _merge(params, memory, ranges, dirs, position, rotation, stamp, fresh) -> Lo
     cells, stamps, valid = memory.cells.copy(), memory.stamp.copy(), memory.valid.copy()
     f = np.array([params.voxel, params.horizon, params.keep_range, params.ground])
     threads_for(B)
-    _update_kernel(cells, stamps, valid, ranges, dirs, pos, rot, np.ascontiguousarray(now),
+    _update_kernel(cells, stamps, valid, ranges, dirs, pos, rot, now,
                    np.ascontiguousarray(due), f)  # fmt: skip
     return LocalMap(cells, stamps, valid)
 

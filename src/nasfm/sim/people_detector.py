@@ -35,13 +35,14 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field, model_validator
 
+from .._arrays import batch_vector
 from .._threads import threads_for
 from ..config import Frozen
 from ..noise import gauss2, mix64, uniform1
 from ..world.geometry import Solids
 from ..world.raycast import blocked
 
-__all__ = ["DetectorParams", "Detections", "batch_vector", "detect", "detection_probability"]
+__all__ = ["DetectorParams", "Detections", "detect", "detection_probability"]
 
 # salts of the detector's noise channels
 _SALT_DETECT = 0x6465746563740007
@@ -194,15 +195,6 @@ def _detect_kernel(solids, cam, rot, ref, people, mask, keys, steps, heights, f,
             out_pos[b, i, 0] = ref[b, 0] + r * math.cos(a)
             out_pos[b, i, 1] = ref[b, 1] + r * math.sin(a)
             out_sigma[b, i] = sigma + sigma_rel * r
-
-
-def batch_vector(value, dtype, B: int) -> np.ndarray:
-    """``value`` as a contiguous (B,) array of ``dtype`` (a scalar broadcast); an array that
-    is one already is passed on as it is (the per-step path: no broadcast, no copy)."""
-    a = np.asarray(value, dtype=dtype)
-    if a.shape == (B,) and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(np.broadcast_to(a, (B,)))
 
 
 def detect(

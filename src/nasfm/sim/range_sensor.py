@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field, model_validator
 
+from .._arrays import batch_vector
 from .._threads import threads_for
 from ..config import Frozen
 from ..noise import mix64, normal1, uniform1
@@ -327,9 +328,7 @@ def _batch_args(solids: Solids, origin, rotation, key, step):
     if o.shape != (B, 3) or rot.shape != (B, 3, 3):
         raise ValueError(f"origin must be ({B}, 3) and rotation ({B}, 3, 3): "
                          f"got {o.shape} and {rot.shape}")  # fmt: skip
-    keys = np.ascontiguousarray(np.broadcast_to(np.asarray(key, dtype=np.uint64), (B,)))
-    steps = np.ascontiguousarray(np.broadcast_to(np.asarray(step, dtype=np.int64), (B,)))
-    return o, rot, keys, steps
+    return o, rot, batch_vector(key, np.uint64, B), batch_vector(step, np.int64, B)
 
 
 def _run_scan(params, solids, o, rot, keys, steps, active, ranges) -> None:

@@ -55,11 +55,12 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field, model_validator
 
+from .._arrays import batch_vector
 from .._threads import threads_for
 from ..config import Frozen, SensingMode
 from ..noise import gauss2, mix64
 from .local_map import LocalMapParams
-from .people_detector import DetectorParams, batch_vector
+from .people_detector import DetectorParams
 from .range_sensor import RangeSensorParams
 from .tracker import TrackerParams
 

@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit, prange
 from pydantic import Field
 
+from .._arrays import batch_vector
 from .._threads import threads_for
 from ..config import Frozen, WindMode
 from ..noise import gauss2, mix64
@@ -139,10 +140,8 @@ def _run(params, gust, drone_pos, drone_vel, step, key, dt, salt, stationary):
         np.ascontiguousarray(gust, np.float64),
         np.ascontiguousarray(drone_pos, np.float64),
         np.ascontiguousarray(drone_vel, np.float64),
-        # copies, always writable: one kernel signature whatever the batch (a broadcast
-        # view is read-only, and numba compiles read-only arrays apart)
-        np.array(np.broadcast_to(np.asarray(step, np.int64), (B,))),
-        np.array(np.broadcast_to(np.asarray(key, np.uint64), (B,))),
+        batch_vector(step, np.int64, B),
+        batch_vector(key, np.uint64, B),
         np.asarray(params.mean, np.float64),
         float(params.w20),
         float(params.min_airspeed),
