@@ -140,8 +140,8 @@ AMONG_VARIANTS = (" w/o collision override", SAFETY_SUFFIX)
 #: How a policy fine-tuned by reinforcement learning (:func:`~nasfm.stages.rl_variants`) flies
 #: its row: as it was trained (:class:`~nasfm.learn.vector_env.BatchedCompanionEnv`), the
 #: companion predicted at constant velocity, with no collision override (flown with the
-#: thesis's detector it was overridden into the detector's own failure: 0.11 of the metric on
-#: type B at seed 13, where every policy flown with that detector scored 0.03-0.11).
+#: thesis's detector it inherited that detector's failures on types B and D:
+#: docs/history.md).
 RL_ROW = {"predictor": CONSTANT_VELOCITY, "collision": OFF}
 #: Baselines: never candidates for "our best learned variant".
 BASELINES = ("expert", "asfm", "follow")
