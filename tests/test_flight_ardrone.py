@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nasfm.sim.flight import FLIGHT_MODELS, ARDroneFlight, ARDroneParams, ARDroneState, FlightModel
-from nasfm.sim.flight.ardrone import RISE_TIME_ARDRONE
+from nasfm.sim.flight.ardrone import PLAN_RATE_ARDRONE, RISE_TIME_ARDRONE
 from nasfm.sim.flight.bench import bench_model
 from nasfm.sim.flight.vehicles import ARDRONE
 
@@ -114,10 +114,11 @@ def test_benchmark_runs():
 
 
 def test_the_fused_plan_flies_the_same_numbers_as_integrate():
-    """ARDroneFlight.fly_plan (one kernel, still air) equals the generic loop over integrate."""
+    """ARDroneFlight.fly_plan (one kernel, still air) at the simulator's own sub-step rate
+    equals the generic loop over integrate."""
     rng = np.random.default_rng(5)
     M, K = 41, 5
-    model = ARDroneFlight()
+    model = ARDroneFlight(plan_rate=240.0)
     state = model.initial(rng.normal(size=(M, 3)) + [0, 0, 2], rng.normal(size=(M, 3)))
     plans = rng.normal(size=(M, K, 3)) * 4.0  # beyond a_max: the clip is exercised
     hold = rng.normal(size=(M, 3))
@@ -126,3 +127,26 @@ def test_the_fused_plan_flies_the_same_numbers_as_integrate():
     assert fused.shape == (M, K, 3)
     np.testing.assert_allclose(fused, generic, rtol=0, atol=1e-12)
     assert np.abs(np.diff(fused, axis=1)).max() > 0.01  # the plans move the drones
+
+
+def test_the_planning_rate_flies_close_to_the_simulators():
+    """The plans at PLAN_RATE_ARDRONE (the expert's) end within a few centimetres of the same
+    plans at the simulator's 240 Hz over a 2-s horizon, and a coarser rate cuts the sub-steps."""
+    rng = np.random.default_rng(8)
+    M, K = 64, 20
+    coarse, fine = ARDroneFlight(), ARDroneFlight(plan_rate=240.0)
+    assert coarse.plan_rate == PLAN_RATE_ARDRONE < coarse.sub_rate
+    state = fine.initial(rng.normal(size=(M, 3)) + [0, 0, 2], rng.normal(size=(M, 3)))
+    plans = rng.normal(size=(M, K, 3)) * 2.0
+    hold = rng.normal(size=(M, 3))
+    a = coarse.fly_plan(state, plans, hold, 0.6, 3, 1 / 30)
+    b = fine.fly_plan(state, plans, hold, 0.6, 3, 1 / 30)
+    gap = np.linalg.norm(a - b, axis=2)
+    assert 0.0 < gap.max() < 0.1  # m, after 2 s of flight that moves them metres
+    assert np.linalg.norm(b[:, -1] - state.pos, axis=1).mean() > 1.0
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, 480.0])
+def test_a_planning_rate_out_of_range_is_refused(rate):
+    with pytest.raises(ValueError, match="plan_rate"):
+        ARDroneFlight(plan_rate=rate)

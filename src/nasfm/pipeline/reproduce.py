@@ -90,6 +90,7 @@ class _Run:
                     "per_split": settings.per_split}  # fmt: skip
         if not settings.conditions.is_ideal:  # (ideal runs keep their keys)
             base_key["conditions"] = settings.conditions.model_dump(mode="json")
+            base_key["planning"] = PLAN_WITH  # the expert plans through the vehicle flown
         self.learn_key = {**base_key, "epochs": settings.train_epochs,
                           "trainer": TrainConfig().engine}  # fmt: skip
         self.learned: dict[tuple[str, str], dict[str, Any]] = {}
@@ -210,7 +211,7 @@ def _dagger_key(run: _Run, stage: str, variant: Variant) -> dict[str, Any]:
         key |= {"among": settings.among_counts(variant), "from": ALSO_START}
     if variant.sensed:  # its learner flies and sees the sensed world; the expert the truth
         key |= {"sensed": [c.model_dump(mode="json") for c in SENSED_CONDITIONS],
-                "teacher": "expert on the truth"}  # fmt: skip
+                "teacher": "expert on the truth", "planning": PLAN_WITH}  # fmt: skip
     return key
 
 

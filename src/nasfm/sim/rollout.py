@@ -20,8 +20,9 @@ __all__ = ["PLAN_WITH", "Controller", "Tape", "rollout", "rollout_world"]
 
 #: What controllers are told of the vehicle they fly, for the cache keys of results flown under
 #: realistic flight (1: nothing; 2: the expert plans through the flight model's planner and
-#: the safety filter brakes ahead of its response time, ``plan_with``).
-PLAN_WITH = 2
+#: the safety filter brakes ahead of its response time, ``plan_with``; 3: the same, the
+#: AR.Drone's plans flown at :data:`~nasfm.sim.flight.ardrone.PLAN_RATE_ARDRONE`).
+PLAN_WITH = 3
 
 
 @runtime_checkable

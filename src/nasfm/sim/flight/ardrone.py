@@ -36,14 +36,23 @@ from numba import njit, prange
 
 from ..._threads import threads_for
 from ...config import Frozen
-from .base import FlightState, SubSteppedFlight, batch_pos_vel
+from .base import FlightState, SubSteppedFlight, batch_pos_vel, substeps
 from .ideal import low_pass
 from .vehicles import ARDRONE, ARDroneParams
 
-__all__ = ["RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState", "control_step"]
+__all__ = ["PLAN_RATE_ARDRONE", "RISE_TIME_ARDRONE", "ARDroneFlight", "ARDroneState",
+           "control_step"]  # fmt: skip
 
 #: 63 % rise time of the horizontal velocity after a step of v_cmd, default parameters, s
 RISE_TIME_ARDRONE = 0.34
+
+#: Sub-step rate of the on-board loop in the plans the expert flies through this model, Hz
+#: (:meth:`ARDroneFlight.fly_plan`; the simulator flies the drone at ``sub_rate``). Planning
+#: at 240 Hz took 2.2 times as long per episode for the same result: the expert under
+#: ``ardrone+onboard`` on 8 validation environments each of A, C, L, M, Lab and D (seed 13)
+#: scored a mean metric of 0.816 with 26 of 48 episodes touching something at 240 Hz, 0.819
+#: with 26 at 60 Hz (``docs/history.md``, "Planning through the AR.Drone").
+PLAN_RATE_ARDRONE = 60.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,14 +164,21 @@ class ARDroneFlight(SubSteppedFlight):
     Args:
         params: the vehicle (default :data:`~nasfm.sim.flight.vehicles.ARDRONE`).
         sub_rate: sub-step rate of the on-board loop, Hz (>= 200).
+        plan_rate: its sub-step rate in the plans :meth:`fly_plan` flies, Hz (> 0; at most
+            ``sub_rate``; default :data:`PLAN_RATE_ARDRONE`).
     """
 
     name: ClassVar[str] = "ardrone"
     #: the vehicle flown when none is given
     default_vehicle: ClassVar[Frozen | None] = ARDRONE
 
-    def __init__(self, params: ARDroneParams = ARDRONE, sub_rate: float = 240.0):
+    def __init__(self, params: ARDroneParams = ARDRONE, sub_rate: float = 240.0,
+                 plan_rate: float = PLAN_RATE_ARDRONE):  # fmt: skip
         super().__init__(sub_rate)
+        if not 0.0 < plan_rate <= self.sub_rate:
+            raise ValueError(f"plan_rate = {plan_rate} Hz: use a rate in (0, sub_rate = "
+                             f"{self.sub_rate:g} Hz]")  # fmt: skip
+        self.plan_rate = float(plan_rate)
         self.params = params
         p = params
         self._P = np.array(
@@ -217,13 +233,14 @@ class ARDroneFlight(SubSteppedFlight):
         dt: float,
     ) -> np.ndarray:
         """:meth:`FlightModel.fly_plan` in one fused kernel, in still air (a planner does not
-        know the wind): the same numbers as the generic loop without wind."""
+        know the wind), the on-board loop at ``plan_rate`` sub-steps: with ``plan_rate =
+        sub_rate`` the same numbers as the generic loop without wind."""
         f64 = np.float64
         plans = np.ascontiguousarray(plans, f64)
         out = np.empty((plans.shape[0], plans.shape[1], 3))
         threads_for(plans.shape[0])
         _plan_kernel(*(np.ascontiguousarray(a, f64) for a in (state.pos, state.vel, state.v_cmd,
                                                               state.tilt, hold)),
-                     plans, float(smoothing), int(frames_per_knot), float(dt), self.substeps(dt),
-                     self._P, out)  # fmt: skip
+                     plans, float(smoothing), int(frames_per_knot), float(dt),
+                     substeps(dt, self.plan_rate), self._P, out)  # fmt: skip
         return out
