@@ -49,9 +49,9 @@ RISE_TIME_ARDRONE = 0.34
 #: Sub-step rate of the on-board loop in the plans the expert flies through this model, Hz
 #: (:meth:`ARDroneFlight.fly_plan`; the simulator flies the drone at ``sub_rate``). Planning
 #: at 240 Hz took 2.2 times as long per episode for the same result: the expert under
-#: ``ardrone+onboard`` on 8 validation environments each of A, C, L, M, Lab and D (seed 13)
-#: scored a mean metric of 0.816 with 26 of 48 episodes touching something at 240 Hz, 0.819
-#: with 26 at 60 Hz (``docs/history.md``, "Planning through the AR.Drone").
+#: ``ardrone+onboard`` on 10 fresh environments each of A, C, L, M, Lab and D scored a mean
+#: metric of 0.818 / 0.822 (seeds 13 / 29) at 240 Hz, 0.811 / 0.825 at 60 Hz, with 28 / 35 and
+#: 29 / 34 of 60 episodes touching something (``docs/experiments/plan_rate.md``).
 PLAN_RATE_ARDRONE = 60.0
 
 
