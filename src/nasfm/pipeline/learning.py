@@ -243,11 +243,18 @@ def dagger_stages(
 ) -> list[dict[str, Any]]:
     """Every DAgger run of the pipeline (per stage; the robust variants too), the ones not
     yet cached first in the ``runner``'s worker processes (each run is one core's work:
-    one-thread training and small-batch flights), the longest first (the larger network
-    trains longest, so no worker idles at the end). Returns :func:`dagger_stage`'s outputs."""
+    one-thread training and small-batch flights), the longest first, so that no worker idles
+    at the end: those taught among more types, then the larger network (it trains longest),
+    then the 3-layer ones that fly realistic flight or the sensed world (the robust and sensed
+    variants took 2-5 times a plain run's time in the seed-13 run). Returns
+    :func:`dagger_stage`'s outputs."""
     bare = replace(at, log=print)
-    order = sorted(range(len(jobs)), key=lambda i: (not jobs[i].variant.among,
-                                                    jobs[i].variant.network == "mlp3"))  # fmt: skip
+
+    def longest_first(i: int) -> tuple[bool, bool, bool]:
+        v = jobs[i].variant
+        return (not v.among, v.network == "mlp3", not (v.robust or v.sensed))
+
+    order = sorted(range(len(jobs)), key=longest_first)
     pieces = [Piece(_dagger_cache(jobs[i].stage, jobs[i].variant), jobs[i].key,
                     partial(_dagger_piece, bare, jobs[i], pred_path)) for i in order]  # fmt: skip
     done = dict(zip(order, runner.run(pieces), strict=True))
