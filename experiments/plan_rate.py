@@ -4,9 +4,10 @@
         [--types A C L M Lab D]
 
 The expert (its default parameters) flies ``--count`` fresh environments of each type
-(:func:`dev_envs.dev_specs`: neither validation nor test ones) under ``--preset``, its sampled plans flown through the AR.Drone's on-board loop at
-``RATE`` Hz sub-steps (:attr:`nasfm.sim.flight.ardrone.ARDroneFlight.plan_rate`; the simulator
-flies 240 Hz). One line per type (mean metric, episodes touching something), then the whole.
+(:func:`dev_envs.dev_specs`: neither validation nor test ones) under ``--preset``, its sampled
+plans flown through the AR.Drone's on-board loop at ``RATE`` Hz sub-steps
+(:attr:`nasfm.sim.flight.ardrone.ARDroneFlight.plan_rate`; the simulator flies 240 Hz). One
+line per type (mean metric, episodes touching something), then the whole.
 """
 
 from __future__ import annotations
@@ -45,8 +46,10 @@ def main() -> None:
         metrics += m
         touched += n
         print(f"{typ}: metric {np.mean(m):.3f}, {n}/{len(eps)} touching something", flush=True)
-    print(f"{args.rate:g} Hz, {args.preset}: metric {np.mean(metrics):.3f}, {touched}/"
-          f"{len(metrics)} touching something, {time.perf_counter() - t0:.1f} s")
+    print(
+        f"{args.rate:g} Hz, {args.preset}: metric {np.mean(metrics):.3f}, {touched}/"
+        f"{len(metrics)} touching something, {time.perf_counter() - t0:.1f} s"
+    )
 
 
 if __name__ == "__main__":
