@@ -32,7 +32,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--types", nargs="+", default=["A", "C", "L", "M", "Lab", "D"])
     args = ap.parse_args()
-    ardrone.PLAN_RATE_ARDRONE = args.rate  # the default every ARDroneFlight() takes
+    # every ARDroneFlight() the conditions build takes plan_rate's default: set it to RATE
+    # (PLAN_RATE_ARDRONE itself was read when the class was defined)
     defaults = list(ardrone.ARDroneFlight.__init__.__defaults__)
     defaults[-1] = args.rate
     ardrone.ARDroneFlight.__init__.__defaults__ = tuple(defaults)
