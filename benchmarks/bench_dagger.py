@@ -49,8 +49,10 @@ def _round(mod, env_type: str, envs: int, seconds: float, flight: str):
     if seconds is not None:
         specs = [s.model_copy(update={"time_limit": seconds}) for s in specs]
     expert = mod["control.expert"].ExpertController
-    demo = mod["sim.rollout"].rollout(specs[:1], expert(), max_steps=30)
+    # the dataset's stage (a test type, e.g. C, flies with the KL stage's learner)
     stage = "D" if env_type == "D" else "KL"
+    first = specs[:1] if env_type in ("D", "K", "L") else [gen("L", 0, 0)]
+    demo = mod["sim.rollout"].rollout(first, expert(), max_steps=30)
     base = mod["learn.datasets"].build_policy_dataset(stage, demo)
     policy = mod["learn.train"].train_all("policy", base, models=["linear"], epochs=2)
     policy = policy.models["linear"]

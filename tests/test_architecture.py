@@ -211,3 +211,42 @@ def test_no_module_imports_a_private_name_of_another_folder(tmp_path):
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "m.py").write_text("from ..a.x import _secret\nfrom .y import _own\n")
     assert _private_imports(tmp_path) == ["b/m.py: _secret from a.x"]
+
+
+def _njit_without_numpy_errors(path: Path) -> list[int]:
+    """Lines of ``@njit`` decorators in ``path`` that do not say ``error_model="numpy"``."""
+    tree = ast.parse(path.read_text(), str(path))
+    lines = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.FunctionDef):
+            continue
+        for dec in node.decorator_list:
+            call = dec if isinstance(dec, ast.Call) else None
+            func = call.func if call else dec
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if name != "njit":
+                continue
+            kw = {k.arg: k.value for k in (call.keywords if call else [])}
+            model = kw.get("error_model")
+            if not (isinstance(model, ast.Constant) and model.value == "numpy"):
+                lines.append(dec.lineno)
+    return lines
+
+
+def test_every_kernel_is_compiled_with_numpys_error_model():
+    """Python's error model puts a raising zero check on every division, which keeps loops
+    from vectorising (ARCHITECTURE.md, "numba's cache...")."""
+    bad = [
+        f"{p.relative_to(SRC.parent)}:{n}" for p in _files() for n in _njit_without_numpy_errors(p)
+    ]
+    assert not bad, "njit without error_model='numpy': " + ", ".join(bad)
+
+
+def test_the_error_model_checker_sees_a_bare_njit(tmp_path):
+    f = tmp_path / "k.py"
+    f.write_text(
+        "from numba import njit\n\n@njit\ndef a(x):\n    return x\n\n"
+        "@njit(cache=True)\ndef b(x):\n    return x\n\n"
+        "@njit(cache=True, error_model='numpy')\ndef c(x):\n    return x\n"
+    )
+    assert _njit_without_numpy_errors(f) == [3, 7]

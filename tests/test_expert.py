@@ -214,3 +214,36 @@ def test_quieter_sampling_round_a_standing_person_holds_the_drone_still():
     assert quiet < 1.0 and drift[1.0] > 0.15
     assert drift[quiet] < drift[1.0] / 2
     assert metric[quiet] > metric[1.0] - 0.005
+
+
+def test_the_costs_bounded_query_equals_the_nearest_below_its_reach():
+    """The row costs ask the static world only for distances below their reach
+    (``static_within``): there it is ``static_nearest``'s distance bit for bit, every kind of
+    solid, yawed boxes, inside and out; beyond it, some value at or past the reach."""
+    from numba import njit
+
+    from nasfm.world.geometry import solids_of, static_nearest, static_within
+
+    @njit
+    def both(solids, b, pts, reach):
+        out = np.empty((pts.shape[0], 2))
+        for i in range(pts.shape[0]):
+            x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+            out[i, 0] = static_nearest(solids, b, x, y, z)[3]
+            out[i, 1] = static_within(solids, b, x, y, z, reach)
+        return out
+
+    specs = [generate(t, i, 5) for t in ("L", "M", "C", "Lab") for i in range(2)]
+    packed = solids_of(specs)
+    solids = packed.arrays
+    rng = np.random.default_rng(3)
+    for b in range(len(specs)):
+        centres = packed.param[b, : packed.count[b], :3]
+        lo, hi = centres.min(axis=0) - 2.0, centres.max(axis=0) + 2.0
+        pts = rng.uniform([lo[0], lo[1], -0.2], [hi[0], hi[1], 3.0], size=(20_000, 3))
+        for reach in (0.3, 0.8):
+            d = both(solids, b, pts, reach)
+            below = d[:, 0] < reach
+            assert below.sum() > 40 and (~below).sum() > 40
+            np.testing.assert_array_equal(d[below, 1], d[below, 0])
+            assert np.all(d[~below, 1] >= reach)

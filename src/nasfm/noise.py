@@ -17,7 +17,7 @@ from ._threads import threads_for
 __all__ = ["gauss2", "mix64", "normal1", "normal_field", "uniform1"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def mix64(x):
     """splitmix64 finaliser (Steele, Lea & Flood 2014): a bijection on uint64."""
     x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -25,7 +25,7 @@ def mix64(x):
     return x ^ (x >> np.uint64(31))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def gauss2(key, frame, person):
     """Two independent standard normals for (key, frame, person), by Box-Muller."""
     c = np.uint64(frame) * np.uint64(0x100000001B3) + np.uint64(person) * np.uint64(2)
@@ -37,7 +37,7 @@ def gauss2(key, frame, person):
     return r * math.cos(2.0 * math.pi * u2), r * math.sin(2.0 * math.pi * u2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def uniform1(key, frame, index):
     """One uniform number in [0, 1) for (key, frame, index), independent of :func:`gauss2`'s."""
     c = np.uint64(frame) * np.uint64(0x100000001B3) + np.uint64(index) * np.uint64(2)
@@ -57,7 +57,7 @@ _D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00, 3.7544
 _TAIL = 0.02425
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def normal1(key, frame, index):
     """One standard normal for (key, frame, index), by the inverse CDF of one uniform.
 
@@ -78,7 +78,7 @@ def normal1(key, frame, index):
     return x if u < 0.5 else -x
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _field(keys, counters, out):
     B, N, K, _ = out.shape
     for b in prange(B):

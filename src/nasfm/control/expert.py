@@ -48,7 +48,7 @@ from ..noise import normal_field
 from ..sim.engine import step_people
 from ..sim.flight import FlightModel, IdealFlight
 from ..sim.state import WorldBatch
-from ..world.geometry import static_nearest, trunk_nearest
+from ..world.geometry import WITHIN_SLACK, static_within, trunk_nearest
 from ..world.metric import MetricParams, proxemic_at
 
 __all__ = ["ExpertController", "ExpertParams"]
@@ -101,7 +101,7 @@ class ExpertParams(Frozen):
     seed: int = Field(0, ge=0, description="seed of the sampling noise (mixed with each env's key)")
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, solids, zones, w,
                out):  # fmt: skip
     """Every sampled plan's cost summed over its knots, one fused pass (the terms of the module
@@ -118,6 +118,7 @@ def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, s
     P = people_mask.shape[1]
     rc, margin, pr, ph = w[7], w[8], w[9], w[10]
     reach = rc + margin
+    far = pr + reach + WITHIN_SLACK  # a person farther along an axis is beyond reach
     for i in prange(M):
         b = rows[i]
         for n in range(N):
@@ -138,12 +139,15 @@ def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, s
                     cosb = (dx * heading[i, k, 0] + dy * heading[i, k, 1]) / max(rn, 1e-9)
                     c += w[2] * max(0.0, -cosb - 0.35) ** 2
                 c += w[3] * (z - w[4]) ** 2
-                best = static_nearest(solids, b, x, y, z)[3]
+                # only a distance below ``reach`` costs: what lies beyond is skipped unread
+                best = static_within(solids, b, x, y, z, reach)
                 for p in range(P):
                     if people_mask[b, p]:
-                        d = trunk_nearest(x, y, z, people_future[t, b, p, 0],
-                                          people_future[t, b, p, 1], pr, ph)[3]  # fmt: skip
-                        best = min(best, d)
+                        qx = people_future[t, b, p, 0]
+                        qy = people_future[t, b, p, 1]
+                        if abs(x - qx) > far or abs(y - qy) > far or z > ph + far - pr:
+                            continue
+                        best = min(best, trunk_nearest(x, y, z, qx, qy, pr, ph)[3])
                 if best < reach:
                     gap = reach - best
                     c += w[5] * gap * gap
@@ -160,7 +164,7 @@ def _sample_costs(pts, times, people_future, people_mask, heading, walking, soli
                out)  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _sequences(field, nominal, guide, vel, noise, share, brake_time, a_max, out):
     """The sampled plans (B, N, K, 3) m/s², elementwise in one pass (the numpy of before, bit
     for bit): noise ``field`` * ``noise`` * ``share`` (B, K) (less where the companion stands),
@@ -188,7 +192,7 @@ def _sequences(field, nominal, guide, vel, noise, share, brake_time, a_max, out)
                     out[b, n, k, d] = min(max(v, -a_max), a_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _numpy_sum(a, n):
     """``a[:n].sum()`` in numpy's order (its pairwise sum: eight running sums below 128
     terms), so that the fused costs equal the numpy of before bit for bit."""
@@ -216,7 +220,7 @@ def _numpy_sum(a, n):
     return res
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _effort_costs(seqs, hold, pts, start, moved, standing, w, total):
     """Adds to ``total`` (B, N) the effort, smoothness and rest terms of every plan, one pass:
     ``w[0] |a|^2``, ``w[1] |a_k - a_{k-1}|^2`` (a_{-1}: the held command ``hold`` (B, 3)) and,

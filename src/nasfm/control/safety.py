@@ -68,7 +68,7 @@ class SafetyParams(Frozen):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _surface(x, y, z, q):
     """Outward unit normal and signed distance from the nearest-point tuple ``q``."""
     nx, ny, nz, ok = surface_normal(x, y, z, q[0], q[1], q[2], q[3])
@@ -77,7 +77,7 @@ def _surface(x, y, z, q):
     return 0.0, 0.0, 1.0, q[3]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _need(nx, ny, nz, vx, vy, vz, d, rc, margin, push, dt, ahead):
     """Acceleration along the normal needed to stop at the margin (push out inside it), after
     ``ahead`` s of travel at the current speed (one step plus the vehicle's lag)."""
@@ -95,13 +95,13 @@ _GOLDEN_STEPS = 24
 _INV_PHI = 0.6180339887498949
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _body_distance_at(t, x, y, z, vx, vy, vz, cx, cy, pr, ph):
     """Distance to the body of the person at (cx, cy) of the drone ``t`` s along its line."""
     return trunk_nearest(x + vx * t, y + vy * t, z + vz * t, cx, cy, pr, ph)[3]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _on_course(x, y, z, vx, vy, vz, cx, cy, pr, ph, reach, horizon):
     """Whether the drone at (x, y, z), moving at (vx, vy, vz) relative to the person standing
     at (cx, cy), comes within ``reach`` of their body within ``horizon`` s (module docstring)."""
@@ -130,7 +130,7 @@ def _on_course(x, y, z, vx, vy, vz, cx, cy, pr, ph, reach, horizon):
     return min(fa, fc, end) <= reach
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _constraint_kernel(pos, vel, people_pos, people_vel, people_mask, solids, pr, ph, rc, margin,
                        push, dt, ahead, course, out):  # fmt: skip
     """Per drone, the most demanding surface: (normal (3), needed accel, its distance).

@@ -66,7 +66,7 @@ ACTIVATIONS = {"linear": _identity, "tanh": np.tanh, "relu": _relu, "sigmoid": _
 _ACT_CODES = {"linear": 0, "tanh": 1, "relu": 2, "sigmoid": 3}
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def sigmoid(v):
     """``1 / (1 + exp(-v))`` of a scalar, without overflow for either sign (numba)."""
     if v >= 0.0:
@@ -75,7 +75,7 @@ def sigmoid(v):
     return e / (1.0 + e)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dense_stack(x, params, shapes, acts, width):
     """All layers on each row of ``x``: ``params`` holds per layer ``W`` (in, out) then ``b``."""
     N = x.shape[0]

@@ -101,7 +101,7 @@ TANH_Q = (1.0, 4.670647949741137e-01, 2.584191668140582e-02, 3.271369468922875e-
 TANH_CLIP = 9.0
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def fast_tanh(x):
     """``tanh(x)`` to 1.9e-8 (see :data:`TANH_P`), in float64, clipped to [-1, 1]."""
     v = min(max(float(x), -TANH_CLIP), TANH_CLIP)
@@ -111,7 +111,7 @@ def fast_tanh(x):
     return min(max(v * p / q, -1.0), 1.0)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True)
 def _activate(z, code, p, train, key, ctr, mask):
     """In place: ``z`` <- act(z) with inverted dropout (``train``); ``mask`` the scale used.
 
@@ -142,7 +142,7 @@ def _activate(z, code, p, train, key, ctr, mask):
     ctr[0] = base + np.uint64(N * K)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _views(params, shapes):
     """Per layer the (in, out) weight and (out,) bias views of a packed vector."""
     ws = []
@@ -157,7 +157,7 @@ def _views(params, shapes):
     return ws, bs
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True)
 def _loss_grad(out, y, w, rows, loss, pos_weight, d):
     """The batch loss (torch's mean) and its gradient w.r.t. the outputs, into ``d``."""
     N, O = out.shape
@@ -189,7 +189,7 @@ def _loss_grad(out, y, w, rows, loss, pos_weight, d):
     return total / norm
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True)
 def forward_backward(x, y, w, rows, params, grads, shapes, acts, drops, train, loss, pos_weight,
                      key, ctr, backward=True):  # fmt: skip
     """Loss of the batch ``rows`` and (``backward``) its gradient (into ``grads``, overwritten).
@@ -246,7 +246,7 @@ def forward_backward(x, y, w, rows, params, grads, shapes, acts, drops, train, l
     return total
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, error_model="numpy", fastmath=True)
 def _adam(params, grads, m, v, t, lr, b1, b2, eps):
     c1 = 1.0 - b1**t
     c2 = math.sqrt(1.0 - b2**t)
@@ -258,7 +258,7 @@ def _adam(params, grads, m, v, t, lr, b1, b2, eps):
         params[i] -= step * m[i] / (math.sqrt(v[i]) / c2 + eps)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def epoch(x, y, w, order, batch, params, m, v, t, shapes, acts, drops, loss, pos_weight, lr, b1,
           b2, eps, key, ctr):  # fmt: skip
     """One pass over ``order`` in batches of ``batch``; Adam's step count starts at ``t``.
@@ -274,7 +274,7 @@ def epoch(x, y, w, order, batch, params, m, v, t, shapes, acts, drops, loss, pos
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def loss_of(x, y, params, shapes, acts, loss, pos_weight):
     """The loss over all rows with dropout off (the validation loss of the torch loop)."""
     grads = np.zeros_like(params)

@@ -170,7 +170,7 @@ def goal_force(
 # ----------------------------------------------------------------------------- obstacle force
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _obstacle_kernel(drone_pos, solids, a, bb, d0, rng, out):
     B = drone_pos.shape[0]
     for b in prange(B):
@@ -259,7 +259,7 @@ def obstacle_force(world: WorldBatch, params: FeatureParams = _DEFAULT) -> np.nd
 # ----------------------------------------------------------------------------- person force
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _person_kernel(drone_pos, people_pos, people_mask, h, a, bb, d0, out):
     B = drone_pos.shape[0]
     P = people_pos.shape[1]

@@ -60,7 +60,7 @@ class PredictorParams(Frozen):
 # ----------------------------------------------------------------------------- online predictor
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predictor_kernel(pos, active, fallback, last, vel, count, w, eg2, horizon_frames, direct,
                       lr, gamma, eps, steps, dt, max_disp, out):  # fmt: skip
     """One frame of the online predictor for every environment; writes out (B, 2) displacements.

@@ -159,7 +159,7 @@ class PathModel:
         return blend_with_cv(disp, increments, self.cv_weight, self.cv_window, self.horizon_frames)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _push_positions(hist, count, last_step, pos, step):
     """Append ``pos[b]`` to the history of every environment whose ``step`` moved on."""
     B, H = hist.shape[0], hist.shape[1]
@@ -175,7 +175,7 @@ def _push_positions(hist, count, last_step, pos, step):
         last_step[b] = step[b]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ready_increments(hist, count):
     """The environments with a full history, and their increments: x rows, then y rows."""
     B, H = hist.shape[0], hist.shape[1]

@@ -28,7 +28,7 @@ _TIMEOUT = np.int8(Outcome.TIMEOUT)
 _COLLISION = np.int8(Outcome.COLLISION)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _bounds_contact(b, x, y, z, vx, vy, vz, solids, rc):
     """The drone kept ``rc`` inside env b's bounds; returns the state and whether it touched."""
     d = env_bounds_nearest(solids, b, x, y, z)[3]
@@ -53,7 +53,7 @@ def _bounds_contact(b, x, y, z, vx, vy, vz, solids, rc):
     return x, y, z, vx, vy, vz, True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc):
     """Phase 3 for running env b: push the drone's sphere out of people, solids, floor, bounds.
 
@@ -107,7 +107,7 @@ def contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, p
     return x, y, z, vx, vy, vz, bits
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contact_env(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph, rc):
     """:func:`contact_phase` compiled once on its own, for the kernels that call it (the
     phased path's contacts kernel and the sub-stepped models' fused step): its compile is
@@ -118,7 +118,7 @@ def contact_env(b, x, y, z, vx, vy, vz, people_pos, people_mask, solids, pr, ph,
 # ----------------------------------------------------------------------------- bookkeeping
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def bookkeeping_phase(b, bits, reached_last, bk, o_bk):
     """Phase 4 for running env b: contact counters, time, done and outcome.
 

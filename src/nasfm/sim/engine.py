@@ -49,7 +49,7 @@ _DEFAULT = SimParams()
 # ----------------------------------------------------------------------------- kernels
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
     """Start env b's outputs as copies of its inputs (a done environment keeps them).
 
@@ -72,7 +72,7 @@ def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
             o_people[2][b, p, i] = st[3][b, p, i]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
                   o_bk):  # fmt: skip
     """The whole step with the ideal point mass: the four phases inlined, per environment."""
@@ -109,7 +109,7 @@ def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_peo
         bookkeeping_phase(b, bits, reached, bk, o_bk)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
     """Phase 1 of the phased path (with the copy-through of every output)."""
     o_ppos = o_people[0]
@@ -125,7 +125,7 @@ def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_
                                         o_goal_index, o_wait_left)  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc, o_pos, o_vel,
                     o_bits):  # fmt: skip
     """Phase 3 of the phased path."""
@@ -144,7 +144,7 @@ def _contact_kernel(pos, vel, done, people_pos, people_mask, solids, pr, ph, rc,
         o_bits[b] = bits
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _bookkeeping_kernel(done, bits, reached, bk, o_bk):
     """Phase 4 of the phased path."""
     for b in prange(done.shape[0]):

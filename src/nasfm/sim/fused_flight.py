@@ -94,7 +94,7 @@ def _quad_step(fs, cmd, wind, done, dt, n_sub, rk4, P, mixer, rpos, rdir, people
             bookkeeping_phase(b, bits, reached[b], bk, o_bk)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _ardrone_step(fs, cmd, wind, done, dt, n_sub, P, people_pos, people_mask, solids, cp, reached,
                   bk, o_bk, o_fs):  # fmt: skip
     """The AR.Drone's control step, contacts and bookkeeping per environment.

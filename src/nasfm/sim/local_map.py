@@ -97,13 +97,13 @@ def map_initial(params: LocalMapParams, batch: int) -> LocalMap:
     return LocalMap(np.zeros((batch, M, 3)), np.zeros((batch, M)), np.zeros((batch, M), bool))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _cell_hash(ix, iy, iz, mask):
     h = (ix * 73856093) ^ (iy * 19349663) ^ (iz * 83492791)
     return h & mask
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _find(table, keys, ix, iy, iz, mask):
     """The table position of cell (ix, iy, iz), or of the empty entry where it would go."""
     h = _cell_hash(ix, iy, iz, mask)
@@ -115,7 +115,7 @@ def _find(table, keys, ix, iy, iz, mask):
     return h
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _update_kernel(cells, stamp, valid, ranges, dirs, pos, rot, now, fresh, f):
     """Forget, then merge each fresh environment's returns (see the module docstring).
 
@@ -293,7 +293,7 @@ def _merge(params, memory, ranges, dirs, position, rotation, stamp, fresh) -> Lo
     return LocalMap(cells, stamps, valid)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _scan_points_kernel(ranges, dirs, fresh, out):
     B, R = ranges.shape
     for b in prange(B):
@@ -332,7 +332,7 @@ def body_points(memory: LocalMap, position, rotation) -> np.ndarray:
     return np.where(memory.valid[..., None], body, np.nan)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _boxes_kernel(cells, valid, half, out):
     """Each environment's held cells, in slot order, as box rows of ``out`` (zero beyond)."""
     B, M, _ = cells.shape

@@ -53,7 +53,7 @@ def people_args(params: SimParams) -> tuple[float, ...]:
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _footprint_offset(solids, b, k, x, y, ph):
     """Solid k of env b seen by a person at (x, y): its nearest footprint point, the signed
     distance, the offset ``(x, y) - q`` with its length, and the side (+1 outside, -1 inside)."""
@@ -65,7 +65,7 @@ def _footprint_offset(solids, b, k, x, y, ph):
     return qx, qy, d, nx, ny, nn, s
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _beyond(solids, b, k, x, y, reach):
     """Whether solid k of env b's footprint surely lies ``reach`` or farther from (x, y): the
     circle around the footprint (a box's ``hx + hy``, a trunk's or a canopy's radius) does."""
@@ -78,7 +78,7 @@ def _beyond(solids, b, k, x, y, reach):
     return dx * dx + dy * dy > lim * lim
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po, cut):
     """``(fx, fy)`` plus the repulsion of env b's footprints and bounds on a person at (x, y);
     none from a footprint or a side face ``cut`` (``obstacle_cutoff``) or farther."""
@@ -107,7 +107,7 @@ def _obstacle_force(b, x, y, fx, fy, solids, pr, ph, a_po, b_po, cut):
     return fx, fy
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _pair(fx, fy, x, y, hx, hy, qx, qy, pr, a_pp, b_pp, lam, cut2):
     """``(fx, fy)`` plus the push of a person at (qx, qy) on one at (x, y) heading (hx, hy);
     none from one ``person_cutoff`` or farther (squared: ``cut2``) or at the same point."""
@@ -127,7 +127,7 @@ def _pair(fx, fy, x, y, hx, hy, qx, qy, pr, a_pp, b_pp, lam, cut2):
     return fx + mag * nx, fy + mag * ny
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt, grid):
     """Social force on person p of env b (state at the start of the step) -> its new velocity.
 
@@ -188,7 +188,7 @@ def _person_force(b, p, tx, ty, stand, st, sx, solids, pp, dt, grid):
     return nvx, nvy
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
     """Person p of env b at (x, y) projected out of every footprint and into the bounds."""
     for _ in range(3):
@@ -218,7 +218,7 @@ def _keep_out(b, p, x, y, solids, pr, ph, o_pvel):
     return x, y
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_wait_left):
     """The companion's goal cursor and waits after it moved; True when it reached its last."""
     goal_index = st[4]
@@ -250,7 +250,7 @@ def _companion_goals(b, st, sx, dt, goal_r, o_ppos, o_ptarget, o_goal_index, o_w
     return reached_last
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget, o_goal_index, o_wait_left):
     """Phase 1 for running env b: move every person; returns whether the companion is home.
 

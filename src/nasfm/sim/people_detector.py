@@ -125,7 +125,7 @@ class Detections:
         return self.pos.shape[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _in_view(m, rx, ry, rz, half_h, half_v, full):
     """(in the field of view, range) of the camera-relative world vector ``(rx, ry, rz)``."""
     bx = m[0, 0] * rx + m[1, 0] * ry + m[2, 0] * rz  # R^T r: the body frame
@@ -141,7 +141,7 @@ def _in_view(m, rx, ry, rz, half_h, half_v, full):
     return True, r
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _detect_kernel(solids, cam, rot, ref, people, mask, keys, steps, heights, f, out_pos,
                    out_sigma, out_valid, out_source, out_visible, out_range):  # fmt: skip
     """The detector frame of every environment (``f``: the float parameters, see detect)."""

@@ -35,7 +35,7 @@ _CELLS_PER_PERSON = 4
 _CELLS_EXTRA = 16
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _present(b, people_pos, people_mask):
     """How many people env b has and the bounding box of their positions (infinite where one
     of them stands at a point that is not finite)."""
@@ -60,7 +60,8 @@ def _present(b, people_pos, people_mask):
     return n, x0, y0, x1, y1
 
 
-@njit(cache=True)  # not inlined: the parallel kernels' array analysis fails on its scratch
+# not inlined: the parallel kernels' array analysis fails on its scratch
+@njit(cache=True, error_model="numpy")
 def build_grid(b, people_pos, people_mask, pp):
     """The cell grid of env b's people, or the all-pairs marker, as one tuple.
 
@@ -119,7 +120,7 @@ def build_grid(b, people_pos, people_mask, pp):
     return (1 if on else 0), buf, (nx, ny, P)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def neighbours(b, p, people_pos, people_mask, cut2, grid):
     """How many people lie nearer than the cut-off (squared: ``cut2``) to person p of env b;
     they are written, in increasing index, to ``grid[1][2 P : 2 P + count]`` (p excluded).
@@ -142,7 +143,7 @@ def neighbours(b, p, people_pos, people_mask, cut2, grid):
     return _from_cells(b, p, x, y, people_pos, cut2, grid)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _from_cells(b, p, x, y, people_pos, cut2, grid):
     """:func:`neighbours` from the cell grid."""
     buf = grid[1]

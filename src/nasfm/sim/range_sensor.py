@@ -155,7 +155,7 @@ def yaw_rotation(yaw) -> np.ndarray:
 # ----------------------------------------------------------------------------- scans
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _direction(m, body, i):
     """Ray ``i``'s world-frame direction under the body-to-world rotation ``m``."""
     ex, ey, ez = body[i, 0], body[i, 1], body[i, 2]
@@ -166,7 +166,7 @@ def _direction(m, body, i):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _next_dropout(i, k, key, step, log_keep, R):
     """The ray after ``i`` whose return is lost (``>= R``: none), drawn by the ``k``-th gap.
 
@@ -177,7 +177,7 @@ def _next_dropout(i, k, key, step, log_keep, R):
     return R if gap >= R - i else i + 1 + int(math.floor(gap))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _window(lo, hi, first, step, n):
     """Indices ``[i0, i1]`` of the grid ``first + i * step`` (i < n) that may lie in [lo, hi].
 
@@ -190,7 +190,7 @@ def _window(lo, hi, first, step, n):
     return i0, i1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _solid_into_row(row, dirs, kind, p, ox, oy, oz, m, g, tmax):
     """Lower ``row``'s ranges by one solid, testing only the rays its bounding sphere may meet.
 
@@ -230,7 +230,7 @@ def _solid_into_row(row, dirs, kind, p, ox, oy, oz, m, g, tmax):
                     row[i] = t
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _scan_kernel(solids, origin, rot, body, g, tmax, keys, steps, active, noise, out_r):
     """Cast every body-frame ray of every active environment and add the noise.
 

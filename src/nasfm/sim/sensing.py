@@ -197,7 +197,7 @@ class SensorState:
         return self.obs_pos.shape[0]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _normals(keys, steps, salt, out):
     """out[b, i] ~ N(0, 1): a function of (keys[b], steps[b], salt, i) only."""
     B, n = out.shape
@@ -210,7 +210,7 @@ def _normals(keys, steps, salt, out):
                 out[b, 2 * j + 1] = g2
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _uniforms(keys, steps, salt, out):
     """out[b] ~ U[0, 1): a function of (keys[b], steps[b], salt) only."""
     for b in prange(out.shape[0]):

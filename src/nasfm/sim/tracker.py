@@ -111,7 +111,7 @@ def tracker_initial(params: TrackerParams, batch: int) -> TrackState:
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _predict(pos, vel, cov, since, t, dt, q2):
     """Move track ``t`` (of one environment's arrays) ``dt`` ahead: x += v dt, P = F P F' + Q."""
     pos[t, 0] += vel[t, 0] * dt
@@ -123,7 +123,7 @@ def _predict(pos, vel, cov, since, t, dt, q2):
     since[t] += dt
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update(pos, vel, cov, t, zx, zy, r2):
     """Kalman update of track ``t`` with a detection at ``(zx, zy)`` of variance ``r2``."""
     pxx, pxv, pvv = cov[t, 0], cov[t, 1], cov[t, 2]
@@ -139,7 +139,7 @@ def _update(pos, vel, cov, t, zx, zy, r2):
     cov[t, 2] = pvv - kv * pxv
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _track_kernel(pos, vel, cov, alive, confirmed, hits, since, ident, next_ident,
                   zpos, zsig, zvalid, fresh, dt, f, confirm_hits, costs, used_all,
                   updated_all):  # fmt: skip
@@ -277,7 +277,7 @@ def with_companion(
     return out_pos, out_vel, out_mask
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _companion_kernel(pos, vel, alive, confirmed, cp, cv, exclude, out_pos, out_vel, out_mask):
     """:func:`with_companion`'s layout into ``out_*`` (serial: a few numbers per track)."""
     B, T = alive.shape

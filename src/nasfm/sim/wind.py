@@ -87,7 +87,7 @@ class WindState:
     gust: np.ndarray
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _scales(z, w20):
     """(σ_h, L_h, σ_w, L_w) in m/s and m at height z (m), MIL-F-8785C low altitude."""
     h = min(max(z / FT, 10.0), 1000.0)
@@ -109,7 +109,7 @@ def dryden_scales(height: float, w20: float) -> tuple[float, float, float, float
     return tuple(float(x) for x in _scales(float(height), float(w20)))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _gust_kernel(gust, pos, vel, steps, keys, mean, w20, vmin, dt, salt, stationary, out):
     for b in prange(gust.shape[0]):
         sh, lh, sw, lw = _scales(pos[b, 2], w20)

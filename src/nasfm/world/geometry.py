@@ -5,7 +5,8 @@ The static world of ``B`` environments is packed into :class:`Solids` (one float
 parameters per solid, kind codes, counts, bounds); every kernel receives it as one tuple,
 :attr:`Solids.arrays`, and asks it through the scalar numba functions here (per point, inside
 kernels): :func:`solid_nearest`, :func:`solid_footprint` (what people walk around),
-:func:`static_nearest` (solids, floor and bounds), :func:`static_clearance`,
+:func:`static_nearest` (solids, floor and bounds), :func:`static_within` (the same where
+it is below a reach), :func:`static_clearance`,
 :func:`surface_normal` and :func:`solid_gradient`. Python code asks the batched
 :func:`nearest` and :func:`clearance`. The per-shape kernels live in :mod:`nasfm.world.shapes`
 and are re-exported here.
@@ -57,6 +58,7 @@ __all__ = [
     "sphere_nearest",
     "static_clearance",
     "static_nearest",
+    "static_within",
     "surface_normal",
     "trunk_nearest",
 ]
@@ -150,7 +152,7 @@ def solids_of(envs) -> Solids:
     return Solids(kind, param, count, bounds, has)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def solid_nearest(solids, b, k, x, y, z):
     """Nearest surface point ``(qx, qy, qz)`` and signed distance ``d`` of solid ``k`` of env ``b``.
 
@@ -165,7 +167,7 @@ def solid_nearest(solids, b, k, x, y, z):
     return sphere_nearest(x, y, z, p[0], p[1], p[2], p[3])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def solid_footprint(solids, b, k, px, py, head):
     """Nearest point ``(qx, qy)`` and signed distance of solid ``k``'s footprint on the ground.
 
@@ -195,14 +197,14 @@ def solid_footprint(solids, b, k, px, py, head):
     return qx, qy, d
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def env_bounds_nearest(solids, b, x, y, z):
     """:func:`bounds_nearest` of environment ``b``'s bounds (call only where it has bounds)."""
     q = solids[3][b]
     return bounds_nearest(x, y, z, q[0], q[1], q[2], q[3], q[4], q[5])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def static_nearest(solids, b, x, y, z):
     """Nearest surface point and signed distance of env ``b``'s static world.
 
@@ -223,7 +225,44 @@ def static_nearest(solids, b, x, y, z):
     return bq
 
 
-@njit(cache=True, inline="always")
+#: Slack (m) of :func:`static_within`'s skip tests, far above the rounding of a distance.
+WITHIN_SLACK = 1e-9
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def static_within(solids, b, x, y, z, reach):
+    """``static_nearest(solids, b, x, y, z)[3]`` where that is below ``reach`` (m), the same
+    bits; a value at or above ``reach`` elsewhere.
+
+    A solid whose axis-aligned bound lies more than ``reach`` away along one axis (a box's
+    horizontal extent taken as ``hx + hy`` either way, whatever its yaw) cannot be nearer than
+    ``reach`` and is skipped; so is every solid beyond ``reach`` of the point for a planner that
+    only costs distances below it.
+    """
+    best = z  # the floor
+    if solids[4][b]:
+        best = min(best, env_bounds_nearest(solids, b, x, y, z)[3])
+    far = reach + WITHIN_SLACK
+    for k in range(solids[2][b]):
+        kind = solids[0][b, k]
+        p = solids[1][b, k]
+        if kind == BOX:
+            side = p[3] + p[4] + far
+            if abs(x - p[0]) > side or abs(y - p[1]) > side or abs(z - p[2]) > p[5] + far:
+                continue
+        elif kind == CYLINDER:
+            side = p[2] + far
+            if abs(x - p[0]) > side or abs(y - p[1]) > side or z > p[3] + far:
+                continue
+        else:
+            side = p[3] + far
+            if abs(x - p[0]) > side or abs(y - p[1]) > side or abs(z - p[2]) > side:
+                continue
+        best = min(best, solid_nearest(solids, b, k, x, y, z)[3])
+    return best
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def static_clearance(solids, b, x, y, z, vertical):
     """Smallest signed distance of env ``b``'s solids and the side faces of its bounds.
 
@@ -244,7 +283,7 @@ def static_clearance(solids, b, x, y, z, vertical):
     return best
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def surface_normal(x, y, z, qx, qy, qz, d):
     """Outward unit normal at a nearest point: ``sign(d) (p - q) / |p - q|``.
 
@@ -262,7 +301,7 @@ def surface_normal(x, y, z, qx, qy, qz, d):
     return s * nx / nn, s * ny / nn, s * nz / nn, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def solid_gradient(solids, b, k, x, y, z):
     """Unit gradient of solid ``k``'s signed distance at a point, by central differences.
 
@@ -294,7 +333,7 @@ def solid_gradient(solids, b, k, x, y, z):
     return gx / n, gy / n, gz / n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _nearest_loop(solids, points, out):
     for b in range(points.shape[0]):
         for i in range(points.shape[1]):
@@ -305,7 +344,7 @@ def _nearest_loop(solids, points, out):
             out[b, i, 4], out[b, i, 5], out[b, i, 6] = nx, ny, nz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clearance_loop(solids, points, vertical, out):
     for b in range(points.shape[0]):
         for i in range(points.shape[1]):

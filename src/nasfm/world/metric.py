@@ -173,7 +173,7 @@ def proxemic_score(
     return np.clip(rho, 0.0, 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lens_volume(d: float, r1: float, r2: float) -> float:
     """:func:`ball_intersection_volume` of one pair, for numba kernels (no checks: ``d``,
     ``r1``, ``r2`` >= 0)."""
@@ -188,7 +188,7 @@ def lens_volume(d: float, r1: float, r2: float) -> float:
     return min(max(v, 0.0), v_small)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def proxemic_at(dist: float, d_c: float, d_b: float, d_a: float, d_r: float) -> float:
     """:func:`proxemic_score` of one frame from the drone's distance to ``p_h``, for numba
     kernels (the expert scores every sampled point with it)."""

@@ -51,7 +51,7 @@ __all__ = [
 # (0 where the origin lies in it), +inf where it misses.
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _slab(o, d, lo, hi, t0, t1):
     """Clip the parameter interval [t0, t1] to the slab lo <= o + t d <= hi (empty: t0 > t1)."""
     if d == 0.0:
@@ -65,7 +65,7 @@ def _slab(o, d, lo, hi, t0, t1):
     return max(t0, a), min(t1, b)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_box(ox, oy, oz, dx, dy, dz, p):
     """A yawed box, ``p`` = its :data:`~nasfm.world.geometry.BOX` row."""
     rx = ox - p[0]
@@ -82,7 +82,7 @@ def ray_box(ox, oy, oz, dx, dy, dz, p):
     return t0 if t0 <= t1 else math.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_cylinder(ox, oy, oz, dx, dy, dz, p):
     """A vertical cylinder from z = 0 to its height, ``p`` = its CYLINDER row."""
     t0, t1 = _slab(oz, dz, 0.0, p[3], 0.0, math.inf)
@@ -105,7 +105,7 @@ def ray_cylinder(ox, oy, oz, dx, dy, dz, p):
     return t0 if t0 <= t1 else math.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_sphere(ox, oy, oz, dx, dy, dz, p):
     """A sphere, ``p`` = its SPHERE row (``dx, dy, dz`` a unit vector)."""
     rx = ox - p[0]
@@ -123,7 +123,7 @@ def ray_sphere(ox, oy, oz, dx, dy, dz, p):
     return -b - math.sqrt(disc)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_floor(oz, dz):
     """The floor, the closed half-space z <= 0."""
     if oz <= 0.0:
@@ -133,7 +133,7 @@ def ray_floor(oz, dz):
     return math.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_bounds(ox, oy, oz, dx, dy, dz, q):
     """The outside of the bounds (the closed complement of their open box), ``q`` = lo, hi."""
     if ox <= q[0] or ox >= q[3] or oy <= q[1] or oy >= q[4] or oz <= q[2] or oz >= q[5]:
@@ -154,7 +154,7 @@ def ray_bounds(ox, oy, oz, dx, dy, dz, q):
     return t
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ray_solid(kind, p, ox, oy, oz, dx, dy, dz):
     """A solid of kind ``kind`` (BOX, CYLINDER or SPHERE) with parameter row ``p``."""
     if kind == BOX:
@@ -164,7 +164,7 @@ def ray_solid(kind, p, ox, oy, oz, dx, dy, dz):
     return ray_sphere(ox, oy, oz, dx, dy, dz, p)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def bounding_sphere(kind, p):
     """(cx, cy, cz, radius) of a sphere enclosing a solid."""
     if kind == BOX:
@@ -175,7 +175,7 @@ def bounding_sphere(kind, p):
     return p[0], p[1], p[2], p[3]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def cast_ray(solids, b, ox, oy, oz, dx, dy, dz, tmax):
     """The range of one ray in environment ``b``'s static world (for kernels).
 
@@ -198,7 +198,7 @@ def cast_ray(solids, b, ox, oy, oz, dx, dy, dz, tmax):
     return t if t <= tmax else math.inf
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _misses_sphere(cx, cy, cz, r, ox, oy, oz, dx, dy, dz, tmax):
     """True where the ray's first ``tmax`` m surely miss the sphere (a cheap rejection)."""
     rx, ry, rz = cx - ox, cy - oy, cz - oz
@@ -212,7 +212,7 @@ def _misses_sphere(cx, cy, cz, r, ox, oy, oz, dx, dy, dz, tmax):
     return h2 < 0.0 or tca - math.sqrt(h2) > tmax
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax):
     """Whether anything of env ``b``'s static world lies on the ray before ``tmax`` (for kernels).
 
@@ -235,7 +235,7 @@ def blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax):
 # ----------------------------------------------------------------------------- batched casting
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def cull(solids, b, ox, oy, oz, tmax, cand, sph):
     """Collect the solids of env ``b`` whose bounding sphere comes within ``tmax`` of the origin.
 
@@ -257,7 +257,7 @@ def cull(solids, b, ox, oy, oz, tmax, cand, sph):
     return n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def cast_culled(solids, b, ox, oy, oz, dx, dy, dz, tmax, cand, sph, n):
     """:func:`cast_ray` over the candidates of :func:`cull`, skipping solids the ray misses."""
     kind, param, bounds, has_bounds = solids[0], solids[1], solids[3], solids[4]
@@ -277,7 +277,7 @@ def cast_culled(solids, b, ox, oy, oz, dx, dy, dz, tmax, cand, sph, n):
     return t if t <= tmax else math.inf
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _cast_kernel(solids, origin, dirs, tmax, out):
     """out[b, i]: the range of ray ``dirs[b, i]`` (world frame) from ``origin[b]``."""
     B, R = out.shape

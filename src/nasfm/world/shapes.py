@@ -37,7 +37,7 @@ __all__ = [
 # ----------------------------------------------------------------------------- scalar kernels
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def box_nearest(px, py, pz, cx, cy, cz, hx, hy, hz, cos_yaw, sin_yaw):
     """Nearest surface point of a yawed box and the signed distance to it.
 
@@ -74,7 +74,7 @@ def box_nearest(px, py, pz, cx, cy, cz, hx, hy, hz, cos_yaw, sin_yaw):
     return wx, wy, cz + qz, d
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def trunk_nearest(px, py, pz, cx, cy, radius, height):
     """Nearest surface point of a vertical cylinder on the floor, and the signed distance."""
     dx = px - cx
@@ -103,7 +103,7 @@ def trunk_nearest(px, py, pz, cx, cy, radius, height):
     return px, py, 0.0, obot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def sphere_nearest(px, py, pz, cx, cy, cz, radius):
     """Nearest surface point of a sphere, and the signed distance."""
     dx = px - cx
@@ -116,13 +116,13 @@ def sphere_nearest(px, py, pz, cx, cy, cz, radius):
     return cx, cy, cz + radius, -radius
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def floor_nearest(px, py, pz):
     """Nearest point of the floor plane z = 0, and the signed height above it."""
     return px, py, 0.0, pz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def bounds_nearest(px, py, pz, lox, loy, loz, hix, hiy, hiz):
     """Nearest face point of the bounds and the signed clearance (> 0 inside the bounds)."""
     best = px - lox
@@ -154,7 +154,7 @@ def _flat(*arrays):
     return shape, [np.ascontiguousarray(a).reshape(-1) for a in bc]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _box_loop(px, py, pz, cx, cy, cz, hx, hy, hz, yaw, out):
     for i in range(px.shape[0]):
         c = math.cos(yaw[i])
@@ -163,14 +163,14 @@ def _box_loop(px, py, pz, cx, cy, cz, hx, hy, hz, yaw, out):
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _trunk_loop(px, py, pz, cx, cy, r, h, out):
     for i in range(px.shape[0]):
         q = trunk_nearest(px[i], py[i], pz[i], cx[i], cy[i], r[i], h[i])
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = q
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sphere_loop(px, py, pz, cx, cy, cz, r, out):
     for i in range(px.shape[0]):
         q = sphere_nearest(px[i], py[i], pz[i], cx[i], cy[i], cz[i], r[i])

@@ -90,7 +90,7 @@ def object_repulsion(world: WorldBatch, params: ASFMParams) -> np.ndarray:
     return obstacle_force(world, params.object_features)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _body_normal(x, y, z, cx, cy, radius, height):
     """Signed distance from ``(x, y, z)`` to a person's body cylinder and the outward normal.
 
@@ -114,7 +114,7 @@ def _body_normal(x, y, z, cx, cy, radius, height):
     return d, nx / n, ny / n, 0.0, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _body_kernel(drone_pos, people_pos, people_mask, radius, height, strength, c, out):
     for b in range(drone_pos.shape[0]):
         x = drone_pos[b, 0]
@@ -139,7 +139,7 @@ def _body_kernel(drone_pos, people_pos, people_mask, radius, height, strength, c
         out[b, 2] = fz
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _brake_bodies_kernel(v_next, drone_pos, people_pos, people_vel, people_mask, radius, height,
                          gain, distance):  # fmt: skip
     """Limit the approach speed to every body in turn (v_next (B, 3) is changed in place)."""

@@ -71,7 +71,7 @@ class ARDroneState(FlightState):
     tilt: np.ndarray
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def control_step(x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax_c, ay_c, az_c, wx, wy, dt, n_sub,
                   P):  # fmt: skip
     """One control step of one drone: the ROS node's integration, then ``n_sub`` sub-steps of
@@ -111,7 +111,7 @@ def control_step(x, y, z, vx, vy, vz, cx, cy, cz, tx, ty, ax_c, ay_c, az_c, wx, 
     return x, y, z, vx, vy, vz, cx, cy, cz, tx, ty
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _ardrone_kernel(
     pos, vel, acc, v_cmd, tilt, cmd, wind, active, dt, n_sub, P,
     o_pos, o_vel, o_acc, o_vcmd, o_tilt,
@@ -140,7 +140,7 @@ def _ardrone_kernel(
         o_tilt[b, 0], o_tilt[b, 1] = tx, ty
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _plan_kernel(pos, vel, v_cmd, tilt, hold, plans, sm, frames, dt, n_sub, P, out):
     """:meth:`FlightModel.fly_plan` of the AR.Drone (still air), every plan in one pass."""
     for m in prange(pos.shape[0]):

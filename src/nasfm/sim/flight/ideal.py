@@ -25,7 +25,7 @@ from .base import FlightModel, FlightState
 __all__ = ["IdealFlight", "ideal_step"]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def ideal_step(px, py, pz, vx0, vy0, vz0, cx, cy, cz, dt, a_max, v_max):
     """One step of the point mass from position ``p`` and velocity ``v0`` under command ``c``.
 
@@ -54,7 +54,7 @@ def ideal_step(px, py, pz, vx0, vy0, vz0, cx, cy, cz, dt, a_max, v_max):
     )  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _integrate_kernel(pos, vel, acc, command, active, dt, a_max, v_max, o_pos, o_vel, o_acc):
     for b in prange(pos.shape[0]):
         if not active[b]:
@@ -72,7 +72,7 @@ def _integrate_kernel(pos, vel, acc, command, active, dt, a_max, v_max, o_pos, o
         o_acc[b, 0], o_acc[b, 1], o_acc[b, 2] = ax, ay, az
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def low_pass(sm, ax, ay, az, plans, m, k):
     """One frame of a planner's command low-pass toward knot ``k`` of plan ``m``."""
     keep = 1.0 - sm
@@ -80,7 +80,7 @@ def low_pass(sm, ax, ay, az, plans, m, k):
             sm * az + keep * plans[m, k, 2])  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _plan_kernel(pos, vel, hold, plans, sm, frames, dt, a_max, v_max, out):
     """:meth:`FlightModel.fly_plan` of the point mass, every plan in one pass."""
     for m in prange(pos.shape[0]):

@@ -94,7 +94,7 @@ class QuadrotorState(FlightState):
     rotor: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fly_env(b, pos, vel, quat, rate, rotor, cmd, wind, h, n_sub, rk4, P, mixer, rpos, rdir):
     """Environment b's ``n_sub`` sub-steps of ``h`` s from the arrays' row b (the module docstring).
 
@@ -149,7 +149,7 @@ def fly_env(b, pos, vel, quat, rate, rotor, cmd, wind, h, n_sub, rk4, P, mixer, 
     return s, px, py, pz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def write_env(b, s, vel, dt, o_acc, o_quat, o_rate, o_rotor):
     """Environment b's realised mean acceleration (against ``vel``, m/s), attitude, rates and
     rotor speeds from the sub-steps' 14-tuple ``s``."""
@@ -161,7 +161,7 @@ def write_env(b, s, vel, dt, o_acc, o_quat, o_rate, o_rotor):
         o_rotor[b, i] = s[10 + i]
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def _quad_kernel(
     pos, vel, acc, quat, rate, rotor, cmd, wind, active, dt, n_sub, rk4, P, mixer, rpos, rdir,
     o_pos, o_vel, o_acc, o_quat, o_rate, o_rotor,

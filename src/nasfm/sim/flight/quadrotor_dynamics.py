@@ -37,7 +37,7 @@ def param_vector(p: QuadrotorParams) -> np.ndarray:
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotation(qx, qy, qz, qw):
     """Rotation matrix (row major, 9 values) of a quaternion, normalising it."""
     s = 2.0 / (qx * qx + qy * qy + qz * qz + qw * qw)
@@ -53,7 +53,7 @@ def _rotation(qx, qy, qz, qw):
     return r00, r01, r02, r10, r11, r12, r20, r21, r22
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def autopilot(s, ax, ay, az, P, mixer):
     """Rotor speed setpoints (4 values, rad/s) for an acceleration setpoint (m/s², world).
 
@@ -127,7 +127,7 @@ def autopilot(s, ax, ay, az, P, mixer):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotor_speed(mixer, i, thrust, mx, my, mz, P):
     """Speed setpoint of rotor i (rad/s) from the mixer, clipped to the rotor's limits."""
     f = mixer[i, 0] * thrust + mixer[i, 1] * mx + mixer[i, 2] * my + mixer[i, 3] * mz
@@ -137,7 +137,7 @@ def _rotor_speed(mixer, i, thrust, mx, my, mz, P):
     return min(max(w, P[_WMIN]), P[_WMAX])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rotor_wrench(rpos, rdir, i, om, ux, uy, uz, wx, wy, wz, P):
     """Force and moment (body frame, N and N·m) of rotor i turning at ``om`` rad/s."""
     px = rpos[i, 0]
@@ -155,7 +155,7 @@ def _rotor_wrench(rpos, rdir, i, om, ux, uy, uz, wx, wy, wz, P):
     return hx, hy, hz, mx, my, mz
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def derivative(s, c, windx, windy, windz, P, rpos, rdir):
     """Time derivative of ``s`` = (v (3), q (4), Ω (3), ω (4)) under rotor setpoints ``c`` (4)."""
     vx, vy, vz, qx, qy, qz, qw, wx, wy, wz = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9]  # noqa: E501  # fmt: skip
@@ -200,7 +200,7 @@ def derivative(s, c, windx, windy, windz, P, rpos, rdir):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def axpy(s, k, c):
     """The 14-tuple ``s + c k``."""
     return (
@@ -210,12 +210,12 @@ def axpy(s, k, c):
     )  # fmt: skip
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk4_sum(k1, k2, k3, k4, i):
     return k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(s, k1, k2, k3, k4, h):
     """One RK4 update of the 14-tuple ``s`` from its stage slopes; quaternion renormalised."""
     c = h / 6.0

@@ -33,7 +33,7 @@ _CMD = 17
 ROWS = 23
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def load_block(A, lo, n, pos, vel, quat, rate, rotor, cmd, wind):
     """Environments ``lo .. lo + n - 1`` (``n <= LANES``) into lanes ``0 .. n - 1`` of ``A``."""
     L = LANES
@@ -50,7 +50,7 @@ def load_block(A, lo, n, pos, vel, quat, rate, rotor, cmd, wind):
             A[(13 + i) * L + l] = rotor[b, i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def midpoint_lane(A, l, h, P, mixer, rpos, rdir):
     """One explicit-midpoint sub-step of lane l (``fly_env``'s), the ground kept as selects."""
     L = LANES
@@ -84,7 +84,7 @@ def midpoint_lane(A, l, h, P, mixer, rpos, rdir):
         A[(k + 3) * L + l] = s[k]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def write_lane(A, l, b, vel, dt, o_acc, o_quat, o_rate, o_rotor):
     """Environment b's (lane l's) realised mean acceleration (against ``vel``, m/s), attitude,
     rates and rotor speeds written (as ``quadrotor.write_env``); returns its position and
