@@ -9,9 +9,20 @@ time> <text>`` for each ``/nasfm/status`` line, ``ready`` once subscribed. stdin
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
 from nasfm.deploy.ros import Bool, String, Twist, rospy
+
+_OUT = threading.Lock()
+
+
+def _say(line: str) -> None:
+    """One whole line to stdout: rospy runs each subscriber's callbacks on a thread of its own,
+    and ``print`` writes a line and its end separately, so two callbacks' lines could mix."""
+    with _OUT:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
 
 
 def main() -> None:
@@ -20,19 +31,19 @@ def main() -> None:
 
     def on_cmd(msg) -> None:
         v = msg.linear
-        print(f"cmd {time.time():.6f} {v.x!r} {v.y!r} {v.z!r}", flush=True)
+        _say(f"cmd {time.time():.6f} {v.x!r} {v.y!r} {v.z!r}")
 
     def on_status(msg) -> None:
-        print(f"status {time.time():.6f} {msg.data}", flush=True)
+        _say(f"status {time.time():.6f} {msg.data}")
 
     rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=100, tcp_nodelay=True)
     rospy.Subscriber("/nasfm/status", String, on_status, queue_size=100)
-    print("ready", flush=True)
+    _say("ready")
     for line in sys.stdin:
         word, _, value = line.strip().partition(" ")
         if word == "pause":
             pause.publish(Bool(data=value == "1"))
-            print(f"paused {time.time():.6f} {value}", flush=True)
+            _say(f"paused {time.time():.6f} {value}")
 
 
 if __name__ == "__main__":
