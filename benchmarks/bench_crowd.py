@@ -33,12 +33,20 @@ def _git(*args: str) -> bytes:
     return subprocess.run(["git", "-C", str(ROOT), *args], check=True, capture_output=True).stdout
 
 
-def _before_package(rev: str, folder: Path):
-    """``rev``'s ``src/nasfm`` as the package ``nasfm_before`` (its imports are relative)."""
-    with tarfile.open(fileobj=io.BytesIO(_git("archive", rev, "src/nasfm"))) as tar:
-        tar.extractall(folder, filter="data")
-    (folder / "src" / "nasfm").rename(folder / "nasfm_before")
+def extract_before(rev: str, folder: Path) -> None:
+    """``rev``'s ``src/nasfm`` as the importable package ``nasfm_before`` in ``folder`` (its
+    imports are relative), extracted unless ``folder`` holds it already; the benchmarks that
+    compare with the code before all take it from here."""
+    if not (folder / "nasfm_before").is_dir():
+        with tarfile.open(fileobj=io.BytesIO(_git("archive", rev, "src/nasfm"))) as tar:
+            tar.extractall(folder, filter="data")
+        (folder / "src" / "nasfm").rename(folder / "nasfm_before")
     sys.path.insert(0, str(folder))
+
+
+def _before_package(rev: str, folder: Path):
+    """``rev``'s package ``nasfm_before`` (:func:`extract_before`): its step and packer."""
+    extract_before(rev, folder)
     importlib.import_module("nasfm_before._threads").limit(1)
     return (importlib.import_module("nasfm_before.sim.engine").step,
             importlib.import_module("nasfm_before.sim.state").from_specs)  # fmt: skip

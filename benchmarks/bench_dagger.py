@@ -17,16 +17,13 @@ The first run compiles both (minutes on a cold cache).
 
 import argparse
 import importlib
-import io
-import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from bench_crowd import _git
+from bench_crowd import extract_before
 from nasfm._threads import limit
 
 BEFORE = "81e36c3"
@@ -78,10 +75,7 @@ def main() -> None:
     args = parser.parse_args()
     limit(1)
     with tempfile.TemporaryDirectory() as tmp:
-        with tarfile.open(fileobj=io.BytesIO(_git("archive", args.before, "src/nasfm"))) as tar:
-            tar.extractall(tmp, filter="data")
-        (Path(tmp) / "src" / "nasfm").rename(Path(tmp) / "nasfm_before")
-        sys.path.insert(0, tmp)
+        extract_before(args.before, Path(tmp))
         rounds = {k: _round(_package(k), args.type, args.envs, args.seconds, args.flight)
                   for k in ("nasfm_before", "nasfm")}  # fmt: skip
         best, data = {}, {}

@@ -16,16 +16,13 @@ that both give the same batch after the steps, bit for bit. The first run compil
 import argparse
 import dataclasses
 import importlib
-import io
-import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from bench_crowd import _git
+from bench_crowd import _git, extract_before
 from nasfm._threads import limit
 
 BEFORE = "586a13a"
@@ -81,11 +78,7 @@ def main() -> None:
     limit(1)
     rev = _git("rev-parse", "--short", args.before).decode().strip()
     folder = Path(tempfile.gettempdir()) / f"nasfm_before_{rev}"
-    if not (folder / "nasfm_before").is_dir():
-        with tarfile.open(fileobj=io.BytesIO(_git("archive", rev, "src/nasfm"))) as tar:
-            tar.extractall(folder, filter="data")
-        (folder / "src" / "nasfm").rename(folder / "nasfm_before")
-    sys.path.insert(0, str(folder))
+    extract_before(rev, folder)
     codes = {"before": _package("nasfm_before"), "now": _package("nasfm")}
     cases = {(c, f): _case(mod, f, args.batch) for c, mod in codes.items() for f in FLIGHTS}
     print(f"compiling / warming up ({len(cases)} cases)", flush=True)

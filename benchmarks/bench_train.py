@@ -13,9 +13,6 @@ run compiles both.
 
 import argparse
 import importlib
-import io
-import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -23,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench_crowd import _git
+from bench_crowd import extract_before
 from nasfm._threads import limit
 
 BEFORE = "d258fd4"
@@ -65,10 +62,7 @@ def main() -> None:
     x = rng.standard_normal((args.samples, 13)).astype(np.float32)
     y = rng.standard_normal((args.samples, 3)).astype(np.float32)
     with tempfile.TemporaryDirectory() as tmp:
-        with tarfile.open(fileobj=io.BytesIO(_git("archive", args.before, "src/nasfm"))) as tar:
-            tar.extractall(tmp, filter="data")
-        (Path(tmp) / "src" / "nasfm").rename(Path(tmp) / "nasfm_before")
-        sys.path.insert(0, tmp)
+        extract_before(args.before, Path(tmp))
         mods = {k: _package(k) for k in ("nasfm_before", "nasfm")}
         print(f"one thread, CPU ms per gradient step (batch 512); before = {args.before}")
         for network in ("mlp3", "mlp3-wide"):
