@@ -48,7 +48,7 @@ from ..noise import normal_field
 from ..sim.engine import step_people
 from ..sim.flight import FlightModel, IdealFlight
 from ..sim.state import WorldBatch
-from ..world.geometry import WITHIN_SLACK, static_within, trunk_nearest
+from ..world.geometry import static_within, trunk_beyond, trunk_nearest
 from ..world.metric import MetricParams, proxemic_at
 
 __all__ = ["ExpertController", "ExpertParams"]
@@ -118,7 +118,6 @@ def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, s
     P = people_mask.shape[1]
     rc, margin, pr, ph = w[7], w[8], w[9], w[10]
     reach = rc + margin
-    far = pr + reach + WITHIN_SLACK  # a person farther along an axis is beyond reach
     for i in prange(M):
         b = rows[i]
         for n in range(N):
@@ -145,7 +144,7 @@ def _row_costs(rows, pts, times, people_future, people_mask, heading, walking, s
                     if people_mask[b, p]:
                         qx = people_future[t, b, p, 0]
                         qy = people_future[t, b, p, 1]
-                        if abs(x - qx) > far or abs(y - qy) > far or z > ph + far - pr:
+                        if trunk_beyond(x, y, z, qx, qy, pr, ph, reach):
                             continue
                         best = min(best, trunk_nearest(x, y, z, qx, qy, pr, ph)[3])
                 if best < reach:

@@ -59,6 +59,7 @@ __all__ = [
     "static_clearance",
     "static_nearest",
     "static_within",
+    "trunk_beyond",
     "surface_normal",
     "trunk_nearest",
 ]
@@ -230,6 +231,14 @@ WITHIN_SLACK = 1e-9
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def trunk_beyond(x, y, z, cx, cy, radius, height, reach):
+    """Whether a point lies more than ``reach`` (m, plus :data:`WITHIN_SLACK`) from a vertical
+    cylinder on the floor along one axis, so that it cannot be nearer than ``reach``."""
+    side = radius + reach + WITHIN_SLACK
+    return abs(x - cx) > side or abs(y - cy) > side or z > height + reach + WITHIN_SLACK
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def static_within(solids, b, x, y, z, reach):
     """``static_nearest(solids, b, x, y, z)[3]`` where that is below ``reach`` (m), the same
     bits; a value at or above ``reach`` elsewhere.
@@ -251,8 +260,7 @@ def static_within(solids, b, x, y, z, reach):
             if abs(x - p[0]) > side or abs(y - p[1]) > side or abs(z - p[2]) > p[5] + far:
                 continue
         elif kind == CYLINDER:
-            side = p[2] + far
-            if abs(x - p[0]) > side or abs(y - p[1]) > side or z > p[3] + far:
+            if trunk_beyond(x, y, z, p[0], p[1], p[2], p[3], reach):
                 continue
         else:
             side = p[3] + far
