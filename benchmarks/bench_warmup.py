@@ -9,6 +9,10 @@ end when every worker can run every group of :data:`nasfm.warmup.GROUPS` from me
 - ``warm_kernels``: the groups spread over the workers (:func:`nasfm.warmup.warm_kernels`),
   then every worker runs every group again, loading from the cache what another compiled.
 
+With ``--before REV`` the compile stage of the code at ``REV`` runs too, the same way (its
+package extracted by :func:`bench_crowd.extract_before`), and the two compile stages' ratio is
+printed beside.
+
 Prints the wall seconds of each and their ratio (a figure, never asserted).
 """
 
@@ -20,6 +24,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
+
+from bench_crowd import extract_before
 
 _EACH = """
 from nasfm.warmup import GROUPS, warm
@@ -28,10 +35,13 @@ for name in GROUPS:
 """
 
 _SPREAD = """
-from nasfm.episodes.executor import LocalExecutor
-from nasfm.warmup import GROUPS, warm, warm_kernels
+import sys
+sys.path[:0] = {path!r}
+from {package}.episodes.executor import LocalExecutor
+from {package}.warmup import GROUPS, warm, warm_kernels
 with LocalExecutor({workers}, keep_pool=True) as ex:
-    warm_kernels(ex, progress=False)
+    seconds = warm_kernels(ex, progress=False)
+    print("  groups (s):", ", ".join(f"{{n}} {{v:.0f}}" for n, v in seconds.items()), flush=True)
     list(ex.map(warm, [n for n in GROUPS for _ in range({workers})]))
 """
 
@@ -45,21 +55,35 @@ def _each(workers: int) -> float:
     return time.perf_counter() - t0
 
 
-def _spread(workers: int) -> float:
+def _spread(workers: int, package: str = "nasfm", path: tuple[str, ...] = ()) -> float:
     env = {**os.environ, "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="nasfm-bench-spread-")}
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join([*path, env.get("PYTHONPATH", "")])
+    script = _SPREAD.format(workers=workers, package=package, path=list(path))
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", _SPREAD.format(workers=workers)], env=env, check=True)
+    subprocess.run([sys.executable, "-c", script], env=env, check=True)
     return time.perf_counter() - t0
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--before", metavar="REV", help="also the compile stage of the code at REV")
+    ap.add_argument("--skip-each", action="store_true", help="skip 'each compiles'")
     args = ap.parse_args()
-    each = _each(args.workers)
+    if args.before:
+        folder = Path(tempfile.mkdtemp(prefix="nasfm-bench-before-"))
+        extract_before(args.before, folder)
+        before = _spread(args.workers, "nasfm_before", (str(folder),))
+        print(f"{args.workers} workers, cold cache: the compile stage at {args.before} "
+              f"{before:.0f} s", flush=True)  # fmt: skip
     spread = _spread(args.workers)
-    print(f"{args.workers} workers, cold cache: each compiles {each:.0f} s, "
-          f"warm_kernels {spread:.0f} s ({spread / each:.2f}x)")  # fmt: skip
+    if args.before:
+        print(f"  now {spread:.0f} s ({before / spread:.2f}x faster)", flush=True)
+    if not args.skip_each:
+        each = _each(args.workers)
+        print(f"{args.workers} workers, cold cache: each compiles {each:.0f} s, "
+              f"warm_kernels {spread:.0f} s ({spread / each:.2f}x)")  # fmt: skip
 
 
 if __name__ == "__main__":

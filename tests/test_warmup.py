@@ -14,7 +14,7 @@ import sys
 import textwrap
 
 from nasfm.episodes.executor import LocalExecutor
-from nasfm.warmup import GROUPS, warm_kernels
+from nasfm.warmup import GROUPS, WAVES, warm_kernels
 
 # In a fresh process (so nothing compiled by other tests counts): every group, then the
 # stages' workloads, printing each kernel signature the workloads compiled after the groups.
@@ -91,3 +91,10 @@ def test_warm_kernels_runs_each_group_once_in_the_workers():
     assert list(seconds) == list(GROUPS) and all(s >= 0.0 for s in seconds.values())
     assert len(logged) == 1 and logged[0].startswith("compile: the kernels, in 2 workers (")
     assert all(name in logged[0] for name in GROUPS)
+
+
+def test_the_waves_run_every_group_once_the_step_first():
+    flat = [name for wave in WAVES for name in wave]
+    assert sorted(flat) == sorted(GROUPS) and len(flat) == len(set(flat))
+    # the people kernel (the step's group) is compiled before the groups that step the people
+    assert "step" in WAVES[0] and {"planners", "flight"}.isdisjoint(WAVES[0])

@@ -9,9 +9,11 @@ seconds: the demonstrations' two workers 75 and 74 s, the same kernels; the kept
 workers 155 and 157 s, the same seventeen kernels).
 
 :func:`warm_kernels` runs the groups of :data:`GROUPS` as tasks of the run's executor before
-the first stage, the longest first: each group compiles (or, once cached, loads) a disjoint
-set of kernels on a tiny workload through the code paths the stages use, so each kernel is
-compiled once, in one worker, and every later caller loads it from the cache. A group only
+the first stage, in the waves of :data:`WAVES`, the longest first: each group compiles (or,
+once cached, loads) a set of kernels on a tiny workload through the code paths the stages use,
+no two groups of a wave the same kernel, so each kernel is compiled once, in one worker, and
+every later caller loads it from the cache (the people kernel, which every step runs, is the
+first wave's, so that the second wave's planners and flight models load it). A group only
 warms: it returns nothing the stages read, and a kernel it misses (another signature) is
 compiled where it is first called, as before. Results are the same with or without it.
 """
@@ -40,7 +42,7 @@ from .sim.rollout import rollout
 from .sim.state import from_specs
 from .world.generate import generate
 
-__all__ = ["GROUPS", "warm", "warm_kernels"]
+__all__ = ["GROUPS", "WAVES", "warm", "warm_kernels"]
 
 
 def _world():
@@ -62,12 +64,17 @@ def _sensing() -> None:
     Onboard(PRESETS["ardrone+onboard+seen"].sensing, world.batch_size).sense(world, world)
 
 
-def _planners() -> None:
-    """The step under the ideal point mass (one fused kernel, the largest compile), which the
-    expert's planner also runs to roll the people forward; the planner; ASFM's forces and its
-    online path predictor."""
+def _step() -> None:
+    """The step under the ideal point mass: the people kernel (the people phase, inlined: the
+    largest compile, shared by every flight model's step) and the ideal flight's kernel."""
     world = _world()
     step(world, np.zeros((world.batch_size, 3)))
+
+
+def _planners() -> None:
+    """The expert's planner and ASFM's forces and online path predictor (their resets roll
+    the people forward by the step: loaded from the cache the first wave wrote)."""
+    world = _world()
     for controller in (ExpertController(), ASFMController()):
         controller.reset(world)
         controller.act(world)
@@ -92,14 +99,20 @@ def _learning() -> None:
     FastMLP.from_module(module)(X[:1].astype(np.float64))
 
 
-#: Group name -> its workload, the longest first (cold compile, CPU s, 2-core machine:
-#: planners ~95, flight ~85, sensing ~53, learning ~35); no two compile the same kernel.
+#: Group name -> its workload; no two groups of one wave compile the same kernel.
 GROUPS: dict[str, Callable[[], None]] = {
-    "planners": _planners,
-    "flight": _flight,
+    "step": _step,
     "sensing": _sensing,
     "learning": _learning,
+    "planners": _planners,
+    "flight": _flight,
 }
+
+#: The groups in waves, each wave's groups side by side in the workers, the longest first: the
+#: second wave's planners and flight models step the people, whose kernel the first wave's
+#: ``step`` compiled (cold compile, s, in a 2-worker compile stage: step ~55, sensing ~43,
+#: learning ~36; flight ~31, planners ~28).
+WAVES: tuple[tuple[str, ...], ...] = (("step", "sensing", "learning"), ("flight", "planners"))
 
 
 def warm(name: str) -> float:
@@ -112,20 +125,20 @@ def warm(name: str) -> float:
 def warm_kernels(executor, log: Callable[[str], None] | None = None,
                  progress: bool = True) -> dict[str, float]:  # fmt: skip
     """Every group of :data:`GROUPS` as a task of ``executor`` (its workers keep what they
-    compiled or loaded), with a progress bar on stderr (``progress``); group name -> its
-    seconds in its worker."""
-    names = list(GROUPS)
+    compiled or loaded), wave by wave (:data:`WAVES`), with a progress bar on stderr
+    (``progress``); group name -> its seconds in its worker."""
     done: dict[str, float] = {}
     columns = (TextColumn("[bold]compiling the kernels"), BarColumn(), MofNCompleteColumn(),
                TextColumn("groups"), TimeElapsedColumn())  # fmt: skip
     with Progress(*columns, console=Console(stderr=True), transient=True,
                   disable=not progress) as bar:  # fmt: skip
-        task = bar.add_task("compile", total=len(names))
-        for c in executor.map(warm, names):
-            done[c.task] = c.result
-            bar.advance(task)
-    seconds = {n: done[n] for n in names}
+        task = bar.add_task("compile", total=len(GROUPS))
+        for wave in WAVES:
+            for c in executor.map(warm, list(wave)):
+                done[c.task] = c.result
+                bar.advance(task)
+    seconds = {n: done[n] for n in GROUPS}
     if log is not None:
-        shown = ", ".join(f"{n} {seconds[n]:.0f} s" for n in names)
+        shown = ", ".join(f"{n} {seconds[n]:.0f} s" for n in GROUPS)
         log(f"compile: the kernels, in {executor.workers} workers ({shown})")
     return seconds

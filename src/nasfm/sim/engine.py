@@ -12,12 +12,13 @@
 4. **bookkeeping** (:func:`nasfm.sim.contacts.bookkeeping_phase`): counters, time, done and
    outcome.
 
-Three paths run these phases. With the ideal point mass the step is one fused numba kernel,
-parallel over environments, that inlines the four phase functions (speed). Under the
-quadrotor and the AR.Drone (:func:`nasfm.sim.fused_flight.fuses`) the people kernel runs, then
-one kernel flies, resolves contacts and keeps the books per environment. Any other flight
-model takes the phased path: people kernel -> ``flight.integrate`` -> contacts kernel ->
-bookkeeping kernel (:func:`step_phased`, the reference); every path gives batches
+Three paths run these phases. Every path starts with the people kernel, the one kernel that
+inlines the people phase (its compile is the longest of the simulator's: it is compiled once,
+not once per path). With the ideal point mass one kernel, parallel over environments, then
+flies, resolves contacts and keeps the books per environment; under the quadrotor and the
+AR.Drone (:func:`nasfm.sim.fused_flight.fuses`) that kernel is the flight model's own. Any
+other flight model takes the phased path: people kernel -> ``flight.integrate`` -> contacts
+kernel -> bookkeeping kernel (:func:`step_phased`, the reference); every path gives batches
 bit-identical to it (tested: ``tests/test_sim.py``, ``tests/test_quad_fused.py``).
 Each environment is computed by the same sequential code whatever batch it sits in, so a
 batch of N environments gives exactly the episodes of N runs of one; padded entries are
@@ -73,45 +74,38 @@ def _copy_through(b, st, bk, o_people, o_bk, done, outcome):
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _fused_kernel(st, sx, solids, bk, done, outcome, drone, accel, pp, fl, o_people, o_drone,
+def _ideal_kernel(drone, accel, done, people_pos, people_mask, solids, fl, reached, bk, o_drone,
                   o_bk):  # fmt: skip
-    """The whole step with the ideal point mass: the four phases inlined, per environment."""
+    """Phases 2-4 with the ideal point mass, per environment (after the people kernel)."""
     pos = drone[0]
     vel = drone[1]
     o_dpos = o_drone[0]
     o_dvel = o_drone[1]
     o_dacc = o_drone[2]
-    o_ppos = o_people[0]
-    o_pvel = o_people[1]
-    o_ptarget = o_people[2]
-    o_goal_index = o_people[3]
-    o_wait_left = o_people[4]
-    dt, a_max, v_max, rc = fl
+    dt, a_max, v_max, rc, pr, ph = fl
     for b in prange(pos.shape[0]):
-        _copy_through(b, st, bk, o_people, o_bk, done, outcome)
         for i in range(3):
             o_dpos[b, i] = pos[b, i]
             o_dvel[b, i] = vel[b, i]
             o_dacc[b, i] = 0.0
         if done[b]:
             continue
-        reached = people_phase(b, st, sx, solids, pp, dt, o_ppos, o_pvel, o_ptarget,
-                               o_goal_index, o_wait_left)  # fmt: skip
         x, y, z, vx, vy, vz, ax, ay, az = ideal_step(
             pos[b, 0], pos[b, 1], pos[b, 2], vel[b, 0], vel[b, 1], vel[b, 2],
             accel[b, 0], accel[b, 1], accel[b, 2], dt, a_max, v_max,
         )  # fmt: skip
         o_dacc[b, 0], o_dacc[b, 1], o_dacc[b, 2] = ax, ay, az
-        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, o_ppos, sx[0], solids,
-                                                  pp[1], pp[2], rc)  # fmt: skip
+        x, y, z, vx, vy, vz, bits = contact_phase(b, x, y, z, vx, vy, vz, people_pos, people_mask,
+                                                  solids, pr, ph, rc)  # fmt: skip
         o_dpos[b, 0], o_dpos[b, 1], o_dpos[b, 2] = x, y, z
         o_dvel[b, 0], o_dvel[b, 1], o_dvel[b, 2] = vx, vy, vz
-        bookkeeping_phase(b, bits, reached, bk, o_bk)
+        bookkeeping_phase(b, bits, reached[b], bk, o_bk)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def _people_kernel(st, sx, solids, bk, done, outcome, pp, dt, o_people, o_bk, o_reached):
-    """Phase 1 of the phased path (with the copy-through of every output)."""
+    """Phase 1 of every path (with the copy-through of every output): the one kernel that
+    inlines the people phase."""
     o_ppos = o_people[0]
     o_pvel = o_people[1]
     o_ptarget = o_people[2]
@@ -236,9 +230,12 @@ def _step(world, accel, params, flight, wind, fused: bool) -> WorldBatch:
             raise ValueError("wind: the ideal point mass obeys its command; use a flight model")
         d = s.drone
         o_drone = (np.empty_like(d.pos), np.empty_like(d.vel), np.empty_like(d.acc))
-        fl = (params.dt, flight.a_max, flight.v_max, params.collision_radius)
-        _fused_kernel(st, sx, solids, bk, s.done, s.outcome, (d.pos, d.vel), accel, pp, fl,
-                      o_people, o_drone, o_bk)  # fmt: skip
+        fl = (params.dt, flight.a_max, flight.v_max, params.collision_radius, pp[1], pp[2])
+        reached = np.empty(world.batch_size, dtype=np.bool_)
+        _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk,
+                       reached)  # fmt: skip
+        _ideal_kernel((d.pos, d.vel), accel, s.done, o_people[0], sx[0], solids, fl, reached, bk,
+                      o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
         drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk,
