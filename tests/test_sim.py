@@ -279,3 +279,9 @@ def test_step_refuses_bad_commands():
         step(w, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="not finite"):
         step(w, np.array([[math.nan, 0.0, 0.0]]))
+    two = from_specs([K_ENV, K_ENV])
+    with pytest.raises(ValueError, match=r"not finite for environments \[1\]"):
+        step(two, np.array([[0.0, 0.0, 0.0], [0.0, -math.inf, 0.0]]))
+    step(two, np.full((2, 3), 1e308))  # finite, though their sum is not: flown (clipped)
+    done = two.replace(done=np.array([False, True]))
+    step(done, np.array([[0.0, 0.0, 0.0], [math.nan, 0.0, 0.0]]))  # a done one's is never flown

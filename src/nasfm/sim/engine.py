@@ -149,14 +149,31 @@ def _bookkeeping_kernel(done, bits, reached, bk, o_bk):
 # ----------------------------------------------------------------------------- the step
 
 
+#: id(params) -> (params, its people tuple, its ideal point mass): what a step derives from
+#: its settings, derived once per settings object (the step runs ~10^5 times a second on one).
+_DERIVED: dict[int, tuple[SimParams, tuple[float, ...], IdealFlight]] = {}
+
+
+def _derived(params: SimParams) -> tuple[tuple[float, ...], IdealFlight]:
+    """``params``' :func:`~nasfm.sim.people.people_args` and ideal point mass (cached)."""
+    got = _DERIVED.get(id(params))
+    if got is None or got[0] is not params:
+        if len(_DERIVED) >= 64:
+            _DERIVED.clear()
+        got = _DERIVED[id(params)] = (params, people_args(params), IdealFlight.of(params))
+    return got[1], got[2]
+
+
 def _check(world: WorldBatch, accel: np.ndarray, params: SimParams) -> np.ndarray:
     accel = np.ascontiguousarray(accel, dtype=np.float64)
     B = world.batch_size
     if accel.shape != (B, 3):
         raise ValueError(f"accel must have shape ({B}, 3), got {accel.shape}")
-    bad = ~np.isfinite(accel).all(axis=1) & ~world.state.done
-    if bad.any():
-        raise ValueError(f"accel is not finite for environments {np.flatnonzero(bad).tolist()}")
+    if not np.isfinite(accel.sum()):  # a nan or an inf somewhere: is it a running one's?
+        bad = ~np.isfinite(accel).all(axis=1) & ~world.state.done
+        if bad.any():
+            envs = np.flatnonzero(bad).tolist()
+            raise ValueError(f"accel is not finite for environments {envs}")
     if world.statics.dt != params.dt:
         raise ValueError(
             f"the batch was built for dt = {world.statics.dt} s, the step has dt = {params.dt} s: "
@@ -221,9 +238,9 @@ def _step(world, accel, params, flight, wind, fused: bool) -> WorldBatch:
     o_bk = (np.empty_like(s.step), np.empty_like(s.done), np.empty_like(s.outcome),
             np.empty_like(s.contact), np.empty_like(s.n_contacts),
             np.empty_like(s.contact_frames))  # fmt: skip
-    pp = people_args(params)
+    pp, ideal = _derived(params)
     solids = x.solids.arrays
-    flight = flight if flight is not None else IdealFlight.of(params)
+    flight = flight if flight is not None else ideal
     threads_for(world.batch_size)
     if fused and type(flight) is IdealFlight:
         if wind is not None:
