@@ -282,6 +282,6 @@ def test_step_refuses_bad_commands():
     two = from_specs([K_ENV, K_ENV])
     with pytest.raises(ValueError, match=r"not finite for environments \[1\]"):
         step(two, np.array([[0.0, 0.0, 0.0], [0.0, -math.inf, 0.0]]))
-    step(two, np.full((2, 3), 1e308))  # finite, though their sum is not: flown (clipped)
+    step(two, np.full((2, 3), 1e308))  # finite, however large: flown (clipped)
     done = two.replace(done=np.array([False, True]))
     step(done, np.array([[0.0, 0.0, 0.0], [math.nan, 0.0, 0.0]]))  # a done one's is never flown

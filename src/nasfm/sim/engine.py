@@ -169,7 +169,8 @@ def _check(world: WorldBatch, accel: np.ndarray, params: SimParams) -> np.ndarra
     B = world.batch_size
     if accel.shape != (B, 3):
         raise ValueError(f"accel must have shape ({B}, 3), got {accel.shape}")
-    if not np.isfinite(accel.sum()):  # a nan or an inf somewhere: is it a running one's?
+    # a nan or an inf somewhere (the extremes are then not finite): is it a running one's?
+    if accel.size and not (np.isfinite(accel.max()) and np.isfinite(accel.min())):
         bad = ~np.isfinite(accel).all(axis=1) & ~world.state.done
         if bad.any():
             envs = np.flatnonzero(bad).tolist()
