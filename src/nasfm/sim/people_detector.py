@@ -4,7 +4,7 @@ Each frame, person ``p`` of environment ``b`` is looked for at ``sight_heights``
 (points ``(x, y, h)`` above its ground position). A sight point counts if it lies in the
 camera's field of view (``h_fov`` about the body x axis, azimuth from x toward y; ``v_fov``
 about the horizon; body frame as :mod:`nasfm.sim.range_sensor`'s), within ``max_range`` of the
-camera, and the line of sight to it is clear: :func:`nasfm.world.raycast.blocked` finds no
+camera, and the line of sight to it is clear: :func:`nasfm.world.raycast.sight_blocked` finds no
 solid, floor or bound before it (the range sensor's caster; other people do not occlude). A
 person with a counting sight point is *visible* at range ``r``, the distance to the nearest
 counting one; a visible person is detected with probability
@@ -40,7 +40,7 @@ from .._threads import threads_for
 from ..config import Frozen
 from ..noise import gauss2, mix64, uniform1
 from ..world.geometry import Solids
-from ..world.raycast import blocked
+from ..world.raycast import sight_blocked
 
 __all__ = ["DetectorParams", "Detections", "detect", "detection_probability"]
 
@@ -164,7 +164,9 @@ def _detect_kernel(solids, cam, rot, ref, people, mask, keys, steps, heights, f,
                     ok, r = _in_view(m, rx, ry, rz, half_h, half_v, full)
                     if not ok or r > tmax or r >= best:
                         continue
-                    if r > 0.0 and blocked(solids, b, ox, oy, oz, rx / r, ry / r, rz / r, r):
+                    if r > 0.0 and sight_blocked(
+                        solids, np.int64(b), ox, oy, oz, rx / r, ry / r, rz / r, r
+                    ):
                         continue  # occluded
                     best = r
             out_visible[b, p] = best < math.inf

@@ -44,6 +44,7 @@ __all__ = [
     "ray_floor",
     "ray_solid",
     "ray_sphere",
+    "sight_blocked",
 ]
 
 # ----------------------------------------------------------------------------- ray vs primitive
@@ -230,6 +231,14 @@ def blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax):
         if ray_solid(kind[b, k], param[b, k], ox, oy, oz, dx, dy, dz) < tmax:
             return True
     return False
+
+
+@njit(cache=True, error_model="numpy")
+def sight_blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax):
+    """:func:`blocked` compiled on its own and called, for a kernel that casts a few rays per
+    environment (the people detector's lines of sight): inlining the ray caster cost that
+    kernel most of its compile time, a call per ray costs nothing measurable beside it."""
+    return blocked(solids, b, ox, oy, oz, dx, dy, dz, tmax)
 
 
 # ----------------------------------------------------------------------------- batched casting
