@@ -80,6 +80,8 @@ def main() -> None:
     spread = _spread(args.workers)
     if args.before:
         print(f"  now {spread:.0f} s ({before / spread:.2f}x faster)", flush=True)
+    else:
+        print(f"{args.workers} workers, cold cache: the compile stage {spread:.0f} s", flush=True)
     if not args.skip_each:
         each = _each(args.workers)
         print(f"{args.workers} workers, cold cache: each compiles {each:.0f} s, "

@@ -110,8 +110,8 @@ GROUPS: dict[str, Callable[[], None]] = {
 
 #: The groups in waves, each wave's groups side by side in the workers, the longest first: the
 #: second wave's planners and flight models step the people, whose kernel the first wave's
-#: ``step`` compiled (cold compile, s, in a 2-worker compile stage: step ~55, sensing ~43,
-#: learning ~36; flight ~31, planners ~28).
+#: ``step`` compiled (cold compile, s, in a 2-worker compile stage on a busy host: step 55–61,
+#: sensing 37–45, learning 36–40; flight 31–41, planners 28–35).
 WAVES: tuple[tuple[str, ...], ...] = (("step", "sensing", "learning"), ("flight", "planners"))
 
 
