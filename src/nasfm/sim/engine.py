@@ -242,32 +242,31 @@ def _step(world, accel, params, flight, wind, fused: bool) -> WorldBatch:
     pp, ideal = _derived(params)
     solids = x.solids.arrays
     flight = flight if flight is not None else ideal
+    ideal_path = fused and type(flight) is IdealFlight
+    if ideal_path and wind is not None:
+        raise ValueError("wind: the ideal point mass obeys its command; use a flight model")
     threads_for(world.batch_size)
-    if fused and type(flight) is IdealFlight:
-        if wind is not None:
-            raise ValueError("wind: the ideal point mass obeys its command; use a flight model")
+    reached = np.empty(world.batch_size, dtype=np.bool_)
+    _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
+    if ideal_path:
         d = s.drone
         o_drone = (np.empty_like(d.pos), np.empty_like(d.vel), np.empty_like(d.acc))
         fl = (params.dt, flight.a_max, flight.v_max, params.collision_radius, pp[1], pp[2])
-        reached = np.empty(world.batch_size, dtype=np.bool_)
-        _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk,
-                       reached)  # fmt: skip
         _ideal_kernel((d.pos, d.vel), accel, s.done, o_people[0], sx[0], solids, fl, reached, bk,
                       o_drone, o_bk)  # fmt: skip
         drone = FlightState(pos=o_drone[0], vel=o_drone[1], acc=o_drone[2])
     else:
-        drone = _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk,
-                        fused)  # fmt: skip
+        drone = _phased(world, accel, params, flight, wind, sx, solids, bk, pp, o_people, o_bk,
+                        reached, fused)  # fmt: skip
     return WorldBatch(world.statics, _new_state(drone, o_people, o_bk))
 
 
-def _phased(world, accel, params, flight, wind, st, sx, solids, bk, pp, o_people, o_bk, fused):
-    """People kernel -> ``flight.integrate`` -> contacts kernel -> bookkeeping kernel (with
-    ``fused`` and a model that :func:`~nasfm.sim.fused_flight.fuses`: people kernel -> its
-    fused kernel)."""
+def _phased(world, accel, params, flight, wind, sx, solids, bk, pp, o_people, o_bk, reached,
+            fused):  # fmt: skip
+    """After the people kernel (its outputs ``o_people``, ``reached``): ``flight.integrate``
+    -> contacts kernel -> bookkeeping kernel (with ``fused`` and a model that
+    :func:`~nasfm.sim.fused_flight.fuses`: its fused kernel)."""
     s = world.state
-    reached = np.empty(world.batch_size, dtype=np.bool_)
-    _people_kernel(st, sx, solids, bk, s.done, s.outcome, pp, params.dt, o_people, o_bk, reached)
     if fused and fuses(flight):
         people = (o_people[0], sx[0], solids)
         cp = (pp[1], pp[2], params.collision_radius)
