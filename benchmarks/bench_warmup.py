@@ -35,8 +35,6 @@ for name in GROUPS:
 """
 
 _SPREAD = """
-import sys
-sys.path[:0] = {path!r}
 from {package}.episodes.executor import LocalExecutor
 from {package}.warmup import GROUPS, warm, warm_kernels
 with LocalExecutor({workers}, keep_pool=True) as ex:
@@ -59,7 +57,7 @@ def _spread(workers: int, package: str = "nasfm", path: tuple[str, ...] = ()) ->
     env = {**os.environ, "NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="nasfm-bench-spread-")}
     if path:
         env["PYTHONPATH"] = os.pathsep.join([*path, env.get("PYTHONPATH", "")])
-    script = _SPREAD.format(workers=workers, package=package, path=list(path))
+    script = _SPREAD.format(workers=workers, package=package)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-c", script], env=env, check=True)
     return time.perf_counter() - t0
